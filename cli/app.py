@@ -1,0 +1,69 @@
+"""The Typer application: `egoflow --help` lists every command."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from egoflow import __version__
+
+from cli.commands import (
+    bench,
+    demo,
+    fit,
+    import_checkpoint,
+    prep_check,
+    prep_flyingthings,
+    prep_kitti,
+    prep_synthetic,
+    test,
+)
+
+app = typer.Typer(
+    name="egoflow",
+    help="Scene flow as ego-motion plus non-rigid residual flow (Tishchenko et al., 3DV 2020).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+prep_app = typer.Typer(help="Convert raw datasets into HDF5 point-cloud pairs, or check such a file.",
+                       no_args_is_help=True)
+app.add_typer(prep_app, name="prep")
+
+prep_app.command("flyingthings", help="FlyingThings3D subset + camera data -> HDF5 pairs with poses.")(
+    prep_flyingthings.main)
+prep_app.command("kitti", help="KITTI Scene Flow 2015 -> HDF5 pairs, ground removed, ego-motion estimated.")(
+    prep_kitti.main)
+prep_app.command("synthetic", help="Render a synthetic scene set (HDF5 pairs, or a raw-format tree).")(
+    prep_synthetic.main)
+prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(prep_check.main)
+
+app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-supervised).")(fit.main)
+app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
+app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
+app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
+app.command("import-checkpoint", help="Map a published HPLFlowNet / paper checkpoint onto egoflow.")(
+    import_checkpoint.main)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"egoflow {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Optional[bool] = typer.Option(None, "--version", callback=_version, is_eager=True,
+                                           help="Print the version and exit."),
+) -> None:
+    pass
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,8 @@
+"""`egoflow prep flyingthings`."""
+
+from cli.common import not_available
+
+
+def main() -> None:
+    """Not available yet."""
+    not_available("prep flyingthings")

@@ -1,0 +1,14 @@
+"""The one error type every reader and converter raises for bad input."""
+
+from __future__ import annotations
+
+import os
+
+
+class DataFormatError(ValueError):
+    """Bad or missing input file. ``str(err)`` is one line: ``<path>: <problem>``."""
+
+    def __init__(self, path: str | os.PathLike | None, problem: str):
+        self.path = None if path is None else os.fspath(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}" if self.path else problem)
