@@ -1,0 +1,1 @@
+"""Bilateral convolution layers on the permutohedral lattice (splat, blur, slice, correlation)."""

@@ -1,0 +1,30 @@
+"""Shared fixtures: the golden directory (EGOFLOW_GOLDEN_DIR, default ../shared/golden)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def golden_dir() -> Path:
+    return Path(os.environ.get("EGOFLOW_GOLDEN_DIR", REPO.parent / "shared" / "golden"))
+
+
+def load_golden(name: str) -> dict:
+    """Arrays of one golden .npz as a dict; skips the calling test (with the reason) when it is absent."""
+    path = golden_dir() / name
+    if not path.is_file():
+        pytest.skip(f"golden file {path} not present")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(params=["cpu"] + (["cuda"] if __import__("torch").cuda.is_available() else []))
+def device(request):
+    """Every device test runs on the CPU, and on CUDA too where one is present."""
+    return request.param
