@@ -1,0 +1,107 @@
+"""Evaluation metrics of the scene-flow protocol shared by every published method (DESIGN.md "Metrics").
+
+Per pair each metric is a mean over points; a data set's figure is the mean over pairs
+(:class:`MetricAccumulator`). Inputs are torch tensors, channels-last.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import roma
+import torch
+from torch import Tensor
+
+# Thresholds of the protocol (metres, pixels and fractions).
+STRICT_EPE, STRICT_REL = 0.05, 0.05
+RELAX_EPE, RELAX_REL = 0.1, 0.1
+OUTLIER_EPE, OUTLIER_REL = 0.3, 0.1
+ACC2D_PX, ACC2D_REL = 3.0, 0.05
+GT_NORM_EPS_3D, GT_NORM_EPS_2D = 1e-4, 1e-5
+
+# The HPL frame is x left, y up, z forward; projection matrices act on OpenCV camera coordinates.
+HPL_TO_CV = (-1.0, -1.0, 1.0)
+
+
+def scene_flow_3d(pred: Tensor, gt: Tensor) -> dict[str, Tensor]:
+    """EPE3D, Acc3D strict / relax and Outliers3D of one pair: ``pred``, ``gt`` (N, 3)."""
+    error = torch.linalg.vector_norm(gt - pred, dim=-1)
+    relative = error / (torch.linalg.vector_norm(gt, dim=-1) + GT_NORM_EPS_3D)
+    return {
+        "EPE3D": error.mean(),
+        "Acc3D_strict": ((error < STRICT_EPE) | (relative < STRICT_REL)).double().mean(),
+        "Acc3D_relax": ((error < RELAX_EPE) | (relative < RELAX_REL)).double().mean(),
+        "Outliers3D": ((error > OUTLIER_EPE) | (relative > OUTLIER_REL)).double().mean(),
+    }
+
+
+def project(points: Tensor, proj: Tensor) -> Tensor:
+    """Pixel coordinates (N, 2) of HPL-frame ``points`` (N, 3) under ``proj`` (3, 4) acting on OpenCV coordinates."""
+    flip = points.new_tensor(HPL_TO_CV)
+    proj = proj.to(points.dtype)
+    uvw = (points * flip) @ proj[:, :3].T + proj[:, 3]
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
+def optical_flow(pc1: Tensor, flow: Tensor, proj: Tensor) -> Tensor:
+    """Optical flow (N, 2) induced by the scene flow ``flow`` of ``pc1`` (both (N, 3))."""
+    return project(pc1 + flow, proj) - project(pc1, proj)
+
+
+def optical_flow_2d(pred_2d: Tensor, gt_2d: Tensor) -> dict[str, Tensor]:
+    """EPE2D (px) and Acc2D of one pair's projected flows (N, 2)."""
+    error = torch.linalg.vector_norm(gt_2d - pred_2d, dim=-1)
+    relative = error / (torch.linalg.vector_norm(gt_2d, dim=-1) + GT_NORM_EPS_2D)
+    return {"EPE2D": error.mean(), "Acc2D": ((error < ACC2D_PX) | (relative < ACC2D_REL)).double().mean()}
+
+
+def rotation_error_deg(r_pred: Tensor, r_gt: Tensor) -> Tensor:
+    """ROE: geodesic angle between rotations (..., 3, 3), in degrees; the arccos argument is clamped."""
+    return torch.rad2deg(roma.rotmat_geodesic_distance(r_pred.double(), r_gt.double()))
+
+
+def translation_error(t_pred: Tensor, t_gt: Tensor) -> Tensor:
+    """RLE: Euclidean distance between translations (..., 3)."""
+    return torch.linalg.vector_norm(t_pred - t_gt, dim=-1)
+
+
+def euler_sxyz_to_rotmat(euler: Tensor) -> Tensor:
+    """Static-axes x-y-z Euler angles (..., 3) to rotation matrices: R = Rz(e2) Ry(e1) Rx(e0)."""
+    return roma.euler_to_rotmat("xyz", euler)
+
+
+def pair_metrics(
+    pc1: Tensor,
+    flow_pred: Tensor,
+    flow_gt: Tensor,
+    proj: Tensor | None = None,
+    pose_pred: Tensor | None = None,
+    pose_gt: Tensor | None = None,
+) -> dict[str, float]:
+    """Every metric of one pair; 2D metrics need ``proj``, ROE / RLE need both 4x4 poses."""
+    out = scene_flow_3d(flow_pred, flow_gt)
+    if proj is not None:
+        out |= optical_flow_2d(optical_flow(pc1, flow_pred, proj), optical_flow(pc1, flow_gt, proj))
+    if pose_pred is not None and pose_gt is not None:
+        out["ROE"] = rotation_error_deg(pose_pred[:3, :3], pose_gt[:3, :3])
+        out["RLE"] = translation_error(pose_pred[:3, 3].double(), pose_gt[:3, 3].double())
+    return {k: float(v) for k, v in out.items()}
+
+
+@dataclass
+class MetricAccumulator:
+    """Mean over pairs of per-pair metrics; a metric absent for some pairs averages over the pairs that have it."""
+
+    sums: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def add(self, metrics: dict[str, float]) -> None:
+        for key, value in metrics.items():
+            if not math.isfinite(value):
+                raise ValueError(f"metric {key} is not finite ({value})")
+            self.sums[key] = self.sums.get(key, 0.0) + value
+            self.counts[key] = self.counts.get(key, 0) + 1
+
+    def means(self) -> dict[str, float]:
+        return {key: self.sums[key] / self.counts[key] for key in self.sums}
