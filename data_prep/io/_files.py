@@ -1,0 +1,70 @@
+"""File access shared by the readers and writers: one error type, atomic writes, shape checks."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from data_prep.errors import DataFormatError
+
+PathLike = str | os.PathLike
+
+
+def read_bytes(path: PathLike) -> bytes:
+    """The whole file; a missing or unreadable file becomes a DataFormatError."""
+    path = Path(path)
+    if not path.exists():
+        raise DataFormatError(path, "file not found")
+    if not path.is_file():
+        raise DataFormatError(path, "not a regular file")
+    try:
+        return path.read_bytes()
+    except OSError as err:
+        raise DataFormatError(path, f"cannot read: {err.strerror or err}") from err
+
+
+def read_text(path: PathLike) -> str:
+    """The file decoded as UTF-8 (the datasets' text files are ASCII)."""
+    data = read_bytes(path)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise DataFormatError(path, f"not a text file (byte {err.start} is not UTF-8)") from err
+
+
+def write_atomic(path: PathLike, data: bytes) -> None:
+    """Write via a temporary sibling renamed into place, so a crash never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def check_shape(path: PathLike, shape: tuple[int, ...], expected_shape: tuple[int, int] | None) -> None:
+    """Raise unless the image is ``expected_shape`` = (H, W) (None accepts any size)."""
+    if expected_shape is not None and tuple(shape[:2]) != tuple(expected_shape):
+        raise DataFormatError(
+            path, f"size {shape[0]}x{shape[1]} (HxW), expected {expected_shape[0]}x{expected_shape[1]}"
+        )
+
+
+def check_finite(path: PathLike, array: np.ndarray, what: str) -> None:
+    """Raise if ``array`` holds NaN or infinity, saying how many and where the first is."""
+    bad = ~np.isfinite(array)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise DataFormatError(path, f"{int(bad.sum())} non-finite {what} value(s), first at index {first}")
+
+
+def as_array(path: PathLike, value: object, what: str) -> np.ndarray:
+    """Writers' input as a numeric array, refusing objects and strings."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "biuf":
+        raise DataFormatError(path, f"{what} must be a numeric array, got dtype {array.dtype}")
+    return array
