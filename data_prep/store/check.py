@@ -1,0 +1,170 @@
+"""check_store: everything `egoflow prep check` verifies in a pair file, collected as a report."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from data_prep.errors import DataFormatError
+from data_prep.store.schema import (
+    FILE_ATTRS,
+    FRAME,
+    INCOMPLETE_GROUP,
+    KNOWN_DATASETS,
+    OPTIONAL_DATASETS,
+    PAIRS_GROUP,
+    REQUIRED_DATASETS,
+    REQUIRED_PAIR_ATTRS,
+    SCHEMA,
+    SCHEMA_VERSION,
+    attr_value,
+    cloud_problems,
+    image_size_problems,
+    mask_problems,
+    pose_problems,
+    proj_problems,
+)
+
+
+@dataclass
+class Stats:
+    """min / median / max of one quantity over the pairs that have it."""
+
+    count: int = 0
+    min: float = float("nan")
+    median: float = float("nan")
+    max: float = float("nan")
+
+    @classmethod
+    def of(cls, values: list[float]) -> Stats:
+        if not values:
+            return cls()
+        v = np.asarray(values, dtype=np.float64)
+        return cls(len(v), float(v.min()), float(np.median(v)), float(v.max()))
+
+
+@dataclass
+class CheckReport:
+    path: Path
+    attrs: dict = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    pairs: int = 0
+    points: Stats = field(default_factory=Stats)               # N of pc1 per pair
+    pc2_points: Stats = field(default_factory=Stats)           # M of the pairs that store pc2
+    rotation_deg: Stats = field(default_factory=Stats)         # pose rotation angle, pairs with a pose
+    translation: Stats = field(default_factory=Stats)          # |t| of the pose (metres / scene units)
+    masks: dict[str, int] = field(default_factory=dict)        # mask name -> pairs that carry it
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] | None = None) -> CheckReport:
+    """Validate a schema-v1 file. Raises `DataFormatError` only when it cannot be opened at all;
+    every other defect becomes a line in ``report.problems``. ``on_pair(done, total)`` reports progress."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFormatError(path, "no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise DataFormatError(path, f"not a readable HDF5 file ({exc})") from None
+    report = CheckReport(path)
+    with f:
+        report.attrs = {key: attr_value(value) for key, value in f.attrs.items()}
+        report.problems += _file_problems(report.attrs)
+        if report.attrs.get("schema") != SCHEMA or report.attrs.get("schema_version") != SCHEMA_VERSION:
+            return report  # an unknown layout: checking its pairs would only add noise
+        if INCOMPLETE_GROUP in f:
+            report.problems.append(f"/{INCOMPLETE_GROUP} holds half-written pairs (an unfinished writer's file)")
+        pairs = f.get(PAIRS_GROUP)
+        if not isinstance(pairs, h5py.Group):
+            report.problems.append(f"no /{PAIRS_GROUP} group")
+            return report
+        ids = sorted(pairs.keys())
+        if not ids:
+            report.problems.append("no pairs")
+        points, pc2_points, angles, lengths = [], [], [], []
+        for done, pair_id in enumerate(ids, 1):
+            group = pairs[pair_id]
+            if not isinstance(group, h5py.Group):
+                report.problems.append(f"pair {pair_id}: /{PAIRS_GROUP}/{pair_id} is not a group")
+                continue
+            found = _pair_problems(group, report.masks)
+            report.problems += [f"pair {pair_id}: {p}" for p in found]
+            if isinstance(group.get("pc1"), h5py.Dataset) and group["pc1"].ndim == 2:
+                points.append(group["pc1"].shape[0])
+            if isinstance(group.get("pc2"), h5py.Dataset) and group["pc2"].ndim == 2:
+                pc2_points.append(group["pc2"].shape[0])
+            pose = group.get("pose")
+            if isinstance(pose, h5py.Dataset) and not any(p.startswith("pose") for p in found):
+                angle, length = rotation_angle_and_translation(pose[()])
+                angles.append(angle)
+                lengths.append(length)
+            if on_pair is not None:
+                on_pair(done, len(ids))
+        report.pairs = len(ids)
+        report.points, report.pc2_points = Stats.of(points), Stats.of(pc2_points)
+        report.rotation_deg, report.translation = Stats.of(angles), Stats.of(lengths)
+    return report
+
+
+def rotation_angle_and_translation(pose: np.ndarray) -> tuple[float, float]:
+    """Rotation angle in degrees and translation length of a rigid (4, 4) transform."""
+    cos = np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos))), float(np.linalg.norm(pose[:3, 3]))
+
+
+def _file_problems(attrs: dict) -> list[str]:
+    problems = [f"file attribute {name!r} is missing" for name in FILE_ATTRS if name not in attrs]
+    expected = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "frame": FRAME}
+    problems += [f"file attribute {name!r} is {attrs[name]!r}, expected {value!r}"
+                 for name, value in expected.items() if name in attrs and attrs[name] != value]
+    if "dataset" in attrs and attrs["dataset"] not in KNOWN_DATASETS:
+        problems.append(f"file attribute 'dataset' is {attrs['dataset']!r}, expected one of {KNOWN_DATASETS}")
+    problems += [f"file attribute {name!r} is not a non-empty string" for name in ("split", "created_by")
+                 if name in attrs and not (isinstance(attrs[name], str) and attrs[name])]
+    return problems
+
+
+def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
+    problems = [f"dataset {name!r} is missing" for name in REQUIRED_DATASETS
+                if not isinstance(group.get(name), h5py.Dataset)]
+    problems += [f"attribute {name!r} is missing" for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
+    rows = None
+    if isinstance(group.get("pc1"), h5py.Dataset):
+        pc1 = group["pc1"][()]
+        problems += cloud_problems("pc1", pc1)
+        rows = pc1.shape[0] if pc1.ndim == 2 else None
+    if isinstance(group.get("flow"), h5py.Dataset):
+        problems += cloud_problems("flow", group["flow"][()], rows=rows)
+    if "pc2" in group:
+        problems += cloud_problems("pc2", _array(group["pc2"]))
+    if "pose" in group:
+        problems += pose_problems(_array(group["pose"]))
+    if "proj" in group.attrs:
+        problems += proj_problems(np.asarray(group.attrs["proj"]))
+    if "image_size" in group.attrs:
+        problems += image_size_problems(np.asarray(group.attrs["image_size"]))
+    if "source" in group.attrs:
+        source = attr_value(group.attrs["source"])
+        if not (isinstance(source, str) and source):
+            problems.append(f"attribute 'source' is {source!r}, expected a non-empty string")
+    for name in group:
+        if name in REQUIRED_DATASETS + OPTIONAL_DATASETS:
+            continue
+        mask_counts[name] = mask_counts.get(name, 0) + 1
+        if rows is not None:
+            problems += mask_problems(name, _array(group[name]), rows)
+    return problems
+
+
+def _array(node) -> np.ndarray:
+    """A dataset's values; a group where a dataset belongs reads as an empty object array (wrong dtype)."""
+    return node[()] if isinstance(node, h5py.Dataset) else np.empty((0,), dtype=object)

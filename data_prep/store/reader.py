@@ -1,0 +1,120 @@
+"""PairStore: reads a schema-v1 pair file; lazy, picklable, safe across DataLoader worker processes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from data_prep.errors import DataFormatError
+from data_prep.store.schema import (
+    OPTIONAL_DATASETS,
+    PAIRS_GROUP,
+    REQUIRED_DATASETS,
+    REQUIRED_PAIR_ATTRS,
+    SCHEMA,
+    SCHEMA_VERSION,
+    PairRecord,
+    attr_value,
+)
+
+
+def open_pair_file(path: str | os.PathLike) -> h5py.File:
+    """Open read-only and check schema and version; one-line `DataFormatError` otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFormatError(path, "no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise DataFormatError(path, f"not a readable HDF5 file ({exc})") from None
+    schema, version = attr_value(f.attrs.get("schema")), attr_value(f.attrs.get("schema_version"))
+    if schema != SCHEMA:
+        f.close()
+        raise DataFormatError(path, f"schema is {schema!r}, expected {SCHEMA!r} (not an egoflow pair file)")
+    if version != SCHEMA_VERSION:
+        f.close()
+        raise DataFormatError(path, f"schema_version is {version!r}; this egoflow reads version {SCHEMA_VERSION}")
+    if not isinstance(f.get(PAIRS_GROUP), h5py.Group):
+        f.close()
+        raise DataFormatError(path, f"no /{PAIRS_GROUP} group")
+    return f
+
+
+class PairStore:
+    """Read-only access to the pairs of one file, by id (``store["0000123"]``) or position (``store[0]``).
+
+    The file is opened on first access and re-opened in a new process: a forked or
+    unpickled copy (one per DataLoader worker) never shares its parent's HDF5 handle.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        with open_pair_file(self.path) as f:
+            self.attrs: dict = {key: attr_value(value) for key, value in f.attrs.items()}
+            self.ids: list[str] = sorted(f[PAIRS_GROUP].keys())
+        self._file: h5py.File | None = None
+        self._pid: int | None = None
+
+    def _handle(self) -> h5py.File:
+        if self._file is None or self._pid != os.getpid():
+            self._file = open_pair_file(self.path)
+            self._pid = os.getpid()
+        return self._file
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __iter__(self):
+        return iter(self.ids)
+
+    def __contains__(self, pair_id: str) -> bool:
+        return pair_id in self.ids
+
+    def __getitem__(self, key: str | int) -> PairRecord:
+        pair_id = self.ids[key] if isinstance(key, (int, np.integer)) else key
+        group = self._handle()[PAIRS_GROUP].get(pair_id)
+        if not isinstance(group, h5py.Group):
+            raise KeyError(f"{self.path}: no pair {pair_id!r}")
+        missing = [name for name in REQUIRED_DATASETS if name not in group]
+        missing += [name for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
+        if missing:
+            raise DataFormatError(self.path, f"pair {pair_id!r} lacks {', '.join(missing)}")
+        known = set(REQUIRED_DATASETS + OPTIONAL_DATASETS)
+        extra = set(REQUIRED_PAIR_ATTRS)
+        return PairRecord(
+            pair_id=pair_id,
+            pc1=group["pc1"][()],
+            flow=group["flow"][()],
+            source=attr_value(group.attrs["source"]),
+            proj=np.asarray(group.attrs["proj"], dtype=np.float64),
+            image_size=tuple(int(v) for v in group.attrs["image_size"]),
+            pc2=group["pc2"][()] if "pc2" in group else None,
+            pose=group["pose"][()] if "pose" in group else None,
+            masks={name: group[name][()] for name in group if name not in known},
+            attrs={name: attr_value(v) for name, v in group.attrs.items() if name not in extra},
+        )
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+        self._file = None
+
+    def __enter__(self) -> PairStore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_file"] = None  # an h5py handle cannot be pickled; each worker opens its own
+        state["_pid"] = None
+        return state
+
+    def __del__(self) -> None:
+        # Only close a handle this process opened (a forked child's copy belongs to the parent).
+        if getattr(self, "_file", None) is not None and self._pid == os.getpid():
+            self._file.close()

@@ -1,0 +1,158 @@
+"""Schema version 1 of the HDF5 pair store (DESIGN.md "HDF5 pair store"): names, dtypes, tolerances, validation.
+
+The same checks serve the writer (refuse a bad record before anything is written)
+and ``egoflow prep check`` (find what is wrong in an existing file).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SCHEMA = "egoflow.pairs"
+SCHEMA_VERSION = 1
+FRAME = "hpl"
+KNOWN_DATASETS = ("flyingthings3d", "kitti", "synthetic")
+
+PAIRS_GROUP = "pairs"
+# Pairs are written here and moved into /pairs only once complete, so /pairs never holds half a pair.
+INCOMPLETE_GROUP = "incomplete"
+
+POINT_DTYPE = np.dtype(np.float32)
+MATRIX_DTYPE = np.dtype(np.float64)
+REQUIRED_DATASETS = ("pc1", "flow")
+OPTIONAL_DATASETS = ("pc2", "pose")
+REQUIRED_PAIR_ATTRS = ("source", "proj", "image_size")
+FILE_ATTRS = ("schema", "schema_version", "dataset", "split", "frame", "created_by")
+
+# A stored pose comes from %.12g camera matrices (FlyingThings3D), a Kabsch fit (KITTI) or
+# exact synthetic motion: all orthonormal to ~1e-12. 1e-6 leaves room for float64 round-off
+# of any honest pipeline and still catches a wrong rotation (a float32 round trip gives ~1e-7).
+ROTATION_TOL = 1e-6
+
+
+@dataclass
+class PairRecord:
+    """One stored pair: what a converter writes and what the reader returns."""
+
+    pair_id: str                 # FlyingThings3D "0000123", KITTI "000010"
+    pc1: np.ndarray              # (N, 3) float32, HPL frame
+    flow: np.ndarray             # (N, 3) float32
+    source: str                  # "TRAIN/A/0000 frame 6->7", "000010"
+    proj: np.ndarray             # (3, 4) float64
+    image_size: tuple[int, int]  # (H, W)
+    pc2: np.ndarray | None = None    # (M, 3) float32; absent: pc2 = pc1 + flow
+    pose: np.ndarray | None = None   # (4, 4) float64 relative pose
+    masks: dict[str, np.ndarray] = field(default_factory=dict)   # per-point (N,) bool, e.g. "static", "ground"
+    attrs: dict[str, float | int | str] = field(default_factory=dict)  # extra group attrs, e.g. pose_rms_m
+
+    @property
+    def second_cloud(self) -> np.ndarray:
+        """pc2 when stored, else the index-aligned pc1 + flow."""
+        return self.pc2 if self.pc2 is not None else self.pc1 + self.flow
+
+
+def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> list[str]:
+    """Problems of an (N, 3) float32 cloud (N >= 1, or exactly `rows`), finite everywhere."""
+    if array.dtype != POINT_DTYPE:
+        return [f"{name} has dtype {array.dtype}, expected float32"]
+    if array.ndim != 2 or array.shape[1] != 3:
+        return [f"{name} has shape {array.shape}, expected (N, 3)"]
+    if rows is not None and array.shape[0] != rows:
+        return [f"{name} has {array.shape[0]} rows, expected {rows} (one per pc1 point)"]
+    if array.shape[0] == 0:
+        return [f"{name} is empty"]
+    bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
+    return [f"{name} has {bad} non-finite row(s)"] if bad else []
+
+
+def pose_problems(pose: np.ndarray) -> list[str]:
+    """Problems of a (4, 4) float64 rigid transform: finite, last row (0 0 0 1), R orthonormal with det +1."""
+    if pose.dtype != MATRIX_DTYPE:
+        return [f"pose has dtype {pose.dtype}, expected float64"]
+    if pose.shape != (4, 4):
+        return [f"pose has shape {pose.shape}, expected (4, 4)"]
+    if not np.isfinite(pose).all():
+        return ["pose has non-finite values"]
+    problems = []
+    if not np.array_equal(pose[3], [0.0, 0.0, 0.0, 1.0]):
+        problems.append(f"pose last row is {pose[3].tolist()}, expected [0, 0, 0, 1]")
+    rotation = pose[:3, :3]
+    off = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    if off > ROTATION_TOL:
+        problems.append(f"pose rotation is not orthonormal (max |RᵀR - I| = {off:.2e} > {ROTATION_TOL:g})")
+    det = float(np.linalg.det(rotation))
+    if abs(det - 1.0) > ROTATION_TOL:
+        problems.append(f"pose rotation has det {det:.6g}, expected +1")
+    return problems
+
+
+def proj_problems(proj: np.ndarray) -> list[str]:
+    if proj.dtype != MATRIX_DTYPE:
+        return [f"proj has dtype {proj.dtype}, expected float64"]
+    if proj.shape != (3, 4):
+        return [f"proj has shape {proj.shape}, expected (3, 4)"]
+    return [] if np.isfinite(proj).all() else ["proj has non-finite values"]
+
+
+def image_size_problems(image_size: np.ndarray) -> list[str]:
+    if image_size.shape != (2,) or not np.issubdtype(image_size.dtype, np.integer):
+        return [f"image_size is {image_size.tolist()!r} ({image_size.dtype}), expected two integers (H, W)"]
+    return [] if (image_size > 0).all() else [f"image_size {image_size.tolist()} is not positive"]
+
+
+def mask_problems(name: str, mask: np.ndarray, rows: int) -> list[str]:
+    if mask.dtype != np.bool_:
+        return [f"mask {name!r} has dtype {mask.dtype}, expected bool"]
+    if mask.shape != (rows,):
+        return [f"mask {name!r} has shape {mask.shape}, expected ({rows},) (one per pc1 point)"]
+    return []
+
+
+def pair_id_problems(pair_id: object) -> list[str]:
+    if not isinstance(pair_id, str) or not pair_id or "/" in pair_id or pair_id in (".", ".."):
+        return [f"pair id {pair_id!r} is not a non-empty name without '/'"]
+    return []
+
+
+RESERVED_NAMES = frozenset(REQUIRED_DATASETS + OPTIONAL_DATASETS + REQUIRED_PAIR_ATTRS)
+
+
+def record_problems(record: PairRecord) -> list[str]:
+    """Everything wrong with a record as given (dtypes exact; the writer first casts floating arrays)."""
+    problems = pair_id_problems(record.pair_id)
+    pc1, flow = np.asarray(record.pc1), np.asarray(record.flow)
+    problems += cloud_problems("pc1", pc1)
+    rows = pc1.shape[0] if pc1.ndim == 2 else None
+    problems += cloud_problems("flow", flow, rows=rows)
+    if record.pc2 is not None:
+        problems += cloud_problems("pc2", np.asarray(record.pc2))
+    if record.pose is not None:
+        problems += pose_problems(np.asarray(record.pose))
+    problems += proj_problems(np.asarray(record.proj))
+    problems += image_size_problems(np.asarray(record.image_size))
+    if not isinstance(record.source, str) or not record.source:
+        problems.append(f"source {record.source!r} is not a non-empty string")
+    for name, mask in record.masks.items():
+        if name in RESERVED_NAMES or pair_id_problems(name):
+            problems.append(f"mask name {name!r} is reserved or not a plain name")
+        elif rows is not None:
+            problems += mask_problems(name, np.asarray(mask), rows)
+    for name, value in record.attrs.items():
+        if name in RESERVED_NAMES:
+            problems.append(f"attribute name {name!r} is reserved")
+        elif not isinstance(value, (int, float, str, np.integer, np.floating, np.bool_)):
+            problems.append(f"attribute {name!r} has type {type(value).__name__}, expected a number or string")
+    return problems
+
+
+def attr_value(value):
+    """An attribute as plain Python, so values read back compare equal to values given."""
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, (np.ndarray, tuple)):
+        return np.asarray(value).tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
