@@ -1,1 +1,9 @@
 """Bilateral convolution layers on the permutohedral lattice (splat, blur, slice, correlation)."""
+
+from egoflow.layers.bcl import DownBCL, TapStack, UpBCL
+from egoflow.layers.corr import CorrBCL
+from egoflow.layers.ops import blur, gather_rows, slice_features, splat
+from egoflow.layers.reference_keys import ReferenceStateDictError, reference_widths
+
+__all__ = ["CorrBCL", "DownBCL", "ReferenceStateDictError", "TapStack", "UpBCL",
+           "blur", "gather_rows", "reference_widths", "slice_features", "splat"]

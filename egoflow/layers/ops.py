@@ -1,0 +1,105 @@
+"""Functional splat / blur / slice on the permutohedral lattice, channels-last, batch concatenated.
+
+Shapes (see egoflow.lattice.types): point features ``(P, C)``, vertex tables ``(H, C)``,
+``barycentric`` / ``offsets`` ``(P, d+1)``, neighbour tables ``(H, T)`` with ``-1`` = absent.
+Every op is differentiable w.r.t. features, weights and barycentric weights.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Optional
+
+import torch
+from torch import Tensor
+
+DENSITY_EPS = 1e-5  # the reference divides splatted features by (sum of weights + 1e-5)
+
+BlurMethod = Literal["auto", "dense", "by_tap"]
+
+# Below this many multiply-adds per (vertex, tap) the per-tap path's 15 small matmuls and
+# index bookkeeping cost more than the multiplies it skips for absent neighbours.
+_BY_TAP_MIN_MACS = 4096
+
+
+def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: int, *,
+          normalize: bool = True) -> Tensor:
+    """Scatter point features onto lattice vertices: ``(P, C) -> (H, C)``.
+
+    Vertex h receives ``sum of barycentric[p, k] * features[p]`` over every (p, k) with
+    ``offsets[p, k] == h``; with ``normalize`` that sum is divided by ``(sum of those weights + 1e-5)``.
+    ``offsets`` must index existing vertices (never -1).
+    """
+    dtype = torch.promote_types(features.dtype, barycentric.dtype)
+    out = features.new_zeros((num_vertices, features.shape[1]), dtype=dtype)
+    # One index_add per simplex slot keeps the temporary at (P, C) instead of (P, d+1, C).
+    for k in range(offsets.shape[1]):
+        out = out.index_add(0, offsets[:, k], features * barycentric[:, k, None])
+    if normalize:
+        density = barycentric.new_zeros(num_vertices, dtype=dtype).index_add(
+            0, offsets.reshape(-1), barycentric.reshape(-1))
+        out = out / (density + DENSITY_EPS)[:, None]
+    return out
+
+
+def slice_features(table: Tensor, barycentric: Tensor, offsets: Tensor) -> Tensor:
+    """Interpolate vertex features at points: ``(H, C) -> (P, C)``, ``sum_k barycentric[p, k] * table[offsets[p, k]]``."""
+    out = table[offsets[:, 0]] * barycentric[:, 0, None]
+    for k in range(1, offsets.shape[1]):
+        out = out + table[offsets[:, k]] * barycentric[:, k, None]
+    return out
+
+
+def gather_rows(table: Tensor, index: Tensor) -> Tensor:
+    """``table[index]`` with zeros where ``index == -1`` (the reference's index shift onto a zero row)."""
+    padded = torch.cat([table.new_zeros((1, table.shape[1])), table], dim=0)
+    return padded[index + 1]
+
+
+def _blur_dense(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
+    """All taps in one matmul: gathered rows ``(H, T*C)`` times ``(T*C, C_out)``."""
+    taps, channels, out_channels = weight.shape
+    gathered = gather_rows(table, neighbors).reshape(neighbors.shape[0], taps * channels)
+    flat_weight = weight.reshape(taps * channels, out_channels)
+    return gathered @ flat_weight if bias is None else torch.addmm(bias, gathered, flat_weight)
+
+
+def _blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
+    """One matmul per tap over the vertices whose neighbour exists: absent neighbours cost nothing.
+
+    On sparse lattices (63% of the taps absent at scale 0 of the golden scene) this skips most of
+    the multiply-adds of the dense path, and never materialises the (H, T*C) gather.
+    """
+    num_vertices = neighbors.shape[0]
+    dtype = torch.promote_types(table.dtype, weight.dtype)
+    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)
+    if bias is not None:
+        out.add_(bias)
+    present = neighbors >= 0
+    # In-place accumulation is safe for autograd here: no op's backward reads `out`.
+    for t in range(weight.shape[0]):
+        rows = present[:, t].nonzero().squeeze(1)
+        if rows.numel() == num_vertices:
+            out.addmm_(table[neighbors[:, t]], weight[t])
+        elif rows.numel() > 0:
+            out.index_add_(0, rows, table[neighbors[rows, t]] @ weight[t])
+    return out
+
+
+def blur(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor] = None, *,
+         chunk_size: Optional[int] = None, method: BlurMethod = "auto") -> Tensor:
+    """Convolve a vertex table over lattice neighbourhoods: ``(H_src, C) -> (H, C_out)``.
+
+    ``out[h] = bias + sum_t table[neighbors[h, t]] @ weight[t]``, absent neighbours (-1) reading zeros;
+    ``weight`` is ``(T, C, C_out)`` in the tap order of ``neighbors``. ``chunk_size`` processes that
+    many output vertices at a time (bounds memory; same values). ``method`` picks the kernel:
+    ``dense`` (one matmul over all taps), ``by_tap`` (skips absent neighbours), ``auto`` by size.
+    """
+    if neighbors.shape[1] != weight.shape[0] or table.shape[1] != weight.shape[1]:
+        raise ValueError(f"blur: weight {tuple(weight.shape)} does not fit table {tuple(table.shape)} "
+                         f"and neighbours {tuple(neighbors.shape)} (expected (T, C, C_out))")
+    if method == "auto":
+        method = "by_tap" if weight.shape[1] * weight.shape[2] >= _BY_TAP_MIN_MACS else "dense"
+    kernel = {"dense": _blur_dense, "by_tap": _blur_by_tap}[method]
+    if chunk_size is None or chunk_size >= neighbors.shape[0]:
+        return kernel(table, neighbors, weight, bias)
+    return torch.cat([kernel(table, part, weight, bias) for part in neighbors.split(chunk_size)], dim=0)
