@@ -39,5 +39,10 @@ class Compression:
 
 
 NO_COMPRESSION = Compression()
-# Placeholder until the benchmark decides (see README "HDF5 pair store").
-DEFAULT_COMPRESSION = Compression("gzip", 1, shuffle=True, chunk_rows=None)
+# Chosen with `egoflow bench store` (2-core CPU, warm cache): byte shuffle + gzip is 1.7x smaller
+# than raw float32 on a ~320k-point FlyingThings3D-like pair and 2.0x on a KITTI-like one; lzf+shuffle
+# only 1.5-1.6x. Level 4 is within 1% of level 9's size and writes faster; decompression costs about
+# the same at every level (~27 ms for a 320k-point pair, ~3.4 ms for a 30k one), far below a training
+# step. Shuffle is what matters (gzip alone: 1.4x). One chunk per dataset: a pair is always read
+# whole, and 4096-row chunks cost 3-10% in size and read time.
+DEFAULT_COMPRESSION = Compression("gzip", 4, shuffle=True, chunk_rows=None)
