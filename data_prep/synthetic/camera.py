@@ -1,0 +1,61 @@
+"""Pinhole intrinsics, pixel rays and projection for Blender-axes camera-to-world matrices."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from data_prep.synthetic.poses import BL_TO_CV
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Square pixels, zero skew; pixel centres at integer coordinates (u right, v down)."""
+
+    width: int
+    height: int
+    focal: float
+    cx: float
+    cy: float
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.focal, 0.0, self.cx], [0.0, self.focal, self.cy], [0.0, 0.0, 1.0]])
+
+    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of every pixel, each (H, W) float64."""
+        return np.meshgrid(np.arange(self.width, dtype=np.float64),
+                           np.arange(self.height, dtype=np.float64))
+
+
+# FlyingThings3D: the real 960x540 camera (DATA_SPEC.md §A3) and the fast test size (§D2).
+FT3D_FULL = Intrinsics(960, 540, 1050.0, 479.5, 269.5)
+FT3D_SMALL = Intrinsics(96, 54, 105.0, 47.5, 26.5)
+# KITTI: a typical P_rect_02 at full size, and the 320x96 crop that keeps f (§D3).
+KITTI_FULL = Intrinsics(1242, 375, 721.5377, 609.5593, 172.854)
+KITTI_SMALL = Intrinsics(320, 96, 721.5377, 160.0, 48.0)
+
+
+def pixel_rays(intr: Intrinsics, c2w: np.ndarray) -> np.ndarray:
+    """World directions (H·W, 3) of the pixel rays, scaled so that t along them is the CV depth."""
+    u, v = intr.pixel_grid()
+    x = (u.ravel() - intr.cx) / intr.focal
+    y = (v.ravel() - intr.cy) / intr.focal
+    cv = np.stack([x, y, np.ones_like(x)], axis=1)
+    return cv @ (c2w[:3, :3] @ BL_TO_CV).T
+
+
+def world_to_cv(c2w: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """World points (n, 3) in the OpenCV axes of the camera ``c2w``."""
+    bl = (points - c2w[:3, 3]) @ c2w[:3, :3]
+    return bl @ BL_TO_CV.T
+
+
+def project(intr: Intrinsics, cv_points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, depth) of CV-frame points; u, v are meaningless where depth <= 0."""
+    z = cv_points[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intr.focal * cv_points[:, 0] / z + intr.cx
+        v = intr.focal * cv_points[:, 1] / z + intr.cy
+    return u, v, z

@@ -1,0 +1,132 @@
+"""An analytic world of a ground plane and boxes, and vectorised ray casting into it.
+
+Every surface is either the ground plane z = 0 or an oriented box; walls are thin
+boxes. A box may move rigidly from frame to frame; its pose at frame k is
+``translation(centre + k·velocity) · Rz(yaw + k·yaw_rate)``, so the motion between
+any two frames is known exactly. Rays are cast for all pixels at once; the only
+Python loop runs over the (few) primitives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from data_prep.synthetic.poses import apply, invert, rigid, rot_z
+
+# A ray parameter below this is treated as starting on (not hitting) a surface.
+T_MIN = 1e-9
+
+
+@dataclass(frozen=True)
+class Box:
+    """An oriented box; ``moving`` boxes are the independently moving rigid objects."""
+
+    centre: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+    colour: tuple[float, float, float]
+    yaw: float = 0.0
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world metres per frame
+    yaw_rate: float = 0.0  # radians per frame
+
+    @property
+    def moving(self) -> bool:
+        return any(v != 0.0 for v in self.velocity) or self.yaw_rate != 0.0
+
+    def pose(self, frame: float) -> np.ndarray:
+        """World-from-box transform at ``frame``."""
+        centre = np.asarray(self.centre) + frame * np.asarray(self.velocity)
+        return rigid(rot_z(self.yaw + frame * self.yaw_rate), centre)
+
+    def motion(self, frame_from: float, frame_to: float) -> np.ndarray:
+        """World transform M taking the box's points at ``frame_from`` to ``frame_to``."""
+        return self.pose(frame_to) @ invert(self.pose(frame_from))
+
+
+@dataclass(frozen=True)
+class World:
+    """Ground plane z = 0 (optional) plus boxes. Object ids: 0 static, i ≥ 1 the i-th moving box."""
+
+    boxes: tuple[Box, ...]
+    ground: bool = True
+    ground_colour: tuple[float, float, float] = (0.55, 0.5, 0.45)
+    object_ids: tuple[int, ...] = field(init=False)
+
+    def __post_init__(self):
+        ids, next_id = [], 1
+        for box in self.boxes:
+            ids.append(next_id if box.moving else 0)
+            next_id += box.moving
+        object.__setattr__(self, "object_ids", tuple(ids))
+
+    @property
+    def moving_boxes(self) -> dict[int, Box]:
+        return {oid: box for oid, box in zip(self.object_ids, self.boxes) if oid > 0}
+
+    def point_motion(self, object_id: np.ndarray, points: np.ndarray, frame_from: float,
+                     frame_to: float) -> np.ndarray:
+        """Where world points of the given objects are at ``frame_to`` (static ones stay put)."""
+        moved = points.copy()
+        for oid, box in self.moving_boxes.items():
+            sel = object_id == oid
+            moved[sel] = apply(box.motion(frame_from, frame_to), points[sel])
+        return moved
+
+
+@dataclass
+class Hits:
+    """Per-ray result: parameter t (inf = miss), primitive (−1 miss, 0 ground, i the (i−1)-th box),
+    object id (−1 miss, 0 static, ≥ 1 moving box), world normal."""
+
+    t: np.ndarray
+    primitive: np.ndarray
+    object_id: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.primitive >= 0
+
+
+def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.ndarray) -> Hits:
+    """Nearest intersection of rays o + t·d (t > 0) with the world at ``frame``.
+
+    ``origins`` is (3,) or (n, 3), ``directions`` (n, 3); directions need not be unit.
+    """
+    n = len(directions)
+    origins = np.broadcast_to(origins, directions.shape)
+    t = np.full(n, np.inf)
+    primitive = np.full(n, -1, dtype=np.int32)
+    normal = np.zeros((n, 3))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if world.ground:
+            t_ground = -origins[:, 2] / directions[:, 2]
+            sel = (directions[:, 2] < 0) & (t_ground > T_MIN)
+            t[sel] = t_ground[sel]
+            primitive[sel] = 0
+            normal[sel] = (0.0, 0.0, 1.0)
+        for index, box in enumerate(world.boxes, start=1):
+            pose = box.pose(frame)
+            rot = pose[:3, :3]
+            # Ray in box coordinates: rows times R = Rᵀ applied to each row.
+            local_o = (origins - pose[:3, 3]) @ rot
+            local_d = directions @ rot
+            local_d = np.where(local_d == 0.0, 1e-300, local_d)
+            half = np.asarray(box.half_size)
+            t_a = (-half - local_o) / local_d
+            t_b = (half - local_o) / local_d
+            t_near = np.minimum(t_a, t_b)
+            t_enter = t_near.max(axis=1)
+            t_exit = np.maximum(t_a, t_b).min(axis=1)
+            sel = (t_enter <= t_exit) & (t_enter > T_MIN) & (t_enter < t)
+            if not sel.any():
+                continue
+            axis = t_near[sel].argmax(axis=1)
+            local_n = np.zeros((int(sel.sum()), 3))
+            local_n[np.arange(len(axis)), axis] = -np.sign(local_d[sel, axis])
+            t[sel] = t_enter[sel]
+            primitive[sel] = index
+            normal[sel] = local_n @ rot.T
+    ids = np.asarray((-1, 0) + world.object_ids, dtype=np.int32)
+    return Hits(t=t, primitive=primitive, object_id=ids[primitive + 1], normal=normal)
