@@ -18,10 +18,14 @@ _MAX_SIDE = 1 << 16
 
 def _header(path: PathLike, data: bytes) -> tuple[int, int, int, str, int]:
     """(channels, height, width, numpy byte order, offset of the pixel data)."""
-    lines = data.split(b"\n", 3)
-    if len(lines) < 4:
-        raise DataFormatError(path, "truncated PFM header (expected 3 lines)")
-    magic, size, scale = (line.strip() for line in lines[:3])
+    # Only the first 3 lines: splitting the whole file would copy megabytes of pixels.
+    ends = []
+    for _ in range(3):
+        end = data.find(b"\n", ends[-1] + 1 if ends else 0, 256)
+        if end < 0:
+            raise DataFormatError(path, "truncated PFM header (expected 3 lines)")
+        ends.append(end)
+    magic, size, scale = (data[a + 1 : b].strip() for a, b in zip([-1] + ends[:2], ends))
     if magic not in _CHANNELS:
         raise DataFormatError(path, f"bad PFM magic {magic[:16]!r}, expected b'Pf' or b'PF'")
     try:
@@ -33,8 +37,7 @@ def _header(path: PathLike, data: bytes) -> tuple[int, int, int, str, int]:
         raise DataFormatError(path, f"bad PFM size {width}x{height}")
     if scale_value == 0 or not np.isfinite(scale_value):
         raise DataFormatError(path, f"bad PFM scale {scale_value} (sign gives the byte order)")
-    offset = len(data) - len(lines[3])
-    return _CHANNELS[magic], height, width, "<" if scale_value < 0 else ">", offset
+    return _CHANNELS[magic], height, width, "<" if scale_value < 0 else ">", ends[2] + 1
 
 
 def read_pfm(
