@@ -34,9 +34,11 @@ def _valid_mask(path: PathLike, valid: np.ndarray, shape: tuple[int, ...]) -> np
     return valid
 
 
-def _encode(path: PathLike, values: np.ndarray, valid: np.ndarray, what: str, lowest: int) -> np.ndarray:
-    """Round the valid values to uint16 codes, refusing anything the format cannot hold."""
-    codes = np.where(valid, np.rint(values), 0.0)
+def _encode(
+    path: PathLike, values: np.ndarray, valid: np.ndarray, *, scale: float, offset: float, lowest: int, what: str
+) -> np.ndarray:
+    """round(values * scale + offset) as uint16 where valid, 0 elsewhere; refuses what cannot be held."""
+    codes = np.where(valid, np.rint(values * scale + offset), 0.0)
     bad = valid & ~((codes >= lowest) & (codes <= _UINT16_MAX))
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -49,13 +51,13 @@ def _encode(path: PathLike, values: np.ndarray, valid: np.ndarray, what: str, lo
 
 
 def write_kitti_disparity(path: PathLike, disparity: np.ndarray, valid: np.ndarray) -> None:
-    """Write round(disp * 256); invalid pixels become 0. A valid disparity that would round to 0
-    (below 1/512 px), is negative, non-finite or above 65535/256 raises instead of being lost."""
+    """Write round(disp * 256); invalid pixels become 0. A valid disparity that is negative,
+    non-finite, above 65535/256 or would round to the invalid code 0 (below 1/512 px) raises."""
     disparity = as_array(path, disparity, "disparity").astype(np.float64)
     if disparity.ndim != 2:
         raise DataFormatError(path, f"disparity must be (H, W), got shape {disparity.shape}")
     valid = _valid_mask(path, valid, disparity.shape)
-    write_png(path, _encode(path, disparity * DISPARITY_SCALE, valid, "disparity", lowest=1))
+    write_png(path, _encode(path, disparity, valid, scale=DISPARITY_SCALE, offset=0.0, lowest=1, what="disparity"))
 
 
 def read_kitti_flow(
@@ -76,5 +78,5 @@ def write_kitti_flow(path: PathLike, flow: np.ndarray, valid: np.ndarray) -> Non
     if flow.ndim != 3 or flow.shape[2] != 2:
         raise DataFormatError(path, f"flow must be (H, W, 2), got shape {flow.shape}")
     valid = _valid_mask(path, valid, flow.shape[:2])
-    codes = _encode(path, flow * FLOW_SCALE + FLOW_OFFSET, valid[..., None], "flow", lowest=0)
+    codes = _encode(path, flow, valid[..., None], scale=FLOW_SCALE, offset=FLOW_OFFSET, lowest=0, what="flow")
     write_png(path, np.dstack([codes, valid.astype(np.uint16)]))
