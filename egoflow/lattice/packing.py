@@ -1,0 +1,61 @@
+"""Packing lattice keys into one int64, with a margin so that neighbour queries are one add.
+
+Lattice coordinates sum to 0, so the first d of the d+1 determine a key. Each is
+stored as a digit ``k_i - lo_i + margin`` in radix ``hi_i - lo_i + 2·margin + 1``;
+the group (cloud·B + sample) is the top digit. Because any offset with
+``|o_i| <= margin`` keeps every digit inside its radix, ``pack(k + o) = pack(k) +
+pack_offset(o)`` exactly and a query never leaks into another key or group.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+PACKED_LIMIT = 2**62  # headroom below int64's 2^63 for the offset adds
+
+
+class LatticeRangeError(ValueError):
+    """The lattice keys span too large a range to pack into int64."""
+
+
+class KeyPacker:
+    """Packs (..., d+1) keys of ``num_groups`` groups whose first d coordinates lie in [lo, hi]."""
+
+    def __init__(self, lo: list[int], hi: list[int], margin: int, num_groups: int, device=None):
+        radix = [h - l + 2 * margin + 1 for l, h in zip(lo, hi)]
+        strides = [math.prod(radix[:i]) for i in range(len(radix))]
+        self.group_stride = math.prod(radix)
+        if num_groups * self.group_stride >= PACKED_LIMIT:
+            spans = ", ".join(f"[{l}, {h}]" for l, h in zip(lo, hi))
+            raise LatticeRangeError(
+                f"lattice keys span {spans} (margin {margin}, {num_groups} clouds): "
+                f"{num_groups} x {self.group_stride} packed keys exceed 2^62; the point cloud extent "
+                f"times the scale factor is too large (or non-finite) for int64 keys"
+            )
+        self.margin = margin
+        self._base = torch.tensor([l - margin for l in lo], dtype=torch.int64, device=device)
+        self._strides = torch.tensor(strides, dtype=torch.int64, device=device)
+
+    def pack(self, keys: Tensor, group: Tensor) -> Tensor:
+        """(..., d+1) int64 keys with (...) group ids -> (...) int64."""
+        d = self._strides.numel()
+        return ((keys[..., :d] - self._base) * self._strides).sum(-1) + group * self.group_stride
+
+    def pack_offsets(self, offsets: Tensor) -> Tensor:
+        """(T, d+1) lattice offsets with ``|o_i| <= margin`` -> (T,) int64 to add to packed keys."""
+        d = self._strides.numel()
+        if offsets.numel() and int(offsets[:, :d].abs().max()) > self.margin:
+            raise ValueError(f"offset beyond the packing margin {self.margin}")
+        return (offsets[:, :d].to(self._strides.device) * self._strides).sum(-1)
+
+    @classmethod
+    def for_keys(cls, keys: Tensor, margin: int, num_groups: int) -> "KeyPacker":
+        """Fit the digit ranges to (N, d+1) keys (one host sync)."""
+        d = keys.shape[-1] - 1
+        flat = keys.reshape(-1, d + 1)[:, :d]
+        lo, hi = torch.aminmax(flat, dim=0)
+        bounds = torch.stack([lo, hi]).tolist()
+        return cls(bounds[0], bounds[1], margin, num_groups, device=keys.device)

@@ -1,0 +1,123 @@
+"""Elevation onto the permutohedral lattice, the enclosing simplex and its barycentric weights.
+
+Float32 arithmetic follows the reference bit for bit (golden README, "Lattice at one
+scale"), and it does so on every device: the reference's float32 matmuls are
+evaluated as the fused multiply-add chain the CPU sgemm performs, each step
+computed in float64 and rounded to float32. A float64 product of two float32s is
+exact, and IEEE division / multiplication rounded 64 -> 32 equals the float32
+operation, so no BLAS, TF32 setting or CUDA scalar-division shortcut can change
+the bits. Float64 inputs are computed in plain float64 (for gradient checks).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+@functools.lru_cache(maxsize=None)
+def _elevation_matrix(d: int) -> Tensor:
+    # Column j spans direction j of the sum-zero plane, built in float32 like the reference
+    # (1/sqrt((j+1)(j+2)) in float32; float64 then rounding differs in the last bit).
+    n = torch.arange(1, d + 1, dtype=torch.float32)
+    c = 1.0 / torch.sqrt(n * (n + 1))
+    i = torch.arange(d + 1).unsqueeze(1)
+    j = torch.arange(d).unsqueeze(0)
+    return torch.where(i <= j, c, torch.where(i == j + 1, -n * c, torch.zeros(())))
+
+
+def elevation_matrix(d: int = 3, dtype: torch.dtype = torch.float32, device=None) -> Tensor:
+    """E, (d+1, d): orthonormal columns orthogonal to (1, ..., 1), as the reference's float32 values."""
+    return _elevation_matrix(d).to(dtype=dtype, device=device)
+
+
+def expected_std(d: int = 3) -> float:
+    """sigma = (d+1)·sqrt(2/3): the reference's elevation scale."""
+    return (d + 1) * (2.0 / 3.0) ** 0.5
+
+
+def _round32(x: Tensor) -> Tensor:
+    return x.to(torch.float32)
+
+
+def _fma_chain(x: Tensor, matrix: Tensor) -> Tensor:
+    """``x @ matrix.T`` for float32 as the fused multiply-add chain acc = fma(m_j, x_j, acc), j ascending."""
+    x64, m64 = x.double(), matrix.double()
+    acc = _round32(x64[:, :1] * m64[:, 0])
+    for j in range(1, x.shape[1]):  # over the 3 or 4 coordinates, not over points
+        acc = _round32(x64[:, j : j + 1] * m64[:, j] + acc.double())
+    return acc
+
+
+def elevate(points: Tensor) -> Tensor:
+    """(P, d) positions (already times the scale factor) -> (P, d+1) elevated ``(E p)·sigma``. Differentiable."""
+    d = points.shape[1]
+    E = elevation_matrix(d, device=points.device)
+    sigma = expected_std(d)
+    if points.dtype == torch.float64:
+        return points @ E.double().T * sigma
+    return _round32(_fma_chain(points.float(), E).double() * float(torch.tensor(sigma, dtype=torch.float32)))
+
+
+def reference_next_points(vertex_keys: Tensor, scale_factor: float, next_scale_factor: float,
+                          dtype: torch.dtype = torch.float32) -> Tensor:
+    """The reference's next-scale points: ``f' · Eᵀ(v / (sigma·f))`` for (H, d+1) integer keys -> (H, d).
+
+    Float32 rounding here decides the reference's coarse lattices, so each step rounds
+    exactly where the reference's does (golden README step 10).
+    """
+    d = vertex_keys.shape[1] - 1
+    E = elevation_matrix(d, device=vertex_keys.device)
+    if dtype == torch.float64:
+        return (vertex_keys.double() / (expected_std(d) * scale_factor)) @ E.double() * next_scale_factor
+    divisor = float(torch.tensor(expected_std(d) * scale_factor, dtype=torch.float32))
+    y = _round32(vertex_keys.double() / divisor)
+    p = _fma_chain(y, E.T)
+    return _round32(p.double() * float(torch.tensor(next_scale_factor, dtype=torch.float32)))
+
+
+def exact_next_elevated(vertex_keys: Tensor, scale_factor: float, next_scale_factor: float,
+                        dtype: torch.dtype = torch.float32) -> Tensor:
+    """The exact path: the next scale's elevated positions are ``(f'/f)·v`` (E Eᵀ = I on the sum-zero plane)."""
+    return (vertex_keys.double() * (next_scale_factor / scale_factor)).to(dtype)
+
+
+class Simplex(NamedTuple):
+    el_minus_gr: Tensor   # (P, d+1) float: elevated position minus its remainder-0 point (keeps autograd)
+    vertex_keys: Tensor   # (P, d+1 vertices, d+1 coords) int64: the enclosing simplex, vertex 0 = that point
+    barycentric: Tensor   # (P, d+1) float, detached: weight of each vertex, >= 0, rows sum to 1
+
+
+def enclosing_simplex(elevated: Tensor) -> Simplex:
+    """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights."""
+    d1 = elevated.shape[1]
+    x = elevated.detach()
+    g = torch.round(x / d1) * d1  # half to even, as the reference
+    residual = x - g
+    # rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable descending sort.
+    r_i, r_j = residual.unsqueeze(2), residual.unsqueeze(1)
+    earlier = torch.ones(d1, d1, dtype=torch.bool, device=x.device).tril(-1)  # [i, j] = j < i
+    rank = ((r_j > r_i) | ((r_j == r_i) & earlier)).sum(dim=2)
+    gi = g.long()
+    q = (gi.sum(dim=1, keepdim=True) // d1)  # exact: every g_i is a multiple of d+1
+    down = (q > 0) & (rank >= d1 - q)
+    up = (q < 0) & (rank < -q)
+    shift = d1 * (up.long() - down.long())
+    gi = gi + shift
+    rank = rank + shift + q
+    el_minus_gr = elevated - gi.to(elevated.dtype)
+
+    k = torch.arange(d1, device=x.device)
+    # canonical[rank_i, k] = k if rank_i < d+1-k else k-(d+1); coordinate i of vertex k.
+    canonical = torch.where(rank.unsqueeze(1) < d1 - k.view(1, -1, 1), k.view(1, -1, 1), k.view(1, -1, 1) - d1)
+    vertex_keys = gi.unsqueeze(1) + canonical
+
+    y = el_minus_gr.detach()
+    y_by_rank = torch.zeros_like(y).scatter_(1, rank, y)
+    weights = torch.empty_like(y)
+    weights[:, 1:] = ((y_by_rank[:, :-1] - y_by_rank[:, 1:]) / d1).flip(1)
+    weights[:, 0] = y_by_rank[:, -1] / d1 + (1 + (-y_by_rank[:, 0]) / d1)
+    return Simplex(el_minus_gr, vertex_keys, weights)
