@@ -34,7 +34,7 @@ def main(
         if len(report.problems) > max_problems:
             console.print(f"… and {len(report.problems) - max_problems} more", highlight=False)
         fail(f"{file}: {len(report.problems)} problem(s) found")
-    console.print(f"[green]ok:[/] {file}: {report.pairs} pairs, no problems", highlight=False)
+    console.print(f"[green]ok:[/] {file}: {report.pairs} pairs, no problems", highlight=False, soft_wrap=True)
 
 
 def _stats(stats: Stats, fmt: str) -> str:

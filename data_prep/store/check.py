@@ -103,7 +103,7 @@ def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] 
             if isinstance(group.get("pc2"), h5py.Dataset) and group["pc2"].ndim == 2:
                 pc2_points.append(group["pc2"].shape[0])
             pose = group.get("pose")
-            if isinstance(pose, h5py.Dataset) and not any(p.startswith("pose") for p in found):
+            if isinstance(pose, h5py.Dataset) and not any("pose" in p for p in found):
                 angle, length = rotation_angle_and_translation(pose[()])
                 angles.append(angle)
                 lengths.append(length)
@@ -139,15 +139,15 @@ def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
     problems += [f"attribute {name!r} is missing" for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
     rows = None
     if isinstance(group.get("pc1"), h5py.Dataset):
-        pc1 = group["pc1"][()]
+        pc1 = _array(group["pc1"], problems)
         problems += cloud_problems("pc1", pc1)
         rows = pc1.shape[0] if pc1.ndim == 2 else None
     if isinstance(group.get("flow"), h5py.Dataset):
-        problems += cloud_problems("flow", group["flow"][()], rows=rows)
+        problems += cloud_problems("flow", _array(group["flow"], problems), rows=rows)
     if "pc2" in group:
-        problems += cloud_problems("pc2", _array(group["pc2"]))
+        problems += cloud_problems("pc2", _array(group["pc2"], problems))
     if "pose" in group:
-        problems += pose_problems(_array(group["pose"]))
+        problems += pose_problems(_array(group["pose"], problems))
     if "proj" in group.attrs:
         problems += proj_problems(np.asarray(group.attrs["proj"]))
     if "image_size" in group.attrs:
@@ -161,10 +161,16 @@ def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
             continue
         mask_counts[name] = mask_counts.get(name, 0) + 1
         if rows is not None:
-            problems += mask_problems(name, _array(group[name]), rows)
+            problems += mask_problems(name, _array(group[name], problems), rows)
     return problems
 
 
-def _array(node) -> np.ndarray:
-    """A dataset's values; a group where a dataset belongs reads as an empty object array (wrong dtype)."""
-    return node[()] if isinstance(node, h5py.Dataset) else np.empty((0,), dtype=object)
+def _array(node, problems: list[str]) -> np.ndarray:
+    """A dataset's values as an array. A group where a dataset belongs, or data that cannot be decoded
+    (e.g. a filter this HDF5 lacks), reads as an empty object array, which fails every dtype check."""
+    if isinstance(node, h5py.Dataset):
+        try:
+            return np.asarray(node[()])
+        except OSError as exc:
+            problems.append(f"cannot read {node.name} ({exc})")
+    return np.empty((0,), dtype=object)

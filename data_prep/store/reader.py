@@ -82,6 +82,13 @@ class PairStore:
         missing += [name for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
         if missing:
             raise DataFormatError(self.path, f"pair {pair_id!r} lacks {', '.join(missing)}")
+        try:
+            return self._record(pair_id, group)
+        except OSError as exc:  # e.g. a corrupt chunk or a compression filter this HDF5 lacks
+            raise DataFormatError(self.path, f"pair {pair_id!r} cannot be read ({exc})") from None
+
+    @staticmethod
+    def _record(pair_id: str, group: h5py.Group) -> PairRecord:
         known = set(REQUIRED_DATASETS + OPTIONAL_DATASETS)
         extra = set(REQUIRED_PAIR_ATTRS)
         return PairRecord(

@@ -146,6 +146,8 @@ class PairWriter:
         if problems:
             raise ValueError(f"{self.path}: pair {record.pair_id!r}: " + "; ".join(problems))
         staging = self._file.require_group(INCOMPLETE_GROUP)
+        if record.pair_id in staging:  # left by a failed earlier attempt in this run
+            del staging[record.pair_id]
         group = staging.create_group(record.pair_id)
         datasets = [group.create_dataset(name, data=array, **self.compression.dataset_options(array.shape))
                     for name, array in self._point_arrays(record)]
