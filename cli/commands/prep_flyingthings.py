@@ -1,8 +1,165 @@
-"""`egoflow prep flyingthings`."""
+"""`egoflow prep flyingthings`: FlyingThings3D subset + full-dataset camera data -> HDF5 pairs with poses."""
 
-from cli.common import not_available
+from __future__ import annotations
+
+import re
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from cli.common import command_line, console, err_console, fail
+from data_prep.errors import DataFormatError
 
 
-def main() -> None:
-    """Not available yet."""
-    not_available("prep flyingthings")
+class SplitChoice(str, Enum):
+    train = "train"
+    val = "val"
+    all = "all"
+
+
+class Pairing(str, Enum):
+    exact = "exact"
+    paper = "paper"
+
+
+def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:
+    if text is None:
+        return None
+    match = re.fullmatch(r"(\d+)/(\d+)", text.strip())
+    if not match or not 1 <= int(match.group(1)) <= int(match.group(2)):
+        fail(f"--shard {text!r}: expected K/N with 1 <= K <= N, e.g. 1/4")
+    return int(match.group(1)), int(match.group(2))
+
+
+def main(
+    subset_root: Path = typer.Argument(..., help="FlyingThings3D subset root holding train/ and val/."),
+    camera_data: Path = typer.Option(..., "--camera-data", help="Full dataset's camera data root (TRAIN|TEST/A|B|C/NNNN/camera_data.txt)."),
+    unused_files: Path = typer.Option(..., "--unused-files", help="The full dataset's all_unused_files.txt."),
+    out: Path = typer.Option(..., "--out", help="Output folder: train.h5 and val.h5 (schema v1)."),
+    split: SplitChoice = typer.Option(SplitChoice.all, help="Which split(s) to convert."),
+    preset: str = typer.Option("flyingthings3d", help="Dataset preset in configs/datasets (camera, max_depth) or a YAML path."),
+    focal: Optional[float] = typer.Option(None, help="Override the preset's focal length (pixels)."),
+    cx: Optional[float] = typer.Option(None, help="Override the preset's principal point x."),
+    cy: Optional[float] = typer.Option(None, help="Override the preset's principal point y."),
+    max_depth: Optional[float] = typer.Option(None, help="Keep points with depth < this in both clouds (preset: 35)."),
+    pose_pairing: Pairing = typer.Option(Pairing.exact, help="exact: pose of frame -> frame+1 of the same scene; "
+                                         "paper: the reference's subset index i -> i+1 (wrong across scene ends)."),
+    require_pose: bool = typer.Option(True, "--require-pose/--no-require-pose",
+                                      help="Skip pairs without both camera poses, or write them without `pose`."),
+    workers: int = typer.Option(2, min=0, help="Worker processes computing pairs (0: in the main process)."),
+    limit: Optional[int] = typer.Option(None, min=1, help="Convert only the first N pairs of each split (after --shard)."),
+    shard: Optional[str] = typer.Option(None, help="K/N: convert the K-th of N contiguous blocks of pairs into "
+                                        "OUT/<split>.shard-K-of-N.h5; a later run without --shard merges them."),
+    check_poses: int = typer.Option(0, "--check-poses", min=0, help="Afterwards, check the pose convention on N random pairs."),
+    skip_bad: bool = typer.Option(False, "--skip-bad", help="Skip pairs with bad input files and list them, instead of failing."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+) -> None:
+    """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
+    from egoflow.config import ConfigError, load_preset
+    from data_prep.flyingthings.camera import Intrinsics
+    from data_prep.flyingthings.convert import ConvertSettings, output_path
+    from data_prep.io import read_unused_files
+
+    try:
+        config = load_preset("datasets", preset)
+        camera_cfg = dict(config.get("camera", {}))
+        camera_cfg |= {k: v for k, v in (("focal", focal), ("cx", cx), ("cy", cy)) if v is not None}
+        camera = Intrinsics(**{k: float(v) for k, v in camera_cfg.items()})
+        depth = float(max_depth if max_depth is not None else config.get("max_depth", 35.0))
+    except ConfigError as exc:
+        fail(str(exc))
+    except (TypeError, ValueError) as exc:
+        fail(f"preset {preset}: {exc}")
+    settings = ConvertSettings(camera=camera, max_depth=depth, pairing=pose_pairing.value, require_pose=require_pose,
+                               workers=workers, skip_bad=skip_bad, overwrite=overwrite, shard=_parse_shard(shard))
+    splits = ["train", "val"] if split is SplitChoice.all else [split.value]
+    try:
+        for name in splits:  # refuse before any work, so a refused run leaves nothing behind
+            path = output_path(out, name, settings.shard)
+            if path.exists() and not overwrite:
+                raise DataFormatError(path, "output file exists; pass --overwrite to replace it")
+        unused = read_unused_files(unused_files)
+        for name in splits:
+            _convert(name, subset_root, camera_data, unused, out, settings, limit, check_poses)
+    except DataFormatError as exc:
+        fail(str(exc))
+
+
+def _convert(split: str, subset_root: Path, camera_data: Path, unused, out: Path, settings, limit, check_poses) -> None:
+    from data_prep.flyingthings.convert import convert_split
+    from data_prep.flyingthings.merge import shard_files
+    from data_prep.flyingthings.plan import plan_split
+
+    plan = plan_split(subset_root, camera_data, unused, split, pairing=settings.pairing,
+                      require_pose=settings.require_pose, shard=settings.shard, limit=limit)
+    shards = shard_files(out, split) if settings.shard is None else []
+    progress = Progress(TextColumn(f"{split:>5}"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("{task.fields[rate]}"), TextColumn("ETA"), TimeRemainingColumn(),
+                        console=err_console, transient=True)
+    with progress:
+        task = progress.add_task(split, total=None, rate="")
+
+        def on_start(report, pairs_to_compute: int) -> None:
+            progress.update(task, total=pairs_to_compute)
+
+        def on_pair(report) -> None:
+            progress.advance(task)
+            speed = progress.tasks[task].speed
+            progress.update(task, rate=f"{speed:.1f} pairs/s" if speed else "")
+
+        report = convert_split(plan, out, settings, created_by=command_line(), shards=shards,
+                               on_start=on_start, on_pair=on_pair)
+    _print_report(report)
+    if check_poses:
+        _print_pose_check(report.path, plan, settings, check_poses)
+
+
+def _print_report(report) -> None:
+    table = Table(title=f"prep flyingthings: {report.split} -> {report.path}", show_header=False)
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    table.add_row("pairs in the split (into_future files)", str(report.candidates))
+    table.add_row("pairs this run covers (after --shard/--limit)", str(report.planned))
+    table.add_row("pairs written", str(report.written))
+    if report.resumed:
+        table.add_row("pairs already written (resumed)", str(report.resumed))
+    if report.merged:
+        table.add_row("pairs taken from shard files", str(report.merged))
+    for reason in ("no pose", "empty after masks", "bad input"):
+        table.add_row(f"pairs skipped: {reason}", str(report.skipped.get(reason, 0)))
+    table.add_row("pairs with non-finite pixels dropped", f"{report.non_finite_pairs} ({report.pixel_counts['non_finite']} pixels)")
+    if report.points:
+        pts = np.asarray(report.points)
+        table.add_row("points per pair, min/median/max", f"{pts.min()} / {int(np.median(pts))} / {pts.max()}")
+    per_pair = report.bytes_written / report.written / 1e6 if report.written else 0.0
+    table.add_row("bytes written", f"{report.bytes_written / 1e6:.1f} MB ({per_pair:.2f} MB/pair)")
+    rate = f", {report.written / report.seconds:.1f} pairs/s" if report.seconds and report.written else ""
+    table.add_row("time", f"{report.seconds:.1f} s{rate}")
+    console.print(table)
+    for line in report.bad:
+        console.print(f"[yellow]skipped (bad input):[/] {line}", highlight=False, soft_wrap=True)
+
+
+def _print_pose_check(path: Path, plan, settings, pairs: int) -> None:
+    from data_prep.flyingthings.check_poses import check_poses
+
+    result = check_poses(path, plan.index, settings.pairing, pairs=pairs, baseline=settings.camera.baseline)
+    table = Table(title=f"pose convention check on {len(result.pairs)} pairs: share of points whose flow "
+                        "the ego-motion explains within 1 cm")
+    for column in ("convention", "mean", "min", "max"):
+        table.add_column(column, justify="left" if column == "convention" else "right")
+    for conv in result.conventions:
+        f = np.asarray(conv.fractions)
+        table.add_row(conv.name, f"{f.mean():.3f}", f"{f.min():.3f}", f"{f.max():.3f}")
+    console.print(table)
+    console.print(f"camera rigs: max |inv(L)·R − translation({settings.camera.baseline:g},0,0)| = "
+                  f"{result.max_rig_offset_error:.2e}, max |RᵀR − I| = {result.max_orthonormal_error:.2e}",
+                  highlight=False)
+    if result.cross_scene:
+        console.print(f"checked pairs whose pose spans two scenes (--pose-pairing paper): "
+                      f"{', '.join(result.cross_scene)}", highlight=False)

@@ -1,0 +1,1 @@
+"""Dataset presets for the converters (camera intrinsics, depth limit), e.g. `flyingthings3d`."""

@@ -1,0 +1,8 @@
+# FlyingThings3D subset (DispNet/FlowNet2.0), 960x540: DATA_SPEC.md §A3, §A5.
+# Used by `egoflow prep flyingthings` (the default --preset).
+camera:
+  focal: 1050.0     # pixels (35 mm virtual lens)
+  cx: 479.5
+  cy: 269.5
+  baseline: 1.0     # scene units; subset disparities are d = -focal * baseline / Z
+max_depth: 35.0     # keep points with 0 < Z < max_depth in both clouds (HPLFlowNet's threshold)

@@ -1,0 +1,8 @@
+# The small synthetic FlyingThings3D tree (96x54) of `egoflow prep synthetic --raw flyingthings`:
+# the real camera scaled by 1/10 (DATA_SPEC.md §D2).
+camera:
+  focal: 105.0
+  cx: 47.5
+  cy: 26.5
+  baseline: 1.0
+max_depth: 35.0
