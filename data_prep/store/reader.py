@@ -55,6 +55,7 @@ class PairStore:
         with open_pair_file(self.path) as f:
             self.attrs: dict = {key: attr_value(value) for key, value in f.attrs.items()}
             self.ids: list[str] = sorted(f[PAIRS_GROUP].keys())
+        self._id_set = frozenset(self.ids)
         self._file: h5py.File | None = None
         self._pid: int | None = None
 
@@ -71,7 +72,7 @@ class PairStore:
         return iter(self.ids)
 
     def __contains__(self, pair_id: str) -> bool:
-        return pair_id in self.ids
+        return pair_id in self._id_set
 
     def __getitem__(self, key: str | int) -> PairRecord:
         pair_id = self.ids[key] if isinstance(key, (int, np.integer)) else key
