@@ -1,0 +1,44 @@
+"""Non-learned baselines evaluated in the same harness as the networks: zero flow and rigid ICP."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import small_gicp
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class ICPConfig:
+    max_correspondence_distance: float = 1.0   # m
+    max_iterations: int = 50
+    downsampling_resolution: float = 0.05      # voxel grid (m) before matching; small_gicp needs one > 0
+    num_threads: int = 1
+
+
+@dataclass
+class BaselineOutput:
+    flow: Tensor          # (B, N, 3)
+    pose: Tensor | None   # (B, 4, 4) or None
+
+
+def zero_flow(pc1: Tensor, pc2: Tensor) -> BaselineOutput:
+    """Predicts no motion: the floor every method must beat."""
+    return BaselineOutput(flow=torch.zeros_like(pc1), pose=torch.eye(4).expand(pc1.shape[0], 4, 4).clone())
+
+
+def icp_flow(pc1: Tensor, pc2: Tensor, cfg: ICPConfig = ICPConfig()) -> BaselineOutput:
+    """Point-to-point ICP (small_gicp) of pc1 onto pc2 per sample; the flow is the rigid motion of pc1."""
+    poses = []
+    for a, b in zip(pc1.detach().cpu().double().numpy(), pc2.detach().cpu().double().numpy()):
+        result = small_gicp.align(
+            b, a, registration_type="ICP",
+            downsampling_resolution=cfg.downsampling_resolution,
+            max_correspondence_distance=cfg.max_correspondence_distance,
+            max_iterations=cfg.max_iterations, num_threads=cfg.num_threads)
+        poses.append(np.asarray(result.T_target_source))
+    pose = torch.from_numpy(np.stack(poses)).to(pc1.dtype)
+    moved = pc1 @ pose[:, :3, :3].transpose(1, 2).to(pc1.device) + pose[:, None, :3, 3].to(pc1.device)
+    return BaselineOutput(flow=moved - pc1, pose=pose.to(pc1.device))

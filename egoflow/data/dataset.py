@@ -1,0 +1,102 @@
+"""One training / evaluation sample per HDF5 pair, following the published protocol.
+
+Per pair: depth filter (pc1, its flow target and pc2 nearer than ``max_depth``), then
+``num_points`` drawn from pc1 with their flow and, independently, ``num_points`` from pc2
+(pc2 = pc1 + flow when the file has no pc2), so the two clouds share no correspondence.
+A pair with fewer points than ``num_points`` is sampled with replacement (training batches
+need equal sizes); ``num_points=None`` keeps every point (evaluation at batch size 1, as the
+published protocol). The non-rigid target is pc1 + flow − (R·pc1 + t) when a pose exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import torch
+from torch.utils.data import Dataset
+
+from data_prep.store import PairStore
+from egoflow.data.augment import AugmentConfig, augment
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    num_points: Optional[int] = 8192
+    max_depth: float = 35.0
+    stride: int = 1                 # use every stride-th pair (the paper trained on every 4th)
+    augment: Optional[AugmentConfig] = None
+    keep_rigid: bool = True         # no non-rigid augmentation (pose supervised)
+    seed: int = 0
+
+
+class PairDataset(Dataset):
+    """Samples of one or several schema-v1 files; each DataLoader worker opens its own HDF5 handles."""
+
+    def __init__(self, paths: Sequence[Path | str], cfg: SamplingConfig, train: bool):
+        self.cfg, self.train = cfg, train
+        self.stores = [PairStore(p) for p in paths]
+        self.index = [(s, pid) for s, store in enumerate(self.stores) for pid in store.ids][:: cfg.stride]
+        if not self.index:
+            raise ValueError(f"no pairs in {', '.join(map(str, paths))}")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _generator(self, i: int) -> torch.Generator | None:
+        # Training draws from the global torch RNG, which `seed_everything(workers=True)` seeds per worker and
+        # which advances across epochs; evaluation draws are fixed per pair so every run scores the same points.
+        if self.train:
+            return None
+        return torch.Generator().manual_seed(self.cfg.seed * 1_000_003 + i)
+
+    def __getitem__(self, i: int) -> dict:
+        store_i, pair_id = self.index[i]
+        rec = self.stores[store_i][pair_id]
+        g = self._generator(i)
+        pc1 = torch.from_numpy(rec.pc1).float()
+        flow = torch.from_numpy(rec.flow).float()
+        pc2 = torch.from_numpy(rec.pc2).float() if rec.pc2 is not None else pc1 + flow
+        pose = torch.from_numpy(rec.pose).double() if rec.pose is not None else None
+
+        depth = self.cfg.max_depth
+        keep1 = (pc1[:, 2] < depth) & ((pc1 + flow)[:, 2] < depth)
+        if pose is not None:
+            rigid = pc1.double() @ pose[:3, :3].T + pose[:3, 3]
+            keep1 &= rigid[:, 2] < depth
+        pc1, flow = pc1[keep1], flow[keep1]
+        pc2 = pc2[pc2[:, 2] < depth]
+        if len(pc1) == 0 or len(pc2) == 0:
+            raise ValueError(f"pair {pair_id} of {self.stores[store_i].path}: no point nearer than {depth} m")
+
+        idx1, idx2 = self._draw(len(pc1), g), self._draw(len(pc2), g)
+        sample = {"pc1": pc1[idx1], "flow": flow[idx1], "pc2": pc2[idx2], "pose": pose}
+        if self.train and self.cfg.augment is not None:
+            sample = augment(sample, self.cfg.augment, g, keep_rigid=self.cfg.keep_rigid)
+
+        out = {
+            "pc1": sample["pc1"], "pc2": sample["pc2"], "flow": sample["flow"],
+            "proj": torch.from_numpy(rec.proj).double(),
+            "has_pose": torch.tensor(pose is not None),
+            "pose": (sample["pose"] if pose is not None else torch.eye(4, dtype=torch.float64)).float(),
+            "pair_id": pair_id,
+        }
+        R, t = out["pose"][:3, :3], out["pose"][:3, 3]
+        out["flow_nonrigid"] = out["pc1"] + out["flow"] - (out["pc1"] @ R.T + t)
+        return out
+
+    def _draw(self, n: int, g: torch.Generator | None) -> torch.Tensor:
+        want = self.cfg.num_points
+        if want is None:
+            return torch.arange(n)
+        if n >= want:
+            return torch.randperm(n, generator=g)[:want]
+        return torch.randint(n, (want,), generator=g)
+
+
+def collate_pairs(samples: list[dict]) -> dict:
+    """Stack tensors (equal point counts), keep pair ids as a list."""
+    out = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "pair_id"}
+    out["pair_id"] = [s["pair_id"] for s in samples]
+    return out

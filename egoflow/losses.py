@@ -1,0 +1,73 @@
+"""The paper's loss terms (§3.2) and their weighting per training mode (DESIGN.md "Training modes").
+
+Every term is a mean over points per sample, then a mean over the batch. Clouds are (B, N, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    epe3d: float = 1.0
+    nonrigid: float = 1.0
+    rigid: float = 1.0
+    forward_backward: float = 0.0
+    nearest_neighbour: float = 0.0
+    rotation: float = 10.0  # w_rot inside the rigid loss
+
+    @property
+    def supervised(self) -> bool:
+        return self.epe3d > 0 or self.nonrigid > 0 or self.rigid > 0
+
+    @property
+    def self_supervised(self) -> bool:
+        return self.forward_backward > 0 or self.nearest_neighbour > 0
+
+
+MODE_WEIGHTS = {
+    "full": LossWeights(1, 1, 1, 0, 0),
+    "hybrid": LossWeights(1, 1, 1, 1, 1),
+    "self": LossWeights(0, 0, 0, 1, 1),
+}
+
+
+def end_point_error(pred: Tensor, gt: Tensor) -> Tensor:
+    """Mean Euclidean distance between flows (B, N, 3): L_epe3d and, on non-rigid flows, L_nr."""
+    return torch.linalg.vector_norm(pred - gt, dim=-1).mean()
+
+
+def rigid_loss(euler_pred: Tensor, t_pred: Tensor, euler_gt: Tensor, t_gt: Tensor, w_rot: float) -> Tensor:
+    """L_r = w_rot · mean ‖r − r̂‖ + mean ‖t − t̂‖ over the batch (Euler angles sxyz, radians)."""
+    rot = torch.linalg.vector_norm(euler_pred - euler_gt, dim=-1).mean()
+    trans = torch.linalg.vector_norm(t_pred - t_gt, dim=-1).mean()
+    return w_rot * rot + trans
+
+
+def nearest_neighbours(query: Tensor, cloud: Tensor, chunk: int = 4096) -> Tensor:
+    """For each query point (B, N, 3) the nearest point of ``cloud`` (B, M, 3); chunked to bound memory."""
+    nearest = []
+    for start in range(0, query.shape[1], chunk):
+        q = query[:, start:start + chunk]
+        index = torch.cdist(q.detach(), cloud.detach()).argmin(dim=-1)  # (B, n)
+        nearest.append(torch.gather(cloud, 1, index.unsqueeze(-1).expand(-1, -1, 3)))
+    return torch.cat(nearest, dim=1)
+
+
+def nearest_neighbour_loss(warped: Tensor, nearest: Tensor) -> Tensor:
+    """L_nn: mean distance of the forward-warped points x̃2 = x1 + d̂ to their nearest neighbours in pc2."""
+    return torch.linalg.vector_norm(warped - nearest, dim=-1).mean()
+
+
+def anchor_points(warped: Tensor, nearest: Tensor) -> Tensor:
+    """x2* = (x̃2 + x_nn) / 2 (Mittal et al. 2020): the start of the backward half of the cycle."""
+    return 0.5 * (warped + nearest)
+
+
+def cycle_loss(pc1: Tensor, anchor: Tensor, backward_flow: Tensor) -> Tensor:
+    """L_fb: mean distance between x1 and x̃1 = x2* + d̂_backward at the end of the forward-backward cycle."""
+    return torch.linalg.vector_norm(pc1 - (anchor + backward_flow), dim=-1).mean()
