@@ -123,7 +123,8 @@ def build_subset_index(
     A scene spans the frames of its camera blocks and of its unused-list entries. Where the camera
     file lacks the last blocks (62 real files lack "Frame 15"), the subset itself tells: if the
     scene's last frame holds into_future files (``future``: subset indices that have them), the scene
-    goes on, and it is extended frame by frame until a frame without them.
+    goes on, and it is extended frame by frame until a frame without them, but never beyond the
+    length of the split's regular span (10 frames, 6-15, in the real dataset).
     """
     paths = scan_scenes(Path(camera_root), split)
     cameras = {key: read_camera_data(path) if path.is_file() else None for key, path in paths.items()}
@@ -139,7 +140,8 @@ def build_subset_index(
         known = set(cameras[key] or ()) | unused_by_scene.get(key, set())
         first, last = (min(known), max(known)) if known else (regular.start, regular.stop - 1)
         used = [f for f in range(first, last + 1) if FrameRef(key, f) not in unused_frames]
-        while future is not None and used and used[-1] == last and len(frames) + len(used) - 1 in future:
+        while (future is not None and used and used[-1] == last and last - first + 1 < len(regular)
+               and len(frames) + len(used) - 1 in future):
             last += 1
             used.append(last)
         scenes[key] = Scene(key, path, cameras[key], range(first, last + 1))
@@ -182,10 +184,14 @@ def check_against_subset(index: SubsetIndex, split_dir: Path, count: int, future
     diverge = next((i for i, (p, a) in enumerate(zip(predicted, actual)) if p != a), min(count, len(index)))
     expected = f"expected {index.frames[diverge]}" if diverge < len(index) else "past the ranking's last frame"
     real = REAL_FRAME_COUNTS[index.split]
+    counts = (f"{count} subset frames but the camera data minus all_unused_files.txt ranks {len(index)}"
+              if count != len(index) else
+              f"the ranking of the camera data minus all_unused_files.txt ({count} frames) disagrees with "
+              "the subset's into_future files")
+    present = "present" if diverge < count and actual[diverge] else "absent"
     raise DataFormatError(
         split_dir,
-        f"{count} subset frames but the camera data minus all_unused_files.txt ranks {len(index)} "
-        f"(the real {index.split} split has {real}); first divergence at subset index {diverge:07d} "
-        f"({expected}; into_future files {'present' if diverge < count and actual[diverge] else 'absent'} "
-        "in the subset): check the camera data and the unused-files list",
+        f"{counts} (the real {index.split} split has {real} frames); first divergence at subset index "
+        f"{diverge:07d} ({expected}; into_future files {present} in the subset): "
+        "check the camera data and the unused-files list",
     )
