@@ -16,8 +16,20 @@ EULER_CONVENTION = "xyz"  # roma: lowercase = static (extrinsic) axes = the refe
 
 
 def euler_to_matrix(euler: Tensor) -> Tensor:
-    """(..., 3) Euler angles (radians, sxyz) -> (..., 3, 3) rotation matrices."""
-    return roma.euler_to_rotmat(EULER_CONVENTION, euler)
+    """(..., 3) Euler angles (radians, sxyz) -> (..., 3, 3) rotation matrices ``Rz(e2) Ry(e1) Rx(e0)``.
+
+    The closed form with the products grouped as the reference groups them (golden README,
+    "Euler angles") rather than roma's matrix product: the two differ by float32 ulps, and in the
+    pose refinement an ulp of the rotation moves pc1 by an ulp, which moves the regenerated
+    lattice's features by up to 1e-5. Written this way it equals the reference bit for bit
+    (tests/test_geometry.py checks it against the golden matrices and against roma).
+    """
+    ci, cj, ck = torch.cos(euler).unbind(-1)
+    si, sj, sk = torch.sin(euler).unbind(-1)
+    rows = (cj * ck, sj * (si * ck) - ci * sk, sj * (ci * ck) + si * sk,
+            cj * sk, sj * (si * sk) + ci * ck, sj * (ci * sk) - si * ck,
+            -sj, cj * si, cj * ci)
+    return torch.stack(rows, dim=-1).reshape(*euler.shape[:-1], 3, 3)
 
 
 def matrix_to_euler(rotation: Tensor) -> Tensor:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import roma
 import torch
 
 from egoflow import geometry
@@ -29,14 +30,21 @@ def _rz(a: float) -> np.ndarray:
 def test_euler_to_matrix_matches_reference_float64():
     g = load_golden("metrics.npz")
     ours = geometry.euler_to_matrix(torch.from_numpy(g["rigidity/euler"]).double())
-    np.testing.assert_allclose(ours.numpy(), g["rigidity/euler2mat_f64"], rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(ours.numpy(), g["rigidity/euler2mat_f64"])
 
 
 def test_euler_to_matrix_matches_reference_float32():
     g = load_golden("metrics.npz")
     ours = geometry.euler_to_matrix(torch.from_numpy(g["rigidity/euler"]))
     assert ours.dtype == torch.float32
-    np.testing.assert_allclose(ours.numpy(), g["rigidity/euler2mat"], rtol=0, atol=5e-7)
+    # Bit for bit: the refinement's regenerated lattices depend on the last bits of R p.
+    np.testing.assert_array_equal(ours.numpy(), g["rigidity/euler2mat"])
+
+
+def test_euler_to_matrix_agrees_with_roma():
+    angles = torch.rand(64, 3, generator=torch.Generator().manual_seed(5), dtype=torch.float64) * 6 - 3
+    torch.testing.assert_close(geometry.euler_to_matrix(angles), roma.euler_to_rotmat("xyz", angles),
+                               rtol=0, atol=1e-14)
 
 
 def test_matrix_to_euler_matches_reference():

@@ -1,0 +1,28 @@
+# Every channel width of paper.yaml divided by 8: the reduced models of the golden test vectors
+# (../shared/golden/README.md "Width reduction"). HPLFlowNet alone: 321,047 parameters.
+name: w8
+variant: decomposed
+iters_train: 2
+iters_eval: 2
+lattice_mode: exact
+
+flow:
+  point_mlp: [4, 4, 8]
+  scales:
+    - {factor: 3.0,    down: [8, 8], up: [128, 128]}
+    - {factor: 2.0,    down: [8, 8], up: [64, 64]}
+    - {factor: 1.0,    down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
+    - {factor: 0.5,    down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
+    - {factor: 0.25,   down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+    - {factor: 0.125,  down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+    - {factor: 0.0625, down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+  head: [128, 64]
+
+pose:
+  point_mlp: [4, 4, 8]
+  scales:
+    - {factor: 3.0, down: [8, 8]}
+    - {factor: 2.0, down: [8, 8]}
+    - {factor: 1.0, down: [8, 8], corr: {patch: [4, 4], out: [8, 8]}}
+  fc: [256, 256]
+  dropout: 0.5

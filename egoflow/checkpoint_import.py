@@ -1,0 +1,169 @@
+"""Published checkpoints (laoreja HPLFlowNet, the paper's HPLFlowPoseNet) onto our modules.
+
+The reference layout is derived from our architecture table
+(:func:`egoflow.models.widths.reference_state_dict_shapes`), so the whole checkpoint is checked
+at once and every missing, unexpected and mis-shaped key is reported together before anything
+is loaded. Each lattice layer converts its own weights (``load_reference_state_dict``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Mapping, Optional
+
+import torch
+from torch import Tensor, nn
+
+from egoflow.models.widths import (ModelConfig, flow_reference_modules, pose_reference_modules,
+                                   reference_state_dict_shapes)
+
+DATA_PARALLEL_PREFIX = "module."
+POSE_PREFIX = "pose_net."
+
+
+class CheckpointImportError(ValueError):
+    """A checkpoint that does not fit the model; the message lists every offending key."""
+
+    def __init__(self, source: str, missing: list[str], unexpected: list[str], misshaped: list[str]):
+        self.missing, self.unexpected, self.misshaped = missing, unexpected, misshaped
+        parts = [f"{len(keys)} {what}: {', '.join(keys)}" for what, keys in
+                 (("missing", missing), ("unexpected", unexpected), ("mis-shaped", misshaped)) if keys]
+        super().__init__(f"{source}: state_dict does not fit the model; " + "; ".join(parts))
+
+
+def strip_data_parallel(sd: Mapping[str, Tensor]) -> dict[str, Tensor]:
+    """Remove the ``module.`` prefix a ``DataParallel`` wrapper adds (when every key has it)."""
+    if sd and all(k.startswith(DATA_PARALLEL_PREFIX) for k in sd):
+        return {k[len(DATA_PARALLEL_PREFIX):]: v for k, v in sd.items()}
+    return dict(sd)
+
+
+def detect_variant(sd: Mapping[str, Tensor]) -> str:
+    """``decomposed`` when the checkpoint has a pose network, else ``total`` (HPLFlowNet alone)."""
+    return "decomposed" if any(k.startswith(POSE_PREFIX) for k in sd) else "total"
+
+
+def check_reference_layout(sd: Mapping[str, Tensor], cfg: ModelConfig, source: str = "state_dict") -> None:
+    """Raise :class:`CheckpointImportError` unless ``sd`` has exactly the reference keys of ``cfg``.
+
+    The ``*_indices`` buffers (``arange`` helpers without content) must be present and be ``arange``;
+    their lengths are not compared against the table, every float tensor's shape is.
+    """
+    expected = reference_state_dict_shapes(cfg)
+    missing = [k for k in expected if k not in sd]
+    unexpected = [k for k in sd if k not in expected]
+    misshaped = []
+    for key, shape in expected.items():
+        if key not in sd:
+            continue
+        value = torch.as_tensor(sd[key])
+        if key.endswith("_indices"):
+            if value.dim() != 1 or not torch.equal(value.long(), torch.arange(value.numel())):
+                misshaped.append(f"{key} (expected an arange index buffer)")
+        elif tuple(value.shape) != shape:
+            misshaped.append(f"{key} {tuple(value.shape)} != {shape}")
+    if missing or unexpected or misshaped:
+        raise CheckpointImportError(source, missing, unexpected, misshaped)
+
+
+def _children(sd: Mapping[str, Tensor], prefix: str) -> dict[str, Tensor]:
+    cut = len(prefix) + 1
+    return {k[cut:]: torch.as_tensor(v) for k, v in sd.items() if k.startswith(prefix + ".")}
+
+
+def _load_linear_stack(layers: list[nn.Linear], sd: Mapping[str, Tensor], names: list[str]) -> None:
+    """Reference 1x1 Conv1d / Linear weights ``(out, in[, 1])`` into ``nn.Linear`` layers."""
+    with torch.no_grad():
+        for layer, name in zip(layers, names):
+            weight, bias = sd[f"{name}.weight"], sd[f"{name}.bias"]
+            layer.weight.copy_(weight.reshape(layer.weight.shape))
+            layer.bias.copy_(bias)
+
+
+def _load_lattice_layers(module: nn.Module, sd: Mapping[str, Tensor], names: dict[str, str]) -> None:
+    for ref, ours in names.items():
+        target = module.get_submodule(ours)
+        if hasattr(target, "load_reference_state_dict"):
+            target.load_reference_state_dict(_children(sd, ref))
+
+
+def load_reference_flow(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
+    """Reference HPLFlowNet weights (prefix removed) into an :class:`~egoflow.models.HPLFlowNet`."""
+    w = net.widths
+    _load_linear_stack(list(net.point_mlp.layers), sd,
+                       [f"conv1.{i}.composed_module.0" for i in range(len(w.point_mlp))])
+    _load_lattice_layers(net, sd, flow_reference_modules(w))
+    head = [f"conv{i + 2}.composed_module.0" for i in range(len(w.head))]
+    _load_linear_stack([*net.head.layers, net.head_out], sd, head + [f"conv{len(w.head) + 2}"])
+
+
+def load_reference_pose(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
+    """Reference PoseNet weights (prefix removed) into a :class:`~egoflow.models.PoseNet`."""
+    w = net.widths
+    _load_linear_stack(list(net.point_mlp.layers), sd,
+                       [f"conv_block.{i}.composed_module.0" for i in range(len(w.point_mlp))])
+    _load_lattice_layers(net, sd, pose_reference_modules(w))
+    _load_linear_stack([*net.fc, net.fc_out], sd, [f"pose_regressor.{3 * i + 1}" for i in range(len(w.fc) + 1)])
+
+
+def load_reference_model(model: nn.Module, sd: Mapping[str, Tensor], source: str = "state_dict") -> None:
+    """A whole reference checkpoint's state dict into an :class:`~egoflow.models.EgoFlowNet`, strictly."""
+    sd = strip_data_parallel(sd)
+    check_reference_layout(sd, model.config, source)
+    load_reference_flow(model.flow_net, {k: v for k, v in sd.items() if not k.startswith(POSE_PREFIX)})
+    if model.pose_net is not None:
+        load_reference_pose(model.pose_net, _children(sd, POSE_PREFIX.rstrip(".")))
+
+
+def read_reference_checkpoint(path: Path, *, trusted: bool = False) -> dict[str, Tensor]:
+    """The ``state_dict`` of a reference ``.pth.tar`` (a dict with ``state_dict``, or a bare state dict)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=not trusted)
+    except Exception as exc:  # torch raises several types for unreadable / unsafe pickles; report which
+        hint = "" if trusted else " (if you trust this file, retry with --trusted to allow arbitrary pickles)"
+        raise ValueError(f"{path}: cannot read as a torch checkpoint: {type(exc).__name__}: {exc}{hint}") from exc
+    sd = payload.get("state_dict", payload) if isinstance(payload, dict) else None
+    if not isinstance(sd, dict) or not sd or not all(isinstance(v, Tensor) for v in sd.values()):
+        raise ValueError(f"{path}: expected a dict with a 'state_dict' of tensors (the reference's layout)")
+    return sd
+
+
+def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: bool = False) -> nn.Module:
+    """Convert ``source`` (reference layout) into our checkpoint at ``output``; returns the loaded model.
+
+    The output is ``{"state_dict": <our names>, "egoflow_config": cfg.to_dict(), "source": ...}``,
+    written to a temporary file and renamed into place, so a failure leaves no partial file.
+    """
+    from egoflow.models import EgoFlowNet  # the networks are only needed once the layout checks out
+
+    sd = strip_data_parallel(read_reference_checkpoint(source, trusted=trusted))
+    check_reference_layout(sd, cfg, str(source))
+    model = EgoFlowNet(cfg)
+    load_reference_model(model, sd, str(source))
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=output.name + ".", suffix=".tmp", dir=output.parent)
+    os.close(fd)
+    try:
+        torch.save({"state_dict": model.state_dict(), "egoflow_config": cfg.to_dict(),
+                    "source": str(source)}, tmp)
+        os.replace(tmp, output)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return model
+
+
+def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: str) -> str:
+    """The checkpoint's variant; a requested one that contradicts it is an error naming the file."""
+    found = detect_variant(strip_data_parallel(sd))
+    if requested is not None and requested != found:
+        raise ValueError(f"{source}: checkpoint holds a '{found}' model"
+                         f"{' (no pose_net.* keys)' if found == 'total' else ' (it has pose_net.* keys)'}, "
+                         f"not '{requested}'")
+    return found

@@ -1,0 +1,148 @@
+"""The decomposed scene-flow model (Tishchenko et al. 2020, §3.1): ego-motion refined K times, plus
+non-rigid residual flow from HPLFlowNet on the pose-compensated cloud.
+
+``T_0 = I``; at iteration i the pose network sees ``(T_i · pc1, pc2)`` and its lattice, predicts
+``ΔT_i``, ``T_{i+1} = ΔT_i · T_i`` and the lattice is rebuilt on the moved cloud (only the scales the
+pose network needs, except after the last iteration, when HPLFlowNet needs them all). Total flow =
+``d_nr + (T · pc1 - pc1)``, i.e. ``d_nr + (R - I) pc1 + t``. Gradients reach the pose network through
+the composition and through the moved coordinates (the lattice's integer structures are constants,
+its ``el_minus_gr`` and barycentric weights follow the positions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Sequence, Union
+
+import torch
+from torch import Tensor, nn
+
+from egoflow import geometry
+from egoflow.lattice.types import LatticePyramid
+from egoflow.models.hplflownet import HPLFlowNet
+from egoflow.models.posenet import PoseNet
+from egoflow.models.widths import ModelConfig
+
+Clouds = Union[Tensor, Sequence[Tensor]]  # (B, N, 3), or B clouds (N_b, 3) of any sizes
+
+
+@dataclass
+class EgoFlowOutput:
+    """What the model returns. Flows are (B, N, 3) for a batched tensor input, lists of (N_b, 3) for lists."""
+
+    flow: Clouds                     # total scene flow of pc1's points
+    flow_nonrigid: Clouds            # non-rigid residual (HPLFlowNet on the compensated cloud)
+    pose: Tensor                     # (B, 4, 4) composed relative pose T (identity for "total")
+    euler: Tensor                    # (B, 3) Euler angles (sxyz) of T's rotation
+    translation: Tensor              # (B, 3) T's translation
+    iteration_poses: list[Tensor] = field(default_factory=list)        # ΔT_i, (B, 4, 4) each
+    iteration_euler: list[Tensor] = field(default_factory=list)        # raw regressor outputs per iteration
+    iteration_translation: list[Tensor] = field(default_factory=list)
+    lattice_sizes: list[list[tuple[int, int]]] = field(default_factory=list)  # per rebuild: (H1, H2) per scale
+
+
+def lattice_scales(cfg: ModelConfig):
+    """The lattice scale table of a model config: its factors, radius-1 blur, radius-1 correlations."""
+    from egoflow.lattice.scales import ScaleSpec, ScaleTable
+
+    return ScaleTable(tuple(ScaleSpec(r.factor, 1, *((1, 1) if r.corr is not None else (-1, -1)))
+                            for r in cfg.flow.scales))
+
+
+def _flat(clouds: Clouds) -> Tensor:
+    return clouds.reshape(-1, clouds.shape[-1]) if isinstance(clouds, Tensor) else torch.cat(list(clouds))
+
+
+def _unflat(flat: Tensor, like: Clouds) -> Clouds:
+    if isinstance(like, Tensor):
+        return flat.reshape(like.shape)
+    return list(flat.split([c.shape[0] for c in like]))
+
+
+def _move(pose: Tensor, clouds: Clouds) -> Clouds:
+    if isinstance(clouds, Tensor):
+        return geometry.apply_pose(pose, clouds)
+    return [geometry.apply_pose(pose[b], c) for b, c in enumerate(clouds)]
+
+
+def _batch_size(clouds: Clouds) -> int:
+    return clouds.shape[0] if isinstance(clouds, Tensor) else len(clouds)
+
+
+def _check_clouds(pc1: Clouds, pc2: Clouds) -> None:
+    for name, clouds in (("pc1", pc1), ("pc2", pc2)):
+        items = [clouds] if isinstance(clouds, Tensor) else list(clouds)
+        for c in items:
+            if c.shape[-1] != 3 or c.dim() != (3 if isinstance(clouds, Tensor) else 2):
+                raise ValueError(f"{name}: expected (B, N, 3) or a list of (N, 3) clouds, got {tuple(c.shape)}")
+    if _batch_size(pc1) != _batch_size(pc2):
+        raise ValueError(f"pc1 has {_batch_size(pc1)} clouds, pc2 {_batch_size(pc2)}")
+
+
+class EgoFlowNet(nn.Module):
+    """``model(pc1, pc2) -> EgoFlowOutput``; variant ``total`` (HPLFlowNet alone) or ``decomposed``."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.config = cfg
+        self.flow_net = HPLFlowNet(cfg.flow)
+        self.pose_net = PoseNet(cfg.pose) if cfg.variant == "decomposed" else None
+        self.scales = lattice_scales(cfg)
+
+    @property
+    def iterations(self) -> int:
+        """K in the current mode (``iters_train`` while training, ``iters_eval`` otherwise)."""
+        return self.config.iters_train if self.training else self.config.iters_eval
+
+    def build_lattice(self, pc1: Clouds, pc2: Clouds, num_scales: Optional[int] = None) -> LatticePyramid:
+        from egoflow.lattice import build_lattice
+
+        return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales)
+
+    def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
+                pyramid: Optional[LatticePyramid] = None) -> EgoFlowOutput:
+        """``pyramid``: the lattice of the unmoved (pc1, pc2), if already built (at least the pose scales)."""
+        _check_clouds(pc1, pc2)
+        batch = _batch_size(pc1)
+        flat2 = _flat(pc2)
+        first = _flat(pc1)
+        k = self.iterations if iters is None else iters
+        if self.pose_net is None or k == 0:
+            if pyramid is None or len(pyramid) < len(self.scales):
+                pyramid = self.build_lattice(pc1, pc2)
+            flow = self.flow_net(first, flat2, pyramid)
+            eye = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
+            out = _unflat(flow, pc1)
+            return EgoFlowOutput(out, out, eye, torch.zeros_like(eye[:, :3, 3]), eye[:, :3, 3].clone(),
+                                 lattice_sizes=[_sizes(pyramid)])
+
+        pose_scales = self.pose_net.num_scales
+        if pyramid is None:
+            pyramid = self.build_lattice(pc1, pc2, pose_scales)
+        pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
+        moved = pc1
+        out = EgoFlowOutput(None, None, pose, pose, pose)  # filled below
+        for i in range(k):
+            translation, euler, _ = self.pose_net(_flat(moved), flat2, pyramid)
+            step = geometry.pose_from_euler(euler, translation)
+            pose = geometry.compose(step, pose)
+            moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
+            last = i == k - 1
+            pyramid = self.build_lattice(moved, pc2, None if last else pose_scales)
+            out.iteration_poses.append(step)
+            out.iteration_euler.append(euler)
+            out.iteration_translation.append(translation)
+            out.lattice_sizes.append(_sizes(pyramid))
+        moved_flat = _flat(moved)
+        nonrigid = self.flow_net(moved_flat, flat2, pyramid)
+        out.flow = _unflat(nonrigid + (moved_flat - first), pc1)
+        out.flow_nonrigid = _unflat(nonrigid, pc1)
+        out.pose = pose
+        out.euler = geometry.matrix_to_euler(geometry.rotation_of(pose))
+        out.translation = geometry.translation_of(pose)
+        return out
+
+
+def _sizes(pyramid: LatticePyramid) -> list[tuple[int, int]]:
+    """Total vertex counts (pc1, pc2) per scale, over the batch."""
+    return [(s.pc1.num_vertices, s.pc2.num_vertices) for s in pyramid.scales]

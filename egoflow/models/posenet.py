@@ -1,0 +1,59 @@
+"""The relative pose regressor (Tishchenko et al. 2020, §3.1): Siamese lattice branches, one
+correlation, global average pooling over lattice vertices, fully connected layers -> (t, Euler sxyz)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from egoflow.lattice.types import LatticePyramid
+from egoflow.layers import CorrBCL, DownBCL
+from egoflow.models.mlp import PointMLP
+from egoflow.models.widths import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
+
+
+def vertex_mean(features: Tensor, vertex_batch: Tensor, batch_size: int) -> Tensor:
+    """Mean of ``(H, C)`` vertex features per sample -> ``(B, C)`` (batch concatenated, any sizes)."""
+    sums = features.new_zeros((batch_size, features.shape[1])).index_add(0, vertex_batch, features)
+    counts = torch.bincount(vertex_batch, minlength=batch_size).clamp_min(1).to(features.dtype)
+    return sums / counts[:, None]
+
+
+class PoseNet(nn.Module):
+    """``forward(pc1 (P1, 3), pc2 (P2, 3), pyramid) -> (translation (B, 3), euler (B, 3), pooled (B, C))``."""
+
+    def __init__(self, widths: PoseNetWidths):
+        super().__init__()
+        self.widths = widths
+        last = widths.scales[-1]
+        self.point_mlp = PointMLP(LATTICE_DIM, widths.point_mlp)
+        self.down = nn.ModuleList(DownBCL(widths.down_in(s), row.down) for s, row in enumerate(widths.scales))
+        self.corr = nn.ModuleDict({str(len(widths.scales) - 1): CorrBCL(last.down[-1], 0, last.corr.patch,
+                                                                         last.corr.out)})
+        self.fc = nn.ModuleList(nn.Linear(a, b) for a, b in zip((widths.pooled, *widths.fc[:-1]), widths.fc))
+        self.dropout = nn.Dropout(widths.dropout)
+        self.fc_out = nn.Linear(widths.fc[-1], POSE_OUTPUTS)
+
+    @property
+    def num_scales(self) -> int:
+        return len(self.widths.scales)
+
+    def forward(self, pc1: Tensor, pc2: Tensor, pyramid: LatticePyramid) -> tuple[Tensor, Tensor, Tensor]:
+        if len(pyramid) < self.num_scales:
+            raise ValueError(f"PoseNet needs {self.num_scales} lattice scales, got {len(pyramid)}")
+        feat1, feat2 = self.point_mlp(pc1), self.point_mlp(pc2)
+        for s, down in enumerate(self.down):
+            scale = pyramid[s]
+            feat1 = down(torch.cat([scale.pc1.el_minus_gr, feat1], dim=1), scale.pc1)
+            feat2 = down(torch.cat([scale.pc2.el_minus_gr, feat2], dim=1), scale.pc2)
+        last = pyramid[self.num_scales - 1]
+        corr = self.corr[str(self.num_scales - 1)](feat1, feat2, last)
+        batch = pyramid.batch_size
+        pooled = torch.cat([vertex_mean(feat1, last.pc1.vertex_batch, batch),
+                            vertex_mean(feat2, last.pc2.vertex_batch, batch),
+                            vertex_mean(corr, last.pc1.vertex_batch, batch)], dim=1)
+        x = pooled
+        for layer in self.fc:
+            x = self.dropout(torch.relu(layer(x)))
+        out = self.fc_out(x)
+        return out[:, :3], out[:, 3:], pooled
