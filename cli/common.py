@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
 from typing import NoReturn
 
 import typer
 from rich.console import Console
 
-console = Console()
-err_console = Console(stderr=True)
+# Outside a terminal (CI, pipes) rich would wrap tables at 80 columns; use a wider fallback.
+_width = shutil.get_terminal_size((140, 24)).columns
+console = Console(width=_width)
+err_console = Console(stderr=True, width=_width)
 
 
 def fail(message: str, code: int = 1) -> NoReturn:

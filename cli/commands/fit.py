@@ -1,8 +1,72 @@
-"""`egoflow fit`."""
+"""`egoflow fit`: train the decomposed-flow model (full / hybrid / self-supervised)."""
 
-from cli.common import not_available
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from cli.common import console, fail
 
 
-def main() -> None:
-    """Not available yet."""
-    not_available("fit")
+def _devices(value: str):
+    return int(value) if value.isdigit() else value
+
+
+def main(
+    data: List[Path] = typer.Option(..., "--data", help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
+    val: Optional[List[Path]] = typer.Option(None, "--val", help="Validation pair file(s)."),
+    mode: Optional[str] = typer.Option(None, help="full | hybrid | self (default from the config: hybrid)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML merged over configs/train/default.yaml."),
+    model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, tiny) or YAML path."),
+    variant: Optional[str] = typer.Option(None, help="total (HPLFlowNet alone) | decomposed."),
+    iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),
+    iters_eval: Optional[int] = typer.Option(None, help="K at validation / inference (default: the model's)."),
+    epochs: Optional[int] = typer.Option(None, help="Epochs to train."),
+    max_steps: Optional[int] = typer.Option(None, help="Stop after this many optimiser steps instead."),
+    batch_size: Optional[int] = typer.Option(None, help="Pairs per batch."),
+    points: Optional[int] = typer.Option(None, help="Points drawn per cloud."),
+    stride: Optional[int] = typer.Option(None, help="Use every stride-th training pair."),
+    workers: Optional[int] = typer.Option(None, help="DataLoader worker processes."),
+    lr: Optional[float] = typer.Option(None, help="Adam learning rate."),
+    seed: Optional[int] = typer.Option(None, help="Seed of everything."),
+    precision: Optional[str] = typer.Option(None, help="Lightning precision, e.g. 32-true, bf16-mixed."),
+    gradient_clip: Optional[float] = typer.Option(None, help="Clip the gradient norm at this value."),
+    accelerator: str = typer.Option("auto", help="cpu, gpu, auto."),
+    devices: str = typer.Option("auto", help="Number of devices or 'auto'."),
+    strategy: str = typer.Option("auto", help="auto, ddp, ddp_spawn, ..."),
+    num_nodes: int = typer.Option(1, help="Nodes for multi-node DDP."),
+    out: Path = typer.Option(Path("runs/fit"), "--out", help="Run folder."),
+    resume: Optional[Path] = typer.Option(None, help="Resume the whole trainer state from this checkpoint."),
+    init: Optional[Path] = typer.Option(None, help="Initialise the weights only from this checkpoint."),
+    limit_val_batches: Optional[int] = typer.Option(None, help="Validate on at most this many batches."),
+) -> None:
+    from data_prep.errors import DataFormatError
+    from egoflow.config import ConfigError
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.module import NonFiniteLossError
+    from egoflow.training.run import CheckpointError, TrainerOptions, fit
+
+    for path in [*data, *(val or []), *([resume] if resume else []), *([init] if init else [])]:
+        if not path.is_file():
+            fail(f"{path}: no such file")
+    try:
+        cfg = resolve_run_config(
+            config,
+            train={"mode": mode, "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
+                   "seed": seed, "precision": precision, "gradient_clip": gradient_clip},
+            data={"num_points": points, "stride": stride, "num_workers": workers},
+            model=model, model_overrides={"variant": variant, "iters_train": iters, "iters_eval": iters_eval})
+    except ConfigError as exc:
+        fail(str(exc))
+    extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
+    options = TrainerOptions(accelerator=accelerator, devices=_devices(devices), strategy=strategy,
+                             num_nodes=num_nodes, extra=extra)
+    console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
+                  f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
+    try:
+        best = fit(cfg, data, val or [], out, options, resume=resume, init=init)
+    except (DataFormatError, CheckpointError, ConfigError, NonFiniteLossError) as exc:
+        fail(str(exc))
+    console.print(f"best checkpoint: {best}")

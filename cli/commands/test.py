@@ -1,8 +1,55 @@
-"""`egoflow test`."""
+"""`egoflow test`: evaluate a checkpoint (or a baseline) with the paper's metrics."""
 
-from cli.common import not_available
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.table import Table
+
+from cli.common import console, fail
+
+COLUMNS = (("EPE3D", "EPE3D [m]"), ("Acc3D_strict", "Acc3DS"), ("Acc3D_relax", "Acc3DR"),
+           ("Outliers3D", "Outliers3D"), ("EPE2D", "EPE2D [px]"), ("Acc2D", "Acc2D"), ("ROE", "ROE [deg]"),
+           ("RLE", "RLE [m]"))
 
 
-def main() -> None:
-    """Not available yet."""
-    not_available("test")
+def main(
+    checkpoint: Optional[Path] = typer.Argument(None, help="Checkpoint of `egoflow fit` (omit with --baseline)."),
+    data: List[Path] = typer.Option(..., "--data", help="Test pair file(s) (schema-v1 HDF5)."),
+    iters: Optional[List[int]] = typer.Option(None, "--iters",
+                                              help="Inference iterations K; repeat for a table: --iters 1 --iters 5."),
+    baseline: Optional[str] = typer.Option(None, help="Evaluate a baseline instead: icp | zero."),
+    points: Optional[int] = typer.Option(None, help="Points per cloud (default: all, the published protocol)."),
+    device: str = typer.Option("cpu", help="Torch device."),
+    limit: Optional[int] = typer.Option(None, help="Only the first N pairs."),
+    out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
+) -> None:
+    from data_prep.errors import DataFormatError
+    from egoflow.training.run import CheckpointError
+    from egoflow.training.testing import TestOptions, run_tests
+
+    if (checkpoint is None) == (baseline is None):
+        fail("give either a CHECKPOINT or --baseline icp|zero")
+    if baseline is not None and baseline not in ("icp", "zero"):
+        fail(f"unknown baseline {baseline!r}: choose icp or zero")
+    for path in [*data, *([checkpoint] if checkpoint else [])]:
+        if not path.is_file():
+            fail(f"{path}: no such file")
+    opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit)
+    try:
+        results = run_tests(opts, checkpoint, iters=iters or [None], baseline=baseline)
+    except (DataFormatError, CheckpointError) as exc:
+        fail(str(exc))
+    table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
+    table.add_column("run")
+    present = [(k, label) for k, label in COLUMNS if any(k in r.means for r in results)]
+    for _, label in present:
+        table.add_column(label, justify="right")
+    table.add_column("s / pair", justify="right")
+    for r in results:
+        table.add_row(r.name, *[f"{r.means[k]:.4f}" if k in r.means else "-" for k, _ in present],
+                      f"{r.seconds_per_pair:.3f}")
+    console.print(table)
+    console.print(f"written: {out}/metrics.json, per_pair.csv, epe3d_histogram.png, render_*.png")

@@ -17,6 +17,7 @@ from typing import Optional, Sequence
 import torch
 from torch.utils.data import Dataset
 
+from data_prep.errors import DataFormatError
 from data_prep.store import PairStore
 from egoflow.data.augment import AugmentConfig, augment
 
@@ -39,7 +40,7 @@ class PairDataset(Dataset):
         self.stores = [PairStore(p) for p in paths]
         self.index = [(s, pid) for s, store in enumerate(self.stores) for pid in store.ids][:: cfg.stride]
         if not self.index:
-            raise ValueError(f"no pairs in {', '.join(map(str, paths))}")
+            raise DataFormatError(", ".join(map(str, paths)), "no pairs to sample")
 
     def __len__(self) -> int:
         return len(self.index)
@@ -68,7 +69,7 @@ class PairDataset(Dataset):
         pc1, flow = pc1[keep1], flow[keep1]
         pc2 = pc2[pc2[:, 2] < depth]
         if len(pc1) == 0 or len(pc2) == 0:
-            raise ValueError(f"pair {pair_id} of {self.stores[store_i].path}: no point nearer than {depth} m")
+            raise DataFormatError(self.stores[store_i].path, f"pair {pair_id}: no point nearer than {depth} m")
 
         idx1, idx2 = self._draw(len(pc1), g), self._draw(len(pc2), g)
         sample = {"pc1": pc1[idx1], "flow": flow[idx1], "pc2": pc2[idx2], "pose": pose}

@@ -1,0 +1,1 @@
+"""Training and evaluation: the LightningModule (the science) and its run-folder plumbing."""

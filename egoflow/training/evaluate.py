@@ -1,0 +1,131 @@
+"""One evaluation harness for networks and baselines: per-pair metrics, means, files and pictures.
+
+A *predictor* maps (pc1 (1, N, 3), pc2 (1, M, 3)) to (flow (1, N, 3), pose (1, 4, 4) or None).
+Evaluation follows the published protocol: batch size 1, all points of a pair (unless the
+sampling config says otherwise), metrics averaged over points, then over pairs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Optional
+
+import numpy as np
+import torch
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from torch import Tensor
+
+from egoflow import metrics
+
+Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
+METRIC_ORDER = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "Acc2D", "ROE", "RLE")
+
+
+@dataclass
+class EvaluationResult:
+    name: str
+    means: dict[str, float]
+    per_pair: list[dict]                      # pair_id, every metric, seconds
+    point_errors: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # all EPE3D values
+    seconds_per_pair: float = 0.0
+
+
+def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
+             total: Optional[int] = None, progress: bool = True) -> EvaluationResult:
+    """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched)."""
+    acc = metrics.MetricAccumulator()
+    rows, errors, seconds = [], [], 0.0
+    columns = (TextColumn(f"[bold]{name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, disable=not progress, transient=True) as bar:
+        task = bar.add_task(name, total=total)
+        for sample in samples:
+            pc1 = sample["pc1"].to(device)[None]
+            pc2 = sample["pc2"].to(device)[None]
+            start = time.perf_counter()
+            with torch.no_grad():
+                flow, pose = predictor(pc1, pc2)
+            if torch.device(device).type == "cuda":
+                torch.cuda.synchronize()
+            elapsed = time.perf_counter() - start
+            seconds += elapsed
+            flow_gt = sample["flow"].to(device)
+            has_pose = bool(sample["has_pose"]) and pose is not None
+            row = metrics.pair_metrics(
+                pc1[0], flow[0], flow_gt, proj=sample["proj"].to(device),
+                pose_pred=pose[0] if has_pose else None,
+                pose_gt=sample["pose"].to(device) if has_pose else None)
+            acc.add(row)
+            errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
+            rows.append({"pair_id": sample["pair_id"], **row, "seconds": elapsed})
+            bar.advance(task)
+    if not rows:
+        raise ValueError(f"{name}: nothing to evaluate (empty data set)")
+    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows))
+
+
+def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] = None) -> None:
+    """``metrics.json`` (means, timing, provenance) and ``per_pair.csv`` in ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
+               "seconds_per_pair": result.seconds_per_pair, **(extra or {})}
+    (out_dir / "metrics.json").write_text(json.dumps(payload, indent=2))
+    keys = ["pair_id"] + [k for k in METRIC_ORDER if k in result.per_pair[0]] + ["seconds"]
+    with open(out_dir / "per_pair.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(result.per_pair)
+
+
+def plot_error_histogram(results: list[EvaluationResult], path: Path, bins: int = 50) -> None:
+    """EPE3D histogram of one or several runs (50 bins, log frequency), as in the paper's Fig. 5."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    top = max(float(np.percentile(r.point_errors, 99.5)) for r in results) or 1.0
+    edges = np.linspace(0.0, top, bins + 1)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in results:
+        ax.hist(np.clip(r.point_errors, 0, top), bins=edges, histtype="step", log=True, linewidth=1.5,
+                label=f"{r.name} (EPE3D {r.means['EPE3D']:.3f} m)")
+    ax.set_xlabel("EPE3D per point [m]")
+    ax.set_ylabel("points (log)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_qualitative(pc1: Tensor, flow_pred: Tensor, flow_gt: Tensor, path: Path, title: str = "") -> None:
+    """The paper's qualitative render, seen from above: pc1 blue; pc1 + predicted flow green where
+    Acc3D relax holds; pc1 + true flow red where it fails."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pc1, flow_pred, flow_gt = (t.detach().cpu().numpy() for t in (pc1, flow_pred, flow_gt))
+    error = np.linalg.norm(flow_pred - flow_gt, axis=-1)
+    relative = error / (np.linalg.norm(flow_gt, axis=-1) + metrics.GT_NORM_EPS_3D)
+    good = (error < metrics.RELAX_EPE) | (relative < metrics.RELAX_REL)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.scatter(-pc1[:, 0], pc1[:, 2], s=0.3, c="tab:blue", label="pc1")
+    warped = pc1 + flow_pred
+    ax.scatter(-warped[good, 0], warped[good, 2], s=0.3, c="tab:green", label="pc1 + predicted (accurate)")
+    target = pc1 + flow_gt
+    ax.scatter(-target[~good, 0], target[~good, 2], s=0.3, c="tab:red", label="pc1 + true (missed)")
+    ax.set_xlabel("x right [m]")
+    ax.set_ylabel("z forward [m]")
+    ax.set_aspect("equal")
+    ax.set_title(title or f"Acc3D relax {good.mean():.2%}")
+    ax.legend(markerscale=10, fontsize=8, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,141 @@
+"""Run folders: `fit` trains into RUN_DIR (resolved config, checkpoints, CSV logs); `test` evaluates into OUT."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import lightning as L
+import torch
+import yaml
+
+from egoflow.data import PairDataModule, PairDataset
+from egoflow.data.augment import AugmentConfig
+from egoflow.data.dataset import SamplingConfig
+from egoflow.training.module import EgoFlowModule
+
+
+@dataclass
+class TrainerOptions:
+    """The engineering side (Lightning Trainer flags); never part of the science config."""
+
+    accelerator: str = "auto"
+    devices: Any = "auto"
+    strategy: str = "auto"
+    num_nodes: int = 1
+    extra: dict = field(default_factory=dict)   # any other Trainer keyword (tests use limit_val_batches, ...)
+
+
+def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
+    data, train = config["data"], config["train"]
+    supervised_pose = train["mode"] != "self" and config["model"]["variant"] == "decomposed"
+    augment = AugmentConfig(**data["augment"]) if data.get("augment") else None
+    common = dict(max_depth=float(data["max_depth"]), seed=int(train["seed"]))
+    train_cfg = SamplingConfig(num_points=data["num_points"], stride=int(data["stride"]), augment=augment,
+                               keep_rigid=supervised_pose, **common)
+    eval_cfg = SamplingConfig(num_points=data.get("eval_num_points"), **common)
+    return train_cfg, eval_cfg
+
+
+def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
+        resume: Optional[Path] = None, init: Optional[Path] = None) -> Path:
+    """Train; returns the path of the best checkpoint (the last one without validation data)."""
+    from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
+    from lightning.pytorch.loggers import CSVLogger
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    t = config["train"]
+    L.seed_everything(int(t["seed"]), workers=True, verbose=False)
+
+    train_sampling, eval_sampling = sampling_configs(config)
+    eval_bs = t["batch_size"] if eval_sampling.num_points is not None else 1
+    datamodule = PairDataModule(train=train, val=val, train_sampling=train_sampling, eval_sampling=eval_sampling,
+                                batch_size=int(t["batch_size"]), eval_batch_size=eval_bs,
+                                num_workers=int(config["data"]["num_workers"]))
+    module = EgoFlowModule(config)
+    if init is not None:
+        load_weights(module, init)
+
+    checkpoints = out_dir / "checkpoints"
+    callbacks = [LearningRateMonitor(logging_interval="epoch")]
+    best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor="val/EPE3D",
+                           mode="min", save_last=True, save_top_k=1) if val else \
+        ModelCheckpoint(dirpath=checkpoints, filename="last", save_top_k=0, save_last=True)
+    callbacks.append(best)
+    if trainer.extra.get("enable_progress_bar", True):
+        callbacks.append(RichProgressBar())
+    pl_trainer = L.Trainer(
+        accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
+        num_nodes=trainer.num_nodes, precision=t["precision"], max_epochs=int(t["epochs"]),
+        max_steps=int(t["max_steps"]), gradient_clip_val=t.get("gradient_clip"),
+        check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
+        logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir, **trainer.extra)
+    pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
+    return Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
+
+
+def _loggers(out_dir: Path) -> list:
+    from lightning.pytorch.loggers import CSVLogger
+
+    loggers = [CSVLogger(out_dir, name="logs", version="")]
+    try:
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        import tensorboard  # noqa: F401  (optional: only when installed)
+        loggers.append(TensorBoardLogger(out_dir, name="tensorboard", version=""))
+    except ImportError:
+        pass
+    return loggers
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, foreign or does not fit the model; the message names the file."""
+
+
+def load_weights(module: EgoFlowModule, path: Path) -> None:
+    """``--init``: weights only, from one of our checkpoints or an imported published one."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+        raise CheckpointError(f"{path}: not an egoflow checkpoint (no state_dict)")
+    state = ckpt["state_dict"]
+    if not any(k.startswith("model.") for k in state):
+        state = {f"model.{k}": v for k, v in state.items()}
+    result = module.load_state_dict(state, strict=False)
+    problems = [f"missing {k}" for k in result.missing_keys] + [f"unexpected {k}" for k in result.unexpected_keys]
+    if problems:
+        raise CheckpointError(f"{path}: weights do not fit this model: " + "; ".join(problems[:8])
+                         + (f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""))
+
+
+def load_module(path: Path, map_location: str = "cpu") -> EgoFlowModule:
+    """A trained module from one of our checkpoints, in eval mode."""
+    if not Path(path).is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    config = (ckpt.get("hyper_parameters") or {}).get("config") if isinstance(ckpt, dict) else None
+    if config is None:
+        raise CheckpointError(f"{path}: not an egoflow training checkpoint (no config in hyper_parameters)")
+    module = EgoFlowModule(config)
+    module.load_state_dict(ckpt["state_dict"])
+    return module.eval().to(map_location)
+
+
+def eval_dataset(paths: Sequence[Path], num_points: Optional[int], max_depth: float = 35.0, seed: int = 0,
+                 limit: Optional[int] = None) -> PairDataset:
+    ds = PairDataset(paths, SamplingConfig(num_points=num_points, max_depth=max_depth, seed=seed), train=False)
+    if limit is not None:
+        ds.index = ds.index[:limit]
+    return ds
+
+
+def write_json(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2))
+
+
+def timestamp() -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S")

@@ -1,0 +1,74 @@
+"""`egoflow test`: a checkpoint at one or several K, or a baseline, in one harness; files and pictures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import torch
+
+from egoflow.baselines import icp_flow, zero_flow
+from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
+from egoflow.training.run import eval_dataset, load_module
+
+
+@dataclass
+class TestOptions:
+    data: Sequence[Path]
+    out: Path
+    points: Optional[int] = None        # None: all points of each pair (the published protocol)
+    max_depth: float = 35.0
+    device: str = "cpu"
+    limit: Optional[int] = None         # evaluate only the first pairs
+    renders: int = 2                    # qualitative pictures of the first pairs
+
+
+def _predictor_of_module(module, iters: Optional[int]):
+    decomposed = module.decomposed
+
+    def predict(pc1, pc2):
+        out = module(pc1, pc2, iters=iters)
+        return out.flow, out.pose if decomposed else None
+    return predict
+
+
+def _baseline_predictor(name: str):
+    fn = {"icp": icp_flow, "zero": zero_flow}[name]
+
+    def predict(pc1, pc2):
+        out = fn(pc1, pc2)
+        return out.flow, out.pose
+    return predict
+
+
+def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
+              baseline: Optional[str] = None) -> list[EvaluationResult]:
+    """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results."""
+    dataset = eval_dataset(opts.data, opts.points, opts.max_depth, limit=opts.limit)
+    runs = []
+    if baseline is not None:
+        runs.append((baseline, _baseline_predictor(baseline), opts.out))
+        source = {"baseline": baseline}
+    else:
+        module = load_module(checkpoint, map_location=opts.device)
+        default_k = module.config["model"]["iters_eval"]
+        for k in iters:
+            name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
+            sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
+            runs.append((name, _predictor_of_module(module, k), sub))
+        source = {"checkpoint": str(checkpoint), "model": module.config["model"]["name"],
+                  "variant": module.config["model"]["variant"]}
+    results = []
+    for name, predictor, out_dir in runs:
+        result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset))
+        write_result(result, out_dir, extra={**source, "data": [str(p) for p in opts.data], "points": opts.points})
+        for i in range(min(opts.renders, len(dataset))):
+            sample = dataset[i]
+            with torch.no_grad():
+                flow, _ = predictor(sample["pc1"][None].to(opts.device), sample["pc2"][None].to(opts.device))
+            plot_qualitative(sample["pc1"], flow[0].cpu(), sample["flow"], out_dir / f"render_{sample['pair_id']}.png",
+                             title=f"{name}: pair {sample['pair_id']}")
+        results.append(result)
+    plot_error_histogram(results, opts.out / "epe3d_histogram.png")
+    return results
