@@ -31,12 +31,12 @@ def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: 
     """
     dtype = torch.promote_types(features.dtype, barycentric.dtype)
     out = features.new_zeros((num_vertices, features.shape[1]), dtype=dtype)
-    # One index_add per simplex slot keeps the temporary at (P, C) instead of (P, d+1, C).
+    # One scatter per simplex slot keeps the temporary at (P, C) instead of (P, d+1, C).
     for k in range(offsets.shape[1]):
-        out = out.index_add(0, offsets[:, k], features * barycentric[:, k, None])
+        out = out.index_put((offsets[:, k],), features * barycentric[:, k, None], accumulate=True)
     if normalize:
-        density = barycentric.new_zeros(num_vertices, dtype=dtype).index_add(
-            0, offsets.reshape(-1), barycentric.reshape(-1))
+        density = barycentric.new_zeros(num_vertices, dtype=dtype).index_put(
+            (offsets.reshape(-1),), barycentric.reshape(-1), accumulate=True)
         out = out / (density + DENSITY_EPS)[:, None]
     return out
 
@@ -67,21 +67,27 @@ def _blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optiona
     """One matmul per tap over the vertices whose neighbour exists: absent neighbours cost nothing.
 
     On sparse lattices (63% of the taps absent at scale 0 of the golden scene) this skips most of
-    the multiply-adds of the dense path, and never materialises the (H, T*C) gather.
+    the multiply-adds of the dense path, and gathers only the present neighbours' rows.
     """
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
     out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)
     if bias is not None:
         out.add_(bias)
-    present = neighbors >= 0
-    # In-place accumulation is safe for autograd here: no op's backward reads `out`.
-    for t in range(weight.shape[0]):
-        rows = present[:, t].nonzero().squeeze(1)
-        if rows.numel() == num_vertices:
-            out.addmm_(table[neighbors[:, t]], weight[t])
-        elif rows.numel() > 0:
-            out.index_add_(0, rows, table[neighbors[rows, t]] @ weight[t])
+    # Every present (tap, vertex) pair, tap-major, gathered in one go: backward then scatters the
+    # table gradient once instead of building a zero (H_src, C) tensor per tap.
+    taps, rows = (neighbors >= 0).T.nonzero(as_tuple=True)
+    gathered = table[neighbors[rows, taps]]
+    counts = torch.bincount(taps, minlength=weight.shape[0]).tolist()
+    # unbind once: indexing weight[t] per tap would make backward build a weight-sized zero tensor per tap.
+    # In-place accumulation is safe for autograd: no op's backward reads `out`. index_put_(accumulate)
+    # and advanced indexing were 2-5x faster on CPU than index_add_ / index_select (torch 2.13).
+    for tap_rows, tap_rows_gathered, tap_weight, count in zip(
+            rows.split(counts), gathered.split(counts), weight.unbind(0), counts):
+        if count == num_vertices:  # rows are then 0..H-1 in order
+            out.addmm_(tap_rows_gathered, tap_weight)
+        elif count > 0:
+            out.index_put_((tap_rows,), tap_rows_gathered @ tap_weight, accumulate=True)
     return out
 
 
