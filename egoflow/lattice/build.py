@@ -12,6 +12,7 @@ sample by sample, then those of pc2, which is the concatenated batch layout of
 
 from __future__ import annotations
 
+import functools
 from typing import Optional, Sequence, Union
 
 import torch
@@ -59,38 +60,93 @@ def _flatten(cloud: Cloud, name: str) -> tuple[Tensor, Tensor, list[int]]:
     return points, batch, sizes
 
 
-def _lookup(sorted_keys: Tensor, slot_to_id: Tensor, queries: Tensor) -> Tensor:
-    """Vertex id of each packed query, -1 where the key is not in the lattice."""
-    slot = torch.searchsorted(sorted_keys, queries).clamp_(max=sorted_keys.numel() - 1)
-    return torch.where(sorted_keys[slot] == queries, slot_to_id[slot], -1)
+_MISS_KEY = torch.iinfo(torch.int64).max  # above every packed key (they stay below 2^62)
 
 
-def _neighbor_table(sorted_keys: Tensor, slot_to_id: Tensor, offsets: Tensor, packer: KeyPacker) -> Tensor:
-    """(U, T) id of (vertex + offset_j) for every vertex, in id order; column 0 = the vertex.
+class _VertexTable:
+    """The sorted packed keys of one scale and the maps between sorted slots and vertex ids.
+
+    A stable sort makes the first entry of each run of equal keys its first occurrence,
+    which numbers the vertices in the reference's hash order. Slot ``U`` means "absent".
+    """
+
+    def __init__(self, packed: Tensor):
+        device = packed.device
+        values, perm = torch.sort(packed, stable=True)
+        starts = torch.ones_like(values, dtype=torch.bool)
+        starts[1:] = values[1:] != values[:-1]
+        self.sorted_keys = values[starts]
+        self.num = self.sorted_keys.numel()
+        first = perm[starts]
+        self.entry_slot = torch.empty_like(perm)
+        self.entry_slot[perm] = torch.cumsum(starts, 0) - 1
+        self.id_to_slot = torch.argsort(first)  # first occurrences are distinct: no ties
+        self.first_entry = first[self.id_to_slot]
+        self._search_keys = torch.cat([self.sorted_keys, torch.tensor([_MISS_KEY], device=device)])
+
+    def number(self, pc1_vertices: int) -> None:
+        """Slot -> vertex index within its cloud (pc2's ids restart at 0), -1 for slot U."""
+        slot_to_id = torch.empty(self.num + 1, dtype=torch.int64, device=self.sorted_keys.device)
+        slot_to_id[self.id_to_slot] = torch.arange(self.num, device=slot_to_id.device)
+        slot_to_id[:-1] -= pc1_vertices * (slot_to_id[:-1] >= pc1_vertices)
+        slot_to_id[-1] = -1
+        self.slot_to_local = slot_to_id
+
+    def find(self, queries: Tensor) -> Tensor:
+        """Slot of each packed query, U where the key is not in the lattice."""
+        slot = torch.searchsorted(self._search_keys, queries)
+        return slot.masked_fill_(self._search_keys[slot] != queries, self.num)
+
+
+@functools.lru_cache(maxsize=None)
+def _half_taps(radius: int, d: int) -> tuple[Tensor, list[int], list[int]]:
+    """The offsets, one tap of each ± pair (the one searched) and the tap of its negation."""
+    offsets = neighbor_offsets(radius, d)
+    matches = (offsets.unsqueeze(1) == -offsets.unsqueeze(0)).all(-1)  # [j, j']: o_j = -o_j'
+    negation = matches.float().argmax(1).tolist()
+    searched = [j for j in range(1, offsets.shape[0]) if j < negation[j]]
+    return offsets, searched, [negation[j] for j in searched]
+
+
+@functools.lru_cache(maxsize=None)
+def _pair_sums(displacement_radius: int, patch_radius: int, d: int) -> tuple[Tensor, Tensor, int, int]:
+    """The distinct sums o_i + o_j of displacement and patch taps, and which sum each (i, j) is."""
+    displacement = neighbor_offsets(displacement_radius, d)
+    patch = neighbor_offsets(patch_radius, d)
+    combined = (displacement.unsqueeze(1) + patch.unsqueeze(0)).reshape(-1, d + 1)
+    distinct, which = torch.unique(combined, dim=0, return_inverse=True)
+    return distinct, which, displacement.shape[0], patch.shape[0]
+
+
+def _neighbor_slots(table: _VertexTable, radius: int, d: int, packer: KeyPacker, rows: slice) -> Tensor:
+    """(R+1, T) slot of (vertex + offset_j) for the vertices of sorted slots ``rows``; column 0 = the vertex.
 
     Offsets come in ± pairs, and a + o = b exactly when b - o = a, so only one of each
-    pair is searched and its hits are scattered into the opposite tap.
+    pair is searched and its hits are scattered into the opposite tap. Queries run in
+    sorted-key order (cache-friendly binary searches). The last row absorbs misses.
     """
-    num = sorted_keys.numel()
-    taps = offsets.shape[0]
-    table = torch.full((num, taps), -1, dtype=torch.int64, device=sorted_keys.device)
-    rows = torch.arange(num, device=sorted_keys.device)
-    table[:, 0] = rows
-    if taps == 1:
-        return table
-    matches = (offsets.unsqueeze(1) == -offsets.unsqueeze(0)).all(-1)  # [j, j']: o_j = -o_j' (CPU, tiny)
-    negation = matches.float().argmax(1).tolist()
-    searched = [j for j in range(1, taps) if j < negation[j]]  # over the taps, not the vertices
-    searched_t = torch.tensor(searched, device=sorted_keys.device)
-    mirrored = torch.tensor([negation[j] for j in searched], device=sorted_keys.device)
-    step = packer.pack_offsets(offsets[searched])
-    # Query in sorted-key order (cache-friendly binary searches), then place rows by id.
-    found = _lookup(sorted_keys, slot_to_id, sorted_keys.unsqueeze(1) + step.unsqueeze(0))
-    ids = slot_to_id.unsqueeze(1).expand_as(found)
-    table[ids, searched_t.expand_as(found)] = found
-    hit = found >= 0
-    table[found[hit], mirrored.expand_as(found)[hit]] = ids[hit]
-    return table
+    offsets, searched, mirrored = _half_taps(radius, d)
+    keys = table.sorted_keys[rows]
+    device = keys.device
+    num, taps = keys.numel(), offsets.shape[0]
+    base = rows.start or 0
+    result = torch.full((num + 1, taps), table.num, dtype=torch.int64, device=device)
+    own = torch.arange(base, base + num, device=device)
+    result[:num, 0] = own
+    if searched:
+        found = table.find(keys.unsqueeze(1) + packer.pack_offsets(offsets[searched]).unsqueeze(0))
+        result[:num, torch.tensor(searched, device=device)] = found
+        # Row of each hit, relative to ``rows``; misses (slot U) land in the spare last row.
+        target = torch.where(found == table.num, num, found - base) * taps
+        target += torch.tensor(mirrored, device=device)
+        result.view(-1).index_put_((target.reshape(-1),), own.unsqueeze(1).expand_as(found).reshape(-1))
+    return result[:num]
+
+
+def _by_id(table: _VertexTable, slots: Tensor, ids: slice) -> Tensor:
+    """Rows of a slot-ordered table (for the vertices of sorted slots starting at ids.start) in id order, as local ids."""
+    start = ids.start or 0
+    return table.slot_to_local[slots[table.id_to_slot[ids] - start]]
 
 
 def _cloud(weights, offsets, el_minus_gr, blur, keys, point_batch, vertex_batch, counts) -> CloudLattice:
@@ -103,64 +159,55 @@ def _cloud(weights, offsets, el_minus_gr, blur, keys, point_batch, vertex_batch,
 def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, batch_size: int,
                  spec: ScaleSpec) -> tuple[LatticeScale, Tensor, Tensor, int]:
     """One scale for both clouds of the batch; also returns the vertex keys and groups and pc1's vertex count."""
-    device = elevated.device
     d1 = elevated.shape[1]
     d = d1 - 1
     simplex = enclosing_simplex(elevated)
-    packer = KeyPacker.for_keys(simplex.vertex_keys, d * spec.max_offset_steps, 2 * batch_size)
-    packed = packer.pack(simplex.vertex_keys, point_group.unsqueeze(1)).reshape(-1)
+    keys = simplex.vertex_keys  # [vertex k, coord i, point p]
+    packer = KeyPacker.for_keys(keys, d * spec.max_offset_steps, 2 * batch_size, coord_dim=1)
+    # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
+    table = _VertexTable(packer.pack(keys, point_group, coord_dim=1).t().reshape(-1))
 
-    sorted_keys, inverse = torch.unique(packed, sorted=True, return_inverse=True)
-    num_vertices = sorted_keys.numel()
-    first = torch.full((num_vertices,), packed.numel(), dtype=torch.int64, device=device)
-    first.scatter_reduce_(0, inverse, torch.arange(packed.numel(), device=device), "amin")
-    id_to_slot = torch.argsort(first)
-    slot_to_id = torch.empty_like(id_to_slot)
-    slot_to_id[id_to_slot] = torch.arange(num_vertices, device=device)
-
-    vertex_keys = simplex.vertex_keys.reshape(-1, d1)[first[id_to_slot]]
-    vertex_group = torch.div(sorted_keys[id_to_slot], packer.group_stride, rounding_mode="floor")
+    vertex_keys = keys[table.first_entry % d1, :, torch.div(table.first_entry, d1, rounding_mode="floor")]
+    vertex_group = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
     group_counts = torch.bincount(vertex_group, minlength=2 * batch_size)
-    h1 = int(group_counts[:batch_size].sum())  # host sync: table sizes
+    h1 = sum(group_counts[:batch_size].tolist())  # host sync: table sizes
+    table.number(h1)
+    pc1_ids, pc2_ids = slice(0, h1), slice(h1, table.num)  # pc1's groups sort first, so slots split the same way
 
-    point_vertex = slot_to_id[inverse].view(-1, d1)
-    blur = _neighbor_table(sorted_keys, slot_to_id, neighbor_offsets(spec.blur_radius, d), packer)
+    point_vertex = table.slot_to_local[table.entry_slot].view(-1, d1)
+    blur_slots = _neighbor_slots(table, spec.blur_radius, d, packer, slice(0, table.num))
+    blur = _by_id(table, blur_slots, slice(0, table.num))
 
     p1 = num_pc1_points
     pc1 = _cloud(
-        simplex.barycentric[:p1], point_vertex[:p1], simplex.el_minus_gr[:p1], blur[:h1],
-        vertex_keys[:h1], point_group[:p1], vertex_group[:h1], group_counts[:batch_size],
+        simplex.barycentric[:p1], point_vertex[:p1], simplex.el_minus_gr[:p1], blur[pc1_ids],
+        vertex_keys[pc1_ids], point_group[:p1], vertex_group[pc1_ids], group_counts[:batch_size],
     )
     pc2 = _cloud(
-        simplex.barycentric[p1:], point_vertex[p1:] - h1, simplex.el_minus_gr[p1:],
-        torch.where(blur[h1:] >= 0, blur[h1:] - h1, -1), vertex_keys[h1:],
-        point_group[p1:] - batch_size, vertex_group[h1:] - batch_size, group_counts[batch_size:],
+        simplex.barycentric[p1:], point_vertex[p1:], simplex.el_minus_gr[p1:], blur[pc2_ids],
+        vertex_keys[pc2_ids], point_group[p1:] - batch_size, vertex_group[pc2_ids] - batch_size,
+        group_counts[batch_size:],
     )
     scale = LatticeScale(spec.scale_factor, pc1, pc2)
     if spec.has_correlation:
-        scale.corr_pc1, scale.corr_pc2 = _correlation_tables(
-            sorted_keys, slot_to_id, h1, batch_size, spec, d, packer, blur, spec.blur_radius
-        )
+        scale.corr_pc1, scale.corr_pc2 = _correlation_tables(table, pc1_ids, batch_size, spec, d, packer, pc1.blur_neighbors)
     return scale, vertex_keys, vertex_group, h1
 
 
-def _correlation_tables(sorted_keys, slot_to_id, h1, batch_size, spec, d, packer, blur, blur_radius):
-    patch = neighbor_offsets(spec.corr_patch_radius, d)
-    if spec.corr_patch_radius == blur_radius:
-        corr_pc1 = blur[:h1]  # the same offsets in the same cloud: the blur table
+def _correlation_tables(table: _VertexTable, pc1_ids: slice, batch_size: int, spec: ScaleSpec, d: int,
+                        packer: KeyPacker, pc1_blur: Tensor) -> tuple[Tensor, Tensor]:
+    if spec.corr_patch_radius == spec.blur_radius:
+        corr_pc1 = pc1_blur  # the same offsets in the same cloud: the blur table
     else:
-        corr_pc1 = _neighbor_table(sorted_keys[:h1], slot_to_id[:h1], patch, packer)
-    displacement = neighbor_offsets(spec.corr_displacement_radius, d)
-    combined = (displacement.unsqueeze(1) + patch.unsqueeze(0)).reshape(-1, d + 1)
+        corr_pc1 = _by_id(table, _neighbor_slots(table, spec.corr_patch_radius, d, packer, pc1_ids), pc1_ids)
+    distinct, which, num_displacement, num_patch = _pair_sums(
+        spec.corr_displacement_radius, spec.corr_patch_radius, d)
     # Many (displacement, patch) pairs sum to the same offset: search each distinct sum once.
-    distinct, which = torch.unique(combined, dim=0, return_inverse=True)
-    # pc1's keys are the first h1 sorted slots (pc1 groups sort first); the group digit moves to pc2's.
-    queries = sorted_keys[:h1].unsqueeze(1) + (batch_size * packer.group_stride + packer.pack_offsets(distinct))
-    found = _lookup(sorted_keys, slot_to_id, queries)
-    found = torch.where(found >= 0, found - h1, -1)
-    by_id = torch.empty_like(found)
-    by_id[slot_to_id[:h1]] = found
-    corr_pc2 = by_id[:, which.to(found.device)].view(h1, displacement.shape[0], patch.shape[0])
+    # pc1's keys are its sorted slots; moving the group digit by B lands in pc2's table.
+    shift = batch_size * packer.group_stride + packer.pack_offsets(distinct)
+    slots = table.find(table.sorted_keys[pc1_ids].unsqueeze(1) + shift.unsqueeze(0))
+    per_sum = _by_id(table, slots, pc1_ids)
+    corr_pc2 = per_sum[:, which.to(per_sum.device)].view(-1, num_displacement, num_patch)
     return corr_pc1, corr_pc2
 
 

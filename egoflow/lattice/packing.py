@@ -39,10 +39,14 @@ class KeyPacker:
         self._base = torch.tensor([l - margin for l in lo], dtype=torch.int64, device=device)
         self._strides = torch.tensor(strides, dtype=torch.int64, device=device)
 
-    def pack(self, keys: Tensor, group: Tensor) -> Tensor:
-        """(..., d+1) int64 keys with (...) group ids -> (...) int64."""
+    def pack(self, keys: Tensor, group: Tensor, coord_dim: int = -1) -> Tensor:
+        """Int64 keys with their coordinates along ``coord_dim`` and broadcastable group ids -> packed keys."""
         d = self._strides.numel()
-        return ((keys[..., :d] - self._base) * self._strides).sum(-1) + group * self.group_stride
+        coord_dim = coord_dim % keys.dim()
+        shape = [1] * keys.dim()
+        shape[coord_dim] = d
+        digits = (keys.narrow(coord_dim, 0, d) - self._base.view(shape)) * self._strides.view(shape)
+        return digits.sum(coord_dim) + group * self.group_stride
 
     def pack_offsets(self, offsets: Tensor) -> Tensor:
         """(T, d+1) lattice offsets with ``|o_i| <= margin`` -> (T,) int64 to add to packed keys."""
@@ -52,10 +56,11 @@ class KeyPacker:
         return (offsets[:, :d].to(self._strides.device) * self._strides).sum(-1)
 
     @classmethod
-    def for_keys(cls, keys: Tensor, margin: int, num_groups: int) -> "KeyPacker":
-        """Fit the digit ranges to (N, d+1) keys (one host sync)."""
-        d = keys.shape[-1] - 1
-        flat = keys.reshape(-1, d + 1)[:, :d]
+    def for_keys(cls, keys: Tensor, margin: int, num_groups: int, coord_dim: int = -1) -> "KeyPacker":
+        """Fit the digit ranges to int64 keys with their coordinates along ``coord_dim`` (one host sync)."""
+        coord_dim = coord_dim % keys.dim()
+        d = keys.shape[coord_dim] - 1
+        flat = keys.narrow(coord_dim, 0, d).transpose(coord_dim, -1).reshape(-1, d)
         lo, hi = torch.aminmax(flat, dim=0)
         bounds = torch.stack([lo, hi]).tolist()
         return cls(bounds[0], bounds[1], margin, num_groups, device=keys.device)

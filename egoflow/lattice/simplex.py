@@ -87,37 +87,41 @@ def exact_next_elevated(vertex_keys: Tensor, scale_factor: float, next_scale_fac
 
 class Simplex(NamedTuple):
     el_minus_gr: Tensor   # (P, d+1) float: elevated position minus its remainder-0 point (keeps autograd)
-    vertex_keys: Tensor   # (P, d+1 vertices, d+1 coords) int64: the enclosing simplex, vertex 0 = that point
+    vertex_keys: Tensor   # (d+1 vertices, d+1 coords, P) int64: the enclosing simplex, vertex 0 = that point
     barycentric: Tensor   # (P, d+1) float, detached: weight of each vertex, >= 0, rows sum to 1
 
 
 def enclosing_simplex(elevated: Tensor) -> Simplex:
-    """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights."""
+    """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights.
+
+    Works coordinate-first, (d+1, P), so every elementwise op runs over long contiguous
+    rows (a trailing axis of 4 made them ~10x slower on the CPU).
+    """
     d1 = elevated.shape[1]
-    x = elevated.detach()
+    x = elevated.detach().t().contiguous()
+    device = x.device
     g = torch.round(x / d1) * d1  # half to even, as the reference
     residual = x - g
     # rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable descending sort.
-    r_i, r_j = residual.unsqueeze(2), residual.unsqueeze(1)
-    earlier = torch.ones(d1, d1, dtype=torch.bool, device=x.device).tril(-1)  # [i, j] = j < i
-    rank = ((r_j > r_i) | ((r_j == r_i) & earlier)).sum(dim=2)
+    r_j, r_i = residual.unsqueeze(1), residual.unsqueeze(0)  # [j, i, p]
+    earlier = torch.ones(d1, d1, dtype=torch.bool, device=device).triu(1).unsqueeze(2)  # [j, i]: j < i
+    rank = ((r_j > r_i) | ((r_j == r_i) & earlier)).sum(dim=0)
     gi = g.long()
-    q = (gi.sum(dim=1, keepdim=True) // d1)  # exact: every g_i is a multiple of d+1
+    q = gi.sum(dim=0) // d1  # exact: every g_i is a multiple of d+1
     down = (q > 0) & (rank >= d1 - q)
     up = (q < 0) & (rank < -q)
     shift = d1 * (up.long() - down.long())
-    gi = gi + shift
-    rank = rank + shift + q
-    el_minus_gr = elevated - gi.to(elevated.dtype)
+    gi += shift
+    rank += shift + q
+    el_minus_gr = elevated - gi.t().to(elevated.dtype)
 
-    k = torch.arange(d1, device=x.device)
-    # canonical[rank_i, k] = k if rank_i < d+1-k else k-(d+1); coordinate i of vertex k.
-    canonical = torch.where(rank.unsqueeze(1) < d1 - k.view(1, -1, 1), k.view(1, -1, 1), k.view(1, -1, 1) - d1)
-    vertex_keys = gi.unsqueeze(1) + canonical
+    # canonical[rank_i, k] = k if rank_i < d+1-k else k-(d+1): coordinate i of vertex k.
+    k = torch.arange(d1, device=device).view(-1, 1, 1)
+    vertex_keys = gi.unsqueeze(0) + torch.where(rank.unsqueeze(0) < d1 - k, k, k - d1)
 
-    y = el_minus_gr.detach()
-    y_by_rank = torch.zeros_like(y).scatter_(1, rank, y)
+    y = (x - gi.to(x.dtype))
+    y_by_rank = torch.zeros_like(y).scatter_(0, rank, y)
     weights = torch.empty_like(y)
-    weights[:, 1:] = ((y_by_rank[:, :-1] - y_by_rank[:, 1:]) / d1).flip(1)
-    weights[:, 0] = y_by_rank[:, -1] / d1 + (1 + (-y_by_rank[:, 0]) / d1)
-    return Simplex(el_minus_gr, vertex_keys, weights)
+    weights[1:] = ((y_by_rank[:-1] - y_by_rank[1:]) / d1).flip(0)
+    weights[0] = y_by_rank[-1] / d1 + (1 + (-y_by_rank[0]) / d1)
+    return Simplex(el_minus_gr, vertex_keys, weights.t())
