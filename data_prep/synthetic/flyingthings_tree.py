@@ -37,6 +37,7 @@ from data_prep.synthetic.camera import FT3D_FULL, FT3D_SMALL, Intrinsics
 from data_prep.synthetic.layouts import Scene, flyingthings_scene
 from data_prep.synthetic.poses import relative_pose_hpl, right_camera
 from data_prep.synthetic.render import hidden_from, render_view, scene_flow, shade
+from data_prep.synthetic.world import World
 
 BASELINE = 1.0  # FlyingThings3D scene units (DATA_SPEC.md §A3)
 FIRST_FRAME = 6
@@ -87,6 +88,8 @@ class SubsetFrame:
     depth: np.ndarray
     object_id: np.ndarray  # 0 static, k >= 1 the k-th moving object
     disparity_occluded: np.ndarray
+    world: World  # the analytic scene, at world time ``time`` for this frame
+    time: float
     next_c2w_left: np.ndarray | None = None
     has_into_future: bool = False
     exact_pose_hpl: np.ndarray | None = None
@@ -228,7 +231,8 @@ def _render_frame(root: Path, split: str, index: int, spec: SceneSpec, k: int, s
     write_occlusion(root / "disparity_occlusions" / "left" / f"{name}.png", disparity_occluded)
     write_rgb(root / "image_clean" / "left" / f"{name}.png", shade(scene.world, view))
     frame = SubsetFrame(split=split, index=index, scene=spec, frame=k, c2w_left=left, c2w_right=right,
-                        depth=depth, object_id=view.object_id, disparity_occluded=disparity_occluded)
+                        depth=depth, object_id=view.object_id, disparity_occluded=disparity_occluded,
+                        world=scene.world, time=float(time))
     if not has_next:
         return frame
     z2 = truth.cv2[..., 2]

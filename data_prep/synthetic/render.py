@@ -51,8 +51,9 @@ def render_view(world: World, frame: float, intr: Intrinsics, c2w: np.ndarray) -
     rays = pixel_rays(intr, c2w)
     hits = cast_rays(world, frame, c2w[:3, 3], rays)
     shape = (intr.height, intr.width)
-    points = c2w[:3, 3] + hits.t[:, None] * rays
-    points[~hits.hit] = np.nan
+    points = np.full(rays.shape, np.nan)
+    hit = hits.hit
+    points[hit] = c2w[:3, 3] + hits.t[hit, None] * rays[hit]
     return View(depth=hits.t.reshape(shape), world_points=points.reshape(shape + (3,)),
                 object_id=hits.object_id.reshape(shape), primitive=hits.primitive.reshape(shape),
                 normal=hits.normal.reshape(shape + (3,)))

@@ -92,41 +92,60 @@ class Hits:
 def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.ndarray) -> Hits:
     """Nearest intersection of rays o + t·d (t > 0) with the world at ``frame``.
 
-    ``origins`` is (3,) or (n, 3), ``directions`` (n, 3); directions need not be unit.
+    ``origins`` is (3,) (one camera centre) or (n, 3), ``directions`` (n, 3); directions need not be unit.
+    Each box is first tested against its bounding sphere, so the exact slab test runs only on the
+    rays that can hit it. Internally coordinates are rows of (3, n) arrays: per-axis work is then
+    on contiguous vectors, which numpy handles far faster than reductions over a length-3 axis.
     """
     n = len(directions)
-    origins = np.broadcast_to(origins, directions.shape)
+    single_origin = np.ndim(origins) == 1
+    o = np.asarray(origins, dtype=np.float64).reshape(3, 1) if single_origin else np.ascontiguousarray(origins.T)
+    d = np.ascontiguousarray(directions.T, dtype=np.float64)
     t = np.full(n, np.inf)
     primitive = np.full(n, -1, dtype=np.int32)
-    normal = np.zeros((n, 3))
+    normal = np.zeros((3, n))
+    length2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if world.ground:
-            t_ground = -origins[:, 2] / directions[:, 2]
-            sel = (directions[:, 2] < 0) & (t_ground > T_MIN)
+            t_ground = -o[2] / d[2]
+            sel = (d[2] < 0) & (t_ground > T_MIN)
             t[sel] = t_ground[sel]
             primitive[sel] = 0
-            normal[sel] = (0.0, 0.0, 1.0)
+            normal[2, sel] = 1.0
         for index, box in enumerate(world.boxes, start=1):
             pose = box.pose(frame)
-            rot = pose[:3, :3]
-            # Ray in box coordinates: rows times R = Rᵀ applied to each row.
-            local_o = (origins - pose[:3, 3]) @ rot
-            local_d = directions @ rot
-            local_d = np.where(local_d == 0.0, 1e-300, local_d)
+            rot, centre = pose[:3, :3], pose[:3, 3:]
             half = np.asarray(box.half_size)
-            t_a = (-half - local_o) / local_d
-            t_b = (half - local_o) / local_d
+            radius2 = float(half @ half)
+            to_centre = centre - o
+            along = (d * to_centre).sum(axis=0) if not single_origin else to_centre[:, 0] @ d
+            centre2 = (to_centre * to_centre).sum(axis=0)
+            reach = (centre2 - along**2 / length2 <= radius2) & ((along > 0) | (centre2 <= radius2))
+            rays = np.flatnonzero(reach)
+            if rays.size == 0:
+                continue
+            # Ray in box coordinates (Rᵀ applied to the columns).
+            local_o = rot.T @ ((o if single_origin else o[:, rays]) - centre)
+            local_d = rot.T @ d[:, rays]
+            local_d[local_d == 0.0] = 1e-300
+            inv = 1.0 / local_d
+            t_a = (-half[:, None] - local_o) * inv
+            t_b = (half[:, None] - local_o) * inv
             t_near = np.minimum(t_a, t_b)
-            t_enter = t_near.max(axis=1)
-            t_exit = np.maximum(t_a, t_b).min(axis=1)
-            sel = (t_enter <= t_exit) & (t_enter > T_MIN) & (t_enter < t)
+            t_far = np.maximum(t_a, t_b)
+            t_enter = np.maximum(np.maximum(t_near[0], t_near[1]), t_near[2])
+            t_exit = np.minimum(np.minimum(t_far[0], t_far[1]), t_far[2])
+            sel = (t_enter <= t_exit) & (t_enter > T_MIN) & (t_enter < t[rays])
             if not sel.any():
                 continue
-            axis = t_near[sel].argmax(axis=1)
-            local_n = np.zeros((int(sel.sum()), 3))
-            local_n[np.arange(len(axis)), axis] = -np.sign(local_d[sel, axis])
-            t[sel] = t_enter[sel]
-            primitive[sel] = index
-            normal[sel] = local_n @ rot.T
+            # The entry face is the axis whose near slab is entered last.
+            axis = np.argmax(t_near[:, sel], axis=0)
+            columns = np.flatnonzero(sel)
+            local_n = np.zeros((3, columns.size))
+            local_n[axis, np.arange(columns.size)] = -np.sign(local_d[axis, columns])
+            chosen = rays[sel]
+            t[chosen] = t_enter[sel]
+            primitive[chosen] = index
+            normal[:, chosen] = rot @ local_n
     ids = np.asarray((-1, 0) + world.object_ids, dtype=np.int32)
-    return Hits(t=t, primitive=primitive, object_id=ids[primitive + 1], normal=normal)
+    return Hits(t=t, primitive=primitive, object_id=ids[primitive + 1], normal=np.ascontiguousarray(normal.T))

@@ -1,0 +1,413 @@
+"""The synthetic scene generator: its own truth, read-back geometry of the raw trees, the §D2 quirks,
+determinism, the HDF5 pairs and `egoflow prep synthetic`."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.app import app
+from data_prep.io import (
+    read_calib_cam_to_cam,
+    read_camera_data,
+    read_flo,
+    read_kitti_disparity,
+    read_kitti_flow,
+    read_obj_map,
+    read_occlusion,
+    read_pfm,
+    read_rgb,
+    read_train_mapping,
+    read_unused_files,
+)
+from data_prep.store import PairStore, check_store
+from data_prep.synthetic.camera import FT3D_FULL
+from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
+from data_prep.synthetic.kitti_tree import render_kitti_tree
+from data_prep.synthetic.layouts import flyingthings_scene
+from data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
+from data_prep.synthetic.world import Box, World, cast_rays
+
+N = np.diag([-1.0, 1.0, -1.0])  # Blender camera axes -> HPL (DATA_SPEC.md §B5), written out independently
+
+
+@pytest.fixture(scope="module")
+def ft3d(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ft3d")
+    return root, render_flyingthings_tree(root, seed=0, size="small")
+
+
+@pytest.fixture(scope="module")
+def kitti(tmp_path_factory):
+    root = tmp_path_factory.mktemp("kitti")
+    return root, render_kitti_tree(root, seed=0, num_scenes=3)
+
+
+def hpl_pose(left_1: np.ndarray, left_2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r1, t1, r2, t2 = left_1[:3, :3], left_1[:3, 3], left_2[:3, :3], left_2[:3, 3]
+    return N @ r2.T @ r1 @ N, N @ r2.T @ (t1 - t2)
+
+
+# --- ray casting against a plain per-ray, per-face reference --------------------------------------
+
+def reference_hit(world: World, frame: float, origin: np.ndarray, direction: np.ndarray) -> tuple[float, int]:
+    """Nearest (t, primitive) by intersecting each face plane and testing the hit inside the face."""
+    best = (np.inf, -1)
+    if direction[2] < 0 and -origin[2] / direction[2] > 0:
+        best = (-origin[2] / direction[2], 0)
+    for index, box in enumerate(world.boxes, start=1):
+        pose = box.pose(frame)
+        o = pose[:3, :3].T @ (origin - pose[:3, 3])
+        d = pose[:3, :3].T @ direction
+        half = np.asarray(box.half_size)
+        for axis in range(3):
+            for sign in (-1.0, 1.0):
+                if d[axis] == 0:
+                    continue
+                t = (sign * half[axis] - o[axis]) / d[axis]
+                point = o + t * d
+                others = [a for a in range(3) if a != axis]
+                if t > 0 and np.all(np.abs(point[others]) <= half[others] + 1e-12) and t < best[0]:
+                    best = (t, index)
+    return best
+
+
+def test_cast_rays_matches_per_face_reference():
+    rng = np.random.default_rng(7)
+    world = World(tuple(Box(tuple(rng.uniform([-4, 4, 0.5], [4, 12, 3])), tuple(rng.uniform(0.3, 1.5, 3)),
+                            (0.5, 0.5, 0.5), yaw=float(rng.uniform(0, 3)), velocity=(0.2, -0.1, 0.05),
+                            yaw_rate=0.05 * (i % 2)) for i in range(6)))
+    origin = np.array([0.0, 0.0, 1.6])
+    directions = rng.normal(size=(300, 3)) + [0.0, 2.0, 0.0]
+    hits = cast_rays(world, 1.5, origin, directions)
+    assert hits.hit.any() and (hits.primitive > 0).sum() > 30 and (hits.primitive == 0).sum() > 30
+    for i, direction in enumerate(directions):
+        t_ref, prim_ref = reference_hit(world, 1.5, origin, direction)
+        assert hits.primitive[i] == prim_ref
+        if prim_ref >= 0:
+            assert abs(hits.t[i] - t_ref) < 1e-9 * max(1.0, t_ref)
+    # Per-ray origins give the same answer as one shared origin.
+    again = cast_rays(world, 1.5, np.tile(origin, (len(directions), 1)), directions)
+    np.testing.assert_array_equal(again.primitive, hits.primitive)
+    np.testing.assert_allclose(again.t[hits.hit], hits.t[hits.hit], rtol=1e-12)
+    # Object ids: 0 for static primitives, 1.. for the moving boxes in order.
+    assert world.object_ids == (1, 2, 3, 4, 5, 6)
+
+
+# --- FlyingThings3D tree ----------------------------------------------------------------------------
+
+def back_project(disparity, flow, change, intr):
+    """HPL points of frame 1 and frame 2 from the subset files (negative disparities, baseline 1)."""
+    u, v = np.meshgrid(np.arange(intr.width, dtype=np.float64), np.arange(intr.height, dtype=np.float64))
+    f = intr.focal
+
+    def cloud(uu, vv, d):
+        z = -f / d
+        return np.stack([-(uu - intr.cx) * z / f, -(vv - intr.cy) * z / f, z], axis=-1)
+
+    d = disparity.astype(np.float64)
+    return cloud(u, v, d), cloud(u + flow[..., 0], v + flow[..., 1], d + change.astype(np.float64))
+
+
+def check_occlusion(frame, flow, occluded, intr):
+    """Independently of the generator's test: a pixel is visible in the next view iff the ray of the
+    next camera through (u2, v2) first meets the same primitive at the moved point's depth."""
+    u, v = np.meshgrid(np.arange(intr.width, dtype=np.float64), np.arange(intr.height, dtype=np.float64))
+    u2, v2 = u + flow[..., 0], v + flow[..., 1]
+    finite = np.isfinite(flow).all(axis=-1)
+    inside = finite & (u2 >= -0.5) & (u2 <= intr.width - 0.5) & (v2 >= -0.5) & (v2 <= intr.height - 0.5)
+    assert occluded[finite & ~inside].all()
+    nxt = frame.next_c2w_left
+    rays = np.stack([(u2[inside] - intr.cx) / intr.focal, -(v2[inside] - intr.cy) / intr.focal,
+                     -np.ones(int(inside.sum()))], axis=1) @ nxt[:3, :3].T
+    hits = cast_rays(frame.world, frame.time + 1, nxt[:3, 3], rays)
+    first = cast_rays(frame.world, frame.time, frame.c2w_left[:3, 3],
+                      np.stack([(u[inside] - intr.cx) / intr.focal, -(v[inside] - intr.cy) / intr.focal,
+                                -np.ones(int(inside.sum()))], axis=1) @ frame.c2w_left[:3, :3].T)
+    visible = hits.primitive == first.primitive
+    disagree = np.count_nonzero(visible == occluded[inside])
+    assert disagree <= 0.005 * visible.size
+    assert (~visible).sum() > 0.02 * visible.size  # there is real occlusion inside the image
+
+
+def test_flyingthings_read_back_gives_exact_pose_and_flow(ft3d):
+    root, truth = ft3d
+    intr = truth.intrinsics
+    checked_moving = 0
+    for (split, index), frame in sorted(truth.frames.items()):
+        if not frame.has_into_future:
+            continue
+        base = root / "subset" / split
+        name = f"{index:07d}"
+        disparity = read_pfm(base / "disparity" / "left" / f"{name}.pfm")
+        change = read_pfm(base / "disparity_change" / "left" / "into_future" / f"{name}.pfm")
+        flow = read_flo(base / "flow" / "left" / "into_future" / f"{name}.flo")
+        occluded = read_occlusion(base / "flow_occlusions" / "left" / "into_future" / f"{name}.png")
+        disparity_occluded = read_occlusion(base / "disparity_occlusions" / "left" / f"{name}.png")
+        np.testing.assert_array_equal(disparity_occluded, frame.disparity_occluded)
+        assert read_rgb(base / "image_clean" / "left" / f"{name}.png").shape == (intr.height, intr.width, 3)
+        assert (disparity < 0).all()  # stored negative, as the subset does
+        u = np.arange(intr.width)[None, :]
+        assert disparity_occluded[u + disparity < 0].all()  # the point leaves the right image
+        assert disparity_occluded[u + disparity >= 0].any()  # and some are hidden behind others
+        np.testing.assert_allclose(-intr.focal * truth.baseline / disparity, frame.depth, rtol=1e-6)
+        np.testing.assert_array_equal(occluded, frame.flow_occluded)
+
+        p1, p2 = back_project(disparity, flow, change, intr)
+        cameras = read_camera_data(root / "camera_data" / frame.scene.name / "camera_data.txt")
+        nxt = frame.next_c2w_left if frame.frame + 1 not in cameras else cameras[frame.frame + 1].left
+        rot, trans = hpl_pose(cameras[frame.frame].left, nxt)
+        np.testing.assert_allclose(frame.exact_pose_hpl[:3, :3], rot, atol=1e-12)
+        np.testing.assert_allclose(frame.exact_pose_hpl[:3, 3], trans, atol=1e-12)
+
+        check_occlusion(frame, flow, occluded, intr)
+        usable = ~occluded & np.isfinite(flow).all(axis=-1)
+        static = usable & frame.static
+        residual = p2 - (p1 @ rot.T + trans)
+        assert static.sum() > 0.5 * static.size
+        assert np.linalg.norm(residual[static], axis=-1).max() < 1e-4
+        # Moving objects: p2 = N R2ᵀ (M·P − t2), with P the frame-1 point in the world.
+        c2w_1 = cameras[frame.frame].left
+        world = (p1 @ N) @ c2w_1[:3, :3].T + c2w_1[:3, 3]
+        for oid, motion in frame.object_motions.items():
+            sel = usable & (frame.object_id == oid)
+            moved = world[sel] @ motion[:3, :3].T + motion[:3, 3]
+            expected = ((moved - nxt[:3, 3]) @ nxt[:3, :3]) @ N
+            assert np.linalg.norm(p2[sel] - expected, axis=-1).max() < 1e-4
+            checked_moving += int(sel.sum())
+            if sel.sum():
+                assert np.linalg.norm(residual[sel], axis=-1).max() > 1e-2  # they really move
+    assert checked_moving > 100
+
+
+def test_flyingthings_quirks_and_counts(ft3d):
+    root, truth = ft3d
+    assert truth.counts("train") == {"frames": 11, "into_future": 9, "exact_pose": 8, "paper_pose": 8,
+                                     "paper_wrong_pose": 1, "missing_pose": 1}
+    assert truth.indices("train", "into_future") == [0, 1, 2, 4, 5, 6, 7, 8, 9]
+    assert truth.indices("train", "paper_pose") == [0, 1, 2, 4, 5, 6, 7, 8]
+    assert truth.indices("train", "paper_wrong_pose") == [6]
+    assert truth.indices("train", "missing_pose") == [9]
+    assert truth.counts("val") == {"frames": 3, "into_future": 2, "exact_pose": 2, "paper_pose": 2,
+                                   "paper_wrong_pose": 0, "missing_pose": 0}
+    expected_scenes = ["TRAIN/A/0000"] * 4 + ["TRAIN/A/0001"] * 3 + ["TRAIN/B/0000"] * 4
+    assert [truth.frames[("train", i)].scene.name for i in range(11)] == expected_scenes
+    assert (truth.frames[("train", 0)].scene.name, truth.frames[("train", 0)].frame) == ("TRAIN/A/0000", 6)
+
+    # Files on disk: the five left items per index, into_future only where the next frame exists.
+    for split, count in (("train", 11), ("val", 3)):
+        base = root / "subset" / split
+        assert sorted(p.stem for p in (base / "disparity" / "left").iterdir()) == [f"{i:07d}" for i in range(count)]
+        future = sorted(int(p.stem) for p in (base / "flow" / "left" / "into_future").iterdir())
+        assert future == truth.indices(split, "into_future")
+    unused = read_unused_files(root / "all_unused_files.txt")
+    left = {(e.split, e.letter, e.scene, e.frame) for e in unused if e.view == "left"}
+    assert left == {("TRAIN", "A", 1, 9)} | {("TRAIN", "A", 2, k) for k in range(6, 10)}
+    assert len(unused) == 2 * len(left)
+
+    # The cross-scene pair: index 6 is A/0001 frame 8 -> 9 (unused), its paper pose is B/0000 frame 6's.
+    six = truth.frames[("train", 6)]
+    assert (six.scene.name, six.frame, six.has_into_future) == ("TRAIN/A/0001", 8, True)
+    wrong_rot, wrong_t = hpl_pose(six.c2w_left, truth.frames[("train", 7)].c2w_left)
+    np.testing.assert_allclose(six.paper_pose_hpl[:3, 3], wrong_t, atol=1e-12)
+    assert np.abs(six.paper_pose_hpl - six.exact_pose_hpl).max() > 1e-2
+
+    cameras = read_camera_data(root / "camera_data" / "TRAIN" / "B" / "0000" / "camera_data.txt")
+    assert sorted(cameras) == [6, 7, 8]  # no Frame 9 block
+    assert sorted(read_camera_data(root / "camera_data" / "TRAIN" / "A" / "0002" / "camera_data.txt")) == [6, 7, 8, 9]
+    for camera in cameras.values():
+        offset = np.linalg.inv(camera.left) @ camera.right
+        baseline = np.eye(4)
+        baseline[0, 3] = 1.0  # right = left · translation(1, 0, 0)
+        np.testing.assert_allclose(offset, baseline, atol=1e-9)
+        rot = camera.left[:3, :3]
+        np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-10)
+        np.testing.assert_allclose(rot[:, 1], [0, 0, 1], atol=1e-10)  # local +y is world up
+
+    # NaN in a few pixels of one .flo, exactly where the truth says; nowhere else.
+    nan_flow = read_flo(root / "subset" / "train" / "flow" / "left" / "into_future" / "0000000.flo")
+    bad = np.argwhere(~np.isfinite(nan_flow).all(axis=-1))
+    np.testing.assert_array_equal(bad, truth.frames[("train", 0)].nan_pixels)
+    assert len(bad) == 5
+    assert np.isfinite(read_flo(root / "subset" / "train" / "flow" / "left" / "into_future" / "0000001.flo")).all()
+    # A region beyond 35 m; and every pixel sees a surface.
+    assert all(np.isfinite(f.depth).all() for f in truth.frames.values())
+    assert sum(int((f.depth > 35).sum()) for f in truth.frames.values()) > 50
+
+
+def test_flyingthings_tree_is_deterministic_by_seed(ft3d, tmp_path):
+    root, _ = ft3d
+    render_flyingthings_tree(tmp_path / "same", seed=0)
+    render_flyingthings_tree(tmp_path / "other", seed=1)
+    files = sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "same") for p in (tmp_path / "same").rglob("*") if p.is_file())
+    for rel in files:
+        assert (root / rel).read_bytes() == (tmp_path / "same" / rel).read_bytes(), rel
+    disparity = Path("subset/train/disparity/left/0000000.pfm")
+    assert (root / disparity).read_bytes() != (tmp_path / "other" / disparity).read_bytes()
+
+
+def test_extra_scenes_keep_the_fixture_indices(tmp_path):
+    truth = render_flyingthings_tree(tmp_path, seed=0, extra_train_scenes=1, extra_val_scenes=1)
+    assert truth.indices("train", "paper_wrong_pose") == [6]
+    assert truth.counts("train")["into_future"] == 9 + 9
+    assert truth.counts("val")["into_future"] == 2 + 9
+    assert truth.frames[("train", 11)].scene.name == "TRAIN/C/0000"
+    assert truth.frames[("val", 3)].scene.name == "TEST/B/0000"
+
+
+# --- KITTI tree -------------------------------------------------------------------------------------
+
+def kabsch(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    mu1, mu2 = p1.mean(0), p2.mean(0)
+    u, _, vt = np.linalg.svd((p1 - mu1).T @ (p2 - mu2))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, mu2 - rot @ mu1
+
+
+def test_kitti_read_back_respects_encodings_and_geometry(kitti):
+    root, truth = kitti
+    training = root / "data_scene_flow" / "training"
+    assert read_train_mapping(root / "devkit" / "mapping" / "train_mapping.txt")[1] == ""
+    assert truth.kept_indices == [0, 2]
+    for scene in truth.scenes:
+        name = f"{scene.name}_10.png"
+        calib_path = root / "data_scene_flow_calib" / "training" / "calib_cam_to_cam" / f"{scene.name}.txt"
+        calib = read_calib_cam_to_cam(calib_path, keys=("P_rect_02", "S_rect_02", "P_rect_03"))
+        assert "calib_time: 09-Jan-2012 13:57:47" in calib_path.read_text()
+        np.testing.assert_array_equal(calib["P_rect_02"], scene.p_rect_02)
+        p = calib["P_rect_02"]
+        f, cx, cy = p[0, 0], p[0, 2], p[1, 2]
+        assert f == 721.5377 and abs(p[0, 3] - 0.06 * f) < 1e-4 and p[1, 1] == f
+        np.testing.assert_array_equal(calib["S_rect_02"], [320, 96])
+
+        disp0, valid0 = read_kitti_disparity(training / "disp_occ_0" / name)
+        disp1, valid1 = read_kitti_disparity(training / "disp_occ_1" / name)
+        flow, valid_flow = read_kitti_flow(training / "flow_occ" / name)
+        obj = read_obj_map(training / "obj_map" / name)
+        assert read_rgb(training / "image_2" / f"{scene.name}_11.png").shape == (96, 320, 3)
+        sky = ~np.isfinite(scene.depth)
+        assert sky.any() and not valid0[sky].any() and not valid_flow[sky].any()
+        np.testing.assert_array_equal(obj, (scene.object_id == 1).astype(np.uint8))
+        assert (obj == 1).sum() > 100
+        # Quantisation: disparity to 1/512 px (round(d·256)), flow to 1/128 px (round(f·64)).
+        assert np.abs(disp0[valid0] - f * 0.54 / scene.depth[valid0]).max() <= 1 / 512 + 1e-6
+
+        # Back-project in camera-2 axes (P_rect_02 without its offset term), HPL.
+        u, v = np.meshgrid(np.arange(320.0), np.arange(96.0))
+        ok = valid0 & valid1 & valid_flow
+
+        def cloud(uu, vv, d):
+            z = f * 0.54 / d[ok]
+            return np.stack([-(uu[ok] - cx) * z / f, -(vv[ok] - cy) * z / f, z], axis=1)
+
+        p1 = cloud(u, v, disp0)
+        p2 = cloud(u + flow[..., 0], v + flow[..., 1], disp1)
+        static = obj[ok] == 0
+        rot, trans = scene.pose_hpl[:3, :3], scene.pose_hpl[:3, 3]
+        residual = np.linalg.norm(p2 - (p1 @ rot.T + trans), axis=1)
+        near = p1[:, 2] < 35
+        assert np.median(residual[static & near]) < 0.01
+        assert np.median(residual[~static]) > 0.2  # the car moves on its own
+        fit_rot, fit_t = kabsch(p1[static & near], p2[static & near])
+        angle = np.degrees(np.arccos(np.clip((np.trace(fit_rot.T @ rot) - 1) / 2, -1, 1)))
+        assert angle < 0.05 and np.linalg.norm(fit_t - trans) < 0.01
+        # Ego-motion as specified: ~1 m forward (HPL z decreases for static points), ~1° yaw.
+        assert -1.25 < trans[2] < -0.75
+        assert 0.5 < np.degrees(np.arccos((np.trace(rot) - 1) / 2)) < 1.5
+
+
+# --- HDF5 pairs ---------------------------------------------------------------------------------------
+
+def test_synthetic_pairs_truth_and_determinism(tmp_path):
+    paths = write_synthetic_pairs(tmp_path, pairs=5, seed=3, points=1024)
+    assert [p.name for p in paths] == ["train.h5", "val.h5"]
+    train, val = PairStore(paths[0]), PairStore(paths[1])
+    assert (len(train), len(val)) == (4, 1)
+    assert train.attrs["dataset"] == "synthetic" and train.attrs["frame"] == "hpl"
+    for store in (train, val):
+        assert check_store(store.path).ok
+        for pid in store.ids:
+            pair = store[pid]
+            pc2 = pair.pc1 + pair.flow
+            assert pair.pc1.shape == (1024, 3)
+            assert (pair.pc1[:, 2] < 35).all() and (pc2[:, 2] < 35).all() and (pair.pc1[:, 2] > 0).all()
+            rot, trans = pair.pose[:3, :3], pair.pose[:3, 3]
+            residual = np.linalg.norm(pc2 - (pair.pc1 @ rot.T + trans), axis=1)
+            static = pair.masks["static"]
+            assert residual[static].max() < 1e-4
+            assert 0 < (~static).sum() and np.median(residual[~static]) > 1e-2
+            assert tuple(pair.image_size) == (90, 160)
+            # proj maps S·p to pixels inside the image.
+            uvw = (pair.pc1 * [-1, -1, 1]) @ pair.proj[:, :3].T + pair.proj[:, 3]
+            uv = uvw[:, :2] / uvw[:, 2:]
+            assert (uv > -0.5).all() and (uv[:, 0] < 160).all() and (uv[:, 1] < 90).all()
+    a, b, c = (synthetic_pair(3, "train", 1, points=512), synthetic_pair(3, "train", 1, points=512),
+               synthetic_pair(4, "train", 1, points=512))
+    np.testing.assert_array_equal(a.pc1, b.pc1)
+    np.testing.assert_array_equal(a.flow, b.flow)
+    assert a.pc1.shape != c.pc1.shape or not np.array_equal(a.pc1, c.pc1)
+    assert not np.array_equal(synthetic_pair(3, "val", 1, points=512).pose, a.pose)
+    np.testing.assert_array_equal(train["0000001"].pc1, synthetic_pair(3, "train", 1, points=1024).pc1)
+
+
+def test_scenes_vary_with_the_seed():
+    poses = [flyingthings_scene(np.random.default_rng(s), 1.0).camera.c2w(1.0) for s in range(4)]
+    assert all(not np.allclose(poses[0], p) for p in poses[1:])
+
+
+@pytest.mark.skipif(not os.environ.get("EGOFLOW_FULL_RENDER"), reason="960x540 render; set EGOFLOW_FULL_RENDER=1")
+def test_full_size_pair_truth():
+    assert PAIRS_FULL == FT3D_FULL
+    pair = synthetic_pair(0, "train", 0, intr=PAIRS_FULL, points=20000)
+    residual = np.linalg.norm(pair.pc1 + pair.flow - (pair.pc1 @ pair.pose[:3, :3].T + pair.pose[:3, 3]), axis=1)
+    assert residual[pair.masks["static"]].max() < 1e-4
+
+
+# --- CLI ----------------------------------------------------------------------------------------------
+
+runner = CliRunner()
+
+
+def test_cli_writes_readable_pair_files(tmp_path):
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "6", "--seed", "2", "--points", "300"])
+    assert result.exit_code == 0, result.output
+    assert "train.h5" in result.output
+    stores = [PairStore(out / "train.h5"), PairStore(out / "val.h5")]
+    assert [len(s) for s in stores] == [5, 1]
+    assert stores[0][0].pc1.shape == (300, 3) and stores[0].attrs["seed"] == 2
+    for store in stores:
+        store.close()
+    # A rerun resumes (nothing to do); other settings without --overwrite are refused in one line.
+    assert runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "6", "--seed", "2",
+                               "--points", "300"]).exit_code == 0
+    refused = runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "6", "--seed", "9", "--points", "300"])
+    assert refused.exit_code == 1 and "seed" in refused.output and "Traceback" not in refused.output
+    assert runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "6", "--seed", "9", "--points", "300",
+                               "--overwrite"]).exit_code == 0
+
+
+def test_cli_raw_trees_and_refusals(tmp_path):
+    out = tmp_path / "ft"
+    result = runner.invoke(app, ["prep", "synthetic", str(out), "--raw", "flyingthings"])
+    assert result.exit_code == 0, result.output
+    assert len(list((out / "subset" / "train" / "flow" / "left" / "into_future").iterdir())) == 9
+    refused = runner.invoke(app, ["prep", "synthetic", str(out), "--raw", "flyingthings"])
+    assert refused.exit_code == 1 and "--overwrite" in refused.output
+    assert runner.invoke(app, ["prep", "synthetic", str(out), "--raw", "flyingthings", "--overwrite"]).exit_code == 0
+    # --overwrite never deletes a directory that is not a synthetic tree.
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("keep me")
+    refused = runner.invoke(app, ["prep", "synthetic", str(foreign), "--raw", "kitti", "--overwrite"])
+    assert refused.exit_code == 1 and (foreign / "thesis.tex").read_text() == "keep me"
+    result = runner.invoke(app, ["prep", "synthetic", str(tmp_path / "kitti"), "--raw", "kitti", "--pairs", "2"])
+    assert result.exit_code == 0, result.output
+    assert len(list((tmp_path / "kitti" / "data_scene_flow" / "training" / "obj_map").iterdir())) == 2
+    assert not list(tmp_path.glob("*.partial"))
