@@ -1,0 +1,6 @@
+"""KITTI Scene Flow 2015 -> HDF5 pairs: scene selection, back-projection, ego-motion, ground (DATA_SPEC §C)."""
+
+from data_prep.kitti.convert import GroundRule, KittiOptions, convert_kitti, convert_scene
+from data_prep.kitti.scenes import KEPT_SCENES
+
+__all__ = ["GroundRule", "KittiOptions", "convert_kitti", "convert_scene", "KEPT_SCENES"]
