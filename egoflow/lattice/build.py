@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from egoflow.lattice.offsets import neighbor_offsets
-from egoflow.lattice.packing import KeyPacker
+from egoflow.lattice.packing import KeyPacker, LatticeRangeError
 from egoflow.lattice.scales import PAPER_SCALES, ScaleSpec, ScaleTable
 from egoflow.lattice.simplex import (
     elevate,
@@ -161,6 +161,7 @@ def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, bat
     """One scale for both clouds of the batch; also returns the vertex keys and groups and pc1's vertex count."""
     d1 = elevated.shape[1]
     d = d1 - 1
+    _check_resolution(elevated, spec)
     simplex = enclosing_simplex(elevated)
     keys = simplex.vertex_keys  # [vertex k, coord i, point p]
     packer = KeyPacker.for_keys(keys, d * spec.max_offset_steps, 2 * batch_size, coord_dim=1)
@@ -268,3 +269,15 @@ def _check_finite(points: Tensor) -> None:
         raise ValueError("point clouds contain NaN or infinite coordinates")
     if too_large:
         raise ValueError("point cloud coordinates exceed 2^40 in magnitude")
+
+
+def _check_resolution(elevated: Tensor, spec: ScaleSpec) -> None:
+    # Rounding to the lattice needs sub-unit precision: float32 below 2^22, float64 below 2^51.
+    limit = 2.0**51 if elevated.dtype == torch.float64 else 2.0**22
+    peak = float(elevated.detach().abs().max())  # host sync
+    if peak >= limit:
+        raise LatticeRangeError(
+            f"elevated lattice coordinates reach {peak:.3g} at scale factor {spec.scale_factor} "
+            f"(limit {limit:.3g} for {str(elevated.dtype).removeprefix('torch.')}): the point cloud extent "
+            f"times the scale factor is too large"
+        )
