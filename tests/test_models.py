@@ -1,0 +1,241 @@
+"""Networks at tiny widths: configuration, architecture table, batching, pose refinement, gradients."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from importlib import resources
+
+import numpy as np
+import pytest
+import torch
+
+from egoflow import geometry
+from egoflow.config import ConfigError, load_model_config, load_preset, preset_names
+from egoflow.models import EgoFlowNet, build_model
+from egoflow.models.posenet import vertex_mean
+from egoflow.models.widths import (count_reference_parameters, flow_reference_modules, flow_reference_shapes,
+                                   pose_reference_shapes, reference_state_dict_shapes)
+from tests.conftest import golden_dir, load_golden
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Small tensors: one intra-op thread is as fast, and does not thrash when the cores are shared."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _clouds(batch: int, n: int, seed: int = 0, m: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    lo, hi = torch.tensor([-6.0, -2.0, 2.0]), torch.tensor([6.0, 1.5, 14.0])
+    pc1 = lo + (hi - lo) * torch.rand(batch, n, 3, generator=gen)
+    pose = geometry.pose_from_euler(torch.tensor([[0.0, 0.05, 0.0]]).expand(batch, 3),
+                                    torch.tensor([[0.2, 0.0, -0.5]]).expand(batch, 3))
+    pc2 = geometry.apply_pose(pose, lo + (hi - lo) * torch.rand(batch, m or n, 3, generator=gen))
+    return pc1, pc2
+
+
+def _tiny(**overrides) -> EgoFlowNet:
+    torch.manual_seed(0)
+    return build_model("tiny", **overrides).eval()
+
+
+# --- configuration ----------------------------------------------------------------------------
+
+def test_presets_are_package_resources_and_paths_work(tmp_path):
+    assert {"paper", "w8", "tiny"} <= set(preset_names("model"))
+    src = resources.files("configs").joinpath("model", "tiny.yaml")
+    copy = tmp_path / "mine.yaml"
+    shutil.copyfile(str(src), copy)
+    assert load_model_config(str(copy)).flow == load_model_config("tiny").flow
+    assert load_preset("model", "paper")["name"] == "paper"
+
+
+def test_config_errors_name_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match="unknown model preset 'nope'.*paper"):
+        load_model_config("nope")
+    raw = load_preset("model", "tiny")
+    raw["flow"]["scales"][3]["down"] = [8, -1]
+    with pytest.raises(ConfigError, match=r"flow\.scales\[3\]\.down"):
+        load_model_config(raw)
+    with pytest.raises(ConfigError, match="variant"):
+        load_model_config("tiny", variant="rigid")
+    with pytest.raises(ConfigError, match="iters_eval"):
+        load_model_config("tiny", iters_eval=0)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("flow: [unclosed")
+    with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
+        load_model_config(str(bad))
+
+
+def test_config_round_trips_through_plain_data():
+    cfg = load_model_config("paper")
+    assert load_model_config(cfg.to_dict()) == cfg
+
+
+# --- architecture table -------------------------------------------------------------------------
+
+def _published_keys() -> dict[str, tuple[int, ...]]:
+    path = golden_dir() / "hplflownet_state_dict_keys.txt"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    out = {}
+    for line in path.read_text().splitlines():
+        if line and not line.startswith("#"):
+            key, shape, _ = line.split("\t")
+            out[key] = tuple(int(x) for x in shape.strip("()").split(",") if x.strip())
+    return out
+
+
+def test_paper_table_reproduces_the_published_state_dict_layout():
+    published = _published_keys()
+    ours = flow_reference_shapes(load_model_config("paper").flow)
+    assert list(ours.items()) == list(published.items())
+
+
+def test_w8_table_reproduces_the_golden_reduced_models():
+    cfg = load_model_config("w8")
+    for name, layout in (("hplflownet_w8.npz", flow_reference_shapes(cfg.flow)),
+                         ("posenet_w8.npz", pose_reference_shapes(cfg.pose)),
+                         ("egoflow_w8_k2.npz", reference_state_dict_shapes(cfg))):
+        g = load_golden(name)
+        assert layout == {k[3:]: tuple(v.shape) for k, v in g.items() if k.startswith("sd/")}, name
+
+
+def test_parameter_counts_match_the_reference_layout_per_part():
+    published = _published_keys()
+    model = build_model("paper", variant="total")
+    net = model.flow_net
+    assert sum(p.numel() for p in net.parameters()) == count_reference_parameters(published)
+    for ref, ours in flow_reference_modules(net.widths).items():
+        ref_part = {k: v for k, v in published.items() if k.startswith(ref + ".")}
+        assert sum(p.numel() for p in net.get_submodule(ours).parameters()) == count_reference_parameters(ref_part), ref
+
+
+# --- the model ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tiny_run():
+    """One tiny model, one batch of two clouds of different sizes per side, K = 3, no gradients."""
+    model = _tiny(iters_eval=2)
+    pc1, pc2 = _clouds(2, 160, seed=1, m=150)
+    with torch.no_grad():
+        out = model(pc1, pc2, iters=3)
+    return model, pc1, pc2, out
+
+
+def test_outputs_have_the_contract_shapes(tiny_run):
+    _, _, _, out = tiny_run
+    assert out.flow.shape == out.flow_nonrigid.shape == (2, 160, 3)
+    assert out.pose.shape == (2, 4, 4) and out.euler.shape == out.translation.shape == (2, 3)
+    assert len(out.iteration_poses) == len(out.iteration_euler) == len(out.iteration_translation) == 3
+    # Only the pose network's scales are rebuilt between iterations; all of them after the last.
+    assert [len(s) for s in out.lattice_sizes] == [3, 3, 7]
+    assert torch.isfinite(out.flow).all()
+
+
+def test_pose_composes_and_total_flow_is_nonrigid_plus_ego_motion(tiny_run):
+    _, pc1, _, out = tiny_run
+    composed = geometry.identity_pose(2)
+    for step in out.iteration_poses:
+        composed = step @ composed
+    torch.testing.assert_close(out.pose, composed)
+    torch.testing.assert_close(out.flow - out.flow_nonrigid, geometry.ego_motion_flow(out.pose, pc1),
+                               atol=1e-5, rtol=0)
+    torch.testing.assert_close(geometry.euler_to_matrix(out.euler), out.pose[:, :3, :3], atol=1e-6, rtol=0)
+
+
+def test_batch_equals_each_sample_alone(tiny_run):
+    model, pc1, pc2, batched = tiny_run
+    with torch.no_grad():
+        alone = model(pc1[1:], pc2[1:], iters=3)
+    torch.testing.assert_close(batched.flow[1], alone.flow[0], atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(batched.pose[1], alone.pose[0], atol=1e-6, rtol=1e-5)
+
+
+def test_constant_pose_head_gives_the_matrix_power():
+    model = _tiny()
+    head = model.pose_net.fc_out
+    step_t, step_e = torch.tensor([0.3, -0.1, 0.5]), torch.tensor([0.02, -0.04, 0.03])
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.copy_(torch.cat([step_t, step_e]))
+        out = model(*_clouds(1, 128, seed=2), iters=3)
+    step = geometry.pose_from_euler(step_e.double(), step_t.double())
+    torch.testing.assert_close(out.pose[0].double(), torch.linalg.matrix_power(step, 3), atol=1e-6, rtol=0)
+
+
+def test_identity_pose_head_reduces_to_the_total_flow_variant():
+    model = _tiny(iters_eval=1)
+    with torch.no_grad():
+        model.pose_net.fc_out.weight.zero_()
+        model.pose_net.fc_out.bias.zero_()
+    total = EgoFlowNet(load_model_config("tiny", variant="total")).eval()
+    total.flow_net.load_state_dict(model.flow_net.state_dict())
+    pc1, pc2 = _clouds(2, 128, seed=3)
+    with torch.no_grad():
+        dec, tot = model(pc1, pc2), total(pc1, pc2)
+    assert torch.equal(dec.pose, geometry.identity_pose(2))
+    torch.testing.assert_close(dec.flow, tot.flow)
+    torch.testing.assert_close(dec.flow, dec.flow_nonrigid)
+    assert tot.iteration_poses == [] and torch.equal(tot.pose, geometry.identity_pose(2))
+
+
+def test_list_of_clouds_of_different_sizes():
+    model = _tiny(iters_eval=1)
+    a1, a2 = _clouds(1, 150, seed=5, m=120)
+    b1, b2 = _clouds(1, 90, seed=6, m=170)
+    with torch.no_grad():
+        out = model([a1[0], b1[0]], [a2[0], b2[0]])
+        alone = model(b1, b2)
+    assert [f.shape for f in out.flow] == [(150, 3), (90, 3)]
+    torch.testing.assert_close(out.flow[1], alone.flow[0], atol=2e-5, rtol=1e-4)
+    torch.testing.assert_close(out.euler[1], alone.euler[0], atol=1e-6, rtol=1e-5)
+
+
+def test_iterations_differ_between_training_and_inference():
+    model = _tiny(iters_train=1, iters_eval=2)
+    pc1, pc2 = _clouds(1, 96, seed=7)
+    with torch.no_grad():
+        assert len(model.train()(pc1, pc2).iteration_poses) == 1
+        assert len(model.eval()(pc1, pc2).iteration_poses) == 2
+
+
+def test_gradients_reach_the_pose_network_through_the_moved_cloud():
+    model = _tiny(iters_eval=2)
+    out = model(*_clouds(1, 128, seed=8))
+    head = model.pose_net.fc_out
+    # The non-rigid flow depends on the pose only through the moved coordinates (el_minus_gr).
+    (grad_nr,) = torch.autograd.grad((out.flow_nonrigid ** 2).sum(), head.weight, retain_graph=True)
+    assert grad_nr.abs().sum() > 0
+    (grad_t,) = torch.autograd.grad(out.translation.sum(), head.bias)
+    assert grad_t[:3].abs().sum() > 0
+
+
+def test_dropout_only_in_training():
+    model = _tiny().train()
+    pc1, pc2 = _clouds(1, 96, seed=9)
+    with torch.no_grad():
+        t1, t2 = model(pc1, pc2, iters=1).euler, model(pc1, pc2, iters=1).euler
+    assert not torch.equal(t1, t2)
+    assert model.pose_net.dropout.p == model.config.pose.dropout
+
+
+def test_bad_inputs_are_refused():
+    model = _tiny()
+    pc1, pc2 = _clouds(2, 64)
+    with pytest.raises(ValueError, match="pc1"):
+        model(pc1[..., :2], pc2)
+    with pytest.raises(ValueError, match="2 clouds, pc2 1"):
+        model(pc1, pc2[:1])
+
+
+def test_vertex_mean_matches_a_per_sample_loop():
+    gen = torch.Generator().manual_seed(0)
+    feats = torch.randn(50, 4, generator=gen)
+    batch = torch.sort(torch.randint(0, 3, (50,), generator=gen)).values
+    expected = torch.stack([feats[batch == b].mean(0) for b in range(3)])
+    torch.testing.assert_close(vertex_mean(feats, batch, 3), expected)
