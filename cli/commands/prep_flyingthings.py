@@ -62,7 +62,7 @@ def main(
     """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
     from egoflow.config import ConfigError, load_preset
     from data_prep.flyingthings.camera import Intrinsics
-    from data_prep.flyingthings.convert import ConvertSettings, output_path
+    from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, output_path, parse_compression
     from data_prep.io import read_unused_files
 
     try:
@@ -71,12 +71,15 @@ def main(
         camera_cfg |= {k: v for k, v in (("focal", focal), ("cx", cx), ("cy", cy)) if v is not None}
         camera = Intrinsics(**{k: float(v) for k, v in camera_cfg.items()})
         depth = float(max_depth if max_depth is not None else config.get("max_depth", 35.0))
+        compression = str(config.get("compression", DEFAULT_COMPRESSION))
+        parse_compression(compression)
     except ConfigError as exc:
         fail(str(exc))
     except (TypeError, ValueError) as exc:
         fail(f"preset {preset}: {exc}")
     settings = ConvertSettings(camera=camera, max_depth=depth, pairing=pose_pairing.value, require_pose=require_pose,
-                               workers=workers, skip_bad=skip_bad, overwrite=overwrite, shard=_parse_shard(shard))
+                               workers=workers, skip_bad=skip_bad, overwrite=overwrite, shard=_parse_shard(shard),
+                               compression=compression)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
     try:
         for name in splits:  # refuse before any work, so a refused run leaves nothing behind

@@ -6,3 +6,6 @@ camera:
   cy: 26.5
   baseline: 1.0
 max_depth: 35.0
+# HDF5 codec of pc1/flow: none, lzf, gzip or gzip1..9, optionally +shuffle. The main process
+# compresses, so this bounds pairs/s (see `egoflow bench prep_flyingthings`).
+compression: lzf+shuffle

@@ -9,6 +9,7 @@ the flow (u + fu, v + fv) with disparity d + Δd, at depth Z2 in frame t+1. Poin
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -59,44 +60,65 @@ def read_raw_pair(split_dir: Path, index: int) -> RawPair:
     )
 
 
+@lru_cache(maxsize=4)
+def _centred_grid(height: int, width: int, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
+    """(cx − u, cy − v) for every pixel, flattened float32: the HPL x and y of a pixel at unit depth·f."""
+    u = np.arange(width, dtype=np.float32)
+    v = np.arange(height, dtype=np.float32)
+    return (np.float32(cx) - np.tile(u, height)), (np.float32(cy) - np.repeat(v, width))
+
+
 def backproject(raw: RawPair, camera: Intrinsics, max_depth: float) -> Cloud:
     """Vectorised back-projection of the valid pixels of one pair."""
     height, width = raw.disparity.shape
     d1 = raw.disparity
     d2 = d1 + raw.disparity_change
-    fu, fv = raw.flow[..., 0], raw.flow[..., 1]
     visible = ~(raw.disparity_occluded | raw.flow_occluded)
-    finite = np.isfinite(d2) & np.isfinite(fu) & np.isfinite(fv)  # d2 is non-finite wherever d1 is
+    # One sum is finite exactly when all its terms are (NaN and ±inf propagate), and d2 holds d1.
+    finite = np.isfinite(d2 + raw.flow[..., 0] + raw.flow[..., 1])
     usable = visible & finite
-    if np.count_nonzero(d1[usable] > 0) * 2 > np.count_nonzero(usable):
+    n_usable = int(np.count_nonzero(usable))
+    if np.count_nonzero(usable & (d1 > 0)) * 2 > n_usable:
         raise DataFormatError(
             raw.disparity_path,
             "most disparities are positive, but the subset stores them negative (d = -f*B/Z): "
             "is this the full dataset rather than the DispNet/FlowNet2.0 subset?",
         )
-    # Depth limits as disparity limits (Z < max_depth <=> d < −f·B/max_depth < 0), so no division
-    # happens before the selection.
-    near = -camera.focal * camera.baseline / max_depth
-    keep = usable & (d1 < near) & (d2 < near)
-    pixel = np.flatnonzero(keep)
-    v, u = np.divmod(pixel, width)
-    fb = camera.focal * camera.baseline
-    z1 = -fb / d1.ravel()[pixel].astype(np.float64)
-    z2 = -fb / d2.ravel()[pixel].astype(np.float64)
-    # HPL = (−X, −Y, Z) of the CV point (X, Y, Z) = ((u − cx)·Z/f, (v − cy)·Z/f, Z).
-    pc1 = np.empty((pixel.size, 3), dtype=np.float64)
-    pc1[:, 0] = (camera.cx - u) * (z1 / camera.focal)
-    pc1[:, 1] = (camera.cy - v) * (z1 / camera.focal)
-    pc1[:, 2] = z1
-    pc2 = np.empty_like(pc1)
-    pc2[:, 0] = (camera.cx - u - fu.ravel()[pixel]) * (z2 / camera.focal)
-    pc2[:, 1] = (camera.cy - v - fv.ravel()[pixel]) * (z2 / camera.focal)
-    pc2[:, 2] = z2
+    # Depth limits as disparity limits (0 < Z < max_depth <=> d < −f·B/max_depth), so nothing is
+    # divided before the selection.
+    near = np.float32(-camera.focal * camera.baseline / max_depth)
+    keep = (usable & (d1 < near) & (d2 < near)).ravel()
+    # Boolean selection, then arithmetic written straight into the output columns: fresh
+    # temporaries of this size cost more in page faults than the arithmetic itself.
+    x0, y0 = _centred_grid(height, width, camera.cx, camera.cy)
+    x0, y0 = x0[keep], y0[keep]
+    uv = raw.flow.reshape(-1, 2).view(np.float64)[keep.reshape(-1, 1)].view(np.float32).reshape(-1, 2)
+    kept = len(x0)
+    fb = np.float32(-camera.focal * camera.baseline)
+    inv_f = np.float32(1.0 / camera.focal)
+    # HPL = (−X, −Y, Z) of the CV point (X, Y, Z) = ((u − cx)·Z/f, (v − cy)·Z/f, Z); float32
+    # throughout: the stored clouds are float32, and the flow's rounding (~1e-7 of the depth) is far
+    # below any threshold it is used with.
+    pc1 = np.empty((kept, 3), dtype=np.float32)
+    flow = np.empty((kept, 3), dtype=np.float32)
+    z1, z2 = pc1[:, 2], flow[:, 2]
+    np.divide(fb, d1.ravel()[keep], out=z1)
+    scale = z1 * inv_f
+    np.multiply(x0, scale, out=pc1[:, 0])
+    np.multiply(y0, scale, out=pc1[:, 1])
+    np.divide(fb, d2.ravel()[keep], out=z2)
+    np.multiply(z2, inv_f, out=scale)
+    for axis, centred in ((0, x0), (1, y0)):
+        column = flow[:, axis]
+        np.subtract(centred, uv[:, axis], out=column)
+        column *= scale
+        column -= pc1[:, axis]
+    z2 -= z1  # the flow's z column held the second depth until here
     counts = {
         "pixels": height * width,
-        "occluded": int(np.count_nonzero(~visible)),
-        "non_finite": int(np.count_nonzero(visible & ~finite)),
-        "beyond_depth": int(np.count_nonzero(usable) - pixel.size),
-        "kept": int(pixel.size),
+        "occluded": int(height * width - np.count_nonzero(visible)),
+        "non_finite": int(np.count_nonzero(visible) - n_usable),
+        "beyond_depth": n_usable - kept,
+        "kept": kept,
     }
-    return Cloud(pc1.astype(np.float32), (pc2 - pc1).astype(np.float32), (height, width), counts)
+    return Cloud(pc1, flow, (height, width), counts)

@@ -9,8 +9,9 @@ subset order whatever the number of workers, so every run produces the same cont
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import multiprocessing
-import os
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -24,9 +25,28 @@ from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.merge import open_shards
 from data_prep.flyingthings.plan import PairTask, SplitPlan
-from data_prep.store import PairRecord, PairWriter, partial_path
+from data_prep.store import Compression, PairRecord, PairWriter, partial_path
 
 DATASET = "flyingthings3d"
+# The main process compresses what the workers compute, so its codec bounds the throughput:
+# lzf+shuffle writes ~3x faster than gzip4+shuffle for ~30 % more bytes (README, `egoflow bench
+# prep_flyingthings`); the preset's `compression` key chooses.
+DEFAULT_COMPRESSION = "lzf+shuffle"
+
+
+def parse_compression(text: str) -> Compression:
+    """"none", "lzf", "gzip" or "gzipN" (level 1-9), each optionally "+shuffle"."""
+    codec, _, extra = text.strip().lower().partition("+")
+    if extra not in ("", "shuffle"):
+        raise ValueError(f"compression {text!r}: only '+shuffle' may follow the codec")
+    shuffle = extra == "shuffle"
+    if codec == "none":
+        return Compression(None, None, shuffle)
+    if codec == "lzf":
+        return Compression("lzf", None, shuffle)
+    if codec.startswith("gzip") and (codec[4:] == "" or codec[4:] in "123456789"):
+        return Compression("gzip", int(codec[4:] or 4), shuffle)
+    raise ValueError(f"compression {text!r}: expected none, lzf, gzip or gzip1..gzip9, optionally +shuffle")
 
 
 @dataclass(frozen=True)
@@ -39,6 +59,7 @@ class ConvertSettings:
     skip_bad: bool = False
     overwrite: bool = False
     shard: tuple[int, int] | None = None
+    compression: str = DEFAULT_COMPRESSION
 
     def file_attrs(self) -> dict:
         """Settings recorded in the file; a resume with different ones is refused by the writer."""
@@ -78,11 +99,30 @@ def output_path(out_dir: Path, split: str, shard: tuple[int, int] | None) -> Pat
 # --- worker side ------------------------------------------------------------------------------
 
 _worker_args: tuple[Path, Intrinsics, float] | None = None
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
+
+
+def _keep_freed_memory() -> None:
+    """Let glibc reuse freed heap memory instead of returning it to the system after every array.
+
+    Each pair allocates ~10 MB of short-lived arrays; by default glibc maps and unmaps them
+    afresh, and the ~2300 page faults per pair cost a third of the back-projection time.
+    Elsewhere than glibc this does nothing.
+    """
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
+        return
+    mallopt(_M_MMAP_THRESHOLD, 256 << 20)
+    mallopt(_M_TRIM_THRESHOLD, 512 << 20)
 
 
 def _init_worker(split_dir: Path, camera: Intrinsics, max_depth: float) -> None:
     global _worker_args
     _worker_args = (split_dir, camera, max_depth)
+    _keep_freed_memory()
 
 
 def _compute(index: int) -> tuple:
@@ -137,7 +177,8 @@ def convert_split(
     stores = open_shards(list(shards), attrs)
     try:
         with PairWriter(path, dataset=DATASET, split=plan.split, created_by=created_by,
-                        overwrite=settings.overwrite, **settings.file_attrs()) as writer:
+                        overwrite=settings.overwrite, compression=parse_compression(settings.compression),
+                        **settings.file_attrs()) as writer:
             todo = [t for t in plan.tasks if t.pair_id not in writer]
             report.resumed = len(plan.tasks) - len(todo)
             todo = _copy_from_shards(report, writer, todo, stores)

@@ -1,0 +1,107 @@
+"""`egoflow bench prep_flyingthings`: FlyingThings3D conversion speed and size at the real 960x540.
+
+Raw pairs in the subset's formats (negative-disparity PFM, .flo, occlusion PNGs) are made from an
+analytic depth map and a rigid camera motion, so no dataset is needed. Baselines are the reference
+converter's figures measured on this machine kind (issue 3): 75.6 ms per pair in one process and
+7.5 MB per pair (two float32 .npy clouds). The conversion is CPU work: ``device`` is ignored.
+"""
+
+from __future__ import annotations
+
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from data_prep.flyingthings.backproject import backproject, read_raw_pair
+from data_prep.flyingthings.camera import Intrinsics
+from data_prep.flyingthings.convert import ConvertSettings, convert_split
+from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
+from data_prep.flyingthings.plan import PairTask, SplitPlan
+from data_prep.io import write_flo, write_occlusion, write_pfm
+from egoflow.bench.report import BenchRow
+
+REFERENCE_MS_PER_PAIR = 75.6
+REFERENCE_MB_PER_PAIR = 7.5
+REFERENCE_NAME = "reference converter, one process (issue 3, this machine kind)"
+HEIGHT, WIDTH = 540, 960
+
+
+def write_raw_pair(split_dir: Path, index: int, camera: Intrinsics) -> None:
+    """One full-size pair of a static scene seen by a moving camera: a receding floor (part of it
+    beyond 35), a few nearer blocks, ~20 % occluded pixels."""
+    v, u = np.mgrid[0:HEIGHT, 0:WIDTH].astype(np.float64)
+    depth = 8.0 + 32.0 * (1.0 - v / HEIGHT) + 2.0 * np.sin(u / 47.0)
+    for left, top, size, z in ((100, 150, 120, 6.0), (400, 80, 200, 11.0), (700, 250, 160, 4.0)):
+        block = (u >= left) & (u < left + size) & (v >= top) & (v < top + size)
+        depth[block] = z
+    cv1 = np.stack([(u - camera.cx) * depth / camera.focal, (v - camera.cy) * depth / camera.focal, depth], -1)
+    yaw = np.deg2rad(1.0)
+    rotation = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+    cv2 = cv1 @ rotation.T + np.array([0.05, 0.0, -0.5])
+    u2 = camera.focal * cv2[..., 0] / cv2[..., 2] + camera.cx
+    v2 = camera.focal * cv2[..., 1] / cv2[..., 2] + camera.cy
+    disparity = -camera.focal * camera.baseline / depth
+    change = -camera.focal * camera.baseline / cv2[..., 2] - disparity
+    pattern = np.sin(u / 13.0) * np.sin(v / 17.0)
+    name = f"{index:07d}"
+    write_pfm(split_dir / f"disparity/left/{name}.pfm", disparity.astype(np.float32))
+    write_pfm(split_dir / f"disparity_change/left/into_future/{name}.pfm", change.astype(np.float32))
+    write_flo(split_dir / f"flow/left/into_future/{name}.flo", np.stack([u2 - u, v2 - v], -1).astype(np.float32))
+    write_occlusion(split_dir / f"disparity_occlusions/left/{name}.png", pattern > 0.8)
+    write_occlusion(split_dir / f"flow_occlusions/left/into_future/{name}.png",
+                    (pattern < -0.85) | (u2 < 0) | (u2 > WIDTH - 1) | (v2 < 0) | (v2 > HEIGHT - 1))
+
+
+def make_split(split_dir: Path, pairs: int, camera: Intrinsics) -> SplitPlan:
+    """`pairs` copies of one raw pair (index 0000000, 0000001, …) and a plan converting them."""
+    write_raw_pair(split_dir, 0, camera)
+    for i in range(1, pairs):
+        for pattern in (FRAME_FILES | FUTURE_FILES).values():
+            shutil.copyfile(subset_file(split_dir, pattern, 0), subset_file(split_dir, pattern, i))
+    tasks = [PairTask(i, f"bench frame {i}->{i + 1}", np.eye(4), "bench") for i in range(pairs)]
+    return SplitPlan("train", split_dir, index=None, candidates=pairs, tasks=tasks)
+
+
+def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int) -> tuple[float, int]:
+    """(median seconds per pair, bytes per pair) of whole conversions, writing included."""
+    times, size = [], 0
+    for _ in range(repeats):
+        report = convert_split(plan, out, settings, created_by="egoflow bench prep_flyingthings")
+        times.append(report.seconds / report.written)
+        size = report.bytes_written // report.written
+    return statistics.median(times), size
+
+
+def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
+    camera = Intrinsics()
+    pairs = 4 if quick else 16
+    conversions = 1 if quick else max(1, min(repeats, 3))
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="egoflow-bench-ft3d-") as tmp:
+        plan = make_split(Path(tmp) / "subset" / "train", pairs, camera)
+        out = Path(tmp) / "out"
+        compute = []
+        for _ in range(max(repeats, 3)):
+            start = time.perf_counter()
+            cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
+            compute.append(time.perf_counter() - start)
+        rows.append(BenchRow("read + back-project one 960x540 pair, one process", statistics.median(compute) * 1e3,
+                             "ms", REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
+                             notes=f"{len(cloud.pc1)} points; goal <= 25 ms"))
+        for workers in (0, 1, 2):
+            settings = ConvertSettings(camera=camera, workers=workers, overwrite=True)
+            seconds, size = _convert(plan, out, settings, conversions)
+            what = "in the main process" if workers == 0 else f"{workers} worker process{'es' if workers > 1 else ''}"
+            rows.append(BenchRow(f"convert {pairs} pairs incl. HDF5 write ({settings.compression}), {what}",
+                                 1.0 / seconds, "pairs/s", 1000.0 / REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
+                                 higher_is_better=True, notes=f"{seconds * 1e3:.1f} ms/pair"))
+        for codec in ("lzf+shuffle", "gzip4+shuffle", "none"):
+            settings = ConvertSettings(camera=camera, workers=0, overwrite=True, compression=codec)
+            seconds, size = _convert(plan, out, settings, conversions)
+            rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", REFERENCE_MB_PER_PAIR,
+                                 "reference: two float32 .npy clouds", notes=f"{seconds * 1e3:.1f} ms/pair in one process"))
+    return rows
