@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.synthetic.poses import BL_TO_CV
+from data_prep.synthetic.poses import BL_TO_CV, rows_times
 
 
 @dataclass(frozen=True)
@@ -43,13 +43,12 @@ def pixel_rays(intr: Intrinsics, c2w: np.ndarray) -> np.ndarray:
     x = (u.ravel() - intr.cx) / intr.focal
     y = (v.ravel() - intr.cy) / intr.focal
     cv = np.stack([x, y, np.ones_like(x)], axis=1)
-    return cv @ (c2w[:3, :3] @ BL_TO_CV).T
+    return rows_times(cv, (c2w[:3, :3] @ BL_TO_CV).T)
 
 
 def world_to_cv(c2w: np.ndarray, points: np.ndarray) -> np.ndarray:
     """World points (n, 3) in the OpenCV axes of the camera ``c2w``."""
-    bl = (points - c2w[:3, 3]) @ c2w[:3, :3]
-    return bl @ BL_TO_CV.T
+    return rows_times(points - c2w[:3, 3], c2w[:3, :3] @ BL_TO_CV.T)
 
 
 def project(intr: Intrinsics, cv_points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ from data_prep.store import PairRecord, PairWriter
 from data_prep.synthetic.camera import Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
 from data_prep.synthetic.layouts import flyingthings_scene
-from data_prep.synthetic.poses import CV_TO_HPL, relative_pose_hpl
+from data_prep.synthetic.poses import CV_TO_HPL, relative_pose_hpl, rows_times
 from data_prep.synthetic.render import scene_flow
 
 # 160x90 keeps the FlyingThings3D field of view (f = 1050 at 960 px) with ~14k pixels per view.
@@ -49,8 +49,8 @@ def synthetic_pair(seed: int, split: str, index: int, *, intr: Intrinsics = PAIR
     chosen = np.flatnonzero(keep)
     if chosen.size > points:
         chosen = np.sort(rng.choice(chosen, points, replace=False))
-    pc1 = cv1[chosen] @ CV_TO_HPL.T
-    pc2 = cv2[chosen] @ CV_TO_HPL.T
+    pc1 = rows_times(cv1[chosen], CV_TO_HPL.T)
+    pc2 = rows_times(cv2[chosen], CV_TO_HPL.T)
     return PairRecord(
         pair_id=f"{index:07d}",
         pc1=pc1.astype(np.float32),

@@ -66,6 +66,14 @@ def relative_pose_hpl(c2w_1: np.ndarray, c2w_2: np.ndarray) -> np.ndarray:
     return rigid(BL_TO_HPL @ r_rel @ BL_TO_HPL, BL_TO_HPL @ t_rel)
 
 
+def rows_times(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``points @ matrix`` for (..., 3) rows and a 3x3 matrix.
+
+    einsum, because numpy's BLAS path for a tall (n, 3) @ (3, 3) product is pathologically
+    slow here (measured ~10x slower than einsum on 518k rows)."""
+    return np.einsum("...i,ij->...j", points, matrix)
+
+
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 rigid transform to (..., 3) points."""
-    return points @ transform[:3, :3].T + transform[:3, 3]
+    return rows_times(points, transform[:3, :3].T) + transform[:3, 3]

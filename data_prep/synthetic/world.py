@@ -118,15 +118,22 @@ def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.nd
             half = np.asarray(box.half_size)
             radius2 = float(half @ half)
             to_centre = centre - o
-            along = (d * to_centre).sum(axis=0) if not single_origin else to_centre[:, 0] @ d
+            if single_origin:
+                along = to_centre[0, 0] * d[0] + to_centre[1, 0] * d[1] + to_centre[2, 0] * d[2]
+            else:
+                along = (d * to_centre).sum(axis=0)
             centre2 = (to_centre * to_centre).sum(axis=0)
             reach = (centre2 - along**2 / length2 <= radius2) & ((along > 0) | (centre2 <= radius2))
-            rays = np.flatnonzero(reach)
+            everything = bool(reach.all())  # walls: skip the gathers
+            rays = np.arange(n) if everything else np.flatnonzero(reach)
             if rays.size == 0:
                 continue
-            # Ray in box coordinates (Rᵀ applied to the columns).
-            local_o = rot.T @ ((o if single_origin else o[:, rays]) - centre)
-            local_d = rot.T @ d[:, rays]
+            # Ray in box coordinates (Rᵀ applied to the columns); axis-aligned boxes need no rotation.
+            ray_o = o if single_origin or everything else o[:, rays]
+            ray_d = d if everything else d[:, rays]
+            aligned = np.array_equal(rot, np.eye(3))
+            local_o = (ray_o - centre) if aligned else rot.T @ (ray_o - centre)
+            local_d = ray_d.copy() if aligned else rot.T @ ray_d
             local_d[local_d == 0.0] = 1e-300
             inv = 1.0 / local_d
             t_a = (-half[:, None] - local_o) * inv
@@ -135,7 +142,7 @@ def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.nd
             t_far = np.maximum(t_a, t_b)
             t_enter = np.maximum(np.maximum(t_near[0], t_near[1]), t_near[2])
             t_exit = np.minimum(np.minimum(t_far[0], t_far[1]), t_far[2])
-            sel = (t_enter <= t_exit) & (t_enter > T_MIN) & (t_enter < t[rays])
+            sel = (t_enter <= t_exit) & (t_enter > T_MIN) & (t_enter < (t if everything else t[rays]))
             if not sel.any():
                 continue
             # The entry face is the axis whose near slab is entered last.
