@@ -235,6 +235,19 @@ def test_pose_check_prefers_the_chosen_convention(tree, converted):
     assert result.max_rig_offset_error < 1e-9 and result.max_orthonormal_error < 1e-9
 
 
+def test_pose_check_exposes_the_cross_scene_pair_of_paper_pairing(tree, tmp_path):
+    root, _ = tree
+    result = run_cli(root, tmp_path, "--pose-pairing", "paper", "--split", "train", "--check-poses", "8")
+    assert result.exit_code == 0, result.output
+    assert "checked pairs whose pose spans two scenes" in result.output
+    unused = read_unused_files(root / "all_unused_files.txt")
+    plan = plan_split(root / "subset", root / "camera_data", unused, "train", pairing="paper")
+    check = check_poses(tmp_path / "train.h5", plan.index, "paper", pairs=8)
+    assert check.cross_scene == ["0000006"]
+    chosen = dict(zip(check.pairs, check.conventions[0].fractions))
+    assert chosen.pop("0000006") < 0.05 and min(chosen.values()) > 0.3
+
+
 # --- resume, shards --------------------------------------------------------------------------
 
 def test_interrupted_run_resumes_to_identical_content(tree, converted, tmp_path):

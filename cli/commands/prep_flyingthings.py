@@ -91,6 +91,9 @@ def main(
             _convert(name, subset_root, camera_data, unused, out, settings, limit, check_poses)
     except DataFormatError as exc:
         fail(str(exc))
+    except KeyboardInterrupt:
+        fail(f"interrupted; the finished pairs are kept in {out}/*.h5.partial: rerun the same command to "
+             "continue", code=130)
 
 
 def _convert(split: str, subset_root: Path, camera_data: Path, unused, out: Path, settings, limit, check_poses) -> None:
@@ -163,6 +166,10 @@ def _print_pose_check(path: Path, plan, settings, pairs: int) -> None:
     console.print(f"camera rigs: max |inv(L)·R − translation({settings.camera.baseline:g},0,0)| = "
                   f"{result.max_rig_offset_error:.2e}, max |RᵀR − I| = {result.max_orthonormal_error:.2e}",
                   highlight=False)
+    console.print("expected: the chosen convention explains about the static share of the points, "
+                  "every alternative about none", highlight=False)
     if result.cross_scene:
-        console.print(f"checked pairs whose pose spans two scenes (--pose-pairing paper): "
-                      f"{', '.join(result.cross_scene)}", highlight=False)
+        chosen = result.conventions[0]
+        shares = ", ".join(f"{pid} ({chosen.fractions[result.pairs.index(pid)]:.3f})" for pid in result.cross_scene)
+        console.print(f"checked pairs whose pose spans two scenes (--pose-pairing paper), with the chosen "
+                      f"convention's share: {shares}", highlight=False)

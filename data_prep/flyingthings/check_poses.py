@@ -31,7 +31,7 @@ class ConventionResult:
 
 @dataclass
 class PoseCheck:
-    pairs: list[str]                    # checked pair ids
+    pairs: list[str]                    # checked pair ids (sampled pairs that have a pose)
     conventions: list[ConventionResult]  # the chosen one first
     cross_scene: list[str]              # checked pairs whose pose spans two scenes (paper pairing)
     max_rig_offset_error: float         # max |inv(L)·R − translation(baseline, 0, 0)| over all frames
@@ -54,13 +54,14 @@ def check_poses(
         rng = np.random.default_rng(seed)
         ids = sorted(rng.choice(store.ids, size=min(pairs, len(store.ids)), replace=False).tolist())
         results: dict[str, ConventionResult] = {}
-        cross = []
+        checked, cross = [], []
         for pair_id in ids:
             record = store[pair_id]
             first, second = pose_frames(index, int(pair_id), pairing)
             cam1, cam2 = index.camera(first), index.camera(second) if second else None
             if cam1 is None or cam2 is None:
                 continue  # written without a pose (--no-require-pose)
+            checked.append(pair_id)
             if first.scene != second.scene:
                 cross.append(pair_id)
             for name, pose in pose_alternatives(cam1.left, cam2.left).items():
@@ -69,4 +70,4 @@ def check_poses(
     frames = [c for scene in index.scenes.values() if scene.cameras for c in scene.cameras.values()]
     offset, orthonormal = rig_errors(np.stack([c.left for c in frames]), np.stack([c.right for c in frames]),
                                      baseline)
-    return PoseCheck(ids, list(results.values()), cross, float(offset.max()), float(orthonormal.max()))
+    return PoseCheck(checked, list(results.values()), cross, float(offset.max()), float(orthonormal.max()))

@@ -184,10 +184,14 @@ def convert_split(
             todo = _copy_from_shards(report, writer, todo, stores)
             if on_start:
                 on_start(report, len(todo))
-            for task, result in zip(todo, _results(plan, todo, settings)):
-                _record(report, writer, task, result, proj, settings)
-                if on_pair:
-                    on_pair(report)
+            results = _results(plan, todo, settings)
+            try:
+                for task, result in zip(todo, results):
+                    _record(report, writer, task, result, proj, settings)
+                    if on_pair:
+                        on_pair(report)
+            finally:
+                results.close()  # stops the worker pool now, also on an error or Ctrl-C
             report.bytes_written = writer.bytes_written
     except DataFormatError:
         # Bad input: a run that started afresh leaves nothing behind; a resumed run keeps the
