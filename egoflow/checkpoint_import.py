@@ -133,15 +133,19 @@ def read_reference_checkpoint(path: Path, *, trusted: bool = False) -> dict[str,
     return sd
 
 
-def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: bool = False) -> nn.Module:
+def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: bool = False,
+                      state_dict: Optional[Mapping[str, Tensor]] = None) -> nn.Module:
     """Convert ``source`` (reference layout) into our checkpoint at ``output``; returns the loaded model.
 
     The output is ``{"state_dict": <our names>, "egoflow_config": cfg.to_dict(), "source": ...}``,
     written to a temporary file and renamed into place, so a failure leaves no partial file.
+    ``state_dict``: the source's state dict, if already read.
     """
     from egoflow.models import EgoFlowNet  # the networks are only needed once the layout checks out
 
-    sd = strip_data_parallel(read_reference_checkpoint(source, trusted=trusted))
+    if state_dict is None:
+        state_dict = read_reference_checkpoint(source, trusted=trusted)
+    sd = strip_data_parallel(state_dict)
     check_reference_layout(sd, cfg, str(source))
     model = EgoFlowNet(cfg)
     load_reference_model(model, sd, str(source))
@@ -167,3 +171,16 @@ def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: 
                          f"{' (no pose_net.* keys)' if found == 'total' else ' (it has pose_net.* keys)'}, "
                          f"not '{requested}'")
     return found
+
+
+def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
+    """An :class:`~egoflow.models.EgoFlowNet` from a checkpoint written by :func:`import_checkpoint`."""
+    from egoflow.config import load_model_config
+    from egoflow.models import EgoFlowNet
+
+    payload = torch.load(path, map_location=map_location, weights_only=True)
+    if not isinstance(payload, dict) or "state_dict" not in payload or "egoflow_config" not in payload:
+        raise ValueError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")
+    model = EgoFlowNet(load_model_config(payload["egoflow_config"]))
+    model.load_state_dict(payload["state_dict"])
+    return model
