@@ -293,6 +293,31 @@ def test_interrupted_run_resumes(tree, tmp_path):
     assert sorted(read_pairs(report.path)) == ["000000", "000001", "000002"]
 
 
+def test_baseline_scales_depth(tree, all_scenes_keep_ground, tmp_path):
+    true_baseline = read_pairs(run(tree, tmp_path, all_scenes=True, baseline=0.5327,
+                                   ground=GroundRule(keep=True)).path)
+    for name, published in all_scenes_keep_ground.items():
+        # Z = f·B/(d + 1e-5): with the same pixels kept, depths scale by the baseline ratio.
+        np.testing.assert_allclose(true_baseline[name]["pc1"][:, 2], published["pc1"][:, 2] * (0.5327 / 0.54),
+                                   rtol=1e-5)
+
+
+def test_poor_fit_is_reported_and_written_without_pose(tree, tmp_path):
+    root = tmp_path / "tree"
+    shutil.copytree(tree.root, root)
+    disp1 = root / "data_scene_flow/training/disp_occ_1/000001_10.png"
+    rng = np.random.default_rng(0)
+    scrambled = rng.uniform(14.0, 60.0, (96, 320))  # disparity at t+1 unrelated to the motion
+    write_png(disp1, np.round(scrambled * 256).astype(np.uint16))
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["prep", "kitti", str(root / "data_scene_flow"), "--out", str(out), "--all-scenes"])
+    assert result.exit_code == 0, result.output
+    assert "scene 000001: written without pose" in result.output and "1 without pose" in result.output
+    pairs = read_pairs(out / "training.h5")
+    assert "pose" not in pairs["000001"] and pairs["000001"]["pose_inlier_fraction"] < 0.5
+    assert "pose" in pairs["000000"] and "pose" in pairs["000002"]
+
+
 # --- the command line and bad input -------------------------------------------------------------
 
 def test_cli_writes_and_reports(tree, tmp_path):

@@ -48,24 +48,28 @@ class RectifiedCamera:
 
 
 def depth_from_disparity(disparity: np.ndarray, focal: float, baseline: float) -> np.ndarray:
-    """Depth in metres as the protocol computes it (float64)."""
-    return focal * baseline / (np.asarray(disparity, dtype=np.float64) + DISPARITY_EPS)
+    """Depth in metres as the protocol computes it, in the dtype of `disparity` (float32 or float64)."""
+    disparity = np.asarray(disparity)
+    return disparity.dtype.type(focal * baseline) / (disparity + disparity.dtype.type(DISPARITY_EPS))
 
 
 def backproject_hpl(u: np.ndarray, v: np.ndarray, depth: np.ndarray, camera: RectifiedCamera) -> np.ndarray:
-    """Pixels (u right, v down) at the given depth -> (N, 3) float64 points in the HPL frame."""
-    out = np.empty(np.shape(depth) + (3,))
+    """Pixels (u right, v down) at the given depth -> (N, 3) points in the HPL frame, dtype of `depth`."""
+    out = np.empty(np.shape(depth) + (3,), dtype=np.result_type(depth, np.float32))
     _backproject_into(out, u, v, depth, camera)
     return out
 
 
 def _backproject_into(out: np.ndarray, u: np.ndarray, v: np.ndarray, depth: np.ndarray,
                       camera: RectifiedCamera) -> None:
-    """Write the HPL points into the columns of `out` (any float dtype), computing in float64."""
-    scale = depth + camera.p23
-    # CV -> HPL: (x, y, z) -> (-x, -y, z); x = (u·(Z + P23) − cx·Z − P03) / f, y likewise.
-    out[..., 0] = (camera.cx * depth + camera.p03 - u * scale) / camera.focal
-    out[..., 1] = (camera.cy * depth + camera.p13 - v * scale) / camera.focal
+    """Write the HPL points into the columns of `out`.
+
+    x = (u·(Z + P23) − cx·Z − P03) / f is evaluated as ((u − cx)·Z + u·P23 − P03) / f: the same
+    value without the cancellation of two ~10⁴ terms, so float32 keeps it to a few µm.
+    """
+    t = depth.dtype.type
+    out[..., 0] = ((t(camera.cx) - u) * depth - u * t(camera.p23) + t(camera.p03)) / t(camera.focal)  # HPL x = −x_cv
+    out[..., 1] = ((t(camera.cy) - v) * depth - v * t(camera.p23) + t(camera.p13)) / t(camera.focal)  # HPL y = −y_cv
     out[..., 2] = depth
 
 
@@ -89,22 +93,21 @@ def scene_points(
 ) -> ScenePoints:
     """Back-project the pixels valid in all three maps and keep depth < max_depth in both clouds.
 
-    Computed in float64 and stored as float32; the depth cut is applied to the float32 values,
-    so it holds exactly for what a reader of the file sees.
+    Computed in float32, the stored precision (within ~10 µm of a float64 evaluation, far below
+    the data's 1/256 px quantisation); the depth cut is applied to the stored values, so it holds
+    exactly for what a reader of the file sees.
     """
     width = disp0.shape[1]
     pixels = np.flatnonzero(valid0 & valid1 & flow_valid)
     rows, cols = np.divmod(pixels, width)
-    u, v = cols.astype(np.float64), rows.astype(np.float64)
-    flow_uv = flow.reshape(-1, 2)[pixels]
-    p1 = backproject_hpl(u, v, depth_from_disparity(disp0.reshape(-1)[pixels], camera.focal, baseline), camera)
-    p2 = np.empty_like(p1)
-    _backproject_into(p2, u + flow_uv[:, 0], v + flow_uv[:, 1],
-                      depth_from_disparity(disp1.reshape(-1)[pixels], camera.focal, baseline), camera)
-    pc1 = p1.astype(np.float32)
-    p2 -= p1
-    flow3 = p2.astype(np.float32)
-    pc2 = pc1 + flow3
+    u, v = cols.astype(np.float32), rows.astype(np.float32)
+    flow_uv = flow.reshape(-1, 2)[pixels].astype(np.float32, copy=False)
+    depth0 = depth_from_disparity(disp0.reshape(-1)[pixels].astype(np.float32, copy=False), camera.focal, baseline)
+    depth1 = depth_from_disparity(disp1.reshape(-1)[pixels].astype(np.float32, copy=False), camera.focal, baseline)
+    pc1 = backproject_hpl(u, v, depth0, camera)
+    pc2 = backproject_hpl(u + flow_uv[:, 0], v + flow_uv[:, 1], depth1, camera)
+    flow3 = pc2 - pc1
+    pc2 = pc1 + flow3  # what a reader of the store gets back, bit for bit
     near = (pc1[:, 2] < max_depth) & (pc2[:, 2] < max_depth)
     if near.all():
         return ScenePoints(pc1, flow3, pc2, pixels, int(pixels.size))

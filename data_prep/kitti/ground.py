@@ -20,6 +20,7 @@ PLANE_HYPOTHESES = 256
 PLANE_SCORE_POINTS = 4096       # hypotheses are scored on at most this many seeds
 PLANE_CELL_M = 0.5              # seeds: the lowest point of each cell of this size in x and z
 PLANE_MIN_POINTS = 50
+PLANE_FIT_POINTS = 50000        # the plane is fitted on a random sample of at most this many points
 
 
 def below_height(pc1: np.ndarray, pc2: np.ndarray, y: float = PUBLISHED_GROUND_Y) -> np.ndarray:
@@ -41,8 +42,9 @@ class Plane:
 
 def _least_squares_plane(points: np.ndarray) -> Plane:
     centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
-    normal = vt[2] if vt[2, 1] >= 0 else -vt[2]
+    centred = points - centre
+    _, vectors = np.linalg.eigh(centred.T @ centred)  # the normal: the direction of least spread
+    normal = vectors[:, 0] if vectors[1, 0] >= 0 else -vectors[:, 0]
     return Plane(normal, float(-normal @ centre))
 
 
@@ -60,16 +62,20 @@ def fit_ground_plane(points: np.ndarray, *, seed: int = 0) -> Plane | None:
     plane below the camera, then least squares on every point within PLANE_INLIER_M of it.
 
     Sampling the lowest points (not all points) keeps the road findable when walls, cars and
-    box tops outnumber it. Returns None when no such plane has PLANE_MIN_POINTS points.
+    box tops outnumber it. Works on a random sample of at most PLANE_FIT_POINTS points.
+    Returns None when no such plane has PLANE_MIN_POINTS points.
     """
-    points = np.asarray(points, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    points = np.asarray(points)
+    if len(points) > PLANE_FIT_POINTS:  # a random sample finds the same plane, much faster
+        points = points[rng.integers(0, len(points), PLANE_FIT_POINTS)]
+    points = points.astype(np.float64)
     below = points[points[:, 1] < 0.0]  # below the camera
     if len(below) < PLANE_MIN_POINTS:
         return None
     seeds = lowest_per_cell(below)
     if len(seeds) < 3:
         return None
-    rng = np.random.default_rng(seed)
     triples = seeds[rng.integers(0, len(seeds), size=(PLANE_HYPOTHESES, 3))]
     normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
     lengths = np.linalg.norm(normals, axis=1)

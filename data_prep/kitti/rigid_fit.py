@@ -14,7 +14,7 @@ MIN_THRESHOLD_M = 0.05     # inlier residual floor: well above the ~6 mm quantis
 MAD_FACTOR = 3.0           # threshold = max(MIN_THRESHOLD_M, median + MAD_FACTOR · 1.4826 · MAD)
 RANSAC_HYPOTHESES = 128
 FIT_POINTS = 20000         # the refinement runs on a random subset of at most this many pairs
-SCORE_POINTS = 2000        # RANSAC hypotheses are scored on the first this many of that subset
+SCORE_POINTS = 1000        # RANSAC hypotheses are scored on the first this many of that subset
 MAX_ITERATIONS = 10
 
 
@@ -98,14 +98,18 @@ def robust_rigid_fit(
     if len(p) < 3:
         raise ValueError(f"a rigid fit needs at least 3 point pairs, got {len(p)}")
     rng = np.random.default_rng(seed)
-    subset = rng.choice(len(p), size=fit_points, replace=False) if len(p) > fit_points else rng.permutation(len(p))
+    # Drawn with replacement: O(size) instead of O(N), and a repeated pair changes nothing.
+    subset = rng.integers(0, len(p), size=fit_points) if len(p) > fit_points else rng.permutation(len(p))
     ps, qs = p[subset].astype(np.float64), q[subset].astype(np.float64)
 
     samples = rng.integers(0, len(ps), size=(RANSAC_HYPOTHESES, 3))
     rotations, translations = kabsch(ps[samples], qs[samples])
     pv, qv = ps[:SCORE_POINTS], qs[:SCORE_POINTS]  # the subset is already in random order
-    diff = np.einsum("kij,nj->kni", rotations, pv) + translations[:, None] - qv
-    squared = diff[..., 0] ** 2 + diff[..., 1] ** 2 + diff[..., 2] ** 2
+    squared = np.zeros((RANSAC_HYPOTHESES, len(pv)))
+    for i in range(3):  # per coordinate, (hypotheses, points) at a time
+        d = (rotations[:, i, 0, None] * pv[:, 0] + rotations[:, i, 1, None] * pv[:, 1]
+             + rotations[:, i, 2, None] * pv[:, 2] + translations[:, i, None] - qv[:, i])
+        squared += d * d
     support = (squared < min_threshold**2).sum(axis=1)
     best = int(np.argmax(support))
     inliers = residuals(ps, qs, rotations[best], translations[best]) < min_threshold

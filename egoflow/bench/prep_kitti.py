@@ -1,0 +1,63 @@
+"""`egoflow bench prep_kitti`: KITTI conversion speed on full-size (1242×375) synthetic scenes.
+
+Baseline: the reference preprocessing (HPLFlowNet's process_kitti.py, a Python loop over the
+pixels) takes 720 ms per dense 1242×375 scene in one process on this project's 2-core machine
+kind (figure from issue 4). Rows: the per-scene work without the HDF5 write (read 4 PNGs + the
+calibration, back-project, fit the pose, ground rule) as wall and as CPU time (the latter is
+what to compare when other jobs share the cores), then whole runs of the command's converter
+(all of that plus writing OUT/training.h5 with the store's default compression), with 1 and
+2 worker processes (the main process writes while the workers compute).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, plan_scenes
+from data_prep.synthetic.kitti_tree import render_kitti_tree
+from egoflow.bench.report import BenchRow
+
+REFERENCE_MS_PER_SCENE = 720.0
+REFERENCE = "reference process_kitti.py, 1 process (issue 4, this machine kind)"
+
+
+def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[BenchRow]:
+    """Timings are medians over `repeats` passes over the scenes (after one warm-up pass)."""
+    num_scenes = 2 if quick else 4
+    with tempfile.TemporaryDirectory(prefix="egoflow-bench-kitti-") as tmp:
+        tmp = Path(tmp)
+        render_kitti_tree(tmp / "tree", seed=0, num_scenes=num_scenes, size="full")
+        options = KittiOptions(root=tmp / "tree" / "data_scene_flow", out=tmp / "out", all_scenes=True,
+                               overwrite=True)
+        _, tasks = plan_scenes(options)
+        results = [convert_scene(paths, options) for paths in tasks]  # warm-up
+        points = int(np.median([r.summary.points_before_ground for r in results]))
+
+        wall, cpu = [], []
+        for _ in range(repeats):
+            for paths in tasks:
+                started, started_cpu = time.perf_counter(), time.process_time()
+                convert_scene(paths, options)
+                wall.append(time.perf_counter() - started)
+                cpu.append(time.process_time() - started_cpu)
+        what = f"read + back-project + pose + ground, per scene ({points} points)"
+        rows = [BenchRow(what + ", wall", float(np.median(wall)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
+                         notes="no HDF5 write"),
+                BenchRow(what + ", CPU", float(np.median(cpu)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
+                         notes="process CPU time: what a busy shared machine does not inflate")]
+
+        for workers in (1, 2):
+            runs = []
+            for _ in range(repeats):
+                started = time.perf_counter()
+                convert_kitti(KittiOptions(**{**options.__dict__, "workers": workers}), created_by="bench")
+                runs.append(time.perf_counter() - started)
+            rate = num_scenes / float(np.median(runs))
+            rows.append(BenchRow(f"whole run incl. HDF5 write, {num_scenes} scenes, {workers} worker(s)", rate,
+                                 "scenes/s", 1e3 / REFERENCE_MS_PER_SCENE, REFERENCE, higher_is_better=True,
+                                 notes="store default compression"))
+    return rows
