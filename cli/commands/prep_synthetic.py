@@ -46,7 +46,8 @@ def main(
                                         "beyond the fixture's 11). --raw kitti: scenes (default 3)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same data."),
     raw: Optional[RawFormat] = typer.Option(None, help="Write a raw-format tree instead of HDF5 pairs."),
-    size: Size = typer.Option(Size.small, help="small: fast test size; full: 960x540 (KITTI 1242x375)."),
+    size: Size = typer.Option(Size.small, help="small: 96x54 FlyingThings3D tree, 160x90 HDF5 pairs, 320x96 KITTI crop; "
+                                                 "full: 960x540 (KITTI 1242x375)."),
     points: int = typer.Option(4096, min=1, help="HDF5: points sampled per pair."),
     val_fraction: float = typer.Option(0.2, min=0.0, max=0.99, help="HDF5: share of pairs in val.h5."),
     overwrite: bool = typer.Option(False, help="Replace existing output instead of resuming / refusing."),
