@@ -29,12 +29,12 @@ def main(
     all_scenes: bool = typer.Option(False, "--all-scenes", help="Convert every scene found, not only the 142 "
                                                                 "with KITTI raw data."),
     ground_y: Optional[float] = typer.Option(None, help=f"Ground = y below this (m, HPL y up) in both clouds "
-                                                        f"[default: {PUBLISHED_GROUND_Y}, the published rule]."),
+                                                        f"(default {PUBLISHED_GROUND_Y}: the published rule)."),
     ground_plane: Optional[float] = typer.Option(None, help="Instead fit the road plane per scene and call ground "
                                                             "every point less than this many metres above it."),
     keep_ground: bool = typer.Option(False, "--keep-ground", help="Keep ground points and store a `ground` mask."),
-    max_depth: float = typer.Option(MAX_DEPTH_M, min=0.0, help="Keep points with depth below this in both clouds (m)."),
-    baseline: float = typer.Option(PUBLISHED_BASELINE_M, min=0.0, help="Stereo baseline for Z = f·B/d (m); the "
+    max_depth: float = typer.Option(MAX_DEPTH_M, help="Keep points with depth below this in both clouds (m)."),
+    baseline: float = typer.Option(PUBLISHED_BASELINE_M, help="Stereo baseline for Z = f·B/d (m); the "
                                                                        "published protocol's 0.54 (true ≈ 0.5327)."),
     workers: int = typer.Option(1, min=1, help="Processes reading and back-projecting scenes."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
@@ -43,8 +43,9 @@ def main(
     background, remove the ground, and write one pair per scene."""
     if ground_y is not None and ground_plane is not None:
         fail("--ground-y and --ground-plane are alternatives; give one of them")
-    if ground_plane is not None and ground_plane <= 0:
-        fail(f"--ground-plane must be a positive height in metres, got {ground_plane:g}")
+    for name, value in (("--ground-plane", ground_plane), ("--max-depth", max_depth), ("--baseline", baseline)):
+        if value is not None and not value > 0:
+            fail(f"{name} must be a positive number of metres, got {value:g}")
     rule = GroundRule(plane_height=ground_plane,
                       y_threshold=PUBLISHED_GROUND_Y if ground_y is None else ground_y, keep=keep_ground)
     options = KittiOptions(root=kitti_root, out=out, calib=calib, mapping=mapping, all_scenes=all_scenes,
@@ -65,13 +66,18 @@ def main(
             on_scene=lambda r: progress.update(task, advance=1, description=r.scenes[-1].scene),
         )
     except DataFormatError as err:
-        progress.stop()
+        _stop(progress)
         fail(str(err))
     except KeyboardInterrupt:
-        progress.stop()
+        _stop(progress)
         fail("interrupted; finished scenes are kept in OUT/training.h5.partial and a rerun continues", code=130)
-    progress.stop()
+    _stop(progress)
     print_report(report)
+
+
+def _stop(progress: Progress) -> None:
+    if progress.live.is_started:
+        progress.stop()
 
 
 def _stats(values: np.ndarray, fmt: str) -> list[str]:
