@@ -364,6 +364,15 @@ def break_truncate(root: Path) -> Path:
     return path
 
 
+def break_scramble(root: Path) -> Path:
+    path = root / "data_scene_flow/training/flow_occ/000002_10.png"
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2  # inside the image data: the chunk structure stays intact
+    data[middle:middle + 64] = bytes(64)
+    path.write_bytes(bytes(data))
+    return path
+
+
 def break_remove_file(root: Path) -> Path:
     path = root / "data_scene_flow/training/disp_occ_1/000002_10.png"
     path.unlink()
@@ -394,6 +403,7 @@ def break_calib_dir(root: Path) -> Path:
     (break_flow_channels, "16-bit greyscale PNG, expected 16-bit RGB"),
     (break_obj_map_size, "size 95x320"),
     (break_truncate, "truncated PNG"),
+    (break_scramble, "corrupt PNG data"),
     (break_remove_file, "file not found"),
     (break_calib_key, "missing calibration key(s) P_rect_02"),
     (break_calib_size, "S_rect_02 = 321 96 (W H), but 000002_10.png is 320x96"),
