@@ -345,3 +345,16 @@ def test_cpu_and_cuda_agree_in_exact_mode(device):
         if cpu[s].corr_pc2 is not None:
             assert torch.equal(cpu[s].corr_pc2, gpu[s].corr_pc2.cpu())
             assert torch.equal(cpu[s].corr_pc1, gpu[s].corr_pc1.cpu())
+
+
+def test_sorted_search_backends_agree():
+    from egoflow.lattice.build import sorted_search
+
+    g = torch.Generator().manual_seed(5)
+    keys = torch.unique(torch.randint(-10**12, 10**12, (5000,), generator=g))
+    queries = torch.cat([keys[::3] + 0, keys[::7] + 1, torch.randint(-2 * 10**12, 2 * 10**12, (3000,), generator=g)])
+    queries = torch.stack([queries.sort().values, queries])  # sorted rows (the fast path) and unsorted
+    a, b = sorted_search(keys, queries, "numpy"), sorted_search(keys, queries, "torch")
+    assert torch.equal(a, b)
+    exact = torch.isin(queries[1], keys)
+    assert torch.equal(keys[a[1][exact]], queries[1][exact])

@@ -102,10 +102,14 @@ def enclosing_simplex(elevated: Tensor) -> Simplex:
     device = x.device
     g = torch.round(x / d1) * d1  # half to even, as the reference
     residual = x - g
-    # rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable descending sort.
-    r_j, r_i = residual.unsqueeze(1), residual.unsqueeze(0)  # [j, i, p]
-    earlier = torch.ones(d1, d1, dtype=torch.bool, device=device).triu(1).unsqueeze(2)  # [j, i]: j < i
-    rank = ((r_j > r_i) | ((r_j == r_i) & earlier)).sum(dim=0)
+    # rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable
+    # descending sort. One comparison per coordinate pair (j < i) decides both ranks.
+    rank = torch.zeros(d1, x.shape[1], dtype=torch.int64, device=device)
+    for j in range(d1):  # over coordinate pairs, not points
+        for i in range(j + 1, d1):
+            j_first = residual[j] >= residual[i]
+            rank[i] += j_first
+            rank[j] += ~j_first
     gi = g.long()
     q = gi.sum(dim=0) // d1  # exact: every g_i is a multiple of d+1
     down = (q > 0) & (rank >= d1 - q)
