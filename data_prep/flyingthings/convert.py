@@ -102,7 +102,7 @@ _worker_args: tuple[Path, Intrinsics, float] | None = None
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
 
 
-def _keep_freed_memory() -> None:
+def keep_freed_memory() -> None:
     """Let glibc reuse freed heap memory instead of returning it to the system after every array.
 
     Each pair allocates ~10 MB of short-lived arrays; by default glibc maps and unmaps them
@@ -122,7 +122,7 @@ def _keep_freed_memory() -> None:
 def _init_worker(split_dir: Path, camera: Intrinsics, max_depth: float) -> None:
     global _worker_args
     _worker_args = (split_dir, camera, max_depth)
-    _keep_freed_memory()
+    keep_freed_memory()
 
 
 def _compute(index: int) -> tuple:

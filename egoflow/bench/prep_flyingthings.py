@@ -8,6 +8,7 @@ converter's figures measured on this machine kind (issue 3): 75.6 ms per pair in
 
 from __future__ import annotations
 
+import resource
 import shutil
 import statistics
 import tempfile
@@ -18,7 +19,7 @@ import numpy as np
 
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.camera import Intrinsics
-from data_prep.flyingthings.convert import ConvertSettings, convert_split
+from data_prep.flyingthings.convert import ConvertSettings, keep_freed_memory, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io import write_flo, write_occlusion, write_pfm
@@ -66,14 +67,24 @@ def make_split(split_dir: Path, pairs: int, camera: Intrinsics) -> SplitPlan:
     return SplitPlan("train", split_dir, index=None, candidates=pairs, tasks=tasks)
 
 
-def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int) -> tuple[float, int]:
-    """(median seconds per pair, bytes per pair) of whole conversions, writing included."""
-    times, size = [], 0
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the converter's pool workers)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int) -> tuple[float, float, int]:
+    """(median wall seconds per pair, CPU seconds per pair of all processes, bytes per pair) of whole
+    conversions, writing included."""
+    times, cpu, size = [], [], 0
     for _ in range(repeats):
+        start = _cpu_seconds()
         report = convert_split(plan, out, settings, created_by="egoflow bench prep_flyingthings")
+        cpu.append((_cpu_seconds() - start) / report.written)
         times.append(report.seconds / report.written)
         size = report.bytes_written // report.written
-    return statistics.median(times), size
+    return statistics.median(times), statistics.median(cpu), size
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
@@ -84,24 +95,30 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     with tempfile.TemporaryDirectory(prefix="egoflow-bench-ft3d-") as tmp:
         plan = make_split(Path(tmp) / "subset" / "train", pairs, camera)
         out = Path(tmp) / "out"
-        compute = []
+        keep_freed_memory()  # as in the converter's workers
+        wall, cpu = [], []
         for _ in range(max(repeats, 3)):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
-            compute.append(time.perf_counter() - start)
-        rows.append(BenchRow("read + back-project one 960x540 pair, one process", statistics.median(compute) * 1e3,
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+        # CPU time is less disturbed than wall time when other work shares the cores.
+        rows.append(BenchRow("read + back-project one 960x540 pair, one process", statistics.median(wall) * 1e3,
                              "ms", REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
-                             notes=f"{len(cloud.pc1)} points; goal <= 25 ms"))
+                             notes=f"{len(cloud.pc1)} points; CPU {statistics.median(cpu) * 1e3:.1f} ms; "
+                                   "goal <= 25 ms"))
         for workers in (0, 1, 2):
             settings = ConvertSettings(camera=camera, workers=workers, overwrite=True)
-            seconds, size = _convert(plan, out, settings, conversions)
+            seconds, cpu, size = _convert(plan, out, settings, conversions)
             what = "in the main process" if workers == 0 else f"{workers} worker process{'es' if workers > 1 else ''}"
             rows.append(BenchRow(f"convert {pairs} pairs incl. HDF5 write ({settings.compression}), {what}",
                                  1.0 / seconds, "pairs/s", 1000.0 / REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
-                                 higher_is_better=True, notes=f"{seconds * 1e3:.1f} ms/pair"))
+                                 higher_is_better=True,
+                                 notes=f"{seconds * 1e3:.1f} ms/pair; CPU {cpu * 1e3:.1f} ms/pair, all processes"))
         for codec in ("lzf+shuffle", "gzip4+shuffle", "none"):
             settings = ConvertSettings(camera=camera, workers=0, overwrite=True, compression=codec)
-            seconds, size = _convert(plan, out, settings, conversions)
+            seconds, cpu, size = _convert(plan, out, settings, conversions)
             rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", REFERENCE_MB_PER_PAIR,
-                                 "reference: two float32 .npy clouds", notes=f"{seconds * 1e3:.1f} ms/pair in one process"))
+                                 "reference: two float32 .npy clouds",
+                                 notes=f"one process: {seconds * 1e3:.1f} ms/pair, CPU {cpu * 1e3:.1f} ms/pair"))
     return rows
