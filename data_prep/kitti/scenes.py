@@ -2,9 +2,10 @@
 
 Index i (0-based) is kept iff line i of the devkit's ``mapping/train_mapping.txt`` is non-empty
 (the evaluation protocol of HPLFlowNet and the paper). The list below is that fact of the dataset,
-derived from the devkit file (200 lines, 142 non-empty; line 10 is
-``2011_09_26 2011_09_26_drive_0009_sync 0000000384``, the devkit readme's example), so that no
-devkit is needed. It is not copied from any reference implementation.
+derived from a public copy of the devkit file (200 lines, 142 non-empty; line 10 is
+``2011_09_26 2011_09_26_drive_0009_sync 0000000384``, the devkit readme's example; line 199,
+the last, ``2011_10_03 2011_10_03_drive_0047_sync 0000000556``), so that no devkit is needed.
+It is not copied from any reference implementation; ``--mapping`` derives it from the file.
 """
 
 from __future__ import annotations
