@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, plan_scenes
-from data_prep.synthetic.kitti_tree import render_kitti_tree
+from data_prep.synthetic import render_kitti_tree
 from egoflow.bench.report import BenchRow
 
 REFERENCE_MS_PER_SCENE = 720.0
