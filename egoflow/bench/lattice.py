@@ -68,7 +68,7 @@ def _median_ms(fn, repeats: int, device: str) -> float:
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
-    num_points = 2048 if quick else 8192
+    num_points = 1024 if quick else 8192
     batches = (1, 2) if quick else (1, 8)
     repeats = min(repeats, 3) if quick else max(repeats, 10)
     threads = (1, 2) if device == "cpu" else (torch.get_num_threads(),)
@@ -92,7 +92,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                         baseline=REFERENCE_MS.get(n_threads, REFERENCE_MS[2]),
                         baseline_name=REFERENCE_NAME,
                         notes=f"{num_points} pts/cloud, median of {repeats}; s0 H = "
-                              f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}",
+                              f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}"
+                              + ("; quick: baseline is for 8192 pts" if quick else ""),
                         extra={"batch": b, "threads": n_threads, "mode": mode, "device": device,
                                "points": num_points, "total_ms": ms},
                     ))
