@@ -82,6 +82,8 @@ def main(
                                compression=compression)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
     try:
+        if out.exists() and not out.is_dir():
+            raise DataFormatError(out, "exists and is not a folder (--out takes a folder)")
         for name in splits:  # refuse before any work, so a refused run leaves nothing behind
             path = output_path(out, name, settings.shard)
             if path.exists() and not overwrite:
