@@ -16,7 +16,10 @@ from cli.common import console, fail
 BENCHMARKS = {
     "lattice": "egoflow.bench.lattice",
     "bcl": "egoflow.bench.bcl",
+    "models": "egoflow.bench.models",
     "store": "egoflow.bench.store",
+    "prep_flyingthings": "egoflow.bench.prep_flyingthings",
+    "prep_kitti": "egoflow.bench.prep_kitti",
 }
 
 

@@ -15,6 +15,7 @@ train:
   seed: 0
   precision: 32-true
   gradient_clip: null     # e.g. 10.0 to clip the gradient norm
+  zero_init_pose: true    # the pose regressor's last layer starts at zero, i.e. every step at ΔT = I
   val_every_epochs: 1
   log_every_steps: 10
 

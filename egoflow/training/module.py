@@ -33,6 +33,11 @@ class EgoFlowModule(L.LightningModule):
         self.weights = losses.LossWeights(**{**vars(losses.MODE_WEIGHTS[train["mode"]]),
                                              **train.get("loss_weights", {})})
         self.decomposed = config["model"].get("variant", "decomposed") != "total"
+        if self.decomposed and train.get("zero_init_pose", True):
+            # Start every refinement step at ΔT = I: a randomly initialised regressor moves pc1 by metres
+            # and the first steps are then spent undoing that. (--init / --resume overwrite this.)
+            torch.nn.init.zeros_(self.model.pose_net.fc_out.weight)
+            torch.nn.init.zeros_(self.model.pose_net.fc_out.bias)
 
     # --- forward -------------------------------------------------------------------------------
     def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None):

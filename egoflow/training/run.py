@@ -66,14 +66,17 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
                            mode="min", save_last=True, save_top_k=1) if val else \
         ModelCheckpoint(dirpath=checkpoints, filename="last", save_top_k=0, save_last=True)
     callbacks.append(best)
-    if trainer.extra.get("enable_progress_bar", True):
+    extra = dict(trainer.extra)
+    if not val:  # nothing to validate on: Lightning must not ask the datamodule for a val loader
+        extra.update(limit_val_batches=0, num_sanity_val_steps=0)
+    if extra.get("enable_progress_bar", True):
         callbacks.append(RichProgressBar())
     pl_trainer = L.Trainer(
         accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
         num_nodes=trainer.num_nodes, precision=t["precision"], max_epochs=int(t["epochs"]),
         max_steps=int(t["max_steps"]), gradient_clip_val=t.get("gradient_clip"),
         check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
-        logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir, **trainer.extra)
+        logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir, **extra)
     pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
     return Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
 

@@ -1,0 +1,156 @@
+"""Training and evaluation: every mode learns on a fixed batch, resume restores the state, reports are right."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from cli.app import app
+from data_prep.store import PairStore
+from egoflow.data import PairDataset, collate_pairs
+from egoflow.data.dataset import SamplingConfig
+from egoflow.training.config import resolve_run_config
+from egoflow.training.evaluate import evaluate
+from egoflow.training.module import EgoFlowModule, step_decay_factor
+from tests.test_data import _write
+
+runner = CliRunner()
+POINTS = 128
+
+
+def _config(mode: str, variant: str = "decomposed", iters: int = 1) -> dict:
+    return resolve_run_config(model="tiny", train={"mode": mode, "batch_size": 2, "seed": 0},
+                              data={"num_points": POINTS, "eval_num_points": POINTS, "stride": 1, "num_workers": 0},
+                              model_overrides={"variant": variant, "iters_train": iters, "iters_eval": iters})
+
+
+@pytest.fixture(scope="module")
+def pairs(tmp_path_factory):
+    return _write(tmp_path_factory.mktemp("data") / "train.h5", pairs=4, points=1500)
+
+
+def _batch(path):
+    ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
+    return collate_pairs([ds[0], ds[1]])
+
+
+@pytest.mark.parametrize("mode,variant", [("full", "decomposed"), ("hybrid", "decomposed"), ("self", "decomposed"),
+                                          ("hybrid", "total")])
+def test_each_mode_reduces_its_loss_on_a_fixed_batch(pairs, mode, variant):
+    torch.manual_seed(0)
+    module = EgoFlowModule(_config(mode, variant))
+    batch = _batch(pairs)
+    optimizer = torch.optim.Adam(module.parameters(), lr=2e-3)
+    module.eval()  # no dropout: the comparison is about the optimisation, not the noise
+    history = []
+    for _ in range(6):
+        terms = module._losses(batch)
+        optimizer.zero_grad()
+        terms["total"].backward()
+        optimizer.step()
+        history.append(terms["total"].item())
+    expected_terms = {"full": {"epe3d", "nonrigid", "rigid"}, "self": {"forward_backward", "nearest_neighbour"},
+                      "hybrid": {"epe3d", "nonrigid", "rigid", "forward_backward", "nearest_neighbour"}}[mode]
+    if variant == "total":
+        expected_terms -= {"nonrigid", "rigid"}
+    assert set(terms) - {"total"} == expected_terms
+    assert min(history[-2:]) < history[0], history
+
+
+def test_learning_rate_schedule_is_the_papers():
+    assert step_decay_factor(84, 85, 35, 0.7) == 1.0
+    assert step_decay_factor(85, 85, 35, 0.7) == pytest.approx(0.7)
+    assert step_decay_factor(120, 85, 35, 0.7) == pytest.approx(0.49)
+
+
+def test_fit_resume_and_test_from_the_cli(pairs, tmp_path):
+    run = tmp_path / "run"
+    common = ["fit", "--data", str(pairs), "--val", str(pairs), "--model", "tiny", "--mode", "hybrid",
+              "--points", str(POINTS), "--batch-size", "2", "--workers", "0", "--stride", "1", "--iters", "1",
+              "--accelerator", "cpu", "--devices", "1", "--limit-val-batches", "1", "--out", str(run)]
+    result = runner.invoke(app, common + ["--max-steps", "2"])
+    assert result.exit_code == 0, result.output
+    assert (run / "config.yaml").is_file() and (run / "logs" / "metrics.csv").is_file()
+    last = run / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, weights_only=False)
+    assert ckpt["global_step"] == 2
+    assert ckpt["hyper_parameters"]["config"]["train"]["mode"] == "hybrid"
+
+    # Resuming restores weights, optimiser state and step; training then continues from there.
+    result = runner.invoke(app, common + ["--max-steps", "3", "--resume", str(last)])
+    assert result.exit_code == 0, result.output
+    resumed = torch.load(last, weights_only=False)
+    assert resumed["global_step"] == 3
+    assert resumed["optimizer_states"][0]["state"][0]["step"].item() == 3
+
+    out = tmp_path / "test"
+    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1",
+                                 "--iters", "2", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for k in ("K1", "K2"):
+        metrics = json.loads((out / k / "metrics.json").read_text())["metrics"]
+        assert {"EPE3D", "Acc3D_strict", "EPE2D", "ROE", "RLE"} <= set(metrics)
+        assert (out / k / "per_pair.csv").read_text().count("\n") == 5  # header + 4 pairs
+    assert (out / "epe3d_histogram.png").stat().st_size > 0
+
+
+def test_evaluation_of_known_predictions_gives_the_known_metrics(pairs):
+    """A predictor that returns the exact rigid motion misses only the perturbed points, by 0.5 m each."""
+    store = PairStore(pairs)
+    ds = PairDataset([pairs], SamplingConfig(num_points=None, max_depth=35.0), train=False)
+    expected = []
+    for pair_id in store.ids:
+        rec = store[pair_id]
+        target = rec.pc1 + rec.flow
+        keep = (rec.pc1[:, 2] < 35) & (target[:, 2] < 35) & ((rec.pc1 @ rec.pose[:3, :3].T + rec.pose[:3, 3])[:, 2] < 35)
+        rigid = rec.pc1 @ rec.pose[:3, :3].T + rec.pose[:3, 3]
+        expected.append(np.linalg.norm((rigid - target)[keep], axis=1).mean())
+
+    poses = iter(torch.from_numpy(store[pid].pose).float() for pid in store.ids)
+
+    def rigid_predictor(pc1, pc2):
+        pose = next(poses)
+        return pc1 @ pose[:3, :3].T + pose[:3, 3] - pc1, pose[None]
+
+    result = evaluate("rigid", rigid_predictor, ds, progress=False)
+    assert result.means["EPE3D"] == pytest.approx(float(np.mean(expected)), rel=1e-4)
+    assert result.means["ROE"] == pytest.approx(0.0, abs=0.05) and result.means["RLE"] < 1e-5
+
+
+def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
+    result = runner.invoke(app, ["fit", "--data", str(tmp_path / "missing.h5")])
+    assert result.exit_code != 0 and "missing.h5: no such file" in result.output
+
+    foreign = tmp_path / "foreign.h5"
+    import h5py
+
+    with h5py.File(foreign, "w") as f:
+        f.attrs["schema"] = "something.else"
+    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(foreign)])
+    assert result.exit_code != 0 and "foreign.h5" in result.output and "Traceback" not in result.output
+
+    # A checkpoint of another variant does not silently initialise a model.
+    total = EgoFlowModule(_config("hybrid", "total"))
+    path = tmp_path / "total.ckpt"
+    torch.save({"state_dict": total.state_dict()}, path)
+    result = runner.invoke(app, ["fit", "--data", str(pairs), "--model", "tiny", "--init", str(path),
+                                 "--max-steps", "1", "--out", str(tmp_path / "r")])
+    assert result.exit_code != 0 and "do not fit" in result.output
+
+
+@pytest.mark.slow
+def test_ddp_with_two_cpu_processes(pairs, tmp_path):
+    """Lightning DDP over gloo with two CPU processes runs the same code."""
+    run = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
+           "--points", "64", "--batch-size", "1", "--workers", "0", "--stride", "1", "--iters", "1",
+           "--max-steps", "2", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--out", str(run)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 2
