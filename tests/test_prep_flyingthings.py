@@ -21,7 +21,15 @@ from data_prep.flyingthings.check_poses import check_poses
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import build_subset_index, subset_future_indices
 from data_prep.flyingthings.plan import plan_split
-from data_prep.io import read_flo, read_occlusion, read_pfm, read_unused_files, write_pfm
+from data_prep.io import (
+    read_camera_data,
+    read_flo,
+    read_occlusion,
+    read_pfm,
+    read_unused_files,
+    write_camera_data,
+    write_pfm,
+)
 from data_prep.store import PairStore
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 
@@ -118,6 +126,19 @@ def test_index_matches_the_trees_ranking(tree, split):
     assert sorted(future) == truth.indices(split, "into_future")
     if split == "train":
         assert str(index.frames[0]) == "TRAIN/A/0000 frame 6"
+
+
+def test_missing_first_camera_block_costs_a_pose_not_the_ranking(tree, tmp_path):
+    root, truth = tree
+    copy = tmp_path / "tree"
+    shutil.copytree(root, copy)
+    camera_file = copy / "camera_data/TRAIN/A/0000/camera_data.txt"
+    frames = read_camera_data(camera_file)
+    del frames[6]
+    write_camera_data(camera_file, frames)
+    plan = plan_split(copy / "subset", copy / "camera_data", read_unused_files(copy / "all_unused_files.txt"), "train")
+    assert [t.index for t in plan.tasks] == [1, 2, 4, 5, 6, 7, 8]
+    assert plan.skipped["no pose"] == 2  # pair 0 (frame 6 -> 7) and pair 9 (B/0000 lacks Frame 9)
 
 
 def test_exact_pairing_writes_the_genuine_pairs_with_true_poses(tree, converted):

@@ -120,7 +120,8 @@ def build_subset_index(
 ) -> SubsetIndex:
     """Rank the split's full-dataset frames that are not unused (either view listed counts as unused).
 
-    A scene spans the frames of its camera blocks and of its unused-list entries. Where the camera
+    A scene spans the frames of its camera blocks and of its unused-list entries, from the split's
+    regular first frame on. Where the camera
     file lacks the last blocks (62 real files lack "Frame 15"), the subset itself tells: if the
     scene's last frame holds into_future files (``future``: subset indices that have them), the scene
     goes on, and it is extended frame by frame until a frame without them, but never beyond the
@@ -138,7 +139,10 @@ def build_subset_index(
     scenes, frames = {}, []
     for key, path in paths.items():
         known = set(cameras[key] or ()) | unused_by_scene.get(key, set())
-        first, last = (min(known), max(known)) if known else (regular.start, regular.stop - 1)
+        # Every scene starts where the split's scenes regularly do (frame 6), so a file that lacks
+        # its first block still ranks its first frame.
+        first = min(known | {regular.start}) if regular else min(known, default=0)
+        last = max(known) if known else regular.stop - 1
         used = [f for f in range(first, last + 1) if FrameRef(key, f) not in unused_frames]
         while (future is not None and used and used[-1] == last and last - first + 1 < len(regular)
                and len(frames) + len(used) - 1 in future):
