@@ -71,9 +71,18 @@ class _VertexTable:
     which numbers the vertices in the reference's hash order. Slot ``U`` means "absent".
     """
 
-    def __init__(self, packed: Tensor):
+    def __init__(self, packed: Tensor, key_bound: int):
+        """``packed``: (E,) int64 keys of the simplex entries, all in [0, key_bound)."""
         device = packed.device
-        values, perm = torch.sort(packed, stable=True)
+        num_entries = packed.numel()
+        entries = torch.arange(num_entries, device=device)
+        if key_bound * num_entries < 2**63:
+            # key·E + entry is unique, so an unstable sort of it is the stable sort of the keys;
+            # sorting values alone is ~10x faster than torch's stable sort on the CPU.
+            composite = _sort_values(packed * num_entries + entries)
+            values, perm = composite // num_entries, composite % num_entries
+        else:
+            values, perm = torch.sort(packed, stable=True)
         starts = torch.ones_like(values, dtype=torch.bool)
         starts[1:] = values[1:] != values[:-1]
         self.sorted_keys = values[starts]
@@ -81,8 +90,11 @@ class _VertexTable:
         first = perm[starts]
         self.entry_slot = torch.empty_like(perm)
         self.entry_slot[perm] = torch.cumsum(starts, 0) - 1
-        self.id_to_slot = torch.argsort(first)  # first occurrences are distinct: no ties
-        self.first_entry = first[self.id_to_slot]
+        # First occurrences are distinct entries: order them by a counting sort over the entries.
+        slot_at_entry = torch.full((num_entries,), -1, dtype=torch.int64, device=device)
+        slot_at_entry[first] = torch.arange(self.num, device=device)
+        self.id_to_slot = slot_at_entry[slot_at_entry >= 0]
+        self.first_entry = first.take(self.id_to_slot)
         self._search_keys = torch.cat([self.sorted_keys, torch.tensor([_MISS_KEY], device=device)])
 
     def number(self, pc1_vertices: int) -> None:
@@ -101,7 +113,13 @@ class _VertexTable:
         torch.searchsorted on the same input (identical results: leftmost insertion point).
         """
         slot = sorted_search(self._search_keys, queries)
-        return slot.masked_fill_(self._search_keys[slot] != queries, self.num)
+        return slot.masked_fill_(self._search_keys.take(slot) != queries, self.num)
+
+
+def _sort_values(values: Tensor) -> Tensor:
+    if values.device.type == "cpu":
+        return torch.from_numpy(np.sort(values.numpy()))  # numpy's int64 sort is far faster on the CPU
+    return torch.sort(values).values
 
 
 def sorted_search(sorted_keys: Tensor, queries: Tensor, backend: Optional[str] = None) -> Tensor:
@@ -132,35 +150,32 @@ def _pair_sums(displacement_radius: int, patch_radius: int, d: int) -> tuple[Ten
     return distinct, which, displacement.shape[0], patch.shape[0]
 
 
-def _neighbor_slots(table: _VertexTable, radius: int, d: int, packer: KeyPacker, rows: slice) -> Tensor:
-    """(R+1, T) slot of (vertex + offset_j) for the vertices of sorted slots ``rows``; column 0 = the vertex.
+def _neighbor_slots(table: _VertexTable, radius: int, d: int, packer: KeyPacker, count: int) -> Tensor:
+    """(T, U+1) slot of (vertex + offset_j) for the vertices of sorted slots [0, count); row 0 = the vertex.
 
     Offsets come in ± pairs, and a + o = b exactly when b - o = a, so only one of each
-    pair is searched and its hits are scattered into the opposite tap. Queries run in
-    sorted-key order (cache-friendly binary searches). The last row absorbs misses.
+    pair is searched and its hits are scattered into the opposite tap. Tap-major, with
+    queries in sorted-key order (fast searches, contiguous rows); column U absorbs misses.
     """
     offsets, searched, mirrored = _half_taps(radius, d)
-    keys = table.sorted_keys[rows]
+    keys = table.sorted_keys[:count]
     device = keys.device
-    num, taps = keys.numel(), offsets.shape[0]
-    base = rows.start or 0
-    result = torch.full((num + 1, taps), table.num, dtype=torch.int64, device=device)
-    own = torch.arange(base, base + num, device=device)
-    result[:num, 0] = own
+    width = table.num + 1
+    result = torch.full((offsets.shape[0], width), table.num, dtype=torch.int64, device=device)
+    own = torch.arange(count, device=device)
+    result[0, :count] = own
     if searched:
-        found = table.find(packer.pack_offsets(offsets[searched]).unsqueeze(1) + keys.unsqueeze(0))  # (T/2, R)
-        result[:num, torch.tensor(searched, device=device)] = found.t()
-        # Row of each hit, relative to ``rows``; misses (slot U) land in the spare last row.
-        target = torch.where(found == table.num, num, found - base) * taps
-        target += torch.tensor(mirrored, device=device).unsqueeze(1)
+        found = table.find(packer.pack_offsets(offsets[searched]).unsqueeze(1) + keys.unsqueeze(0))  # (T/2, count)
+        result[torch.tensor(searched, device=device), :count] = found
+        # A hit b of tap j from a means tap -j of b is a; misses land in the spare column.
+        target = found + width * torch.tensor(mirrored, device=device).unsqueeze(1)
         result.view(-1).index_put_((target.reshape(-1),), own.expand_as(found).reshape(-1))
-    return result[:num]
+    return result
 
 
-def _by_id(table: _VertexTable, slots: Tensor, ids: slice) -> Tensor:
-    """Rows of a slot-ordered table (for the vertices of sorted slots starting at ids.start) in id order, as local ids."""
-    start = ids.start or 0
-    return table.slot_to_local[slots[table.id_to_slot[ids] - start]]
+def _by_id(table: _VertexTable, slots: Tensor, count: int) -> Tensor:
+    """A tap-major (T, >= count) slot table of sorted slots [0, count) -> (count, T) local ids in id order."""
+    return table.slot_to_local.take(slots.index_select(1, table.id_to_slot[:count]).t())
 
 
 def _cloud(weights, offsets, el_minus_gr, blur, keys, point_batch, vertex_batch, counts) -> CloudLattice:
@@ -180,7 +195,8 @@ def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, bat
     keys = simplex.vertex_keys  # [vertex k, coord i, point p]
     packer = KeyPacker.for_keys(keys, d * spec.max_offset_steps, 2 * batch_size, coord_dim=1)
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
-    table = _VertexTable(packer.pack(keys, point_group, coord_dim=1).t().reshape(-1))
+    table = _VertexTable(packer.pack(keys, point_group, coord_dim=1).t().reshape(-1),
+                         packer.group_stride * 2 * batch_size)
 
     vertex_keys = keys[table.first_entry % d1, :, torch.div(table.first_entry, d1, rounding_mode="floor")]
     vertex_group = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
@@ -189,9 +205,8 @@ def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, bat
     table.number(h1)
     pc1_ids, pc2_ids = slice(0, h1), slice(h1, table.num)  # pc1's groups sort first, so slots split the same way
 
-    point_vertex = table.slot_to_local[table.entry_slot].view(-1, d1)
-    blur_slots = _neighbor_slots(table, spec.blur_radius, d, packer, slice(0, table.num))
-    blur = _by_id(table, blur_slots, slice(0, table.num))
+    point_vertex = table.slot_to_local.take(table.entry_slot).view(-1, d1)
+    blur = _by_id(table, _neighbor_slots(table, spec.blur_radius, d, packer, table.num), table.num)
 
     p1 = num_pc1_points
     pc1 = _cloud(
@@ -205,24 +220,25 @@ def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, bat
     )
     scale = LatticeScale(spec.scale_factor, pc1, pc2)
     if spec.has_correlation:
-        scale.corr_pc1, scale.corr_pc2 = _correlation_tables(table, pc1_ids, batch_size, spec, d, packer, pc1.blur_neighbors)
+        scale.corr_pc1, scale.corr_pc2 = _correlation_tables(table, h1, batch_size, spec, d, packer, pc1.blur_neighbors)
     return scale, vertex_keys, vertex_group, h1
 
 
-def _correlation_tables(table: _VertexTable, pc1_ids: slice, batch_size: int, spec: ScaleSpec, d: int,
+def _correlation_tables(table: _VertexTable, h1: int, batch_size: int, spec: ScaleSpec, d: int,
                         packer: KeyPacker, pc1_blur: Tensor) -> tuple[Tensor, Tensor]:
+    """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices."""
     if spec.corr_patch_radius == spec.blur_radius:
-        corr_pc1 = pc1_blur  # the same offsets in the same cloud: the blur table
+        corr_pc1 = pc1_blur  # the same offsets in the same cloud: the blur table (shared, read-only)
     else:
-        corr_pc1 = _by_id(table, _neighbor_slots(table, spec.corr_patch_radius, d, packer, pc1_ids), pc1_ids)
+        corr_pc1 = _by_id(table, _neighbor_slots(table, spec.corr_patch_radius, d, packer, h1), h1)
     distinct, which, num_displacement, num_patch = _pair_sums(
         spec.corr_displacement_radius, spec.corr_patch_radius, d)
     # Many (displacement, patch) pairs sum to the same offset: search each distinct sum once.
     # pc1's keys are its sorted slots; moving the group digit by B lands in pc2's table.
     shift = batch_size * packer.group_stride + packer.pack_offsets(distinct)
-    slots = table.find(shift.unsqueeze(1) + table.sorted_keys[pc1_ids].unsqueeze(0))  # (D, H1), rows sorted
-    per_sum = _by_id(table, slots.t(), pc1_ids)
-    corr_pc2 = per_sum[:, which.to(per_sum.device)].view(-1, num_displacement, num_patch)
+    slots = table.find(shift.unsqueeze(1) + table.sorted_keys[:h1].unsqueeze(0))  # (D, H1), rows sorted
+    per_sum = _by_id(table, slots, h1)
+    corr_pc2 = per_sum.index_select(1, which.to(per_sum.device)).view(-1, num_displacement, num_patch)
     return corr_pc1, corr_pc2
 
 
