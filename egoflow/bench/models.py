@@ -1,0 +1,140 @@
+"""`egoflow bench models`: whole-network inference and training steps at the paper's widths.
+
+Inputs: two 8192-point clouds of the street-like scene of LATTICE_NOTES (the scene the
+reference was measured on), batch 1, float32, lattice built inside the model ("exact" mode).
+Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s, 2.5 GiB peak
+RSS, 2 threads; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the same run, which
+gives the throughput that forward would reach at 100% of the machine (543 GFLOP per forward).
+Each case runs in a fresh process so its peak RSS is its own. ``quick`` uses the w8 widths and
+2048 points (a smoke run: the reference figures do not apply to it).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import resource
+import statistics
+import time
+
+import torch
+
+from egoflow.bench.report import BenchRow
+
+REFERENCE = "reference HPLFlowNet (LATTICE_NOTES, 2-core CPU, 2 threads)"
+REFERENCE_FORWARD_S = 7.25
+REFERENCE_FORWARD_GIB = 2.5
+REFERENCE_TRAIN_STEP_S = 12.6 + 14.2
+REFERENCE_TRAIN_GIB = 4.0
+FORWARD_GFLOP = 543.0       # the reference's HPLFlowNet forward on that input (LATTICE_NOTES)
+MATMUL_SIZE = 2048
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def _median_s(step, repeats: int, device: str) -> float:
+    step()  # warm-up (allocator, first-call paths)
+    times = []
+    for _ in range(repeats):
+        _sync(device)
+        start = time.perf_counter()
+        step()
+        _sync(device)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def _peak_gib(device: str) -> float:
+    if device.startswith("cuda"):
+        return torch.cuda.max_memory_allocated() / 2**30
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+
+
+def _case(case: dict) -> tuple[float, float]:
+    """One measurement in this (fresh) process: (median seconds, peak GiB)."""
+    from egoflow.bench.lattice import street_scene
+    from egoflow.models import build_model
+
+    device, repeats = case["device"], case["repeats"]
+    torch.set_num_threads(case["threads"])  # a spawned process starts with the default, not the parent's
+    torch.manual_seed(0)
+    model = build_model(case["preset"], variant=case["variant"]).to(device)
+    clouds = [street_scene(case["points"], seed=b) for b in range(case["batch"])]
+    pc1 = torch.stack([torch.from_numpy(a) for a, _ in clouds]).to(device)
+    pc2 = torch.stack([torch.from_numpy(b) for _, b in clouds]).to(device)
+    if case["train"]:
+        model.train()
+        optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+
+        def step():
+            optimizer.zero_grad(set_to_none=True)
+            out = model(pc1, pc2, iters=case["iters"])
+            out.flow.square().sum().backward()
+            optimizer.step()
+    else:
+        model.eval()
+
+        def step():
+            with torch.inference_mode():
+                model(pc1, pc2, iters=case["iters"])
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
+    seconds = _median_s(step, repeats, device)
+    return seconds, _peak_gib(device)
+
+
+def _in_fresh_process(case: dict) -> tuple[float, float]:
+    if case["device"].startswith("cuda"):
+        return _case(case)  # CUDA peak memory is per-process already; avoid re-initialising the context
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_case, (case,))
+
+
+def matmul_gflops(device: str, repeats: int) -> float:
+    """Float32 square matmul throughput (GFLOP/s) with the current thread setting."""
+    a = torch.randn(MATMUL_SIZE, MATMUL_SIZE, device=device)
+    b = torch.randn(MATMUL_SIZE, MATMUL_SIZE, device=device)
+    seconds = _median_s(lambda: a @ b, max(repeats, 3), device)
+    return 2 * MATMUL_SIZE**3 / seconds / 1e9
+
+
+def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
+    preset, points = ("w8", 2048) if quick else ("paper", 8192)
+    threads = torch.get_num_threads()
+    where = f"{preset} widths, {points} points, {threads} threads" if device == "cpu" else f"{preset} widths, {points} points, {device}"
+    base = dict(device=device, preset=preset, points=points, batch=1, train=False, threads=threads)
+    # Whole-network steps take seconds on a CPU: a few repeats give a stable median.
+    reps = min(repeats, 3) if device == "cpu" else repeats
+    rows = []
+
+    gflops = matmul_gflops(device, repeats)
+    load = os.getloadavg()[0]
+    rows.append(BenchRow(f"float32 matmul {MATMUL_SIZE}^3 ({device}, {threads} threads)", gflops, "GFLOP/s",
+                         higher_is_better=True, notes=f"attainable throughput, same run; load average {load:.1f} "
+                                                      f"on {os.cpu_count()} cores at the start"))
+
+    hpl_s, hpl_gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=reps))
+    full = not quick and device == "cpu"
+    achieved = FORWARD_GFLOP / hpl_s
+    rows.append(BenchRow(f"HPLFlowNet forward, eval, batch 1 ({where})", hpl_s, "s",
+                         REFERENCE_FORWARD_S if full else None, REFERENCE if full else "",
+                         notes=f"{achieved:.0f} GFLOP/s-equivalent = {achieved / gflops:.0%} of matmul" if full else ""))
+    rows.append(BenchRow("  peak memory", hpl_gib, "GiB", REFERENCE_FORWARD_GIB if full else None,
+                         REFERENCE if full else "", notes="peak RSS of the process" if device == "cpu" else
+                         "max CUDA memory allocated"))
+    for k in (1, 5):
+        s, gib = _in_fresh_process(base | dict(variant="decomposed", iters=k, repeats=reps))
+        rows.append(BenchRow(f"EgoFlow forward K = {k}, eval, batch 1 ({where})", s, "s", hpl_s,
+                             "our HPLFlowNet forward, same run", notes=f"peak {gib:.2f} GiB"))
+    train_batches = (1,) if device == "cpu" and not quick else (1, 4)
+    for batch in train_batches:
+        s, gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=min(reps, 2), train=True,
+                                               batch=batch))
+        ref = full and batch == 1
+        rows.append(BenchRow(f"HPLFlowNet train step (fwd + bwd + Adam), batch {batch} ({where})", s, "s",
+                             REFERENCE_TRAIN_STEP_S if ref else None, REFERENCE if ref else "",
+                             notes=f"peak {gib:.2f} GiB" + (f" (reference {REFERENCE_TRAIN_GIB} GiB)" if ref else "")))
+    return rows
