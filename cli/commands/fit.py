@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
 from pathlib import Path
 from typing import List, Optional
 
@@ -25,6 +26,7 @@ def main(
     iters_eval: Optional[int] = typer.Option(None, help="K at validation / inference (default: the model's)."),
     epochs: Optional[int] = typer.Option(None, help="Epochs to train."),
     max_steps: Optional[int] = typer.Option(None, help="Stop after this many optimiser steps instead."),
+    max_minutes: Optional[float] = typer.Option(None, help="Stop after this much wall time (checkpoints are kept)."),
     batch_size: Optional[int] = typer.Option(None, help="Pairs per batch."),
     points: Optional[int] = typer.Option(None, help="Points drawn per cloud."),
     stride: Optional[int] = typer.Option(None, help="Use every stride-th training pair."),
@@ -61,6 +63,8 @@ def main(
     except ConfigError as exc:
         fail(str(exc))
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
+    if max_minutes is not None:
+        extra["max_time"] = timedelta(minutes=max_minutes)
     options = TrainerOptions(accelerator=accelerator, devices=_devices(devices), strategy=strategy,
                              num_nodes=num_nodes, extra=extra)
     console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
