@@ -305,6 +305,20 @@ def test_shards_merge_into_the_single_run_file(tree, converted, tmp_path):
     assert_same_content(file_content(tmp_path / "train.h5"), file_content(out / "train.h5"))
 
 
+def test_compression_changes_the_bytes_not_the_content(tree, converted, tmp_path):
+    import h5py
+
+    root, _ = tree
+    out, _ = converted
+    result = run_cli(root, tmp_path, "--split", "train", "--compression", "lzf+shuffle")
+    assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "train.h5") as f:
+        assert f["pairs/0000000/pc1"].compression == "lzf" and f["pairs/0000000/pc1"].shuffle
+    assert_same_content(file_content(tmp_path / "train.h5"), file_content(out / "train.h5"))
+    bad = run_cli(root, tmp_path / "x", "--compression", "zstd")
+    assert bad.exit_code == 1 and "--compression" in bad.output
+
+
 # --- bad input ---------------------------------------------------------------------------------
 
 def _truncate(path: Path) -> None:

@@ -47,6 +47,8 @@ def main(
     cx: Optional[float] = typer.Option(None, help="Override the preset's principal point x."),
     cy: Optional[float] = typer.Option(None, help="Override the preset's principal point y."),
     max_depth: Optional[float] = typer.Option(None, help="Keep points with depth < this in both clouds (preset: 35)."),
+    compression: Optional[str] = typer.Option(None, help="HDF5 codec: none, lzf, gzip1..9, optionally +shuffle "
+                                              "(preset: none, the fastest)."),
     pose_pairing: Pairing = typer.Option(Pairing.exact, help="exact: pose of frame -> frame+1 of the same scene; "
                                          "paper: the reference's subset index i -> i+1 (wrong across scene ends)."),
     require_pose: bool = typer.Option(True, "--require-pose/--no-require-pose",
@@ -71,15 +73,18 @@ def main(
         camera_cfg |= {k: v for k, v in (("focal", focal), ("cx", cx), ("cy", cy)) if v is not None}
         camera = Intrinsics(**{k: float(v) for k, v in camera_cfg.items()})
         depth = float(max_depth if max_depth is not None else config.get("max_depth", 35.0))
-        compression = str(config.get("compression", DEFAULT_COMPRESSION))
-        parse_compression(compression)
+        codec = compression or str(config.get("compression", DEFAULT_COMPRESSION))
     except ConfigError as exc:
         fail(str(exc))
     except (TypeError, ValueError) as exc:
         fail(f"preset {preset}: {exc}")
+    try:
+        parse_compression(codec)
+    except ValueError as exc:
+        fail(f"{'--compression' if compression else f'preset {preset}'}: {exc}")
     settings = ConvertSettings(camera=camera, max_depth=depth, pairing=pose_pairing.value, require_pose=require_pose,
                                workers=workers, skip_bad=skip_bad, overwrite=overwrite, shard=_parse_shard(shard),
-                               compression=compression)
+                               compression=codec)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
     try:
         if out.exists() and not out.is_dir():

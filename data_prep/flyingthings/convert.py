@@ -28,10 +28,11 @@ from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.store import Compression, PairRecord, PairWriter, partial_path
 
 DATASET = "flyingthings3d"
-# The main process compresses what the workers compute, so its codec bounds the throughput:
-# lzf+shuffle writes ~3x faster than gzip4+shuffle for ~30 % more bytes (README, `egoflow bench
-# prep_flyingthings`); the preset's `compression` key chooses.
-DEFAULT_COMPRESSION = "lzf+shuffle"
+# The main process compresses what the workers compute, so the codec bounds the throughput. Measured
+# on 960x540 pairs (`egoflow bench prep_flyingthings`): uncompressed costs ~33 ms CPU per pair in
+# all and stores 24 bytes per point, the reference's size for the same points; lzf+shuffle saves
+# 35 % of the bytes for ~2.6x the CPU, gzip4+shuffle 50 % for ~6x. The preset or --compression chooses.
+DEFAULT_COMPRESSION = "none"
 
 
 def parse_compression(text: str) -> Compression:

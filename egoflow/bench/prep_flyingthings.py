@@ -115,7 +115,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                                  1.0 / seconds, "pairs/s", 1000.0 / REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
                                  higher_is_better=True,
                                  notes=f"{seconds * 1e3:.1f} ms/pair; CPU {cpu * 1e3:.1f} ms/pair, all processes"))
-        for codec in ("lzf+shuffle", "gzip4+shuffle", "none"):
+        for codec in ("none", "lzf+shuffle", "gzip4+shuffle"):
             settings = ConvertSettings(camera=camera, workers=0, overwrite=True, compression=codec)
             seconds, cpu, size = _convert(plan, out, settings, conversions)
             rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", REFERENCE_MB_PER_PAIR,
