@@ -358,3 +358,17 @@ def test_sorted_search_backends_agree():
     assert torch.equal(a, b)
     exact = torch.isin(queries[1], keys)
     assert torch.equal(keys[a[1][exact]], queries[1][exact])
+
+
+def test_vertex_table_sort_paths_agree():
+    """The composite-key sort and the stable-sort fallback (huge key ranges) number vertices alike."""
+    from egoflow.lattice.build import _VertexTable
+
+    g = torch.Generator().manual_seed(6)
+    packed = torch.randint(0, 500, (4000,), generator=g) * 7919
+    fast, fallback = _VertexTable(packed, 500 * 7919), _VertexTable(packed, 2**62)
+    for name in ("sorted_keys", "entry_slot", "id_to_slot", "first_entry"):
+        assert torch.equal(getattr(fast, name), getattr(fallback, name)), name
+    # first occurrence order, checked plainly
+    seen = list(dict.fromkeys(packed.tolist()))
+    assert fast.sorted_keys[fast.id_to_slot].tolist() == seen

@@ -44,19 +44,20 @@ Cloud = Union[Tensor, Sequence[Tensor]]
 def _flatten(cloud: Cloud, name: str) -> tuple[Tensor, Tensor, list[int]]:
     """(B, N, d) tensor or list of (N_b, d) -> (P, d) concatenated points, (P,) sample ids, sizes."""
     if isinstance(cloud, Tensor):
-        if cloud.dim() != 3:
+        if cloud.dim() != 3 or cloud.shape[0] == 0:
             raise ValueError(f"{name} must be (B, N, d) or a list of (N_b, d) tensors, got shape {tuple(cloud.shape)}")
-        parts = list(cloud.unbind(0))
+        sizes = [cloud.shape[1]] * cloud.shape[0]
+        points = cloud.reshape(-1, cloud.shape[2])
     else:
         parts = list(cloud)
         if not parts or not all(isinstance(p, Tensor) and p.dim() == 2 for p in parts):
             raise ValueError(f"{name} must be (B, N, d) or a non-empty list of (N_b, d) tensors")
-    sizes = [p.shape[0] for p in parts]
+        sizes = [p.shape[0] for p in parts]
+        points = torch.cat(parts) if len(parts) > 1 else parts[0]
     if min(sizes) == 0:
         raise ValueError(f"{name}: sample {sizes.index(0)} has no points")
-    points = torch.cat(parts) if len(parts) > 1 else parts[0]
     batch = torch.repeat_interleave(
-        torch.arange(len(parts), device=points.device), torch.tensor(sizes, device=points.device)
+        torch.arange(len(sizes), device=points.device), torch.tensor(sizes, device=points.device)
     )
     return points, batch, sizes
 
