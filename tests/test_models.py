@@ -110,6 +110,9 @@ def test_parameter_counts_match_the_reference_layout_per_part():
     model = build_model("paper", variant="total")
     net = model.flow_net
     assert sum(p.numel() for p in net.parameters()) == count_reference_parameters(published)
+    counts = model.parameter_counts()
+    assert counts["flow_net"] == counts["total"] == count_reference_parameters(published)
+    assert sum(v for k, v in counts.items() if k.startswith("flow_net.")) == counts["flow_net"]
     for ref, ours in flow_reference_modules(net.widths).items():
         ref_part = {k: v for k, v in published.items() if k.startswith(ref + ".")}
         assert sum(p.numel() for p in net.get_submodule(ours).parameters()) == count_reference_parameters(ref_part), ref

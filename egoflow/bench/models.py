@@ -26,6 +26,7 @@ REFERENCE_FORWARD_S = 7.25
 REFERENCE_FORWARD_GIB = 2.5
 REFERENCE_TRAIN_STEP_S = 12.6 + 14.2
 REFERENCE_TRAIN_GIB = 4.0
+REFERENCE_HPLFLOWNET_PARAMS = 19_303_843  # float parameters of the published model (golden README)
 FORWARD_GFLOP = 543.0       # the reference's HPLFlowNet forward on that input (LATTICE_NOTES)
 MATMUL_SIZE = 2048
 
@@ -109,6 +110,15 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     # Whole-network steps take seconds on a CPU: a few repeats give a stable median.
     reps = min(repeats, 3) if device == "cpu" else repeats
     rows = []
+
+    from egoflow.models import build_model
+
+    counts = build_model(preset).parameter_counts()
+    for part, n in counts.items():
+        is_hpl = part == "flow_net" and preset == "paper"
+        rows.append(BenchRow(f"parameters: {part} ({preset})", n, "params",
+                             REFERENCE_HPLFLOWNET_PARAMS if is_hpl else None,
+                             "published HPLFlowNet" if is_hpl else "", higher_is_better=True))
 
     gflops = matmul_gflops(device, repeats)
     load = os.getloadavg()[0]

@@ -89,6 +89,16 @@ class EgoFlowNet(nn.Module):
         self.pose_net = PoseNet(cfg.pose) if cfg.variant == "decomposed" else None
         self.scales = lattice_scales(cfg)
 
+    def parameter_counts(self) -> dict[str, int]:
+        """Learnable parameters per part: HPLFlowNet's point MLP, DownBCLs, CorrBCLs, UpBCLs, head; PoseNet."""
+        counts = {f"flow_net.{name}": sum(p.numel() for p in part.parameters())
+                  for name, part in self.flow_net.named_children()}
+        counts["flow_net"] = sum(p.numel() for p in self.flow_net.parameters())
+        if self.pose_net is not None:
+            counts["pose_net"] = sum(p.numel() for p in self.pose_net.parameters())
+        counts["total"] = sum(p.numel() for p in self.parameters())
+        return counts
+
     @property
     def iterations(self) -> int:
         """K in the current mode (``iters_train`` while training, ``iters_eval`` otherwise)."""
