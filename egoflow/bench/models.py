@@ -2,7 +2,7 @@
 
 Inputs: two 8192-point clouds of the street-like scene of LATTICE_NOTES (the scene the
 reference was measured on), batch 1, float32, lattice built inside the model ("exact" mode).
-Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s, 2.5 GiB peak
+Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s at 2 threads, 11.5 s at 1, 2.5 GiB peak
 RSS, 2 threads; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the same run, which
 gives the throughput that forward would reach at 100% of the machine (543 GFLOP per forward).
 Each case runs in a fresh process so its peak RSS is its own. ``quick`` uses the w8 widths and
@@ -22,7 +22,7 @@ import torch
 from egoflow.bench.report import BenchRow
 
 REFERENCE = "reference HPLFlowNet (LATTICE_NOTES, 2-core CPU, 2 threads)"
-REFERENCE_FORWARD_S = 7.25
+REFERENCE_FORWARD_S = {2: 7.25, 1: 11.5}  # by thread count
 REFERENCE_FORWARD_GIB = 2.5
 REFERENCE_TRAIN_STEP_S = 12.6 + 14.2
 REFERENCE_TRAIN_GIB = 4.0
@@ -127,13 +127,14 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                                                       f"on {os.cpu_count()} cores at the start"))
 
     hpl_s, hpl_gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=reps))
-    full = not quick and device == "cpu"
+    full = not quick and device == "cpu" and threads in REFERENCE_FORWARD_S
     achieved = FORWARD_GFLOP / hpl_s
+    reference = REFERENCE.replace("2 threads", f"{threads} thread{'s' if threads > 1 else ''}")
     rows.append(BenchRow(f"HPLFlowNet forward, eval, batch 1 ({where})", hpl_s, "s",
-                         REFERENCE_FORWARD_S if full else None, REFERENCE if full else "",
+                         REFERENCE_FORWARD_S.get(threads) if full else None, reference if full else "",
                          notes=f"{achieved:.0f} GFLOP/s-equivalent = {achieved / gflops:.0%} of matmul" if full else ""))
     rows.append(BenchRow("  peak memory", hpl_gib, "GiB", REFERENCE_FORWARD_GIB if full else None,
-                         REFERENCE if full else "", notes="peak RSS of the process" if device == "cpu" else
+                         reference if full else "", notes="peak RSS of the process" if device == "cpu" else
                          "max CUDA memory allocated"))
     for k in (1, 5):
         s, gib = _in_fresh_process(base | dict(variant="decomposed", iters=k, repeats=reps))
@@ -143,7 +144,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     for batch in train_batches:
         s, gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=min(reps, 2), train=True,
                                                batch=batch))
-        ref = full and batch == 1
+        ref = full and batch == 1 and threads == 2
         rows.append(BenchRow(f"HPLFlowNet train step (fwd + bwd + Adam), batch {batch} ({where})", s, "s",
                              REFERENCE_TRAIN_STEP_S if ref else None, REFERENCE if ref else "",
                              notes=f"peak {gib:.2f} GiB" + (f" (reference {REFERENCE_TRAIN_GIB} GiB)" if ref else "")))
