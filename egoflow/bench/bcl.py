@@ -7,6 +7,8 @@ the reference does: gather into a (1, C, 15, H) tensor, Conv2d with (15, 1) kern
 slice. The lattice tables are random (timing only): uniform neighbour indices with a fraction of
 absent taps (51% was measured at scale 0 on an 8192-point street scene, 63% on the 2048-point
 golden scene), and a fully populated table as the worst case for our per-tap kernel.
+The full run takes minutes (every repeat runs both implementations forward and forward+backward,
+for both tables): use ``--repeats 3`` on a shared machine, ``--quick`` for a smoke run.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def forward_backward(compute: Callable[[Tensor], Tensor], table: Tensor) -> Call
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
-    points, vertices = (2048, 4096) if quick else (8192, 18606)
+    points, vertices = (1024, 2048) if quick else (8192, 18606)
     gen = torch.Generator().manual_seed(0)
     layer = UpBCL(IN_CHANNELS, WIDTHS, taps=TAPS).to(device)
     with torch.no_grad():
