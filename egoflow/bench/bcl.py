@@ -15,19 +15,23 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import Callable
+from typing import Callable, Optional
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from egoflow.bench.report import BenchRow
-from egoflow.lattice.types import CloudLattice
-from egoflow.layers import UpBCL
+from egoflow.lattice.types import CloudLattice, LatticeScale
+from egoflow.layers import CorrBCL, UpBCL
 
 REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, LATTICE_NOTES (2-core CPU, 2 threads)
 IN_CHANNELS, WIDTHS, TAPS = 580, (1024, 1024), 15
 ABSENT_FRACTION = 0.51
+# corr1: scale 2 (5473 / 5601 vertices for the LATTICE_NOTES scene), 64 features, [32, 32] then [64, 64].
+REFERENCE_CORR_S = 1.60
+CORR_FEATURES, CORR_WIDTHS, CORR_OUT, CORR_VERTICES = 64, (32, 32), (64, 64), (5473, 5601)
+CORR_ABSENT = (0.22, 0.35)  # absent patch / displaced-patch taps at scale 2 of the golden scene
 
 
 def random_cloud(points: int, vertices: int, absent: float, device: str, gen: torch.Generator) -> CloudLattice:
@@ -44,6 +48,36 @@ def random_cloud(points: int, vertices: int, absent: float, device: str, gen: to
         keys=torch.zeros(vertices, 4, dtype=torch.int64, device=device), point_batch=zeros,
         vertex_batch=torch.zeros(vertices, dtype=torch.int64, device=device),
         vertex_counts=torch.tensor([vertices], device=device))
+
+
+def random_scale(h1: int, h2: int, device: str, gen: torch.Generator) -> LatticeScale:
+    """Correlation tables only (no previous correlation, so the point tables are not read)."""
+    corr_pc1 = torch.randint(0, h1, (h1, TAPS), generator=gen)
+    corr_pc1[torch.rand(h1, TAPS, generator=gen) < CORR_ABSENT[0]] = -1
+    corr_pc1[:, 0] = torch.arange(h1)
+    corr_pc2 = torch.randint(0, h2, (h1, TAPS, TAPS), generator=gen)
+    corr_pc2[torch.rand(h1, TAPS, TAPS, generator=gen) < CORR_ABSENT[1]] = -1
+    return LatticeScale(scale_factor=1.0, pc1=random_cloud(0, h1, 0.0, device, gen),
+                        pc2=random_cloud(0, h2, 0.0, device, gen),
+                        corr_pc1=corr_pc1.to(device), corr_pc2=corr_pc2.to(device))
+
+
+def corr_reference_style(layer: CorrBCL, feat1: Tensor, feat2: Tensor, scale: LatticeScale) -> Tensor:
+    """The reference's correlation: pc1 patch repeated over displacements, Conv3d over patch taps, Conv2d."""
+    def zero_column(table: Tensor) -> Tensor:
+        return torch.cat([table.new_zeros(1, table.shape[1]), table]).T
+    second = zero_column(feat2)[:, scale.corr_pc2.permute(1, 2, 0) + 1]           # (C, I, J, H1)
+    first = zero_column(feat1)[:, scale.corr_pc1.T + 1][:, None].expand_as(second)
+    x = torch.cat([first, second])[None]                                          # (1, C1+C, I, J, H1)
+    patch, displacement, slope = layer.patch, layer.displacement, layer.patch.leaky_slope
+    x = F.conv3d(x, patch.tap_weight.permute(2, 1, 0)[:, :, None, :, None], patch.tap_bias)
+    for linear in patch.mixes:
+        x = F.conv3d(F.leaky_relu(x, slope), linear.weight[..., None, None, None], linear.bias)
+    x = F.leaky_relu(x, slope)[:, :, :, 0]                                        # (1, c, I, H1)
+    x = F.conv2d(x, displacement.tap_weight.permute(2, 1, 0)[..., None], displacement.tap_bias)
+    for linear in displacement.mixes:
+        x = F.conv2d(F.leaky_relu(x, slope), linear.weight[..., None, None], linear.bias)
+    return x[0, :, 0].T
 
 
 def reference_style(layer: UpBCL, table: Tensor, cloud: CloudLattice) -> Tensor:
@@ -79,33 +113,50 @@ def forward_backward(compute: Callable[[Tensor], Tensor], table: Tensor) -> Call
     return step
 
 
+def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tensor], Tensor], source: Tensor,
+            repeats: int, device: str, reference_s: Optional[float]) -> list[BenchRow]:
+    """Forward and forward+backward rows, ours against the reference-style computation of the same run."""
+    with torch.no_grad():
+        expected = theirs(source)
+        agreement = float((ours(source) - expected).abs().max() / expected.abs().max())
+        ours_fwd = median_seconds(lambda: ours(source), repeats, device)
+        ref_fwd = median_seconds(lambda: theirs(source), repeats, device)
+    ours_train = median_seconds(forward_backward(ours, source), repeats, device)
+    ref_train = median_seconds(forward_backward(theirs, source), repeats, device)
+    notes = f"random tables; max rel. diff to baseline {agreement:.1e}; median of {repeats}"
+    rows = [BenchRow(f"{what}: forward", ours_fwd, "s", ref_fwd, "reference-style, same run", notes=notes)]
+    if reference_s is not None:
+        rows.append(BenchRow(f"{what}: forward", ours_fwd, "s", reference_s,
+                             "published code (LATTICE_NOTES, 2-core CPU)", notes="real lattice there"))
+    rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train, "reference-style, same run",
+                         notes=notes))
+    return rows
+
+
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
     points, vertices = (1024, 2048) if quick else (8192, 18606)
     gen = torch.Generator().manual_seed(0)
+    threads = f"{torch.get_num_threads()} threads" if device == "cpu" else device
+    published = not quick and device == "cpu"
+    rows = []
+
     layer = UpBCL(IN_CHANNELS, WIDTHS, taps=TAPS).to(device)
     with torch.no_grad():
         layer.bias.normal_(0.0, 0.1)
     table = torch.randn(vertices, IN_CHANNELS, generator=gen).to(device)
     size = f"{IN_CHANNELS}->{WIDTHS[-1]}, {TAPS} taps, H={vertices}, P={points}"
-    threads = f"{torch.get_num_threads()} threads" if device == "cpu" else device
-    rows = []
     for absent in (ABSENT_FRACTION, 0.0):
         cloud = random_cloud(points, vertices, absent, device, gen)
-        ours = lambda t: layer(t, cloud)  # noqa: E731
-        theirs = lambda t: reference_style(layer, t, cloud)  # noqa: E731
-        with torch.no_grad():
-            agreement = float((ours(table) - theirs(table)).abs().max() / theirs(table).abs().max())
-            ours_fwd = median_seconds(lambda: ours(table), repeats, device)
-            ref_fwd = median_seconds(lambda: theirs(table), repeats, device)
-        ours_train = median_seconds(forward_backward(ours, table), repeats, device)
-        ref_train = median_seconds(forward_backward(theirs, table), repeats, device)
-        what = f"bcn1_-like UpBCL ({size}, {absent:.0%} taps absent, {threads})"
-        notes = f"random tables; max rel. diff to baseline {agreement:.1e}; median of {repeats}"
-        rows.append(BenchRow(f"{what}: forward", ours_fwd, "s", ref_fwd, "reference-style Conv2d, same run",
-                             notes=notes))
-        if not quick and device == "cpu":
-            rows.append(BenchRow(f"{what}: forward", ours_fwd, "s", REFERENCE_FORWARD_S,
-                                 "published code (LATTICE_NOTES, 2-core CPU)", notes="real lattice there"))
-        rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train,
-                             "reference-style Conv2d, same run", notes=notes))
+        rows += compare(f"bcn1_-like UpBCL ({size}, {absent:.0%} taps absent, {threads})",
+                        lambda t: layer(t, cloud), lambda t: reference_style(layer, t, cloud),
+                        table, repeats, device, REFERENCE_FORWARD_S if published else None)
+
+    h1, h2 = (1024, 1024) if quick else CORR_VERTICES
+    corr = CorrBCL(CORR_FEATURES, 0, CORR_WIDTHS, CORR_OUT).to(device)
+    scale = random_scale(h1, h2, device, gen)
+    feat1 = torch.randn(h1, CORR_FEATURES, generator=gen).to(device)
+    feat2 = torch.randn(h2, CORR_FEATURES, generator=gen).to(device)
+    rows += compare(f"corr1-like CorrBCL ({CORR_FEATURES} features, 15x15 taps, H1={h1}, H2={h2}, {threads})",
+                    lambda f: corr(f, feat2, scale), lambda f: corr_reference_style(corr, f, feat2, scale),
+                    feat1, repeats, device, REFERENCE_CORR_S if published else None)
     return rows
