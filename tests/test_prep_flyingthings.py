@@ -333,6 +333,10 @@ def _resize(path: Path) -> None:
     write_pfm(path, np.full((27, 48), -5.0, dtype=np.float32))
 
 
+def _positive(path: Path) -> None:
+    write_pfm(path, -read_pfm(path))  # as the full dataset stores it
+
+
 def _drop_last_unused_line(path: Path) -> None:
     # A/0001 frame 9 becomes "used": the ranking gains a frame the subset lacks.
     lines = [line for line in path.read_text().splitlines() if "A/0001" not in line]
@@ -345,6 +349,7 @@ BAD_INPUTS = {
     "corrupt .flo": ("subset/train/flow/left/into_future/0000001.flo", _bad_magic, "magic"),
     "truncated PNG": ("subset/train/flow_occlusions/left/into_future/0000005.png", _truncate, "truncated PNG"),
     "size mismatch": ("subset/train/disparity_change/left/into_future/0000007.pfm", _resize, "expected 54x96"),
+    "positive disparities": ("subset/train/disparity/left/0000001.pfm", _positive, "most disparities are positive"),
     "camera_data.txt missing": ("camera_data/TRAIN/A/0000/camera_data.txt", Path.unlink, "file not found"),
     "malformed unused list": ("all_unused_files.txt",
                               lambda p: p.write_text(p.read_text() + "TRAIN/A/0001/left/frame9.png\n"), "line"),

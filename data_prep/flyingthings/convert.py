@@ -9,21 +9,18 @@ subset order whatever the number of workers, so every run produces the same cont
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import multiprocessing
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.merge import open_shards
+from data_prep.flyingthings.pool import Computed, computed_pairs
 from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.store import Compression, PairRecord, PairWriter, partial_path
 
@@ -97,60 +94,6 @@ def output_path(out_dir: Path, split: str, shard: tuple[int, int] | None) -> Pat
     return Path(out_dir) / f"{name}.h5"
 
 
-# --- worker side ------------------------------------------------------------------------------
-
-_worker_args: tuple[Path, Intrinsics, float] | None = None
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
-
-
-def keep_freed_memory() -> None:
-    """Let glibc reuse freed heap memory instead of returning it to the system after every array.
-
-    Each pair allocates ~10 MB of short-lived arrays; by default glibc maps and unmaps them
-    afresh, and the ~2300 page faults per pair cost a third of the back-projection time.
-    Elsewhere than glibc this does nothing.
-    """
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name)
-        mallopt = libc.mallopt
-    except (OSError, AttributeError, TypeError):
-        return
-    mallopt(_M_MMAP_THRESHOLD, 256 << 20)
-    mallopt(_M_TRIM_THRESHOLD, 512 << 20)
-
-
-def _init_worker(split_dir: Path, camera: Intrinsics, max_depth: float) -> None:
-    global _worker_args
-    _worker_args = (split_dir, camera, max_depth)
-    keep_freed_memory()
-
-
-def _compute(index: int) -> tuple:
-    """("ok", Cloud) or ("bad", path, problem): DataFormatError itself does not survive pickling."""
-    split_dir, camera, max_depth = _worker_args
-    try:
-        return ("ok", backproject(read_raw_pair(split_dir, index), camera, max_depth))
-    except DataFormatError as err:
-        return ("bad", err.path, err.problem)
-
-
-def _results(plan: SplitPlan, tasks: list[PairTask], settings: ConvertSettings) -> Iterator[tuple]:
-    """Results in task order, computed here or by a pool of worker processes."""
-    init = (plan.split_dir, settings.camera, settings.max_depth)
-    indices = [t.index for t in tasks]
-    if settings.workers <= 0 or not indices:
-        _init_worker(*init)
-        yield from map(_compute, indices)
-        return
-    # fork where the platform has it: workers start in milliseconds and inherit the imports.
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
-    context = multiprocessing.get_context(method)
-    with context.Pool(min(settings.workers, len(indices)), initializer=_init_worker, initargs=init) as pool:
-        # imap keeps the order; a small chunksize keeps the pipeline full without hoarding results.
-        yield from pool.imap(_compute, indices, chunksize=2)
-
-
 # --- main side --------------------------------------------------------------------------------
 
 def convert_split(
@@ -185,10 +128,14 @@ def convert_split(
             todo = _copy_from_shards(report, writer, todo, stores)
             if on_start:
                 on_start(report, len(todo))
-            results = _results(plan, todo, settings)
+            results = computed_pairs(plan.split_dir, settings.camera, settings.max_depth,
+                                     [t.index for t in todo], settings.workers)
             try:
                 for task, result in zip(todo, results):
-                    _record(report, writer, task, result, proj, settings)
+                    try:
+                        _record(report, writer, task, result, proj, settings)
+                    finally:
+                        result.release()
                     if on_pair:
                         on_pair(report)
             finally:
@@ -225,16 +172,15 @@ def _copy_from_shards(report: SplitReport, writer: PairWriter, todo: list[PairTa
     return left
 
 
-def _record(report: SplitReport, writer: PairWriter, task: PairTask, result: tuple,
+def _record(report: SplitReport, writer: PairWriter, task: PairTask, result: Computed,
             proj: np.ndarray, settings: ConvertSettings) -> None:
-    if result[0] == "bad":
-        error = DataFormatError(result[1], result[2])
+    if result.error is not None:
         if not settings.skip_bad:
-            raise error
+            raise result.error
         report.skipped["bad input"] += 1
-        report.bad.append(f"{task.pair_id}: {error}")
+        report.bad.append(f"{task.pair_id}: {result.error}")
         return
-    cloud = result[1]
+    cloud = result.cloud
     counts = cloud.counts
     report.pixel_counts.update({k: v for k, v in counts.items() if k != "pixels"})
     if len(cloud.pc1) == 0:

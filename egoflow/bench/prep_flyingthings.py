@@ -19,8 +19,9 @@ import numpy as np
 
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.camera import Intrinsics
-from data_prep.flyingthings.convert import ConvertSettings, keep_freed_memory, convert_split
+from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
+from data_prep.flyingthings.memory import keep_freed_memory
 from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io import write_flo, write_occlusion, write_pfm
 from egoflow.bench.report import BenchRow
