@@ -176,7 +176,7 @@ def _neighbor_slots(table: _VertexTable, radius: int, d: int, packer: KeyPacker,
 
 def _by_id(table: _VertexTable, slots: Tensor, count: int) -> Tensor:
     """A tap-major (T, >= count) slot table of sorted slots [0, count) -> (count, T) local ids in id order."""
-    return table.slot_to_local.take(slots.index_select(1, table.id_to_slot[:count]).t())
+    return table.slot_to_local.take(slots).index_select(1, table.id_to_slot[:count]).t().contiguous()
 
 
 def _cloud(weights, offsets, el_minus_gr, blur, keys, point_batch, vertex_batch, counts) -> CloudLattice:
