@@ -7,6 +7,7 @@ with a plain per-pixel reference written out below.
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -44,14 +45,11 @@ def tree(tmp_path_factory):
     return root, truth
 
 
-def cli_args(root: Path, out: Path, *extra: str) -> list[str]:
-    return ["prep", "flyingthings", str(root / "subset"), "--camera-data", str(root / "camera_data"),
+def run_cli(root: Path, out: Path, *extra: str, workers: int = 0):
+    args = ["prep", "flyingthings", str(root / "subset"), "--camera-data", str(root / "camera_data"),
             "--unused-files", str(root / "all_unused_files.txt"), "--out", str(out),
-            "--preset", "flyingthings3d_small", "--workers", "0", *extra]
-
-
-def run_cli(root: Path, out: Path, *extra: str):
-    return CliRunner().invoke(app, cli_args(root, out, *extra))
+            "--preset", "flyingthings3d_small", "--workers", str(workers), *extra]
+    return CliRunner().invoke(app, args)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +57,7 @@ def converted(tree, tmp_path_factory):
     """The tree converted with default settings (exact pairing) by two worker processes."""
     root, _ = tree
     out = tmp_path_factory.mktemp("out")
-    result = CliRunner().invoke(app, cli_args(root, out)[:-2] + ["--workers", "2"])
+    result = run_cli(root, out, workers=2)
     assert result.exit_code == 0, result.output
     return out, result.output
 
@@ -82,6 +80,11 @@ def assert_same_content(a: dict, b: dict) -> None:
                 assert (x is None and y is None) or np.array_equal(x, y), pid
             else:
                 assert x == y, pid
+
+
+def leftover_shared_memory() -> list[Path]:
+    """Shared-memory blocks of this process's conversions that were never unlinked."""
+    return list(Path("/dev/shm").glob(f"egoflow-ft-{os.getpid()}-*"))
 
 
 def reference_backprojection(split_dir: Path, index: int, cam: Intrinsics, max_depth: float):
@@ -285,6 +288,7 @@ def test_interrupted_run_resumes_to_identical_content(tree, converted, tmp_path)
     with pytest.raises(KeyboardInterrupt):
         convert_split(plan, tmp_path, settings, created_by="test", on_pair=interrupt_after_three)
     assert not (tmp_path / "train.h5").exists() and (tmp_path / "train.h5.partial").exists()
+    assert not leftover_shared_memory()
     report = convert_split(plan, tmp_path, ConvertSettings(camera=SMALL, workers=0), created_by="test")
     assert (report.resumed, report.written) == (3, 5)
     assert not (tmp_path / "train.h5.partial").exists()
@@ -372,6 +376,17 @@ def test_bad_input_fails_with_one_line_and_no_output(tree, tmp_path, case):
     message = " ".join(result.output.split())  # rich may wrap the one line
     assert message.startswith("error:") and f"{named}:" in message and words in message, message
     assert not out.exists() or not list(out.iterdir())
+
+
+def test_bad_input_in_a_worker_stops_the_run_cleanly(tree, tmp_path):
+    root, _ = tree
+    copy = tmp_path / "tree"
+    shutil.copytree(root, copy)
+    _truncate(copy / "subset/train/disparity/left/0000005.pfm")
+    out = tmp_path / "out"
+    result = run_cli(copy, out, "--split", "train", workers=2)
+    assert result.exit_code == 1 and "0000005.pfm: truncated" in " ".join(result.output.split())
+    assert not list(out.iterdir()) and not leftover_shared_memory()
 
 
 def test_ranking_divergence_names_the_scene(tree, tmp_path):
