@@ -19,9 +19,10 @@ from cli.app import app
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.check_poses import check_poses
-from data_prep.flyingthings.convert import ConvertSettings, convert_split
+from data_prep.flyingthings.convert import ConvertSettings, convert_split, parse_compression
 from data_prep.flyingthings.index import build_subset_index, subset_future_indices
 from data_prep.flyingthings.plan import plan_split
+from data_prep.flyingthings.poses import relative_pose_bl, relative_pose_hpl
 from data_prep.io import (
     read_camera_data,
     read_flo,
@@ -114,6 +115,40 @@ def reference_backprojection(split_dir: Path, index: int, cam: Intrinsics, max_d
             flows.append(hpl2 - hpl1)
             pixels.append((v, u))
     return np.array(points), np.array(flows), np.array(pixels)
+
+
+# --- units --------------------------------------------------------------------------------------
+
+def test_relative_pose_maps_static_points_between_cameras():
+    """inv(T2)·T1 by matrix inversion, against the closed form R2ᵀR1, R2ᵀ(t1 − t2), in BL and HPL."""
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        cams = []
+        for _ in range(2):
+            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            cam = np.eye(4)
+            cam[:3, :3] = q * np.sign(np.linalg.det(q))
+            cam[:3, 3] = rng.normal(size=3) * 5
+            cams.append(cam)
+        p1_bl = np.append(rng.normal(size=3) * 10, 1.0)
+        p2_bl = np.linalg.inv(cams[1]) @ cams[0] @ p1_bl
+        np.testing.assert_allclose(relative_pose_bl(*cams) @ p1_bl, p2_bl, atol=1e-10)
+        to_hpl = np.diag([-1.0, 1.0, -1.0, 1.0])  # x left, y up, z forward from BL's x right, y up, z back
+        np.testing.assert_allclose(relative_pose_hpl(*cams) @ (to_hpl @ p1_bl), to_hpl @ p2_bl, atol=1e-10)
+
+
+@pytest.mark.parametrize("text, codec, level, shuffle", [
+    ("none", None, None, False), ("lzf+shuffle", "lzf", None, True), ("gzip", "gzip", 4, False),
+    ("GZIP1+shuffle", "gzip", 1, True)])
+def test_compression_names(text, codec, level, shuffle):
+    compression = parse_compression(text)
+    assert (compression.codec, compression.level, compression.shuffle) == (codec, level, shuffle)
+
+
+@pytest.mark.parametrize("text", ["zstd", "gzip12", "gzip0", "lzf+fast"])
+def test_compression_names_refused(text):
+    with pytest.raises(ValueError, match="compression"):
+        parse_compression(text)
 
 
 # --- index, counts, poses ---------------------------------------------------------------------

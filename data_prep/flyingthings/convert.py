@@ -9,6 +9,7 @@ subset order whatever the number of workers, so every run produces the same cont
 
 from __future__ import annotations
 
+import re
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -42,8 +43,9 @@ def parse_compression(text: str) -> Compression:
         return Compression(None, None, shuffle)
     if codec == "lzf":
         return Compression("lzf", None, shuffle)
-    if codec.startswith("gzip") and (codec[4:] == "" or codec[4:] in "123456789"):
-        return Compression("gzip", int(codec[4:] or 4), shuffle)
+    level = re.fullmatch(r"gzip([1-9]?)", codec)
+    if level:
+        return Compression("gzip", int(level.group(1) or 4), shuffle)
     raise ValueError(f"compression {text!r}: expected none, lzf, gzip or gzip1..gzip9, optionally +shuffle")
 
 
