@@ -166,6 +166,16 @@ def test_index_matches_the_trees_ranking(tree, split):
         assert str(index.frames[0]) == "TRAIN/A/0000 frame 6"
 
 
+def test_index_with_longer_scenes_beside_the_fixture(tmp_path):
+    """Scenes of 10 frames (6-15) are the regular span here; the fixture's 4-frame scenes keep theirs."""
+    truth = render_flyingthings_tree(tmp_path, seed=1, size="small", extra_train_scenes=4)
+    count, future = subset_future_indices(tmp_path / "subset/train")
+    index = build_subset_index(tmp_path / "camera_data", read_unused_files(tmp_path / "all_unused_files.txt"),
+                               "train", future)
+    expected = [(f.scene.name, f.frame) for (s, _), f in sorted(truth.frames.items()) if s == "train"]
+    assert [(str(r.scene), r.frame) for r in index.frames] == expected and len(index) == count == 11 + 40
+
+
 def test_missing_first_camera_block_costs_a_pose_not_the_ranking(tree, tmp_path):
     root, truth = tree
     copy = tmp_path / "tree"
