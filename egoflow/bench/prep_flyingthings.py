@@ -3,7 +3,8 @@
 Raw pairs in the subset's formats (negative-disparity PFM, .flo, occlusion PNGs) are made from an
 analytic depth map and a rigid camera motion, so no dataset is needed. Baselines are the reference
 converter's figures measured on this machine kind (issue 3): 75.6 ms per pair in one process and
-7.5 MB per pair (two float32 .npy clouds). The conversion is CPU work: ``device`` is ignored.
+7.5 MB per pair (two float32 .npy clouds; for bytes the same format is sized for the bench's own
+points, which outnumber the real data's). The conversion is CPU work: ``device`` is ignored.
 """
 
 from __future__ import annotations
@@ -116,10 +117,13 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                                  1.0 / seconds, "pairs/s", 1000.0 / REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
                                  higher_is_better=True,
                                  notes=f"{seconds * 1e3:.1f} ms/pair; CPU {cpu * 1e3:.1f} ms/pair, all processes"))
+        # np.save of pc1 and pc2, (N, 3) float32 each, with its 128-byte header.
+        reference_bytes = 2 * (128 + len(cloud.pc1) * 3 * 4)
         for codec in ("none", "lzf+shuffle", "gzip4+shuffle"):
             settings = ConvertSettings(camera=camera, workers=0, overwrite=True, compression=codec)
             seconds, cpu, size = _convert(plan, out, settings, conversions)
-            rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", REFERENCE_MB_PER_PAIR,
-                                 "reference: two float32 .npy clouds",
-                                 notes=f"one process: {seconds * 1e3:.1f} ms/pair, CPU {cpu * 1e3:.1f} ms/pair"))
+            rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", reference_bytes / 1e6,
+                                 "reference format for the same points: two float32 .npy clouds",
+                                 notes=f"one process: {seconds * 1e3:.1f} ms/pair, CPU {cpu * 1e3:.1f} ms/pair; "
+                                       f"the reference's mean on the real data: {REFERENCE_MB_PER_PAIR} MB"))
     return rows
