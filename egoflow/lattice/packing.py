@@ -60,7 +60,7 @@ class KeyPacker:
         """Fit the digit ranges to int64 keys with their coordinates along ``coord_dim`` (one host sync)."""
         coord_dim = coord_dim % keys.dim()
         d = keys.shape[coord_dim] - 1
-        flat = keys.narrow(coord_dim, 0, d).transpose(coord_dim, -1).reshape(-1, d)
-        lo, hi = torch.aminmax(flat, dim=0)
-        bounds = torch.stack([lo, hi]).tolist()
+        coords = keys.narrow(coord_dim, 0, d)
+        others = tuple(i for i in range(keys.dim()) if i != coord_dim)
+        bounds = torch.stack([coords.amin(dim=others), coords.amax(dim=others)]).tolist()
         return cls(bounds[0], bounds[1], margin, num_groups, device=keys.device)
