@@ -151,6 +151,26 @@ def test_pose_composes_and_total_flow_is_nonrigid_plus_ego_motion(tiny_run):
     torch.testing.assert_close(geometry.euler_to_matrix(out.euler), out.pose[:, :3, :3], atol=1e-6, rtol=0)
 
 
+def test_refinement_matches_a_plain_loop(tiny_run):
+    """The K-step recurrence written out directly: the pose network on (pc1_i, pc2), pc1_(i+1) = dT_i pc1_i.
+
+    (Moving the cloud step by step, as the reference does: re-applying the composed pose instead
+    changes coordinates by an ulp, which can move a point to another simplex.)
+    """
+    model, pc1, pc2, out = tiny_run
+    moved = pc1
+    with torch.no_grad():
+        for i in range(3):
+            pyramid = model.build_lattice(moved, pc2, 3)
+            t, e, _ = model.pose_net(moved.reshape(-1, 3), pc2.reshape(-1, 3), pyramid)
+            step = geometry.pose_from_euler(e, t)
+            torch.testing.assert_close(out.iteration_poses[i], step, atol=1e-6, rtol=1e-5)
+            moved = geometry.apply_pose(step, moved)
+        nonrigid = model.flow_net(moved.reshape(-1, 3), pc2.reshape(-1, 3), model.build_lattice(moved, pc2))
+    torch.testing.assert_close(out.flow_nonrigid, nonrigid.reshape(2, -1, 3), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(out.flow, nonrigid.reshape(2, -1, 3) + moved - pc1, atol=1e-6, rtol=1e-5)
+
+
 def test_batch_equals_each_sample_alone(tiny_run):
     model, pc1, pc2, batched = tiny_run
     with torch.no_grad():

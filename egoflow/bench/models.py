@@ -2,9 +2,10 @@
 
 Inputs: two 8192-point clouds of the street-like scene of LATTICE_NOTES (the scene the
 reference was measured on), batch 1, float32, lattice built inside the model ("exact" mode).
-Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s at 2 threads, 11.5 s at 1, 2.5 GiB peak
-RSS, 2 threads; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the same run, which
-gives the throughput that forward would reach at 100% of the machine (543 GFLOP per forward).
+Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s at 2 threads,
+11.5 s at 1; 2.5 GiB peak RSS; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the
+same run: 543 GFLOP (the reference's count for that forward) / our time, beside the matmul rate,
+says how close to the machine's throughput we run (we skip absent neighbours, so it can exceed 100%).
 Each case runs in a fresh process so its peak RSS is its own. ``quick`` uses the w8 widths and
 2048 points (a smoke run: the reference figures do not apply to it).
 """

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from egoflow import geometry
+from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.lattice.types import LatticePyramid
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
@@ -41,10 +42,8 @@ class EgoFlowOutput:
     lattice_sizes: list[list[tuple[int, int]]] = field(default_factory=list)  # per rebuild: (H1, H2) per scale
 
 
-def lattice_scales(cfg: ModelConfig):
+def lattice_scales(cfg: ModelConfig) -> ScaleTable:
     """The lattice scale table of a model config: its factors, radius-1 blur, radius-1 correlations."""
-    from egoflow.lattice.scales import ScaleSpec, ScaleTable
-
     return ScaleTable(tuple(ScaleSpec(r.factor, 1, *((1, 1) if r.corr is not None else (-1, -1)))
                             for r in cfg.flow.scales))
 
@@ -105,8 +104,6 @@ class EgoFlowNet(nn.Module):
         return self.config.iters_train if self.training else self.config.iters_eval
 
     def build_lattice(self, pc1: Clouds, pc2: Clouds, num_scales: Optional[int] = None) -> LatticePyramid:
-        from egoflow.lattice import build_lattice
-
         return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales)
 
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
@@ -129,28 +126,38 @@ class EgoFlowNet(nn.Module):
         pose_scales = self.pose_net.num_scales
         if pyramid is None:
             pyramid = self.build_lattice(pc1, pc2, pose_scales)
+        # pc2 never moves: its branch of the Siamese pose network is computed once and reused as
+        # long as the rebuilt lattice gives pc2 the same tables (checked, not assumed).
+        pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
+        feat2 = self.pose_net.encode(flat2, pc2_tables)
         pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
         moved = pc1
-        out = EgoFlowOutput(None, None, pose, pose, pose)  # filled below
+        steps, eulers, translations, sizes = [], [], [], []
         for i in range(k):
-            translation, euler, _ = self.pose_net(_flat(moved), flat2, pyramid)
+            translation, euler, _ = self.pose_net(_flat(moved), flat2, pyramid, feat2=feat2)
             step = geometry.pose_from_euler(euler, translation)
             pose = geometry.compose(step, pose)
             moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
             last = i == k - 1
             pyramid = self.build_lattice(moved, pc2, None if last else pose_scales)
-            out.iteration_poses.append(step)
-            out.iteration_euler.append(euler)
-            out.iteration_translation.append(translation)
-            out.lattice_sizes.append(_sizes(pyramid))
+            if not last and not _same_tables(pc2_tables, [s.pc2 for s in pyramid.scales[:pose_scales]]):
+                pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
+                feat2 = self.pose_net.encode(flat2, pc2_tables)
+            steps.append(step)
+            eulers.append(euler)
+            translations.append(translation)
+            sizes.append(_sizes(pyramid))
         moved_flat = _flat(moved)
         nonrigid = self.flow_net(moved_flat, flat2, pyramid)
-        out.flow = _unflat(nonrigid + (moved_flat - first), pc1)
-        out.flow_nonrigid = _unflat(nonrigid, pc1)
-        out.pose = pose
-        out.euler = geometry.matrix_to_euler(geometry.rotation_of(pose))
-        out.translation = geometry.translation_of(pose)
-        return out
+        return EgoFlowOutput(
+            flow=_unflat(nonrigid + (moved_flat - first), pc1), flow_nonrigid=_unflat(nonrigid, pc1), pose=pose,
+            euler=geometry.matrix_to_euler(geometry.rotation_of(pose)), translation=geometry.translation_of(pose),
+            iteration_poses=steps, iteration_euler=eulers, iteration_translation=translations, lattice_sizes=sizes)
+
+
+def _same_tables(a: list, b: list) -> bool:
+    return all(torch.equal(x.keys, y.keys) and torch.equal(x.offsets, y.offsets)
+               and torch.equal(x.blur_neighbors, y.blur_neighbors) for x, y in zip(a, b))
 
 
 def _sizes(pyramid: LatticePyramid) -> list[tuple[int, int]]:

@@ -3,10 +3,12 @@ correlation, global average pooling over lattice vertices, fully connected layer
 
 from __future__ import annotations
 
+from typing import Optional, Sequence
+
 import torch
 from torch import Tensor, nn
 
-from egoflow.lattice.types import LatticePyramid
+from egoflow.lattice.types import CloudLattice, LatticePyramid
 from egoflow.layers import CorrBCL, DownBCL
 from egoflow.models.mlp import PointMLP
 from egoflow.models.widths import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
@@ -38,15 +40,23 @@ class PoseNet(nn.Module):
     def num_scales(self) -> int:
         return len(self.widths.scales)
 
-    def forward(self, pc1: Tensor, pc2: Tensor, pyramid: LatticePyramid) -> tuple[Tensor, Tensor, Tensor]:
+    def encode(self, points: Tensor, clouds: Sequence[CloudLattice]) -> Tensor:
+        """One Siamese branch: ``(P, 3)`` points and their clouds at the pose scales -> last-scale vertex features."""
+        features = self.point_mlp(points)
+        for down, cloud in zip(self.down, clouds):
+            features = down(torch.cat([cloud.el_minus_gr, features], dim=1), cloud)
+        return features
+
+    def forward(self, pc1: Tensor, pc2: Tensor, pyramid: LatticePyramid, *,
+                feat2: Optional[Tensor] = None) -> tuple[Tensor, Tensor, Tensor]:
+        """``feat2``: pc2's branch output (:meth:`encode`) if already computed on this pyramid's pc2 tables."""
         if len(pyramid) < self.num_scales:
             raise ValueError(f"PoseNet needs {self.num_scales} lattice scales, got {len(pyramid)}")
-        feat1, feat2 = self.point_mlp(pc1), self.point_mlp(pc2)
-        for s, down in enumerate(self.down):
-            scale = pyramid[s]
-            feat1 = down(torch.cat([scale.pc1.el_minus_gr, feat1], dim=1), scale.pc1)
-            feat2 = down(torch.cat([scale.pc2.el_minus_gr, feat2], dim=1), scale.pc2)
-        last = pyramid[self.num_scales - 1]
+        scales = pyramid.scales[:self.num_scales]
+        feat1 = self.encode(pc1, [s.pc1 for s in scales])
+        if feat2 is None:
+            feat2 = self.encode(pc2, [s.pc2 for s in scales])
+        last = scales[-1]
         corr = self.corr[str(self.num_scales - 1)](feat1, feat2, last)
         batch = pyramid.batch_size
         pooled = torch.cat([vertex_mean(feat1, last.pc1.vertex_batch, batch),
