@@ -63,6 +63,8 @@ def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> 
         return [f"{name} has {array.shape[0]} rows, expected {rows} (one per pc1 point)"]
     if array.shape[0] == 0:
         return [f"{name} is empty"]
+    if np.isfinite(array.sum()):  # one pass over the data for the common, all-finite case
+        return []
     bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
     return [f"{name} has {bad} non-finite row(s)"] if bad else []
 
