@@ -141,9 +141,10 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
         s, gib = _in_fresh_process(base | dict(variant="decomposed", iters=k, repeats=reps))
         rows.append(BenchRow(f"EgoFlow forward K = {k}, eval, batch 1 ({where})", s, "s", hpl_s,
                              "our HPLFlowNet forward, same run", notes=f"peak {gib:.2f} GiB"))
-    train_batches = (1,) if device == "cpu" and not quick else (1, 4)
-    for batch in train_batches:
-        s, gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=min(reps, 2), train=True,
+    for batch in (1, 4):
+        # A full-width batch-4 step takes about a minute on 2 cores: one timed run after the warm-up.
+        train_reps = 1 if batch > 1 and full else min(reps, 2)
+        s, gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=train_reps, train=True,
                                                batch=batch))
         ref = full and batch == 1 and threads == 2
         rows.append(BenchRow(f"HPLFlowNet train step (fwd + bwd + Adam), batch {batch} ({where})", s, "s",
