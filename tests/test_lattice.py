@@ -372,3 +372,15 @@ def test_vertex_table_sort_paths_agree():
     # first occurrence order, checked plainly
     seen = list(dict.fromkeys(packed.tolist()))
     assert fast.sorted_keys[fast.id_to_slot].tolist() == seen
+
+
+def test_packing_simplices_matches_packing_their_vertices():
+    simplex = enclosing_simplex(elevate(street(500, 7) * 3))
+    keys = simplex.vertex_keys  # (k, i, P)
+    packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, margin=3, num_groups=2)
+    group = torch.arange(500) % 2
+    assert torch.equal(packer.pack_simplices(simplex.remainder0, simplex.rank, group),
+                       packer.pack(keys, group, coord_dim=1))
+    lo, hi = keys[:, :3].amin(dim=(0, 2)), keys[:, :3].amax(dim=(0, 2))
+    assert torch.equal(packer.pack(keys, group, coord_dim=1), KeyPacker(lo.tolist(), hi.tolist(), 3, 2).pack(
+        keys, group, coord_dim=1)), "for_simplices must find the exact key ranges"

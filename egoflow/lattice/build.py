@@ -193,13 +193,13 @@ def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, bat
     d = d1 - 1
     _check_resolution(elevated, spec)
     simplex = enclosing_simplex(elevated)
-    keys = simplex.vertex_keys  # [vertex k, coord i, point p]
-    packer = KeyPacker.for_keys(keys, d * spec.max_offset_steps, 2 * batch_size, coord_dim=1)
+    packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, d * spec.max_offset_steps, 2 * batch_size)
+    packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_group)  # [vertex k, point p]
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
-    table = _VertexTable(packer.pack(keys, point_group, coord_dim=1).t().reshape(-1),
-                         packer.group_stride * 2 * batch_size)
+    table = _VertexTable(packed.t().reshape(-1), packer.group_stride * 2 * batch_size)
 
-    vertex_keys = keys[table.first_entry % d1, :, torch.div(table.first_entry, d1, rounding_mode="floor")]
+    first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
+    vertex_keys = simplex.vertex_keys_of(first_point, table.first_entry % d1)
     vertex_group = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
     group_counts = torch.bincount(vertex_group, minlength=2 * batch_size)
     h1 = sum(group_counts[:batch_size].tolist())  # host sync: table sizes

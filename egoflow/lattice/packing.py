@@ -48,12 +48,38 @@ class KeyPacker:
         digits = (keys.narrow(coord_dim, 0, d) - self._base.view(shape)) * self._strides.view(shape)
         return digits.sum(coord_dim) + group * self.group_stride
 
+    def pack_simplices(self, remainder0: Tensor, rank: Tensor, group: Tensor) -> Tensor:
+        """(d+1 vertices, P) packed keys of every point's simplex from g and ranks, (d+1, P) each.
+
+        Vertex k = vertex k-1 + 1 in every coordinate, except the one of rank d+1-k, which
+        drops by d: one gather and one add per vertex instead of packing (d+1)^2 coordinates.
+        """
+        d1 = rank.shape[0]
+        strides = torch.cat([self._strides, self._strides.new_zeros(1)])  # the last coordinate is implied
+        coords = torch.arange(d1, device=rank.device).unsqueeze(1).expand_as(rank)
+        coord_of_rank = torch.empty_like(rank).scatter_(0, rank, coords)
+        packed = torch.empty_like(rank)
+        packed[0] = self.pack(remainder0, group, coord_dim=0)
+        step_all = int(self._strides.sum())
+        for k in range(1, d1):  # over the d+1 vertices, not the points
+            packed[k] = packed[k - 1] + step_all - d1 * strides.take(coord_of_rank[d1 - k])
+        return packed
+
     def pack_offsets(self, offsets: Tensor) -> Tensor:
         """(T, d+1) lattice offsets with ``|o_i| <= margin`` -> (T,) int64 to add to packed keys."""
         d = self._strides.numel()
         if offsets.numel() and int(offsets[:, :d].abs().max()) > self.margin:
             raise ValueError(f"offset beyond the packing margin {self.margin}")
         return (offsets[:, :d].to(self._strides.device) * self._strides).sum(-1)
+
+    @classmethod
+    def for_simplices(cls, remainder0: Tensor, rank: Tensor, margin: int, num_groups: int) -> "KeyPacker":
+        """Fit the digit ranges to every simplex vertex: coordinate i spans [g_i - rank_i, g_i + d - rank_i]."""
+        d = rank.shape[0] - 1
+        low = (remainder0[:d] - rank[:d]).amin(dim=1)
+        high = (remainder0[:d] - rank[:d]).amax(dim=1) + d
+        bounds = torch.stack([low, high]).tolist()  # host sync
+        return cls(bounds[0], bounds[1], margin, num_groups, device=rank.device)
 
     @classmethod
     def for_keys(cls, keys: Tensor, margin: int, num_groups: int, coord_dim: int = -1) -> "KeyPacker":

@@ -87,8 +87,22 @@ def exact_next_elevated(vertex_keys: Tensor, scale_factor: float, next_scale_fac
 
 class Simplex(NamedTuple):
     el_minus_gr: Tensor   # (P, d+1) float: elevated position minus its remainder-0 point (keeps autograd)
-    vertex_keys: Tensor   # (d+1 vertices, d+1 coords, P) int64: the enclosing simplex, vertex 0 = that point
     barycentric: Tensor   # (P, d+1) float, detached: weight of each vertex, >= 0, rows sum to 1
+    remainder0: Tensor    # (d+1, P) int64: the remainder-0 point g (= vertex 0), coordinate-first
+    rank: Tensor          # (d+1, P) int64: rank of each coordinate's residual (0 = largest)
+
+    def vertex_keys_of(self, points: Tensor, k: Tensor) -> Tensor:
+        """(n, d+1) keys of vertex k[j] of point points[j]: coordinate i is g_i + k, minus d+1 once rank_i >= d+1-k."""
+        d1 = self.rank.shape[0]
+        g, rank, k = self.remainder0[:, points], self.rank[:, points], k.unsqueeze(0)
+        return (g + k - d1 * (rank >= d1 - k).to(torch.int64)).t()
+
+    @property
+    def vertex_keys(self) -> Tensor:
+        """(d+1 vertices, d+1 coords, P) int64: the whole enclosing simplex of every point, vertex 0 = g."""
+        d1 = self.rank.shape[0]
+        k = torch.arange(d1, device=self.rank.device).view(-1, 1, 1)
+        return self.remainder0.unsqueeze(0) + torch.where(self.rank.unsqueeze(0) < d1 - k, k, k - d1)
 
 
 def enclosing_simplex(elevated: Tensor) -> Simplex:
@@ -119,13 +133,9 @@ def enclosing_simplex(elevated: Tensor) -> Simplex:
     rank += shift + q
     el_minus_gr = elevated - gi.t().to(elevated.dtype)
 
-    # canonical[rank_i, k] = k if rank_i < d+1-k else k-(d+1): coordinate i of vertex k.
-    k = torch.arange(d1, device=device).view(-1, 1, 1)
-    vertex_keys = gi.unsqueeze(0) + torch.where(rank.unsqueeze(0) < d1 - k, k, k - d1)
-
     y = (x - gi.to(x.dtype))
     y_by_rank = torch.zeros_like(y).scatter_(0, rank, y)
     weights = torch.empty_like(y)
     weights[1:] = ((y_by_rank[:-1] - y_by_rank[1:]) / d1).flip(0)
     weights[0] = y_by_rank[-1] / d1 + (1 + (-y_by_rank[0]) / d1)
-    return Simplex(el_minus_gr, vertex_keys, weights.t())
+    return Simplex(el_minus_gr, weights.t(), gi, rank)
