@@ -80,13 +80,3 @@ class KeyPacker:
         high = (remainder0[:d] - rank[:d]).amax(dim=1) + d
         bounds = torch.stack([low, high]).tolist()  # host sync
         return cls(bounds[0], bounds[1], margin, num_groups, device=rank.device)
-
-    @classmethod
-    def for_keys(cls, keys: Tensor, margin: int, num_groups: int, coord_dim: int = -1) -> "KeyPacker":
-        """Fit the digit ranges to int64 keys with their coordinates along ``coord_dim`` (one host sync)."""
-        coord_dim = coord_dim % keys.dim()
-        d = keys.shape[coord_dim] - 1
-        coords = keys.narrow(coord_dim, 0, d)
-        others = tuple(i for i in range(keys.dim()) if i != coord_dim)
-        bounds = torch.stack([coords.amin(dim=others), coords.amax(dim=others)]).tolist()
-        return cls(bounds[0], bounds[1], margin, num_groups, device=keys.device)
