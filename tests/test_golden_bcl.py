@@ -50,13 +50,13 @@ def cloud(barycentric: torch.Tensor, offsets: torch.Tensor, num_vertices: int,
 
 def relative_error(ours: torch.Tensor, expected: np.ndarray) -> float:
     expected = torch.as_tensor(expected, dtype=torch.float64)
-    return float((ours.detach().cpu().double() - expected).abs().max() / expected.abs().max())
+    return float((ours.detach().cpu().double() - expected).abs().max() / expected.abs().max().clamp_min(1e-30))
 
 
 def channel_sum_error(ours: torch.Tensor, expected: np.ndarray) -> float:
     """Per-channel sums over vertices (axis 0 of ``ours``), relative to the sum of magnitudes."""
     ours = ours.detach().cpu().double()
-    return float(((ours.sum(0) - torch.from_numpy(expected)).abs() / ours.abs().sum(0)).max())
+    return float(((ours.sum(0) - torch.from_numpy(expected)).abs() / ours.abs().sum(0).clamp_min(1e-30)).max())
 
 
 def test_bcl_splat_s0(golden, device):
