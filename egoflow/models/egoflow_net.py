@@ -5,8 +5,9 @@ non-rigid residual flow from HPLFlowNet on the pose-compensated cloud.
 ``ΔT_i``, ``T_{i+1} = ΔT_i · T_i`` and the lattice is rebuilt on the moved cloud (only the scales the
 pose network needs, except after the last iteration, when HPLFlowNet needs them all). Total flow =
 ``d_nr + (T · pc1 - pc1)``, i.e. ``d_nr + (R - I) pc1 + t``. Gradients reach the pose network through
-the composition and through the moved coordinates (the lattice's integer structures are constants,
-its ``el_minus_gr`` and barycentric weights follow the positions).
+the composition and through the moved coordinates: the lattice's integer structures and weights
+are constants, its scale-0 ``el_minus_gr`` (an input feature of every branch) keeps the graph of
+the positions (``build_lattice``'s contract).
 """
 
 from __future__ import annotations
