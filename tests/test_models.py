@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import math
 import shutil
 from importlib import resources
 
-import numpy as np
 import pytest
 import torch
 

@@ -33,9 +33,14 @@ def resolve_run_config(config_file: Optional[Path] = None, *, train: Optional[di
     clean = lambda d: {k: v for k, v in (d or {}).items() if v is not None}  # noqa: E731
     config = deep_merge(config, {"train": clean(train), "data": clean(data)})
     model_source = model if model is not None else config.get("model", "paper")
-    if isinstance(model_source, dict) and "flow" not in model_source and "preset" in model_source:
+    overrides = clean(model_overrides)
+    if isinstance(model_source, dict) and "flow" not in model_source:
+        # {preset: tiny, variant: total, iters_train: 5, ...}: a preset with overrides (the CLI's win)
+        if "preset" not in model_source:
+            raise ConfigError("model: give a preset name, a YAML path, a full width table or {preset: ..., ...}")
+        overrides = {k: v for k, v in model_source.items() if k != "preset"} | overrides
         model_source = model_source["preset"]
-    config["model"] = load_model_config(model_source, **clean(model_overrides)).to_dict()
+    config["model"] = load_model_config(model_source, **overrides).to_dict()
     mode = config["train"]["mode"]
     if mode not in ("full", "hybrid", "self"):
         raise ConfigError(f"train.mode must be full, hybrid or self, not {mode!r}")

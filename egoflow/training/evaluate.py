@@ -73,6 +73,7 @@ def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] 
     payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
                "seconds_per_pair": result.seconds_per_pair, **(extra or {})}
     (out_dir / "metrics.json").write_text(json.dumps(payload, indent=2))
+    np.save(out_dir / "point_errors.npy", result.point_errors.astype(np.float32))  # for later histograms
     keys = ["pair_id"] + [k for k in METRIC_ORDER if k in result.per_pair[0]] + ["seconds"]
     with open(out_dir / "per_pair.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")

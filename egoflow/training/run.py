@@ -44,7 +44,6 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
         resume: Optional[Path] = None, init: Optional[Path] = None) -> Path:
     """Train; returns the path of the best checkpoint (the last one without validation data)."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
-    from lightning.pytorch.loggers import CSVLogger
 
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
