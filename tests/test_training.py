@@ -17,7 +17,7 @@ from egoflow.data import PairDataset, collate_pairs
 from egoflow.data.dataset import SamplingConfig
 from egoflow.training.config import resolve_run_config
 from egoflow.training.evaluate import evaluate
-from egoflow.training.module import EgoFlowModule, step_decay_factor
+from egoflow.training.module import EgoFlowModule, NonFiniteLossError, step_decay_factor
 from tests.test_data import _write
 
 runner = CliRunner()
@@ -154,3 +154,13 @@ def test_ddp_with_two_cpu_processes(pairs, tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 2
+
+
+def test_non_finite_loss_stops_with_the_batch_named(pairs):
+    module = EgoFlowModule(_config("full"))
+    with torch.no_grad():
+        for p in module.model.flow_net.parameters():
+            p.fill_(float("nan"))
+    batch = _batch(pairs)
+    with pytest.raises(NonFiniteLossError, match=r"pairs \['0000000', '0000001'\]"):
+        module.training_step(batch, 7)
