@@ -10,7 +10,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.errors import DataFormatError
+from data_prep.store.reader import open_hdf5
 from data_prep.store.schema import (
     FILE_ATTRS,
     FRAME,
@@ -69,12 +69,7 @@ def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] 
     """Validate a schema-v1 file. Raises `DataFormatError` only when it cannot be opened at all;
     every other defect becomes a line in ``report.problems``. ``on_pair(done, total)`` reports progress."""
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "no such file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise DataFormatError(path, f"not a readable HDF5 file ({exc})") from None
+    f = open_hdf5(path)
     report = CheckReport(path)
     with f:
         report.attrs = {key: attr_value(value) for key, value in f.attrs.items()}

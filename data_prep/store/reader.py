@@ -21,15 +21,21 @@ from data_prep.store.schema import (
 )
 
 
-def open_pair_file(path: str | os.PathLike) -> h5py.File:
-    """Open read-only and check schema and version; one-line `DataFormatError` otherwise."""
+def open_hdf5(path: str | os.PathLike) -> h5py.File:
+    """Open any HDF5 file read-only; one-line `DataFormatError` if it is missing or not HDF5."""
     path = Path(path)
     if not path.is_file():
         raise DataFormatError(path, "no such file")
     try:
-        f = h5py.File(path, "r")
+        return h5py.File(path, "r")
     except OSError as exc:
         raise DataFormatError(path, f"not a readable HDF5 file ({exc})") from None
+
+
+def open_pair_file(path: str | os.PathLike) -> h5py.File:
+    """Open read-only and check schema and version; one-line `DataFormatError` otherwise."""
+    path = Path(path)
+    f = open_hdf5(path)
     schema, version = attr_value(f.attrs.get("schema")), attr_value(f.attrs.get("schema_version"))
     if schema != SCHEMA:
         f.close()
