@@ -367,3 +367,26 @@ def test_check_store_pose_and_point_statistics(tmp_path):
     assert report.rotation_deg.count == 3
     assert np.allclose([report.rotation_deg.min, report.rotation_deg.median, report.rotation_deg.max], [5, 10, 15])
     assert np.allclose([report.translation.min, report.translation.median, report.translation.max], [1, 2, 3])
+
+
+def test_unlabelled_pairs_store_pc2_without_flow(tmp_path):
+    """Self-supervised data (e.g. a new sequence without ground truth): pc1 and pc2, no flow, no pose."""
+    record = make_record(3, pc2=True)
+    record.flow = None
+    path = tmp_path / "unlabelled.h5"
+    with PairWriter(path, **WRITER) as writer:
+        writer.write(record)
+    with PairStore(path) as store:
+        back = store[record.pair_id]
+    assert_same(record, back)
+    assert not back.labelled and check_store(path).ok
+
+
+def test_a_pair_needs_flow_or_pc2(tmp_path):
+    record = make_record(4)
+    record.flow = None
+    path = tmp_path / "neither.h5"
+    with pytest.raises(ValueError, match="flow"):
+        with PairWriter(path, **WRITER) as writer:
+            writer.write(record)
+    assert not path.exists()

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from data_prep.store import PairStore
 from egoflow.data import PairDataset, collate_pairs
-from egoflow.data.dataset import SamplingConfig
+from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.module import EgoFlowModule, NonFiniteLossError, step_decay_factor
@@ -164,3 +164,30 @@ def test_non_finite_loss_stops_with_the_batch_named(pairs):
     batch = _batch(pairs)
     with pytest.raises(NonFiniteLossError, match=r"pairs \['0000000', '0000001'\]"):
         module.training_step(batch, 7)
+
+
+def _write_unlabelled(path, pairs=2, points=600):
+    from data_prep.store import PairRecord, PairWriter
+
+    rng = np.random.default_rng(5)
+    with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:
+        for i in range(pairs):
+            pc1 = rng.uniform([-5, -2, 1], [5, 2, 30], size=(points, 3)).astype(np.float32)
+            pc2 = (pc1 + np.array([0.2, 0.0, -0.4])).astype(np.float32)[rng.permutation(points)]
+            writer.write(PairRecord(pair_id=f"{i:07d}", pc1=pc1, flow=None, pc2=pc2, source=f"seq {i}",
+                                    proj=np.array([[100.0, 0, 50, 0], [0, 100.0, 30, 0], [0, 0, 1, 0]]),
+                                    image_size=(60, 100)))
+    return path
+
+
+def test_unlabelled_pairs_train_in_self_mode_only(tmp_path):
+    path = _write_unlabelled(tmp_path / "unlabelled.h5")
+    ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
+    batch = collate_pairs([ds[0], ds[1]])
+    assert not batch["has_flow"].any()
+    terms = EgoFlowModule(_config("self"))._losses(batch)
+    assert set(terms) == {"forward_backward", "nearest_neighbour", "total"} and torch.isfinite(terms["total"])
+    with pytest.raises(UnlabelledDataError, match="--mode self"):
+        EgoFlowModule(_config("hybrid"))._losses(batch)
+    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(path), "--out", str(tmp_path / "t")])
+    assert result.exit_code != 0 and "no ground-truth flow" in result.output

@@ -47,6 +47,7 @@ def main(
     from data_prep.errors import DataFormatError
     from egoflow.config import ConfigError
     from egoflow.training.config import resolve_run_config
+    from egoflow.data.dataset import UnlabelledDataError
     from egoflow.training.module import NonFiniteLossError
     from egoflow.training.run import CheckpointError, TrainerOptions, fit
 
@@ -71,6 +72,6 @@ def main(
                   f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
     try:
         best = fit(cfg, data, val or [], out, options, resume=resume, init=init)
-    except (DataFormatError, CheckpointError, ConfigError, NonFiniteLossError) as exc:
+    except (DataFormatError, CheckpointError, ConfigError, NonFiniteLossError, UnlabelledDataError) as exc:
         fail(str(exc))
     console.print(f"best checkpoint: {best}")

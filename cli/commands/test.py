@@ -27,6 +27,7 @@ def main(
     out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
 ) -> None:
     from data_prep.errors import DataFormatError
+    from egoflow.data.dataset import UnlabelledDataError
     from egoflow.training.run import CheckpointError
     from egoflow.training.testing import TestOptions, run_tests
 
@@ -40,7 +41,7 @@ def main(
     opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit)
     try:
         results = run_tests(opts, checkpoint, iters=iters or [None], baseline=baseline)
-    except (DataFormatError, CheckpointError) as exc:
+    except (DataFormatError, CheckpointError, UnlabelledDataError) as exc:
         fail(str(exc))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")

@@ -16,6 +16,7 @@ from data_prep.store.schema import (
     FRAME,
     INCOMPLETE_GROUP,
     KNOWN_DATASETS,
+    MISSING_FLOW,
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
     REQUIRED_DATASETS,
@@ -139,6 +140,8 @@ def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
         rows = pc1.shape[0] if pc1.ndim == 2 else None
     if isinstance(group.get("flow"), h5py.Dataset):
         problems += cloud_problems("flow", _array(group["flow"], problems), rows=rows)
+    elif "pc2" not in group:
+        problems.append(MISSING_FLOW)
     if "pc2" in group:
         problems += cloud_problems("pc2", _array(group["pc2"], problems))
     if "pose" in group:

@@ -86,6 +86,7 @@ class PairStore:
         if not isinstance(group, h5py.Group):
             raise KeyError(f"{self.path}: no pair {pair_id!r}")
         missing = [name for name in REQUIRED_DATASETS if name not in group]
+        missing += ["flow (or pc2)"] if "flow" not in group and "pc2" not in group else []
         missing += [name for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
         if missing:
             raise DataFormatError(self.path, f"pair {pair_id!r} lacks {', '.join(missing)}")
@@ -101,7 +102,7 @@ class PairStore:
         return PairRecord(
             pair_id=pair_id,
             pc1=group["pc1"][()],
-            flow=group["flow"][()],
+            flow=group["flow"][()] if "flow" in group else None,
             source=attr_value(group.attrs["source"]),
             proj=np.asarray(group.attrs["proj"], dtype=np.float64),
             image_size=tuple(int(v) for v in group.attrs["image_size"]),

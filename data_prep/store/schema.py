@@ -21,8 +21,9 @@ INCOMPLETE_GROUP = "incomplete"
 
 POINT_DTYPE = np.dtype(np.float32)
 MATRIX_DTYPE = np.dtype(np.float64)
-REQUIRED_DATASETS = ("pc1", "flow")
-OPTIONAL_DATASETS = ("pc2", "pose")
+REQUIRED_DATASETS = ("pc1",)
+# flow may be absent only where pc2 is stored: unlabelled pairs for self-supervised training
+OPTIONAL_DATASETS = ("flow", "pc2", "pose")
 REQUIRED_PAIR_ATTRS = ("source", "proj", "image_size")
 FILE_ATTRS = ("schema", "schema_version", "dataset", "split", "frame", "created_by")
 
@@ -38,7 +39,7 @@ class PairRecord:
 
     pair_id: str                 # FlyingThings3D "0000123", KITTI "000010"
     pc1: np.ndarray              # (N, 3) float32, HPL frame
-    flow: np.ndarray             # (N, 3) float32
+    flow: np.ndarray | None      # (N, 3) float32; None only for unlabelled pairs, which then store pc2
     source: str                  # "TRAIN/A/0000 frame 6->7", "000010"
     proj: np.ndarray             # (3, 4) float64
     image_size: tuple[int, int]  # (H, W)
@@ -51,6 +52,11 @@ class PairRecord:
     def second_cloud(self) -> np.ndarray:
         """pc2 when stored, else the index-aligned pc1 + flow."""
         return self.pc2 if self.pc2 is not None else self.pc1 + self.flow
+
+    @property
+    def labelled(self) -> bool:
+        """Whether the pair has ground-truth flow (unlabelled pairs serve self-supervised training only)."""
+        return self.flow is not None
 
 
 def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> list[str]:
@@ -118,16 +124,21 @@ def pair_id_problems(pair_id: object) -> list[str]:
     return []
 
 
+MISSING_FLOW = "dataset 'flow' is missing (a pair without flow must store pc2)"
+
 RESERVED_NAMES = frozenset(REQUIRED_DATASETS + OPTIONAL_DATASETS + REQUIRED_PAIR_ATTRS)
 
 
 def record_problems(record: PairRecord) -> list[str]:
     """Everything wrong with a record as given (dtypes exact; the writer first casts floating arrays)."""
     problems = pair_id_problems(record.pair_id)
-    pc1, flow = np.asarray(record.pc1), np.asarray(record.flow)
+    pc1 = np.asarray(record.pc1)
     problems += cloud_problems("pc1", pc1)
     rows = pc1.shape[0] if pc1.ndim == 2 else None
-    problems += cloud_problems("flow", flow, rows=rows)
+    if record.flow is not None:
+        problems += cloud_problems("flow", np.asarray(record.flow), rows=rows)
+    elif record.pc2 is None:
+        problems.append(MISSING_FLOW)
     if record.pc2 is not None:
         problems += cloud_problems("pc2", np.asarray(record.pc2))
     if record.pose is not None:

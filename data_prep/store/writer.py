@@ -167,7 +167,8 @@ class PairWriter:
     @staticmethod
     def _point_arrays(record: PairRecord):
         yield "pc1", record.pc1
-        yield "flow", record.flow
+        if record.flow is not None:
+            yield "flow", record.flow
         if record.pc2 is not None:
             yield "pc2", record.pc2
         yield from record.masks.items()
@@ -198,7 +199,7 @@ def _cast(record: PairRecord) -> PairRecord:
     return PairRecord(
         pair_id=record.pair_id,
         pc1=cast(record.pc1, POINT_DTYPE),
-        flow=cast(record.flow, POINT_DTYPE),
+        flow=None if record.flow is None else cast(record.flow, POINT_DTYPE),
         source=record.source,
         proj=cast(record.proj, MATRIX_DTYPE),
         image_size=record.image_size,

@@ -5,7 +5,8 @@ Per pair: depth filter (pc1, its flow target and pc2 nearer than ``max_depth``),
 (pc2 = pc1 + flow when the file has no pc2), so the two clouds share no correspondence.
 A pair with fewer points than ``num_points`` is sampled with replacement (training batches
 need equal sizes); ``num_points=None`` keeps every point (evaluation at batch size 1, as the
-published protocol). The non-rigid target is pc1 + flow − (R·pc1 + t) when a pose exists.
+published protocol). The non-rigid target is pc1 + flow − (R·pc1 + t) when a pose exists. Pairs without flow
+(unlabelled, pc2 stored) have ``has_flow`` False and zero placeholders for the flow targets.
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ from torch.utils.data import Dataset
 from data_prep.errors import DataFormatError
 from data_prep.store import PairStore
 from egoflow.data.augment import AugmentConfig, augment
+
+
+class UnlabelledDataError(ValueError):
+    """Ground-truth flow asked of a pair that has none (unlabelled data serves self-supervision only)."""
 
 
 @dataclass(frozen=True)
@@ -57,12 +62,13 @@ class PairDataset(Dataset):
         rec = self.stores[store_i][pair_id]
         g = self._generator(i)
         pc1 = torch.from_numpy(rec.pc1).float()
-        flow = torch.from_numpy(rec.flow).float()
+        labelled = rec.flow is not None  # unlabelled pairs (pc2 only) serve self-supervised training
+        flow = torch.from_numpy(rec.flow).float() if labelled else torch.zeros_like(pc1)
         pc2 = torch.from_numpy(rec.pc2).float() if rec.pc2 is not None else pc1 + flow
         pose = torch.from_numpy(rec.pose).double() if rec.pose is not None else None
 
         depth = self.cfg.max_depth
-        keep1 = (pc1[:, 2] < depth) & ((pc1 + flow)[:, 2] < depth)
+        keep1 = (pc1[:, 2] < depth) & ((pc1 + flow)[:, 2] < depth if labelled else True)
         if pose is not None:
             rigid = pc1.double() @ pose[:3, :3].T + pose[:3, 3]
             keep1 &= rigid[:, 2] < depth
@@ -80,6 +86,7 @@ class PairDataset(Dataset):
             "pc1": sample["pc1"], "pc2": sample["pc2"], "flow": sample["flow"],
             "proj": torch.from_numpy(rec.proj).double(),
             "has_pose": torch.tensor(pose is not None),
+            "has_flow": torch.tensor(labelled),
             "pose": (sample["pose"] if pose is not None else torch.eye(4, dtype=torch.float64)).float(),
             "pair_id": pair_id,
         }

@@ -20,6 +20,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from torch import Tensor
 
 from egoflow import metrics
+from egoflow.data.dataset import UnlabelledDataError
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
 METRIC_ORDER = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "Acc2D", "ROE", "RLE")
@@ -43,6 +44,9 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
     with Progress(*columns, disable=not progress, transient=True) as bar:
         task = bar.add_task(name, total=total)
         for sample in samples:
+            if not bool(sample.get("has_flow", True)):
+                raise UnlabelledDataError(f"{name}: pair {sample['pair_id']} has no ground-truth flow to evaluate "
+                                          "against")
             pc1 = sample["pc1"].to(device)[None]
             pc2 = sample["pc2"].to(device)[None]
             start = time.perf_counter()

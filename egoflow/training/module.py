@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from egoflow import geometry, losses, metrics
+from egoflow.data.dataset import UnlabelledDataError
 
 
 class NonFiniteLossError(RuntimeError):
@@ -44,8 +45,12 @@ class EgoFlowModule(L.LightningModule):
         return self.model(pc1, pc2, iters=iters)
 
     # --- losses --------------------------------------------------------------------------------
-    def _losses(self, batch: dict) -> dict[str, Tensor]:
-        w = self.weights
+    def _losses(self, batch: dict, w: Optional[losses.LossWeights] = None) -> dict[str, Tensor]:
+        w = w or self.weights
+        if w.supervised and not bool(batch["has_flow"].all()):
+            missing = [p for p, f in zip(batch["pair_id"], batch["has_flow"]) if not f]
+            raise UnlabelledDataError(f"mode {self.config['train']['mode']!r} needs ground-truth flow, but pairs "
+                                      f"{missing} have none: train unlabelled data with --mode self")
         out = self(batch["pc1"], batch["pc2"])
         terms: dict[str, Tensor] = {}
         has_pose = bool(batch["has_pose"].all())
@@ -91,6 +96,12 @@ class EgoFlowModule(L.LightningModule):
         return rows
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
+        if not bool(batch["has_flow"].all()):  # unlabelled validation pairs: the self-supervised losses only
+            unsupervised = losses.LossWeights(0, 0, 0, self.weights.forward_backward or 1.0,
+                                              self.weights.nearest_neighbour or 1.0)
+            for name, value in self._losses(batch, unsupervised).items():
+                self.log(f"val/loss_{name}", value, batch_size=batch["pc1"].shape[0], sync_dist=True)
+            return
         out = self(batch["pc1"], batch["pc2"])
         bs = batch["pc1"].shape[0]
         for row in self._pair_metrics(batch, out):
