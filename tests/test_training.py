@@ -90,14 +90,19 @@ def test_fit_resume_and_test_from_the_cli(pairs, tmp_path):
     assert resumed["optimizer_states"][0]["state"][0]["step"].item() == 3
 
     out = tmp_path / "test"
-    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1",
-                                 "--iters", "2", "--out", str(out)])
+    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1,2",
+                                 "--save-predictions", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for k in ("K1", "K2"):
         metrics = json.loads((out / k / "metrics.json").read_text())["metrics"]
         assert {"EPE3D", "Acc3D_strict", "EPE2D", "ROE", "RLE"} <= set(metrics)
         assert (out / k / "per_pair.csv").read_text().count("\n") == 5  # header + 4 pairs
     assert (out / "epe3d_histogram.png").stat().st_size > 0
+    import h5py
+
+    with h5py.File(out / "K2" / "predictions.h5") as f:
+        assert len(f["pairs"]) == 4 and f["pairs/0000000/flow_pred"].shape == (256, 3)
+        assert f["pairs/0000000/pose_pred"].shape == (4, 4)
 
 
 def test_evaluation_of_known_predictions_gives_the_known_metrics(pairs):

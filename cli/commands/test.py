@@ -18,13 +18,16 @@ COLUMNS = (("EPE3D", "EPE3D [m]"), ("Acc3D_strict", "Acc3DS"), ("Acc3D_relax", "
 def main(
     checkpoint: Optional[Path] = typer.Argument(None, help="Checkpoint of `egoflow fit` (omit with --baseline)."),
     data: List[Path] = typer.Option(..., "--data", help="Test pair file(s) (schema-v1 HDF5)."),
-    iters: Optional[List[int]] = typer.Option(None, "--iters",
-                                              help="Inference iterations K; repeat for a table: --iters 1 --iters 5."),
+    iters: Optional[List[str]] = typer.Option(
+        None, "--iters", help="Inference iterations K; several give the iterations table: --iters 1,5,10,20,30 "
+                              "(or --iters 1 --iters 5)."),
     baseline: Optional[str] = typer.Option(None, help="Evaluate a baseline instead: icp | zero."),
     points: Optional[int] = typer.Option(None, help="Points per cloud (default: all, the published protocol)."),
     device: str = typer.Option("cpu", help="Torch device."),
     limit: Optional[int] = typer.Option(None, help="Only the first N pairs."),
     out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
+    save_predictions: bool = typer.Option(False, "--save-predictions",
+                                          help="Also write predictions.h5 (predicted flow and pose per pair)."),
 ) -> None:
     from data_prep.errors import DataFormatError
     from egoflow.data.dataset import UnlabelledDataError
@@ -38,9 +41,16 @@ def main(
     for path in [*data, *([checkpoint] if checkpoint else [])]:
         if not path.is_file():
             fail(f"{path}: no such file")
-    opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit)
     try:
-        results = run_tests(opts, checkpoint, iters=iters or [None], baseline=baseline)
+        ks = [int(k) for item in (iters or []) for k in item.split(",") if k.strip()]
+    except ValueError:
+        fail(f"--iters {' '.join(iters)}: expected integers, e.g. --iters 1,5,10")
+    if any(k < 1 for k in ks):
+        fail("--iters: K must be at least 1")
+    opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit,
+                       save_predictions=save_predictions)
+    try:
+        results = run_tests(opts, checkpoint, iters=ks or [None], baseline=baseline)
     except (DataFormatError, CheckpointError, UnlabelledDataError) as exc:
         fail(str(exc))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")

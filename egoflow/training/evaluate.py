@@ -33,13 +33,14 @@ class EvaluationResult:
     per_pair: list[dict]                      # pair_id, every metric, seconds
     point_errors: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # all EPE3D values
     seconds_per_pair: float = 0.0
+    predictions: dict = field(repr=False, default_factory=dict)  # pair_id -> (pc1, flow, pose or None), if kept
 
 
 def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
-             total: Optional[int] = None, progress: bool = True) -> EvaluationResult:
+             total: Optional[int] = None, progress: bool = True, keep_predictions: bool = False) -> EvaluationResult:
     """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched)."""
     acc = metrics.MetricAccumulator()
-    rows, errors, seconds = [], [], 0.0
+    rows, errors, seconds, kept = [], [], 0.0, {}
     columns = (TextColumn(f"[bold]{name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=True) as bar:
         task = bar.add_task(name, total=total)
@@ -65,10 +66,30 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             acc.add(row)
             errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
             rows.append({"pair_id": sample["pair_id"], **row, "seconds": elapsed})
+            if keep_predictions:
+                kept[sample["pair_id"]] = (pc1[0].cpu().numpy(), flow[0].cpu().numpy(),
+                                           None if pose is None else pose[0].cpu().double().numpy())
             bar.advance(task)
     if not rows:
         raise ValueError(f"{name}: nothing to evaluate (empty data set)")
-    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows))
+    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows), kept)
+
+
+def write_predictions(result: EvaluationResult, path: Path) -> None:
+    """``/pairs/<id>/{pc1, flow_pred[, pose_pred]}`` (the evaluated points, HPL frame), written atomically."""
+    import h5py
+
+    partial = path.with_suffix(path.suffix + ".partial")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(partial, "w") as f:
+        f.attrs["egoflow_predictions"] = result.name
+        for pair_id, (pc1, flow, pose) in result.predictions.items():
+            group = f.create_group(f"pairs/{pair_id}")
+            group.create_dataset("pc1", data=pc1.astype(np.float32), compression="gzip", shuffle=True)
+            group.create_dataset("flow_pred", data=flow.astype(np.float32), compression="gzip", shuffle=True)
+            if pose is not None:
+                group.create_dataset("pose_pred", data=pose)
+    partial.replace(path)
 
 
 def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] = None) -> None:

@@ -9,7 +9,8 @@ from typing import Optional, Sequence
 import torch
 
 from egoflow.baselines import icp_flow, zero_flow
-from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
+from egoflow.training.evaluate import (EvaluationResult, evaluate, plot_error_histogram, plot_qualitative,
+                                       write_predictions, write_result)
 from egoflow.training.run import eval_dataset, load_module
 
 
@@ -22,6 +23,7 @@ class TestOptions:
     device: str = "cpu"
     limit: Optional[int] = None         # evaluate only the first pairs
     renders: int = 2                    # qualitative pictures of the first pairs
+    save_predictions: bool = False      # predictions.h5 beside metrics.json
 
 
 def _predictor_of_module(module, iters: Optional[int]):
@@ -61,7 +63,10 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
                   "variant": module.config["model"]["variant"]}
     results = []
     for name, predictor, out_dir in runs:
-        result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset))
+        result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
+                          keep_predictions=opts.save_predictions)
+        if opts.save_predictions:
+            write_predictions(result, out_dir / "predictions.h5")
         write_result(result, out_dir, extra={**source, "data": [str(p) for p in opts.data], "points": opts.points})
         for i in range(min(opts.renders, len(dataset))):
             sample = dataset[i]
