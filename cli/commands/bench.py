@@ -18,6 +18,7 @@ BENCHMARKS = {
     "bcl": "egoflow.bench.bcl",
     "models": "egoflow.bench.models",
     "store": "egoflow.bench.store",
+    "data": "egoflow.bench.data",
     "prep_flyingthings": "egoflow.bench.prep_flyingthings",
     "prep_kitti": "egoflow.bench.prep_kitti",
 }

@@ -67,17 +67,20 @@ class PairDataset(Dataset):
         pc2 = torch.from_numpy(rec.pc2).float() if rec.pc2 is not None else pc1 + flow
         pose = torch.from_numpy(rec.pose).double() if rec.pose is not None else None
 
+        # Depth filter on whole frames (~300k points): z only, elementwise; indices, not copies, until sampling.
         depth = self.cfg.max_depth
-        keep1 = (pc1[:, 2] < depth) & ((pc1 + flow)[:, 2] < depth if labelled else True)
+        z1 = pc1[:, 2]
+        keep1 = z1 < depth
+        if labelled:
+            keep1 &= z1 + flow[:, 2] < depth
         if pose is not None:
-            rigid = pc1.double() @ pose[:3, :3].T + pose[:3, 3]
-            keep1 &= rigid[:, 2] < depth
-        pc1, flow = pc1[keep1], flow[keep1]
-        pc2 = pc2[pc2[:, 2] < depth]
-        if len(pc1) == 0 or len(pc2) == 0:
+            r = pose[2].float()  # depth of R·pc1 + t: the third row only
+            keep1 &= pc1[:, 0] * r[0] + pc1[:, 1] * r[1] + z1 * r[2] + r[3] < depth
+        near1, near2 = keep1.nonzero().squeeze(1), (pc2[:, 2] < depth).nonzero().squeeze(1)
+        if len(near1) == 0 or len(near2) == 0:
             raise DataFormatError(self.stores[store_i].path, f"pair {pair_id}: no point nearer than {depth} m")
 
-        idx1, idx2 = self._draw(len(pc1), g), self._draw(len(pc2), g)
+        idx1, idx2 = near1[self._draw(len(near1), g)], near2[self._draw(len(near2), g)]
         sample = {"pc1": pc1[idx1], "flow": flow[idx1], "pc2": pc2[idx2], "pose": pose}
         if self.train and self.cfg.augment is not None:
             sample = augment(sample, self.cfg.augment, g, keep_rigid=self.cfg.keep_rigid)

@@ -1,0 +1,68 @@
+"""`egoflow bench data`: data loading per training sample (read a pair, depth filter, draw 8192 + 8192
+points, augment) against the bare HDF5 read of the same pair in the same run.
+
+Pairs are the store benchmark's FlyingThings3D-like (960x540, ~300k points) and KITTI-like frames,
+written with the store's default compression into a temporary file.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from data_prep.store import PairStore, PairWriter
+from egoflow.bench.report import BenchRow
+from egoflow.bench.store import _pair
+from egoflow.data.augment import AugmentConfig
+from egoflow.data.dataset import PairDataset, SamplingConfig
+
+
+def _median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up: opens the file, fills the OS cache
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
+    # One thread, as in a DataLoader worker (PyTorch gives each worker one).
+    saved = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _run(repeats, quick)
+    finally:
+        torch.set_num_threads(saved)
+
+
+def _run(repeats: int, quick: bool) -> list[BenchRow]:
+    rng = np.random.default_rng(0)
+    rows = []
+    points = 2048 if quick else 8192
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, kitti in (("FlyingThings3D-like", False), ("KITTI-like", True)):
+            path = Path(tmp) / f"{kind}.h5"
+            record = _pair(rng, "0000000", kitti=kitti)
+            with PairWriter(path, dataset="synthetic", split="bench", created_by="egoflow bench data") as writer:
+                writer.write(record)
+            store = PairStore(path)
+            bare = _median_ms(lambda: store["0000000"], repeats)
+            for augment in (False, True):
+                cfg = SamplingConfig(num_points=points, augment=AugmentConfig() if augment else None)
+                dataset = PairDataset([path], cfg, train=True)
+                torch.manual_seed(0)
+                ours = _median_ms(lambda: dataset[0], repeats)
+                rows.append(BenchRow(
+                    what=f"{kind} pair ({len(record.pc1)} points) -> sample of {points}+{points}"
+                         + (", augmented" if augment else ""),
+                    ours=ours, unit="ms", baseline=bare, baseline_name="bare PairStore read, same run",
+                    notes=f"median of {repeats}, 1 thread; ratio < 1 = cost over the read"))
+            store.close()
+    return rows
