@@ -196,3 +196,24 @@ def test_unlabelled_pairs_train_in_self_mode_only(tmp_path):
         EgoFlowModule(_config("hybrid"))._losses(batch)
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(path), "--out", str(tmp_path / "t")])
     assert result.exit_code != 0 and "no ground-truth flow" in result.output
+
+
+def test_init_from_an_imported_published_checkpoint(tmp_path):
+    """`fit --init` accepts what `import-checkpoint` writes: the weights land in the LightningModule."""
+    from egoflow.training.run import load_weights
+    from tests.conftest import load_golden
+
+    g = load_golden("egoflow_w8_k2.npz")
+    src = tmp_path / "paper.pth.tar"
+    torch.save({"state_dict": {"module." + k[3:]: torch.from_numpy(v) for k, v in g.items() if k.startswith("sd/")}},
+               src)
+    out = tmp_path / "imported.ckpt"
+    result = runner.invoke(app, ["import-checkpoint", str(src), str(out), "--model", "w8"])
+    assert result.exit_code == 0, result.output
+    config = resolve_run_config(model="w8", train={"mode": "self"})
+    module = EgoFlowModule(config)
+    load_weights(module, out)
+    imported = torch.load(out, weights_only=True)["state_dict"]
+    ours = module.model.state_dict()
+    assert imported.keys() == ours.keys()
+    assert all(torch.equal(ours[k], v) for k, v in imported.items())
