@@ -115,10 +115,11 @@ def plot_error_histogram(results: list[EvaluationResult], path: Path, bins: int 
 
     top = max(float(np.percentile(r.point_errors, 99.5)) for r in results) or 1.0
     edges = np.linspace(0.0, top, bins + 1)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r in results:
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    colours = plt.get_cmap("tab10" if len(results) <= 10 else "tab20").colors  # one colour per run
+    for r, colour in zip(results, colours):
         ax.hist(np.clip(r.point_errors, 0, top), bins=edges, histtype="step", log=True, linewidth=1.5,
-                label=f"{r.name} (EPE3D {r.means['EPE3D']:.3f} m)")
+                color=colour, label=f"{r.name} (EPE3D {r.means['EPE3D']:.3f} m)")
     ax.set_xlabel("EPE3D per point [m]")
     ax.set_ylabel("points (log)")
     ax.legend(fontsize=8)
