@@ -28,3 +28,14 @@ def load_golden(name: str) -> dict:
 def device(request):
     """Every device test runs on the CPU, and on CUDA too where one is present."""
     return request.param
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """Results do not depend on the thread count; on a shared 2-core machine one thread avoids waiting for
+    a busy second core at every small op. Modules opt in with ``pytestmark = pytest.mark.usefixtures(...)``."""
+    torch = __import__("torch")
+    saved = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(saved)

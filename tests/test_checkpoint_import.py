@@ -12,15 +12,8 @@ from egoflow.lattice import build_lattice
 from egoflow.models import lattice_scales
 from tests.conftest import load_golden
 
+pytestmark = pytest.mark.usefixtures("one_thread")
 runner = CliRunner()
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _reference_checkpoint(path, g: dict, *, prefix: str = "module.", edit=None):

@@ -26,22 +26,14 @@ from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
 from egoflow.models.widths import flow_reference_modules, pose_reference_modules
 from tests.conftest import load_golden
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 
 # ====================================================================================================
 # lattice.npz: the data-side lattice generator
 # ====================================================================================================
 
 FLOAT_ATOL = 1e-6  # golden README: lattice floats bitwise or <= 1e-6
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # Results do not depend on the thread count; on the shared 2-core CI machine one
-    # thread avoids waiting for a busy second core at every small op.
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 @pytest.fixture(scope="module")

@@ -11,18 +11,11 @@ from egoflow.lattice import (
     elevation_matrix, enclosing_simplex, expected_std, neighbor_offsets, num_taps,
 )
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
 # Small clouds keep each 7-scale build to milliseconds.
 N1, N2 = 300, 260
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # Results do not depend on the thread count; on the shared 2-core CI machine one
-    # thread avoids waiting for a busy second core at every small op.
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 def street(n: int, seed: int, dtype=torch.float32) -> torch.Tensor:

@@ -16,14 +16,7 @@ from egoflow.models.widths import (count_reference_parameters, flow_reference_mo
                                    pose_reference_shapes, reference_state_dict_shapes)
 from tests.conftest import golden_dir, load_golden
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Small tensors: one intra-op thread is as fast, and does not thrash when the cores are shared."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _clouds(batch: int, n: int, seed: int = 0, m: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
