@@ -24,14 +24,25 @@ GT_NORM_EPS_3D, GT_NORM_EPS_2D = 1e-4, 1e-5
 HPL_TO_CV = (-1.0, -1.0, 1.0)
 
 
+def point_errors_3d(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-point end-point error and relative error ``error / (‖gt‖ + 1e-4)`` of flows (N, 3)."""
+    error = torch.linalg.vector_norm(gt - pred, dim=-1)
+    return error, error / (torch.linalg.vector_norm(gt, dim=-1) + GT_NORM_EPS_3D)
+
+
+def accurate_relax(pred: Tensor, gt: Tensor) -> Tensor:
+    """(N,) bool: the points that count for Acc3D relax."""
+    error, relative = point_errors_3d(pred, gt)
+    return (error < RELAX_EPE) | (relative < RELAX_REL)
+
+
 def scene_flow_3d(pred: Tensor, gt: Tensor) -> dict[str, Tensor]:
     """EPE3D, Acc3D strict / relax and Outliers3D of one pair: ``pred``, ``gt`` (N, 3)."""
-    error = torch.linalg.vector_norm(gt - pred, dim=-1)
-    relative = error / (torch.linalg.vector_norm(gt, dim=-1) + GT_NORM_EPS_3D)
+    error, relative = point_errors_3d(pred, gt)
     return {
         "EPE3D": error.mean(),
         "Acc3D_strict": ((error < STRICT_EPE) | (relative < STRICT_REL)).double().mean(),
-        "Acc3D_relax": ((error < RELAX_EPE) | (relative < RELAX_REL)).double().mean(),
+        "Acc3D_relax": accurate_relax(pred, gt).double().mean(),
         "Outliers3D": ((error > OUTLIER_EPE) | (relative > OUTLIER_REL)).double().mean(),
     }
 

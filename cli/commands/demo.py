@@ -15,7 +15,6 @@ from rich.table import Table
 
 from cli.common import console, fail
 
-METRICS = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "Acc2D", "ROE", "RLE")
 
 
 def _run(args: list[str]) -> None:
@@ -57,6 +56,8 @@ def main(
     _run(["test", str(best[-1]), *test, "--out", str(reports / "egoflow")])
     _run(["test", "--baseline", "icp", *test, "--out", str(reports / "icp")])
     _run(["test", "--baseline", "zero", *test, "--out", str(reports / "zero")])
+
+    from egoflow.training.evaluate import METRIC_ORDER as METRICS
 
     table = Table(title=f"egoflow demo: validation pairs of {data / 'val.h5'}")
     table.add_column("method")

@@ -27,18 +27,30 @@ METRIC_ORDER = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "
 
 
 @dataclass
+class Prediction:
+    """One evaluated pair as the predictor saw it (numpy, HPL frame)."""
+
+    pc1: np.ndarray
+    flow: np.ndarray
+    flow_gt: np.ndarray
+    pose: Optional[np.ndarray]
+
+
+@dataclass
 class EvaluationResult:
     name: str
     means: dict[str, float]
     per_pair: list[dict]                      # pair_id, every metric, seconds
     point_errors: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # all EPE3D values
     seconds_per_pair: float = 0.0
-    predictions: dict = field(repr=False, default_factory=dict)  # pair_id -> (pc1, flow, pose or None), if kept
+    predictions: dict = field(repr=False, default_factory=dict)  # pair_id -> Prediction, for the kept pairs
 
 
 def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
-             total: Optional[int] = None, progress: bool = True, keep_predictions: bool = False) -> EvaluationResult:
-    """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched)."""
+             total: Optional[int] = None, progress: bool = True, keep: Optional[int] = 0) -> EvaluationResult:
+    """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched).
+
+    ``keep``: how many of the first pairs' predictions to keep in ``result.predictions`` (None = all)."""
     acc = metrics.MetricAccumulator()
     rows, errors, seconds, kept = [], [], 0.0, {}
     columns = (TextColumn(f"[bold]{name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
@@ -66,9 +78,10 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             acc.add(row)
             errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
             rows.append({"pair_id": sample["pair_id"], **row, "seconds": elapsed})
-            if keep_predictions:
-                kept[sample["pair_id"]] = (pc1[0].cpu().numpy(), flow[0].cpu().numpy(),
-                                           None if pose is None else pose[0].cpu().double().numpy())
+            if keep is None or len(kept) < keep:
+                kept[sample["pair_id"]] = Prediction(pc1[0].cpu().numpy(), flow[0].cpu().numpy(),
+                                                     flow_gt.cpu().numpy(),
+                                                     None if pose is None else pose[0].cpu().double().numpy())
             bar.advance(task)
     if not rows:
         raise ValueError(f"{name}: nothing to evaluate (empty data set)")
@@ -83,12 +96,12 @@ def write_predictions(result: EvaluationResult, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(partial, "w") as f:
         f.attrs["egoflow_predictions"] = result.name
-        for pair_id, (pc1, flow, pose) in result.predictions.items():
+        for pair_id, p in result.predictions.items():
             group = f.create_group(f"pairs/{pair_id}")
-            group.create_dataset("pc1", data=pc1.astype(np.float32), compression="gzip", shuffle=True)
-            group.create_dataset("flow_pred", data=flow.astype(np.float32), compression="gzip", shuffle=True)
-            if pose is not None:
-                group.create_dataset("pose_pred", data=pose)
+            group.create_dataset("pc1", data=p.pc1.astype(np.float32), compression="gzip", shuffle=True)
+            group.create_dataset("flow_pred", data=p.flow.astype(np.float32), compression="gzip", shuffle=True)
+            if p.pose is not None:
+                group.create_dataset("pose_pred", data=p.pose)
     partial.replace(path)
 
 
@@ -137,10 +150,8 @@ def plot_qualitative(pc1: Tensor, flow_pred: Tensor, flow_gt: Tensor, path: Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    good = metrics.accurate_relax(flow_pred, flow_gt).cpu().numpy()
     pc1, flow_pred, flow_gt = (t.detach().cpu().numpy() for t in (pc1, flow_pred, flow_gt))
-    error = np.linalg.norm(flow_pred - flow_gt, axis=-1)
-    relative = error / (np.linalg.norm(flow_gt, axis=-1) + metrics.GT_NORM_EPS_3D)
-    good = (error < metrics.RELAX_EPE) | (relative < metrics.RELAX_REL)
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.scatter(-pc1[:, 0], pc1[:, 2], s=0.3, c="tab:blue", label="pc1")
     warped = pc1 + flow_pred

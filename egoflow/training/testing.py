@@ -64,16 +64,13 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     results = []
     for name, predictor, out_dir in runs:
         result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
-                          keep_predictions=opts.save_predictions)
+                          keep=None if opts.save_predictions else opts.renders)
         if opts.save_predictions:
             write_predictions(result, out_dir / "predictions.h5")
         write_result(result, out_dir, extra={**source, "data": [str(p) for p in opts.data], "points": opts.points})
-        for i in range(min(opts.renders, len(dataset))):
-            sample = dataset[i]
-            with torch.no_grad():
-                flow, _ = predictor(sample["pc1"][None].to(opts.device), sample["pc2"][None].to(opts.device))
-            plot_qualitative(sample["pc1"], flow[0].cpu(), sample["flow"], out_dir / f"render_{sample['pair_id']}.png",
-                             title=f"{name}: pair {sample['pair_id']}")
+        for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
+            plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
+                             out_dir / f"render_{pair_id}.png", title=f"{name}: pair {pair_id}")
         results.append(result)
     plot_error_histogram(results, opts.out / "epe3d_histogram.png")
     return results
