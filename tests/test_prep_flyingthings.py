@@ -19,7 +19,8 @@ from cli.app import app
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.check_poses import check_poses
-from data_prep.flyingthings.convert import ConvertSettings, convert_split, parse_compression
+from data_prep.flyingthings.convert import ConvertSettings, convert_split
+from data_prep.store import parse_compression
 from data_prep.flyingthings.index import build_subset_index, subset_future_indices
 from data_prep.flyingthings.plan import plan_split
 from data_prep.flyingthings.poses import relative_pose_bl, relative_pose_hpl

@@ -330,6 +330,24 @@ def test_cli_writes_and_reports(tree, tmp_path):
     assert again.exit_code == 1 and "--overwrite" in again.output
 
 
+def test_compression_changes_the_codec_not_the_values(tree, tmp_path):
+    plain = read_pairs(run(tree, tmp_path / "plain", all_scenes=True).path)
+    result = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path / "gzip"),
+                                 "--all-scenes", "--compression", "gzip4+shuffle"])
+    assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "gzip" / "training.h5") as f:
+        assert f["pairs/000000/pc1"].compression == "gzip" and f["pairs/000000/pc1"].shuffle
+    with h5py.File(tmp_path / "plain" / "training.h5") as f:
+        assert f["pairs/000000/pc1"].compression is None
+    packed = read_pairs(tmp_path / "gzip" / "training.h5")
+    for name in plain:
+        assert np.array_equal(plain[name]["pc1"], packed[name]["pc1"])
+        assert np.array_equal(plain[name]["flow"], packed[name]["flow"])
+    bad = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path / "bad"),
+                              "--compression", "zstd"])
+    assert bad.exit_code == 1 and "--compression" in bad.output and not (tmp_path / "bad").exists()
+
+
 def test_cli_refuses_two_ground_rules(tree, tmp_path):
     result = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path),
                                  "--ground-y", "-1.5", "--ground-plane", "0.3"])

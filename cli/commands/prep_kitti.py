@@ -13,9 +13,10 @@ from rich.table import Table
 from cli.common import command_line, console, err_console, fail
 from data_prep.errors import DataFormatError
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
-from data_prep.kitti.convert import MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
+from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y
 from data_prep.kitti.report import KittiReport
+from data_prep.store import parse_compression
 
 
 def main(
@@ -37,6 +38,8 @@ def main(
     baseline: float = typer.Option(PUBLISHED_BASELINE_M, help="Stereo baseline for Z = f·B/d (m); the "
                                                                        "published protocol's 0.54 (true ≈ 0.5327)."),
     workers: int = typer.Option(1, min=1, help="Processes reading and back-projecting scenes."),
+    compression: str = typer.Option(DEFAULT_COMPRESSION, help="HDF5 codec: none (the fastest), lzf, gzip1..9, "
+                                                              "optionally +shuffle (gzip4+shuffle: 2.5x smaller)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
 ) -> None:
     """Back-project each scene into index-aligned HPL clouds, estimate its ego-motion on the static
@@ -46,11 +49,15 @@ def main(
     for name, value in (("--ground-plane", ground_plane), ("--max-depth", max_depth), ("--baseline", baseline)):
         if value is not None and not value > 0:
             fail(f"{name} must be a positive number of metres, got {value:g}")
+    try:
+        parse_compression(compression)
+    except ValueError as exc:
+        fail(f"--compression: {exc}")
     rule = GroundRule(plane_height=ground_plane,
                       y_threshold=PUBLISHED_GROUND_Y if ground_y is None else ground_y, keep=keep_ground)
     options = KittiOptions(root=kitti_root, out=out, calib=calib, mapping=mapping, all_scenes=all_scenes,
                            ground=rule, max_depth=max_depth, baseline=baseline, workers=workers,
-                           overwrite=overwrite)
+                           overwrite=overwrite, compression=compression)
     progress = Progress(TextColumn("[bold]prep kitti[/]"), BarColumn(), MofNCompleteColumn(),
                         TimeElapsedColumn(), TextColumn("{task.description}"), console=err_console,
                         transient=True)

@@ -1,9 +1,9 @@
 # Table 4 at small scale: mode "self", variant decomposed-k1. Shared settings in every ablation-*.yaml:
-# tiny model, 512 points, batch 4, 300 steps, lr 1e-3 (the paper's 1e-4 learns little in 300 steps), seed 0.
+# tiny model, 512 points, batch 4, 1200 steps, lr 1e-3 (the paper's 1e-4 learns little in a few hundred steps), seed 0.
 train:
   mode: self
   lr: 1.0e-3
-  max_steps: 300
+  max_steps: 1200
   epochs: 1000
   batch_size: 4
   seed: 0

@@ -9,7 +9,6 @@ subset order whatever the number of workers, so every run produces the same cont
 
 from __future__ import annotations
 
-import re
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -23,7 +22,7 @@ from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.merge import open_shards
 from data_prep.flyingthings.pool import Computed, computed_pairs
 from data_prep.flyingthings.plan import PairTask, SplitPlan
-from data_prep.store import Compression, PairRecord, PairWriter, partial_path
+from data_prep.store import PairRecord, PairWriter, parse_compression, partial_path
 
 DATASET = "flyingthings3d"
 # The main process compresses what the workers compute, so the codec bounds the throughput. Measured
@@ -31,22 +30,6 @@ DATASET = "flyingthings3d"
 # all and stores 24 bytes per point, the reference's size for the same points; lzf+shuffle saves
 # 35 % of the bytes for ~2.6x the CPU, gzip4+shuffle 50 % for ~6x. The preset or --compression chooses.
 DEFAULT_COMPRESSION = "none"
-
-
-def parse_compression(text: str) -> Compression:
-    """"none", "lzf", "gzip" or "gzipN" (level 1-9), each optionally "+shuffle"."""
-    codec, _, extra = text.strip().lower().partition("+")
-    if extra not in ("", "shuffle"):
-        raise ValueError(f"compression {text!r}: only '+shuffle' may follow the codec")
-    shuffle = extra == "shuffle"
-    if codec == "none":
-        return Compression(None, None, shuffle)
-    if codec == "lzf":
-        return Compression("lzf", None, shuffle)
-    level = re.fullmatch(r"gzip([1-9]?)", codec)
-    if level:
-        return Compression("gzip", int(level.group(1) or 4), shuffle)
-    raise ValueError(f"compression {text!r}: expected none, lzf, gzip or gzip1..gzip9, optionally +shuffle")
 
 
 @dataclass(frozen=True)

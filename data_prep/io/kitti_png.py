@@ -24,7 +24,7 @@ def read_kitti_disparity(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(disparity float32 (H, W) in pixels, valid bool (H, W))."""
     raw = read_png(path, bit_depth=16, colour_type=0, expected_shape=expected_shape)
-    return (raw / np.float32(DISPARITY_SCALE)).astype(np.float32), raw != 0
+    return raw * np.float32(1.0 / DISPARITY_SCALE), raw != 0  # exact: the scale is a power of two
 
 
 def _valid_mask(path: PathLike, valid: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -64,10 +64,13 @@ def read_kitti_flow(
     path: PathLike, *, expected_shape: tuple[int, int] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """(flow float32 (H, W, 2) = [u, v] in pixels, valid bool (H, W))."""
-    raw = read_png(path, bit_depth=16, colour_type=2, expected_shape=expected_shape)
-    valid = raw[..., 2] != 0
-    flow = (raw[..., :2].astype(np.float32) - np.float32(FLOW_OFFSET)) / np.float32(FLOW_SCALE)
-    flow[~valid] = 0.0
+    bgr = read_png(path, bit_depth=16, colour_type=2, expected_shape=expected_shape, bgr=True)
+    valid = bgr[..., 0] != 0
+    flow = np.empty(valid.shape + (2,), dtype=np.float32)
+    for channel, decoded in ((0, 2), (1, 1)):  # (u, v) = file channels 0, 1 = OpenCV channels 2, 1
+        np.subtract(bgr[..., decoded], np.float32(FLOW_OFFSET), out=flow[..., channel], dtype=np.float32)
+    flow *= np.float32(1.0 / FLOW_SCALE)  # exact: the scale is a power of two
+    np.copyto(flow, np.float32(0.0), where=~valid[..., None])
     return flow, valid
 
 

@@ -58,8 +58,13 @@ def read_png(
     bit_depth: int,
     colour_type: int,
     expected_shape: tuple[int, int] | None = None,
+    bgr: bool = False,
 ) -> np.ndarray:
-    """Pixels of a PNG that must have exactly this bit depth and colour type (0 grey, 2 RGB)."""
+    """Pixels of a PNG that must have exactly this bit depth and colour type (0 grey, 2 RGB).
+
+    Colour comes back in file order (RGB), or with ``bgr=True`` in OpenCV's decoded order, which
+    saves a copy of the image for a caller that picks its channels by index anyway.
+    """
     data = read_bytes(path)
     header = parse_png(path, data)
     wanted = PngHeader(header.width, header.height, bit_depth, colour_type)
@@ -71,7 +76,7 @@ def read_png(
     shape = (header.height, header.width) + (() if _CHANNELS[colour_type] == 1 else (3,))
     if pixels is None or pixels.dtype != dtype or pixels.shape != shape:
         raise DataFormatError(path, "corrupt PNG data (cannot be decoded)")
-    return pixels if pixels.ndim == 2 else np.ascontiguousarray(pixels[..., ::-1])
+    return pixels if pixels.ndim == 2 or bgr else np.ascontiguousarray(pixels[..., ::-1])
 
 
 def write_png(path: PathLike, pixels: np.ndarray) -> None:

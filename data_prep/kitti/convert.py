@@ -23,13 +23,14 @@ import numpy as np
 from data_prep.errors import DataFormatError
 from data_prep.io import read_calib_cam_to_cam, read_kitti_disparity, read_kitti_flow, read_obj_map
 from data_prep.kitti import ground
-from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points
+from data_prep.kitti.backproject import (MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points,
+                                        select_rows)
 from data_prep.kitti.layout import ScenePaths, discover_scenes, find_calib_dir, training_dir
 from data_prep.kitti.report import KittiReport, SceneSummary
 from data_prep.kitti.rigid_fit import robust_rigid_fit
 from data_prep.kitti.scenes import scene_id
 from data_prep.kitti.selection import Selection, select_scenes
-from data_prep.store import PairRecord, PairWriter, partial_path
+from data_prep.store import PairRecord, PairWriter, parse_compression, partial_path
 
 DATASET = "kitti"
 SPLIT = "training"
@@ -38,6 +39,11 @@ SPLIT = "training"
 # bad depth), and the scene is written without `pose`. Synthetic and typical real scenes fit >0.9.
 MIN_INLIER_FRACTION = 0.5
 MIN_STATIC_POINTS = 100
+# The main process writes what the workers compute, so the codec bounds the throughput (as for
+# FlyingThings3D). Measured on dense 1242x375 synthetic scenes of 210k-270k points (CPU per scene,
+# 2-core machine): none 4.3 ms and 24 bytes per point; lzf+shuffle 32 ms, 43 % smaller; gzip4+shuffle
+# 104 ms, 60 % smaller. 142 scenes are a few hundred MB either way; --compression chooses.
+DEFAULT_COMPRESSION = "none"
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,7 @@ class KittiOptions:
     baseline: float = PUBLISHED_BASELINE_M
     workers: int = 1          # <= 1: compute in the main process
     overwrite: bool = False
+    compression: str = DEFAULT_COMPRESSION
 
     def file_attrs(self, selection: Selection) -> dict:
         """Settings recorded in the file; a resume with different ones is refused by the writer."""
@@ -104,7 +111,7 @@ def convert_scene(paths: ScenePaths, options: KittiOptions) -> SceneResult:
     static = objects.reshape(-1)[points.pixels] == 0
     pc2 = points.pc2
 
-    pose, attrs = _fit_pose(points.pc1[static], pc2[static], summary, seed=paths.index)
+    pose, attrs = _fit_pose(select_rows(points.pc1, static), select_rows(pc2, static), summary, seed=paths.index)
     ground_mask = options.ground.mask(points.pc1, pc2, seed=paths.index)
     if ground_mask is None:
         summary.note = "no road plane found: nothing removed"
@@ -114,11 +121,13 @@ def convert_scene(paths: ScenePaths, options: KittiOptions) -> SceneResult:
     if summary.points_after_ground == 0:
         summary.skipped = "no points left after the masks"
         return SceneResult(summary, None)
-    masks = {"static": static[keep]}
     if options.ground.keep:
-        masks["ground"] = ground_mask
+        pc1, flow3, masks = points.pc1, points.flow, {"static": static, "ground": ground_mask}
+    else:
+        kept = np.flatnonzero(keep)
+        pc1, flow3, masks = select_rows(points.pc1, kept), select_rows(points.flow, kept), {"static": static[kept]}
     attrs["points_before_ground"] = summary.points_before_ground
-    record = PairRecord(name, points.pc1[keep], points.flow[keep], source=name, proj=calib["P_rect_02"],
+    record = PairRecord(name, pc1, flow3, source=name, proj=calib["P_rect_02"],
                         image_size=size, pose=pose, masks=masks, attrs=attrs)
     return SceneResult(summary, record)
 
@@ -211,6 +220,7 @@ def convert_kitti(
     fresh = options.overwrite or not partial_path(path).exists()
     try:
         with PairWriter(path, dataset=DATASET, split=SPLIT, created_by=created_by, overwrite=options.overwrite,
+                        compression=parse_compression(options.compression),
                         **options.file_attrs(selection)) as writer:
             todo = [t for t in tasks if scene_id(t.index) not in writer]
             report.resumed = len(tasks) - len(todo)

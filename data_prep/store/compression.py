@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 
@@ -46,3 +47,19 @@ NO_COMPRESSION = Compression()
 # step. Shuffle is what matters (gzip alone: 1.4x). One chunk per dataset: a pair is always read
 # whole, and 4096-row chunks cost 3-10% in size and read time.
 DEFAULT_COMPRESSION = Compression("gzip", 4, shuffle=True, chunk_rows=None)
+
+
+def parse_compression(text: str) -> Compression:
+    """"none", "lzf", "gzip" or "gzipN" (level 1-9), each optionally "+shuffle"."""
+    codec, _, extra = text.strip().lower().partition("+")
+    if extra not in ("", "shuffle"):
+        raise ValueError(f"compression {text!r}: only '+shuffle' may follow the codec")
+    shuffle = extra == "shuffle"
+    if codec == "none":
+        return Compression(None, None, shuffle)
+    if codec == "lzf":
+        return Compression("lzf", None, shuffle)
+    level = re.fullmatch(r"gzip([1-9]?)", codec)
+    if level:
+        return Compression("gzip", int(level.group(1) or 4), shuffle)
+    raise ValueError(f"compression {text!r}: expected none, lzf, gzip or gzip1..gzip9, optionally +shuffle")

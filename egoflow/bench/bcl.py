@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.lattice.types import CloudLattice, LatticeScale
 from egoflow.layers import CorrBCL, UpBCL
@@ -106,6 +107,13 @@ def median_seconds(step: Callable[[], object], repeats: int, device: str) -> flo
     return statistics.median(timed() for _ in range(repeats))
 
 
+def inference(compute: Callable[[Tensor], Tensor], table: Tensor) -> Callable[[], None]:
+    def step() -> None:
+        with torch.no_grad():
+            compute(table)
+    return step
+
+
 def forward_backward(compute: Callable[[Tensor], Tensor], table: Tensor) -> Callable[[], None]:
     def step() -> None:
         source = table.detach().requires_grad_()
@@ -114,7 +122,7 @@ def forward_backward(compute: Callable[[Tensor], Tensor], table: Tensor) -> Call
 
 
 def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tensor], Tensor], source: Tensor,
-            repeats: int, device: str, reference_s: Optional[float]) -> list[BenchRow]:
+            repeats: int, device: str, reference_s: Optional[float], memory_case: tuple) -> list[BenchRow]:
     """Forward and forward+backward rows, ours against the reference-style computation of the same run."""
     with torch.no_grad():
         expected = theirs(source)
@@ -130,7 +138,42 @@ def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tenso
                              "published code (LATTICE_NOTES, 2-core CPU)", notes="real lattice there"))
     rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train, "reference-style, same run",
                          notes=notes))
+    for name, training in (("forward", False), ("forward+backward", True)):
+        ours_mib, ref_mib = (peak_in_fresh_process(memory_step, *memory_case, implementation, training,
+                                                   device=device).above_start_mib
+                             for implementation in ("ours", "reference-style"))
+        rows.append(BenchRow(f"{what}: {name} peak memory", ours_mib, "MiB", ref_mib, "reference-style, same run",
+                             notes="above the inputs and weights, first run in a fresh process"))
     return rows
+
+
+def up_case(quick: bool, absent: float, device: str, gen: torch.Generator):
+    """The bcn1_-like layer, its input table and a lattice: (ours, reference-style, input)."""
+    points, vertices = (1024, 2048) if quick else (8192, 18606)
+    layer = UpBCL(IN_CHANNELS, WIDTHS, taps=TAPS).to(device)
+    with torch.no_grad():
+        layer.bias.normal_(0.0, 0.1)
+    table = torch.randn(vertices, IN_CHANNELS, generator=gen).to(device)
+    cloud = random_cloud(points, vertices, absent, device, gen)
+    return (lambda t: layer(t, cloud)), (lambda t: reference_style(layer, t, cloud)), table
+
+
+def corr_case(quick: bool, device: str, gen: torch.Generator):
+    """The corr1-like layer and its inputs: (ours, reference-style, pc1 features)."""
+    h1, h2 = (1024, 1024) if quick else CORR_VERTICES
+    corr = CorrBCL(CORR_FEATURES, 0, CORR_WIDTHS, CORR_OUT).to(device)
+    scale = random_scale(h1, h2, device, gen)
+    feat1 = torch.randn(h1, CORR_FEATURES, generator=gen).to(device)
+    feat2 = torch.randn(h2, CORR_FEATURES, generator=gen).to(device)
+    return (lambda f: corr(f, feat2, scale)), (lambda f: corr_reference_style(corr, f, feat2, scale)), feat1
+
+
+def memory_step(kind: str, quick: bool, absent: float, device: str, implementation: str, training: bool):
+    """A case rebuilt in a fresh process, and the step whose peak memory is measured."""
+    gen = torch.Generator().manual_seed(0)
+    ours, theirs, source = up_case(quick, absent, device, gen) if kind == "up" else corr_case(quick, device, gen)
+    compute = ours if implementation == "ours" else theirs
+    return forward_backward(compute, source) if training else inference(compute, source)
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
@@ -140,23 +183,16 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     published = not quick and device == "cpu"
     rows = []
 
-    layer = UpBCL(IN_CHANNELS, WIDTHS, taps=TAPS).to(device)
-    with torch.no_grad():
-        layer.bias.normal_(0.0, 0.1)
-    table = torch.randn(vertices, IN_CHANNELS, generator=gen).to(device)
     size = f"{IN_CHANNELS}->{WIDTHS[-1]}, {TAPS} taps, H={vertices}, P={points}"
     for absent in (ABSENT_FRACTION, 0.0):
-        cloud = random_cloud(points, vertices, absent, device, gen)
-        rows += compare(f"bcn1_-like UpBCL ({size}, {absent:.0%} taps absent, {threads})",
-                        lambda t: layer(t, cloud), lambda t: reference_style(layer, t, cloud),
-                        table, repeats, device, REFERENCE_FORWARD_S if published else None)
+        ours, theirs, table = up_case(quick, absent, device, gen)
+        rows += compare(f"bcn1_-like UpBCL ({size}, {absent:.0%} taps absent, {threads})", ours, theirs,
+                        table, repeats, device, REFERENCE_FORWARD_S if published else None,
+                        memory_case=("up", quick, absent, device))
 
     h1, h2 = (1024, 1024) if quick else CORR_VERTICES
-    corr = CorrBCL(CORR_FEATURES, 0, CORR_WIDTHS, CORR_OUT).to(device)
-    scale = random_scale(h1, h2, device, gen)
-    feat1 = torch.randn(h1, CORR_FEATURES, generator=gen).to(device)
-    feat2 = torch.randn(h2, CORR_FEATURES, generator=gen).to(device)
+    ours, theirs, feat1 = corr_case(quick, device, gen)
     rows += compare(f"corr1-like CorrBCL ({CORR_FEATURES} features, 15x15 taps, H1={h1}, H2={h2}, {threads})",
-                    lambda f: corr(f, feat2, scale), lambda f: corr_reference_style(corr, f, feat2, scale),
-                    feat1, repeats, device, REFERENCE_CORR_S if published else None)
+                    ours, theirs, feat1, repeats, device, REFERENCE_CORR_S if published else None,
+                    memory_case=("corr", quick, 0.0, device))
     return rows

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from data_prep.store import PairStore, PairWriter
+from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.store import _pair
 from egoflow.data.augment import AugmentConfig
@@ -30,6 +31,19 @@ def _median_ms(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return 1e3 * statistics.median(times)
+
+
+def read_step(path: Path):
+    torch.set_num_threads(1)
+    store = PairStore(path)
+    return lambda: store["0000000"]
+
+
+def sample_step(path: Path, points: int, augment: bool):
+    torch.set_num_threads(1)
+    cfg = SamplingConfig(num_points=points, augment=AugmentConfig() if augment else None)
+    dataset = PairDataset([path], cfg, train=True)
+    return lambda: dataset[0]
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
@@ -54,6 +68,7 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
                 writer.write(record)
             store = PairStore(path)
             bare = _median_ms(lambda: store["0000000"], repeats)
+            bare_memory = peak_in_fresh_process(read_step, path)
             for augment in (False, True):
                 cfg = SamplingConfig(num_points=points, augment=AugmentConfig() if augment else None)
                 dataset = PairDataset([path], cfg, train=True)
@@ -64,5 +79,10 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
                          + (", augmented" if augment else ""),
                     ours=ours, unit="ms", baseline=bare, baseline_name="bare PairStore read, same run",
                     notes=f"median of {repeats}, 1 thread; ratio < 1 = cost over the read"))
+                memory = peak_in_fresh_process(sample_step, path, points, augment)
+                rows.append(BenchRow(
+                    what="  peak memory" + (", augmented" if augment else ""), ours=memory.above_start_mib,
+                    unit="MiB", baseline=bare_memory.above_start_mib, baseline_name="bare PairStore read, same run",
+                    notes="above the process before the sample, first sample of a fresh process"))
             store.close()
     return rows

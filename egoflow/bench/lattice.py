@@ -13,6 +13,7 @@ import time
 import numpy as np
 import torch
 
+from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.lattice import PAPER_SCALES, build_lattice
 
@@ -53,6 +54,14 @@ def street_scene(num_points: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray
     return pc1, rng.permutation(pc2).astype(np.float32)
 
 
+def lattice_step(num_points: int, batch: int, mode: str, device: str):
+    """One batch of street-scene pairs, and the build to measure (for :func:`peak_in_fresh_process`)."""
+    pairs = [street_scene(num_points, seed) for seed in range(batch)]
+    pc1 = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device)
+    pc2 = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
+    return lambda: build_lattice(pc1, pc2, PAPER_SCALES, mode=mode)
+
+
 def _median_ms(fn, repeats: int, device: str) -> float:
     fn()  # warm-up
     times = []
@@ -76,7 +85,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     pc1 = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device)
     pc2 = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
 
-    rows = []
+    rows, peaks = [], {}
     saved_threads = torch.get_num_threads()
     try:
         for n_threads in threads:
@@ -85,6 +94,9 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                 for b in batch_sizes:
                     ms = _median_ms(lambda: build_lattice(pc1[:b], pc2[:b], PAPER_SCALES, mode=mode),
                                     repeats, device)
+                    if (mode, b) not in peaks:  # memory does not depend on the thread count
+                        peaks[mode, b] = peak_in_fresh_process(lattice_step, num_points, b, mode, device, device=device)
+                    memory = peaks[mode, b]
                     sizes = build_lattice(pc1[:1], pc2[:1], PAPER_SCALES, mode=mode)
                     rows.append(BenchRow(
                         what=f"lattice build, 7 scales, {mode}, batch {b}, {n_threads} thread(s), per pair",
@@ -92,10 +104,12 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                         baseline=REFERENCE_MS.get(n_threads, REFERENCE_MS[2]),
                         baseline_name=REFERENCE_NAME,
                         notes=f"{num_points} pts/cloud, median of {repeats}; s0 H = "
-                              f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}"
+                              f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}; "
+                              f"peak +{memory.above_start_mib:.0f} MiB for the batch"
                               + ("; quick: baseline is for 8192 pts" if quick else ""),
                         extra={"batch": b, "threads": n_threads, "mode": mode, "device": device,
-                               "points": num_points, "total_ms": ms},
+                               "points": num_points, "total_ms": ms,
+                               "peak_mib": memory.above_start_mib},
                     ))
     finally:
         torch.set_num_threads(saved_threads)

@@ -25,6 +25,7 @@ from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.flyingthings.memory import keep_freed_memory
 from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io import write_flo, write_occlusion, write_pfm
+from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 
 REFERENCE_MS_PER_PAIR = 75.6
@@ -89,6 +90,11 @@ def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int
     return statistics.median(times), statistics.median(cpu), size
 
 
+def pair_step(split_dir: Path, camera: Intrinsics):
+    keep_freed_memory()  # as in the converter's workers
+    return lambda: backproject(read_raw_pair(split_dir, 0), camera, 35.0)
+
+
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
     camera = Intrinsics()
     pairs = 4 if quick else 16
@@ -98,6 +104,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
         plan = make_split(Path(tmp) / "subset" / "train", pairs, camera)
         out = Path(tmp) / "out"
         keep_freed_memory()  # as in the converter's workers
+        memory = peak_in_fresh_process(pair_step, plan.split_dir, camera)
         wall, cpu = [], []
         for _ in range(max(repeats, 3)):
             start, start_cpu = time.perf_counter(), time.process_time()
@@ -109,6 +116,9 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                              "ms", REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
                              notes=f"{len(cloud.pc1)} points; CPU {statistics.median(cpu) * 1e3:.1f} ms; "
                                    "goal <= 25 ms"))
+        rows.append(BenchRow("  peak memory per pair", memory.above_start_mib, "MiB",
+                             notes="above the process before the pair, first pair of a fresh process "
+                                   "(a worker's working set)"))
         for workers in (0, 1, 2):
             settings = ConvertSettings(camera=camera, workers=workers, overwrite=True)
             seconds, cpu, size = _convert(plan, out, settings, conversions)

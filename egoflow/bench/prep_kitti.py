@@ -5,7 +5,7 @@ pixels) takes 720 ms per dense 1242×375 scene in one process on this project's 
 kind (figure from issue 4). Rows: the per-scene work without the HDF5 write (read 4 PNGs + the
 calibration, back-project, fit the pose, ground rule) as wall and as CPU time (the latter is
 what to compare when other jobs share the cores), then whole runs of the command's converter
-(all of that plus writing OUT/training.h5 with the store's default compression), with 1 and
+(all of that plus writing OUT/training.h5 with the command's default compression), with 1 and
 2 worker processes (the main process writes while the workers compute).
 """
 
@@ -19,10 +19,15 @@ import numpy as np
 
 from data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, plan_scenes
 from data_prep.synthetic import render_kitti_tree
+from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 
 REFERENCE_MS_PER_SCENE = 720.0
 REFERENCE = "reference process_kitti.py, 1 process (issue 4, this machine kind)"
+
+
+def scene_step(paths, options: KittiOptions):
+    return lambda: convert_scene(paths, options)
 
 
 def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[BenchRow]:
@@ -44,11 +49,15 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
                 convert_scene(paths, options)
                 wall.append(time.perf_counter() - started)
                 cpu.append(time.process_time() - started_cpu)
+        memory = peak_in_fresh_process(scene_step, tasks[0], options)
         what = f"read + back-project + pose + ground, per scene ({points} points)"
         rows = [BenchRow(what + ", wall", float(np.median(wall)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
                          notes="no HDF5 write"),
                 BenchRow(what + ", CPU", float(np.median(cpu)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
-                         notes="process CPU time: what a busy shared machine does not inflate")]
+                         notes="process CPU time: what a busy shared machine does not inflate"),
+                BenchRow("  peak memory per scene", memory.above_start_mib, "MiB",
+                         notes="above the process before the scene, first scene of a fresh process "
+                               "(a worker's working set)")]
 
         for workers in (1, 2):
             runs = []
@@ -59,5 +68,5 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
             rate = num_scenes / float(np.median(runs))
             rows.append(BenchRow(f"whole run incl. HDF5 write, {num_scenes} scenes, {workers} worker(s)", rate,
                                  "scenes/s", 1e3 / REFERENCE_MS_PER_SCENE, REFERENCE, higher_is_better=True,
-                                 notes="store default compression"))
+                                 notes=f"compression {options.compression}"))
     return rows
