@@ -40,7 +40,8 @@ prep_app.command("synthetic", help="Render a synthetic scene set (HDF5 pairs, or
 prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(prep_check.main)
 
 app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-supervised).")(fit.main)
-app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
+app.command("test", help="Evaluate a checkpoint with the paper's metrics.",
+            context_settings={"allow_extra_args": True})(test.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
 app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
 app.command("import-checkpoint", help="Map a published HPLFlowNet / paper checkpoint onto egoflow.")(

@@ -90,7 +90,7 @@ def test_fit_resume_and_test_from_the_cli(pairs, tmp_path):
     assert resumed["optimizer_states"][0]["state"][0]["step"].item() == 3
 
     out = tmp_path / "test"
-    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1,2",
+    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1", "2",
                                  "--save-predictions", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for k in ("K1", "K2"):
@@ -139,6 +139,8 @@ def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
         f.attrs["schema"] = "something.else"
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(foreign)])
     assert result.exit_code != 0 and "foreign.h5" in result.output and "Traceback" not in result.output
+    result = runner.invoke(app, ["test", "ckpt", "--data", str(pairs), "--iters", "1", "five"])
+    assert result.exit_code == 1 and "unexpected argument(s): five" in result.output
 
     # A checkpoint of another variant does not silently initialise a model.
     total = EgoFlowModule(_config("hybrid", "total"))

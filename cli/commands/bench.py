@@ -22,6 +22,7 @@ BENCHMARKS = {
     "prep_flyingthings": "egoflow.bench.prep_flyingthings",
     "prep_kitti": "egoflow.bench.prep_kitti",
 }
+ALIASES = {"model": "models"}  # the singular as the networks issue spells it
 
 
 def main(
@@ -31,7 +32,7 @@ def main(
     quick: bool = typer.Option(False, help="Smaller inputs, for a smoke run."),
     json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the rows to this JSON file."),
 ) -> None:
-    names = list(BENCHMARKS) if name == "all" else [name]
+    names = list(BENCHMARKS) if name == "all" else [ALIASES.get(name, name)]
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         fail(f"unknown benchmark {unknown[0]!r}; choose from {', '.join(BENCHMARKS)} or all")

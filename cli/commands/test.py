@@ -16,11 +16,12 @@ COLUMNS = (("EPE3D", "EPE3D [m]"), ("Acc3D_strict", "Acc3DS"), ("Acc3D_relax", "
 
 
 def main(
+    ctx: typer.Context,
     checkpoint: Optional[Path] = typer.Argument(None, help="Checkpoint of `egoflow fit` (omit with --baseline)."),
     data: List[Path] = typer.Option(..., "--data", help="Test pair file(s) (schema-v1 HDF5)."),
     iters: Optional[List[str]] = typer.Option(
-        None, "--iters", help="Inference iterations K; several give the iterations table: --iters 1,5,10,20,30 "
-                              "(or --iters 1 --iters 5)."),
+        None, "--iters", help="Inference iterations K; several give the iterations table: --iters 1 5 10 20 30 "
+                              "(or 1,5,10,20,30, or --iters 1 --iters 5)."),
     baseline: Optional[str] = typer.Option(None, help="Evaluate a baseline instead: icp | zero."),
     points: Optional[int] = typer.Option(None, help="Points per cloud (default: all, the published protocol)."),
     device: str = typer.Option("cpu", help="Torch device."),
@@ -29,6 +30,15 @@ def main(
     save_predictions: bool = typer.Option(False, "--save-predictions",
                                           help="Also write predictions.h5 (predicted flow and pose per pair)."),
 ) -> None:
+    # `--iters 1 5 10`: an option takes one value, so the further numbers arrive as positional
+    # arguments (the first of them possibly as CHECKPOINT); sort the numbers back into --iters.
+    positional = [str(checkpoint)] * (checkpoint is not None) + list(ctx.args)
+    numbers = [a for a in positional if iters and a.replace(",", "").isdigit()]
+    others = [a for a in positional if a not in numbers]
+    if len(others) > 1:
+        fail(f"unexpected argument(s): {' '.join(others[1:])}")
+    checkpoint = Path(others[0]) if others else None
+    iters = [*(iters or []), *numbers]
     from data_prep.errors import DataFormatError
     from egoflow.data.dataset import UnlabelledDataError
     from egoflow.training.run import CheckpointError
@@ -42,9 +52,9 @@ def main(
         if not path.is_file():
             fail(f"{path}: no such file")
     try:
-        ks = [int(k) for item in (iters or []) for k in item.split(",") if k.strip()]
+        ks = [int(k) for item in iters for k in item.split(",") if k.strip()]
     except ValueError:
-        fail(f"--iters {' '.join(iters)}: expected integers, e.g. --iters 1,5,10")
+        fail(f"--iters {' '.join(iters)}: expected integers, e.g. --iters 1 5 10")
     if any(k < 1 for k in ks):
         fail("--iters: K must be at least 1")
     opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit,
