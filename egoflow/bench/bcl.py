@@ -139,8 +139,7 @@ def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tenso
     rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train, "reference-style, same run",
                          notes=notes))
     for name, training in (("forward", False), ("forward+backward", True)):
-        ours_mib, ref_mib = (peak_in_fresh_process(memory_step, *memory_case, implementation, training,
-                                                   device=device).above_start_mib
+        ours_mib, ref_mib = (peak_in_fresh_process(memory_step, *memory_case, implementation, training, device=device)
                              for implementation in ("ours", "reference-style"))
         rows.append(BenchRow(f"{what}: {name} peak memory", ours_mib, "MiB", ref_mib, "reference-style, same run",
                              notes="above the inputs and weights, first run in a fresh process"))

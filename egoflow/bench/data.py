@@ -70,10 +70,8 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
             bare = _median_ms(lambda: store["0000000"], repeats)
             bare_memory = peak_in_fresh_process(read_step, path)
             for augment in (False, True):
-                cfg = SamplingConfig(num_points=points, augment=AugmentConfig() if augment else None)
-                dataset = PairDataset([path], cfg, train=True)
                 torch.manual_seed(0)
-                ours = _median_ms(lambda: dataset[0], repeats)
+                ours = _median_ms(sample_step(path, points, augment), repeats)
                 rows.append(BenchRow(
                     what=f"{kind} pair ({len(record.pc1)} points) -> sample of {points}+{points}"
                          + (", augmented" if augment else ""),
@@ -81,8 +79,8 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
                     notes=f"median of {repeats}, 1 thread; ratio < 1 = cost over the read"))
                 memory = peak_in_fresh_process(sample_step, path, points, augment)
                 rows.append(BenchRow(
-                    what="  peak memory" + (", augmented" if augment else ""), ours=memory.above_start_mib,
-                    unit="MiB", baseline=bare_memory.above_start_mib, baseline_name="bare PairStore read, same run",
+                    what="  peak memory" + (", augmented" if augment else ""), ours=memory,
+                    unit="MiB", baseline=bare_memory, baseline_name="bare PairStore read, same run",
                     notes="above the process before the sample, first sample of a fresh process"))
             store.close()
     return rows

@@ -96,7 +96,6 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                                     repeats, device)
                     if (mode, b) not in peaks:  # memory does not depend on the thread count
                         peaks[mode, b] = peak_in_fresh_process(lattice_step, num_points, b, mode, device, device=device)
-                    memory = peaks[mode, b]
                     sizes = build_lattice(pc1[:1], pc2[:1], PAPER_SCALES, mode=mode)
                     rows.append(BenchRow(
                         what=f"lattice build, 7 scales, {mode}, batch {b}, {n_threads} thread(s), per pair",
@@ -105,11 +104,11 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                         baseline_name=REFERENCE_NAME,
                         notes=f"{num_points} pts/cloud, median of {repeats}; s0 H = "
                               f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}; "
-                              f"peak +{memory.above_start_mib:.0f} MiB for the batch"
+                              f"peak +{peaks[mode, b]:.0f} MiB for the batch"
                               + ("; quick: baseline is for 8192 pts" if quick else ""),
                         extra={"batch": b, "threads": n_threads, "mode": mode, "device": device,
                                "points": num_points, "total_ms": ms,
-                               "peak_mib": memory.above_start_mib},
+                               "peak_mib": peaks[mode, b]},
                     ))
     finally:
         torch.set_num_threads(saved_threads)

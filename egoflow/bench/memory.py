@@ -17,7 +17,6 @@ import gc
 import multiprocessing as mp
 import resource
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -79,29 +78,18 @@ class PeakMemory:
     def above_start_mib(self) -> float:
         return self.above_start / MIB
 
-    def describe(self) -> str:
-        what = "CUDA allocated" if self.cuda else "RSS" if self.exact else "process lifetime RSS"
-        return f"peak {what} {self.peak_bytes / MIB:.0f} MiB, +{self.above_start_mib:.0f} MiB for this step"
 
-
-@dataclass(frozen=True)
-class Peak:
-    peak_mib: float
-    above_start_mib: float
-    exact: bool
-
-
-def _measure(setup: Callable[..., Callable[[], object]], args: tuple, device: str, threads: int | None) -> Peak:
+def _measure(setup: Callable[..., Callable[[], object]], args: tuple, device: str, threads: int | None) -> float:
     if threads is not None:
         torch.set_num_threads(threads)  # a spawned process starts with the default, not the parent's
     step = setup(*args)
     with PeakMemory(device) as memory:
         step()
-    return Peak(memory.peak_bytes / MIB, memory.above_start_mib, memory.exact)
+    return memory.above_start_mib
 
 
-def peak_in_fresh_process(setup: Callable[..., Callable[[], object]], *args, device: str = "cpu") -> Peak:
-    """Peak memory of ``step()`` for ``step = setup(*args)``, the setup run first and not counted.
+def peak_in_fresh_process(setup: Callable[..., Callable[[], object]], *args, device: str = "cpu") -> float:
+    """MiB that ``step()`` needs above its start, for ``step = setup(*args)`` (the setup is not counted).
 
     On the CPU this runs in a fresh (spawned) process, so ``setup`` must be a module-level function;
     on a GPU in this process (the CUDA allocator's peak is exact, and a second CUDA context is slow).

@@ -116,7 +116,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                              "ms", REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
                              notes=f"{len(cloud.pc1)} points; CPU {statistics.median(cpu) * 1e3:.1f} ms; "
                                    "goal <= 25 ms"))
-        rows.append(BenchRow("  peak memory per pair", memory.above_start_mib, "MiB",
+        rows.append(BenchRow("  peak memory per pair", memory, "MiB",
                              notes="above the process before the pair, first pair of a fresh process "
                                    "(a worker's working set)"))
         for workers in (0, 1, 2):

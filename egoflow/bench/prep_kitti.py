@@ -55,7 +55,7 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
                          notes="no HDF5 write"),
                 BenchRow(what + ", CPU", float(np.median(cpu)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
                          notes="process CPU time: what a busy shared machine does not inflate"),
-                BenchRow("  peak memory per scene", memory.above_start_mib, "MiB",
+                BenchRow("  peak memory per scene", memory, "MiB",
                          notes="above the process before the scene, first scene of a fresh process "
                                "(a worker's working set)")]
 
