@@ -1,0 +1,57 @@
+"""Safe checkpoint loading: the one function every checkpoint read in egoflow goes through.
+
+``torch.load`` with ``weights_only=True`` unpickles only tensors, containers and plain values, so a
+downloaded checkpoint cannot run code. Our own checkpoints (Lightning's ``.ckpt`` with optimiser, loop and
+callback state, and those of ``import-checkpoint``) need nothing more: measured with Lightning 2.6 /
+torch 2.13 on ``fit`` runs with and without validation, ``--max-minutes`` and bf16, so no extra safe
+globals are registered. A file that needs arbitrary unpickling is refused unless the caller trusts it
+(``--trust-checkpoint``).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import re
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from egoflow.errors import EgoflowError
+
+# what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a
+# trusted pickle naming a class that no longer exists); anything else is a bug and keeps its traceback
+_UNREADABLE = (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, ValueError, OSError, ImportError,
+               AttributeError)
+
+
+class CheckpointError(EgoflowError, ValueError):
+    """A checkpoint that is missing, unreadable, unsafe, foreign or does not fit the model; names the file."""
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: bool = False) -> dict:
+    """The checkpoint at ``path`` as a dict. ``trust=True`` allows arbitrary pickled objects
+    (``weights_only=False``): only for files whose origin you trust."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=not trust)
+    except _UNREADABLE as exc:
+        raise CheckpointError(_describe(path, exc, trust)) from exc
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"{path}: not a checkpoint (holds a {type(payload).__name__}, not a dict)")
+    return payload
+
+
+def _describe(path: Path, exc: BaseException, trust: bool) -> str:
+    # torch wraps the weights-only unpickler's own one-line reason in a long generic paragraph
+    reason = str(exc.__context__ if isinstance(exc, pickle.UnpicklingError) and exc.__context__ else exc)
+    reason = " ".join(reason.split()).split(". ")[0]
+    unsafe = None if trust else re.search(r"GLOBAL (\S+)", reason)
+    if unsafe:
+        return (f"{path}: refused: the checkpoint needs arbitrary unpickling (it references "
+                f"{unsafe.group(1).rstrip('.')}), which could run code; if you trust its origin, pass "
+                f"--trust-checkpoint")
+    return f"{path}: not a readable torch checkpoint ({type(exc).__name__}{': ' * bool(reason)}{reason[:160]})"
