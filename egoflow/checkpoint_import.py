@@ -16,6 +16,7 @@ from typing import Mapping, Optional
 import torch
 from torch import Tensor, nn
 
+from egoflow.checkpoints import CheckpointError, load_checkpoint
 from egoflow.models.widths import (ModelConfig, flow_reference_modules, pose_reference_modules,
                                    reference_state_dict_shapes)
 
@@ -23,7 +24,7 @@ DATA_PARALLEL_PREFIX = "module."
 POSE_PREFIX = "pose_net."
 
 
-class CheckpointImportError(ValueError):
+class CheckpointImportError(CheckpointError):
     """A checkpoint that does not fit the model; the message lists every offending key."""
 
     def __init__(self, source: str, missing: list[str], unexpected: list[str], misshaped: list[str]):
@@ -119,17 +120,10 @@ def load_reference_model(model: nn.Module, sd: Mapping[str, Tensor], source: str
 
 def read_reference_checkpoint(path: Path, *, trusted: bool = False) -> dict[str, Tensor]:
     """The ``state_dict`` of a reference ``.pth.tar`` (a dict with ``state_dict``, or a bare state dict)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=not trusted)
-    except Exception as exc:  # torch raises several types for unreadable / unsafe pickles; report which
-        hint = "" if trusted else " (if you trust this file, retry with --trusted to allow arbitrary pickles)"
-        raise ValueError(f"{path}: cannot read as a torch checkpoint: {type(exc).__name__}: {exc}{hint}") from exc
-    sd = payload.get("state_dict", payload) if isinstance(payload, dict) else None
+    payload = load_checkpoint(path, trust=trusted)
+    sd = payload.get("state_dict", payload)
     if not isinstance(sd, dict) or not sd or not all(isinstance(v, Tensor) for v in sd.values()):
-        raise ValueError(f"{path}: expected a dict with a 'state_dict' of tensors (the reference's layout)")
+        raise CheckpointError(f"{path}: expected a dict with a 'state_dict' of tensors (the reference's layout)")
     return sd
 
 
@@ -167,7 +161,7 @@ def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: 
     """The checkpoint's variant; a requested one that contradicts it is an error naming the file."""
     found = detect_variant(strip_data_parallel(sd))
     if requested is not None and requested != found:
-        raise ValueError(f"{source}: checkpoint holds a '{found}' model"
+        raise CheckpointError(f"{source}: checkpoint holds a '{found}' model"
                          f"{' (no pose_net.* keys)' if found == 'total' else ' (it has pose_net.* keys)'}, "
                          f"not '{requested}'")
     return found
@@ -178,9 +172,9 @@ def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
     from egoflow.config import load_model_config
     from egoflow.models import EgoFlowNet
 
-    payload = torch.load(path, map_location=map_location, weights_only=True)
-    if not isinstance(payload, dict) or "state_dict" not in payload or "egoflow_config" not in payload:
-        raise ValueError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")
+    payload = load_checkpoint(path, map_location=map_location)
+    if "state_dict" not in payload or "egoflow_config" not in payload:
+        raise CheckpointError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")
     model = EgoFlowNet(load_model_config(payload["egoflow_config"]))
     model.load_state_dict(payload["state_dict"])
     return model

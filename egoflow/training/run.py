@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import lightning as L
-import torch
 import yaml
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
+from egoflow.checkpoints import CheckpointError, load_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import SamplingConfig
@@ -39,8 +40,10 @@ def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
 
 
 def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
-        resume: Optional[Path] = None, init: Optional[Path] = None) -> Path:
-    """Train; returns the path of the best checkpoint (the last one without validation data)."""
+        resume: Optional[Path] = None, init: Optional[Path] = None, trust_checkpoint: bool = False) -> Path:
+    """Train; returns the path of the best checkpoint (the last one without validation data).
+
+    ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary objects (see :func:`load_checkpoint`)."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -55,7 +58,7 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
                                 num_workers=int(config["data"]["num_workers"]))
     module = EgoFlowModule(config)
     if init is not None:
-        load_weights(module, init)
+        load_weights(module, init, trust=trust_checkpoint)
 
     checkpoints = out_dir / "checkpoints"
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
@@ -73,7 +76,8 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
         num_nodes=trainer.num_nodes, precision=t["precision"], max_epochs=int(t["epochs"]),
         max_steps=int(t["max_steps"]), gradient_clip_val=t.get("gradient_clip"),
         check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
-        logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir, **extra)
+        logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir,
+        plugins=[_SafeCheckpointIO(trust_checkpoint)], **extra)
     pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
     return Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
 
@@ -92,14 +96,21 @@ def _loggers(out_dir: Path) -> list:
     return loggers
 
 
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, foreign or does not fit the model; the message names the file."""
+class _SafeCheckpointIO(TorchCheckpointIO):
+    """Lightning's own checkpoint reader (``--resume``) routed through :func:`load_checkpoint`."""
+
+    def __init__(self, trust: bool):
+        super().__init__()
+        self.trust = trust
+
+    def load_checkpoint(self, path, map_location=None, weights_only=None) -> dict:
+        return load_checkpoint(path, map_location=map_location or "cpu", trust=self.trust)
 
 
-def load_weights(module: EgoFlowModule, path: Path) -> None:
+def load_weights(module: EgoFlowModule, path: Path, trust: bool = False) -> None:
     """``--init``: weights only, from one of our checkpoints or an imported published one."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+    ckpt = load_checkpoint(path, trust=trust)
+    if "state_dict" not in ckpt:
         raise CheckpointError(f"{path}: not an egoflow checkpoint (no state_dict)")
     state = ckpt["state_dict"]
     if not any(k.startswith("model.") for k in state):
@@ -111,12 +122,10 @@ def load_weights(module: EgoFlowModule, path: Path) -> None:
                          + (f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""))
 
 
-def load_module(path: Path, map_location: str = "cpu") -> EgoFlowModule:
+def load_module(path: Path, map_location: str = "cpu", trust: bool = False) -> EgoFlowModule:
     """A trained module from one of our checkpoints, in eval mode."""
-    if not Path(path).is_file():
-        raise CheckpointError(f"{path}: no such checkpoint")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    config = (ckpt.get("hyper_parameters") or {}).get("config") if isinstance(ckpt, dict) else None
+    ckpt = load_checkpoint(path, map_location=map_location, trust=trust)
+    config = (ckpt.get("hyper_parameters") or {}).get("config")
     if config is None:
         raise CheckpointError(f"{path}: not an egoflow training checkpoint (no config in hyper_parameters)")
     module = EgoFlowModule(config)

@@ -24,6 +24,7 @@ class TestOptions:
     limit: Optional[int] = None         # evaluate only the first pairs
     renders: int = 2                    # qualitative pictures of the first pairs
     save_predictions: bool = False      # predictions.h5 beside metrics.json
+    trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoints)
 
 
 def _predictor_of_module(module, iters: Optional[int]):
@@ -53,7 +54,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         runs.append((baseline, _baseline_predictor(baseline), opts.out))
         source = {"baseline": baseline}
     else:
-        module = load_module(checkpoint, map_location=opts.device)
+        module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
         default_k = module.config["model"]["iters_eval"]
         for k in iters:
             name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
