@@ -1,7 +1,8 @@
 """Evaluation metrics of the scene-flow protocol shared by every published method (DESIGN.md "Metrics").
 
 Per pair each metric is a mean over points; a data set's figure is the mean over pairs
-(:class:`MetricAccumulator`). Inputs are torch tensors, channels-last.
+(:class:`MetricAccumulator`). Inputs are torch tensors, channels-last. The names and table headers
+of the metrics are :data:`egoflow.metric_labels.METRIC_LABELS`.
 """
 
 from __future__ import annotations
@@ -13,15 +14,14 @@ import roma
 import torch
 from torch import Tensor
 
+from data_prep.camera import CV_TO_HPL
+
 # Thresholds of the protocol (metres, pixels and fractions).
 STRICT_EPE, STRICT_REL = 0.05, 0.05
 RELAX_EPE, RELAX_REL = 0.1, 0.1
 OUTLIER_EPE, OUTLIER_REL = 0.3, 0.1
 ACC2D_PX, ACC2D_REL = 3.0, 0.05
 GT_NORM_EPS_3D, GT_NORM_EPS_2D = 1e-4, 1e-5
-
-# The HPL frame is x left, y up, z forward; projection matrices act on OpenCV camera coordinates.
-HPL_TO_CV = (-1.0, -1.0, 1.0)
 
 
 def point_errors_3d(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
@@ -49,7 +49,7 @@ def scene_flow_3d(pred: Tensor, gt: Tensor) -> dict[str, Tensor]:
 
 def project(points: Tensor, proj: Tensor) -> Tensor:
     """Pixel coordinates (N, 2) of HPL-frame ``points`` (N, 3) under ``proj`` (3, 4) acting on OpenCV coordinates."""
-    flip = points.new_tensor(HPL_TO_CV)
+    flip = points.new_tensor(CV_TO_HPL)  # its own inverse: HPL -> the OpenCV axes P acts on
     proj = proj.to(points.dtype)
     uvw = (points * flip) @ proj[:, :3].T + proj[:, 3]
     return uvw[:, :2] / uvw[:, 2:3]

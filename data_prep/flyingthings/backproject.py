@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from data_prep.camera import Intrinsics, backproject_hpl
 from data_prep.errors import DataFormatError
-from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.io import read_flo, read_occlusion, read_pfm
 
@@ -61,11 +61,11 @@ def read_raw_pair(split_dir: Path, index: int) -> RawPair:
 
 
 @lru_cache(maxsize=4)
-def _centred_grid(height: int, width: int, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
-    """(cx − u, cy − v) for every pixel, flattened float32: the HPL x and y of a pixel at unit depth·f."""
+def _pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) of every pixel, flattened float32 (cached: every pair of a split has the same size)."""
     u = np.arange(width, dtype=np.float32)
     v = np.arange(height, dtype=np.float32)
-    return (np.float32(cx) - np.tile(u, height)), (np.float32(cy) - np.repeat(v, width))
+    return np.tile(u, height), np.repeat(v, width)
 
 
 def backproject(raw: RawPair, camera: Intrinsics, max_depth: float) -> Cloud:
@@ -88,32 +88,23 @@ def backproject(raw: RawPair, camera: Intrinsics, max_depth: float) -> Cloud:
     # divided before the selection.
     near = np.float32(-camera.focal * camera.baseline / max_depth)
     keep = (usable & (d1 < near) & (d2 < near)).ravel()
-    # Boolean selection, then arithmetic written straight into the output columns: fresh
+    # Boolean selection, then arithmetic written straight into the output arrays: fresh
     # temporaries of this size cost more in page faults than the arithmetic itself.
-    x0, y0 = _centred_grid(height, width, camera.cx, camera.cy)
-    x0, y0 = x0[keep], y0[keep]
+    u, v = (grid[keep] for grid in _pixel_grid(height, width))
     uv = raw.flow.reshape(-1, 2).view(np.float64)[keep.reshape(-1, 1)].view(np.float32).reshape(-1, 2)
-    kept = len(x0)
+    kept = len(u)
     fb = np.float32(-camera.focal * camera.baseline)
-    inv_f = np.float32(1.0 / camera.focal)
-    # HPL = (−X, −Y, Z) of the CV point (X, Y, Z) = ((u − cx)·Z/f, (v − cy)·Z/f, Z); float32
-    # throughout: the stored clouds are float32, and the flow's rounding (~1e-7 of the depth) is far
-    # below any threshold it is used with.
+    # float32 throughout: the stored clouds are float32, and the flow's rounding (~1e-7 of the
+    # depth) is far below any threshold it is used with.
     pc1 = np.empty((kept, 3), dtype=np.float32)
     flow = np.empty((kept, 3), dtype=np.float32)
-    z1, z2 = pc1[:, 2], flow[:, 2]
-    np.divide(fb, d1.ravel()[keep], out=z1)
-    scale = z1 * inv_f
-    np.multiply(x0, scale, out=pc1[:, 0])
-    np.multiply(y0, scale, out=pc1[:, 1])
-    np.divide(fb, d2.ravel()[keep], out=z2)
-    np.multiply(z2, inv_f, out=scale)
-    for axis, centred in ((0, x0), (1, y0)):
-        column = flow[:, axis]
-        np.subtract(centred, uv[:, axis], out=column)
-        column *= scale
-        column -= pc1[:, axis]
-    z2 -= z1  # the flow's z column held the second depth until here
+    depth = np.divide(fb, d1.ravel()[keep])
+    backproject_hpl(u, v, depth, camera.focal, camera.cx, camera.cy, out=pc1)
+    np.divide(fb, d2.ravel()[keep], out=depth)
+    u += uv[:, 0]
+    v += uv[:, 1]
+    backproject_hpl(u, v, depth, camera.focal, camera.cx, camera.cy, out=flow)  # pc2, until the next line
+    flow -= pc1
     counts = {
         "pixels": height * width,
         "occluded": int(height * width - np.count_nonzero(visible)),

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.flyingthings.camera import Intrinsics
+from data_prep.camera import Intrinsics
 from data_prep.flyingthings.merge import open_shards
 from data_prep.flyingthings.pool import Computed, computed_pairs
 from data_prep.flyingthings.plan import PairTask, SplitPlan

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from data_prep import camera
+
 # BL -> HPL (x left, y up, z forward) and BL -> CV (x right, y down, z forward), as 4x4 maps.
-BL_TO_HPL = np.diag([-1.0, 1.0, -1.0, 1.0])
-BL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+BL_TO_HPL = camera.flip_matrix(camera.BL_TO_HPL, homogeneous=True)
+BL_TO_CV = camera.flip_matrix(camera.BL_TO_CV, homogeneous=True)
 
 
 def relative_pose_bl(cam1_to_world: np.ndarray, cam2_to_world: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from data_prep.camera import backproject_hpl
 from data_prep.errors import DataFormatError
 
 PUBLISHED_BASELINE_M = 0.54  # the protocol's value; the true colour baseline is ≈ 0.5327 m
@@ -46,31 +47,15 @@ class RectifiedCamera:
                                         f"[[f,0,cx,·],[0,f,cy,·],[0,0,1,·]]: {proj.tolist()}")
         return cls(focal, proj[0, 2], proj[1, 2], proj[0, 3], proj[1, 3], proj[2, 3])
 
+    def backproject(self, u: np.ndarray, v: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Pixels (u right, v down) at the given depth -> (N, 3) HPL points, in the dtype of `depth`."""
+        return backproject_hpl(u, v, depth, self.focal, self.cx, self.cy, (self.p03, self.p13, self.p23))
+
 
 def depth_from_disparity(disparity: np.ndarray, focal: float, baseline: float) -> np.ndarray:
     """Depth in metres as the protocol computes it, in the dtype of `disparity` (float32 or float64)."""
     disparity = np.asarray(disparity)
     return disparity.dtype.type(focal * baseline) / (disparity + disparity.dtype.type(DISPARITY_EPS))
-
-
-def backproject_hpl(u: np.ndarray, v: np.ndarray, depth: np.ndarray, camera: RectifiedCamera) -> np.ndarray:
-    """Pixels (u right, v down) at the given depth -> (N, 3) points in the HPL frame, dtype of `depth`."""
-    out = np.empty(np.shape(depth) + (3,), dtype=np.result_type(depth, np.float32))
-    _backproject_into(out, u, v, depth, camera)
-    return out
-
-
-def _backproject_into(out: np.ndarray, u: np.ndarray, v: np.ndarray, depth: np.ndarray,
-                      camera: RectifiedCamera) -> None:
-    """Write the HPL points into the columns of `out`.
-
-    x = (u·(Z + P23) − cx·Z − P03) / f is evaluated as ((u − cx)·Z + u·P23 − P03) / f: the same
-    value without the cancellation of two ~10⁴ terms, so float32 keeps it to a few µm.
-    """
-    t = depth.dtype.type
-    out[..., 0] = ((t(camera.cx) - u) * depth - u * t(camera.p23) + t(camera.p03)) / t(camera.focal)  # HPL x = −x_cv
-    out[..., 1] = ((t(camera.cy) - v) * depth - v * t(camera.p23) + t(camera.p13)) / t(camera.focal)  # HPL y = −y_cv
-    out[..., 2] = depth
 
 
 @dataclass
@@ -104,8 +89,8 @@ def scene_points(
     flow_uv = np.take(flow.reshape(-1, 2), pixels, axis=0).astype(np.float32, copy=False)  # take: see select_rows
     depth0 = depth_from_disparity(disp0.reshape(-1)[pixels].astype(np.float32, copy=False), camera.focal, baseline)
     depth1 = depth_from_disparity(disp1.reshape(-1)[pixels].astype(np.float32, copy=False), camera.focal, baseline)
-    pc1 = backproject_hpl(u, v, depth0, camera)
-    pc2 = backproject_hpl(u + flow_uv[:, 0], v + flow_uv[:, 1], depth1, camera)
+    pc1 = camera.backproject(u, v, depth0)
+    pc2 = camera.backproject(u + flow_uv[:, 0], v + flow_uv[:, 1], depth1)
     flow3 = pc2 - pc1
     pc2 = pc1 + flow3  # what a reader of the store gets back, bit for bit
     near = (pc1[:, 2] < max_depth) & (pc2[:, 2] < max_depth)

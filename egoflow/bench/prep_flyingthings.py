@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
-from data_prep.flyingthings.camera import Intrinsics
+from data_prep.camera import Intrinsics
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.flyingthings.memory import keep_freed_memory
