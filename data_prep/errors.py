@@ -12,3 +12,8 @@ class DataFormatError(ValueError):
         self.path = None if path is None else os.fspath(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path else problem)
+
+    def __reduce__(self):
+        # The default rebuilds from ``args`` (the one message), which __init__ cannot take: without
+        # this the error could not cross from a worker process to the main process.
+        return type(self), (self.path, self.problem)

@@ -16,8 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
+from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
-from data_prep.flyingthings.camera import Intrinsics
 from data_prep.flyingthings.check_poses import check_poses
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.store import parse_compression
@@ -456,13 +456,17 @@ def test_existing_output_needs_overwrite(tree, tmp_path):
     assert run_cli(root, tmp_path, "--split", "val", "--overwrite").exit_code == 0
 
 
-def test_skip_bad_lists_the_pair_and_writes_the_rest(tree, tmp_path):
+@pytest.mark.parametrize("workers", [0, 2])
+def test_skip_bad_lists_the_pair_and_writes_the_rest(tree, tmp_path, workers):
+    """With workers the DataFormatError is raised in a worker process and crosses to the main one."""
     root, _ = tree
     copy = tmp_path / "tree"
     shutil.copytree(root, copy)
     _truncate(copy / "subset/train/disparity/left/0000004.pfm")
-    result = run_cli(copy, tmp_path / "out", "--split", "train", "--skip-bad")
+    result = run_cli(copy, tmp_path / "out", "--split", "train", "--skip-bad", workers=workers)
     assert result.exit_code == 0, result.output
-    assert "skipped (bad input): 0000004" in " ".join(result.output.split())
+    output = " ".join(result.output.split())
+    assert "pairs skipped: bad input │ 1 │" in output
+    assert "skipped (bad input): 0000004: " in output and "0000004.pfm: truncated" in output
     with PairStore(tmp_path / "out/train.h5") as store:
         assert store.ids == ["0000000", "0000001", "0000002", "0000005", "0000006", "0000007", "0000008"]

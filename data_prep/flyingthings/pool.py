@@ -13,7 +13,7 @@ import multiprocessing
 import os
 import secrets
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from multiprocessing import resource_tracker, shared_memory
 from pathlib import Path
@@ -22,7 +22,7 @@ import numpy as np
 
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.backproject import Cloud, backproject, read_raw_pair
-from data_prep.flyingthings.camera import Intrinsics
+from data_prep.camera import Intrinsics
 from data_prep.flyingthings.memory import keep_freed_memory
 
 
@@ -56,22 +56,26 @@ def _init(split_dir: Path, camera: Intrinsics, max_depth: float, prefix: str) ->
     keep_freed_memory()
 
 
-def compute(split_dir: Path, camera: Intrinsics, max_depth: float, index: int) -> Computed:
-    """Read and back-project one pair here."""
-    try:
-        return Computed(index, cloud=backproject(read_raw_pair(split_dir, index), camera, max_depth))
-    except DataFormatError as err:
-        return Computed(index, error=err)
+def compute(split_dir: Path, camera: Intrinsics, max_depth: float, index: int) -> Cloud:
+    """Read and back-project one pair here; bad input raises DataFormatError."""
+    return backproject(read_raw_pair(split_dir, index), camera, max_depth)
 
 
-def _compute_shared(index: int) -> tuple:
-    """In a worker: ("ok", index, points, image_size, counts) with the clouds in the block named
-    prefix + index, or ("bad", index, path, problem) (a DataFormatError does not survive pickling)."""
+@dataclass(frozen=True)
+class SharedCloud:
+    """What a worker hands back: the clouds themselves wait in the block named prefix + index."""
+
+    index: int
+    points: int
+    image_size: tuple[int, int]
+    counts: dict[str, int]
+
+
+def _compute_shared(index: int) -> SharedCloud:
+    """In a worker: compute one pair into its shared-memory block. A DataFormatError is raised as
+    it is (it pickles), and the pool re-raises it in the main process for this index."""
     split_dir, camera, max_depth, prefix = _state
-    result = compute(split_dir, camera, max_depth, index)
-    if result.error is not None:
-        return ("bad", index, result.error.path, result.error.problem)
-    cloud = result.cloud
+    cloud = compute(split_dir, camera, max_depth, index)
     points = len(cloud.pc1)
     block = shared_memory.SharedMemory(name=f"{prefix}{index}", create=True, size=max(points, 1) * 24)
     try:
@@ -82,17 +86,21 @@ def _compute_shared(index: int) -> tuple:
         block.close()
     # The main process unlinks the block; the worker must not (its resource tracker would at exit).
     resource_tracker.unregister(block._name, "shared_memory")  # noqa: SLF001 (3.13 has track=False)
-    return ("ok", index, points, cloud.image_size, cloud.counts)
+    return SharedCloud(index, points, cloud.image_size, cloud.counts)
 
 
-def _take(prefix: str, message: tuple) -> Computed:
-    if message[0] == "bad":
-        _, index, path, problem = message
-        return Computed(index, error=DataFormatError(path, problem))
-    _, index, points, image_size, counts = message
-    block = shared_memory.SharedMemory(name=f"{prefix}{index}")
-    arrays = np.ndarray((2, points, 3), dtype=np.float32, buffer=block.buf)
-    return Computed(index, Cloud(arrays[0], arrays[1], image_size, counts), _block=block)
+def _take(prefix: str, shared: SharedCloud) -> Computed:
+    block = shared_memory.SharedMemory(name=f"{prefix}{shared.index}")
+    arrays = np.ndarray((2, shared.points, 3), dtype=np.float32, buffer=block.buf)
+    return Computed(shared.index, Cloud(arrays[0], arrays[1], shared.image_size, shared.counts), _block=block)
+
+
+def _outcome(index: int, produce: Callable[[], Computed]) -> Computed:
+    """``produce()``, or the bad input of pair ``index`` as a result (the caller decides: skip or stop)."""
+    try:
+        return produce()
+    except DataFormatError as err:
+        return Computed(index, error=err)
 
 
 def _unlink_if_present(name: str) -> None:
@@ -111,7 +119,7 @@ def computed_pairs(split_dir: Path, camera: Intrinsics, max_depth: float, indice
     if workers <= 0 or not indices:
         keep_freed_memory()
         for index in indices:
-            yield compute(split_dir, camera, max_depth, index)
+            yield _outcome(index, lambda: Computed(index, compute(split_dir, camera, max_depth, index)))
         return
     prefix = f"egoflow-ft-{os.getpid()}-{secrets.token_hex(3)}-"
     in_flight = 2 * workers + 2
@@ -131,10 +139,14 @@ def computed_pairs(split_dir: Path, camera: Intrinsics, max_depth: float, indice
     pool = multiprocessing.get_context(method).Pool(
         min(workers, len(indices)), initializer=_init, initargs=(split_dir, camera, max_depth, prefix))
     try:
-        for message in pool.imap(_compute_shared, feed()):
-            taken.add(message[1])
+        # imap keeps the order of `indices`, and after a task's exception its next() goes on
+        # with the following tasks.
+        results = pool.imap(_compute_shared, feed())
+        for index in indices:
+            computed = _outcome(index, lambda: _take(prefix, next(results)))
+            taken.add(index)
             window.release()
-            yield _take(prefix, message)
+            yield computed
     finally:
         stop.set()
         window.release(in_flight)  # wake the feeder, or the pool cannot join its task thread

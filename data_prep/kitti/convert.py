@@ -166,16 +166,13 @@ def _init_worker(options: KittiOptions) -> None:
     _worker_options = options
 
 
-def _convert(paths: ScenePaths) -> tuple:
-    """("ok", SceneResult) or ("bad", path, problem): DataFormatError itself does not survive pickling."""
-    try:
-        return ("ok", convert_scene(paths, _worker_options))
-    except DataFormatError as err:
-        return ("bad", err.path, err.problem)
+def _convert(paths: ScenePaths) -> SceneResult:
+    return convert_scene(paths, _worker_options)
 
 
-def _results(tasks: list[ScenePaths], options: KittiOptions) -> Iterator[tuple]:
-    """Results in task order, computed here or by a pool of worker processes."""
+def _results(tasks: list[ScenePaths], options: KittiOptions) -> Iterator[SceneResult]:
+    """Results in task order, computed here or by a pool of worker processes; a scene's bad input
+    raises its DataFormatError here (it pickles across from the worker)."""
     if options.workers <= 1 or len(tasks) <= 1:
         _init_worker(options)
         yield from map(_convert, tasks)
@@ -226,10 +223,7 @@ def convert_kitti(
             report.resumed = len(tasks) - len(todo)
             if on_start:
                 on_start(report, len(todo))
-            for result in _results(todo, options):
-                if result[0] == "bad":
-                    raise DataFormatError(result[1], result[2])
-                scene: SceneResult = result[1]
+            for scene in _results(todo, options):
                 if scene.record is not None:
                     writer.write(scene.record)
                 report.add(scene.summary)
