@@ -63,7 +63,7 @@ def main(
 ) -> None:
     """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
     from egoflow.config import ConfigError, load_preset
-    from data_prep.flyingthings.camera import Intrinsics
+    from data_prep.camera import Intrinsics
     from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, output_path
     from data_prep.store import parse_compression
     from data_prep.io import read_unused_files
