@@ -57,14 +57,14 @@ def main(
     _run(["test", "--baseline", "icp", *test, "--out", str(reports / "icp")])
     _run(["test", "--baseline", "zero", *test, "--out", str(reports / "zero")])
 
-    from egoflow.training.evaluate import METRIC_ORDER as METRICS
+    from egoflow.metric_labels import METRIC_LABELS
 
     table = Table(title=f"egoflow demo: validation pairs of {data / 'val.h5'}")
     table.add_column("method")
-    for name in METRICS:
-        table.add_column(name, justify="right")
+    for label in METRIC_LABELS.values():
+        table.add_column(label, justify="right")
     for method in ("egoflow", "icp", "zero"):
         means = json.loads((reports / method / "metrics.json").read_text())["metrics"]
-        table.add_row(method, *[f"{means[m]:.4f}" if m in means else "-" for m in METRICS])
+        table.add_row(method, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])
     console.print(table)
     console.print(f"pictures: {reports}/*/epe3d_histogram.png and render_*.png; run folder: {run}")

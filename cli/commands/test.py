@@ -9,10 +9,7 @@ import typer
 from rich.table import Table
 
 from cli.common import console, fail
-
-COLUMNS = (("EPE3D", "EPE3D [m]"), ("Acc3D_strict", "Acc3DS"), ("Acc3D_relax", "Acc3DR"),
-           ("Outliers3D", "Outliers3D"), ("EPE2D", "EPE2D [px]"), ("Acc2D", "Acc2D"), ("ROE", "ROE [deg]"),
-           ("RLE", "RLE [m]"))
+from egoflow.metric_labels import METRIC_LABELS
 
 
 def main(
@@ -65,7 +62,7 @@ def main(
         fail(str(exc))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")
-    present = [(k, label) for k, label in COLUMNS if any(k in r.means for r in results)]
+    present = [(k, label) for k, label in METRIC_LABELS.items() if any(k in r.means for r in results)]
     for _, label in present:
         table.add_column(label, justify="right")
     table.add_column("s / pair", justify="right")
@@ -73,4 +70,10 @@ def main(
         table.add_row(r.name, *[f"{r.means[k]:.4f}" if k in r.means else "-" for k, _ in present],
                       f"{r.seconds_per_pair:.3f}")
     console.print(table)
+    without_camera = sum("EPE2D" not in row for row in results[0].per_pair)
+    if without_camera:
+        console.print(f"note: {without_camera} of {len(results[0].per_pair)} pairs store no camera projection "
+                      "(`proj`, e.g. a KITTI import without --calib): EPE2D and Acc2D "
+                      + ("are left out." if without_camera == len(results[0].per_pair) else
+                         "average over the other pairs."))
     console.print(f"written: {out}/metrics.json, per_pair.csv, epe3d_histogram.png, render_*.png")
