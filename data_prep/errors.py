@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 
+from egoflow.errors import EgoflowError
 
-class DataFormatError(ValueError):
+
+class DataFormatError(EgoflowError, ValueError):
     """Bad or missing input file. ``str(err)`` is one line: ``<path>: <problem>``."""
 
     def __init__(self, path: str | os.PathLike | None, problem: str):

@@ -21,9 +21,10 @@ from torch.utils.data import Dataset
 from data_prep.errors import DataFormatError
 from data_prep.store import PairStore
 from egoflow.data.augment import AugmentConfig, augment
+from egoflow.errors import EgoflowError
 
 
-class UnlabelledDataError(ValueError):
+class UnlabelledDataError(EgoflowError, ValueError):
     """Ground-truth flow asked of a pair that has none (unlabelled data serves self-supervision only)."""
 
 

@@ -14,10 +14,12 @@ import math
 import torch
 from torch import Tensor
 
+from egoflow.errors import EgoflowError
+
 PACKED_LIMIT = 2**62  # headroom below int64's 2^63 for the offset adds
 
 
-class LatticeRangeError(ValueError):
+class LatticeRangeError(EgoflowError, ValueError):
     """The lattice keys span too large a range to pack into int64."""
 
 

@@ -13,11 +13,13 @@ from typing import TYPE_CHECKING, Mapping
 import torch
 from torch import Tensor, nn
 
+from egoflow.errors import EgoflowError
+
 if TYPE_CHECKING:
     from egoflow.layers.bcl import TapStack
 
 
-class ReferenceStateDictError(ValueError):
+class ReferenceStateDictError(EgoflowError, ValueError):
     """A reference state dict does not fit the layer: lists every missing, unexpected and mis-shaped key."""
 
     def __init__(self, missing: list[str], unexpected: list[str], misshaped: list[str]):

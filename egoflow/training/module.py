@@ -10,9 +10,10 @@ from torch import Tensor
 
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
+from egoflow.errors import EgoflowError
 
 
-class NonFiniteLossError(RuntimeError):
+class NonFiniteLossError(EgoflowError, RuntimeError):
     """Raised instead of silently skipping a batch whose loss is NaN or infinite."""
 
 
