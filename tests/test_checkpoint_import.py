@@ -10,7 +10,6 @@ from cli.app import app
 from egoflow.checkpoint_import import load_imported
 from egoflow.lattice import build_lattice
 from egoflow.models import lattice_scales
-from tests.conftest import load_golden
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 runner = CliRunner()
@@ -30,7 +29,7 @@ def _cloud(a) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("prefix", ["module.", ""])
-def test_imported_hplflownet_reproduces_the_reference_flow(tmp_path, prefix):
+def test_imported_hplflownet_reproduces_the_reference_flow(tmp_path, prefix, load_golden):
     g = load_golden("hplflownet_w8.npz")
     src = _reference_checkpoint(tmp_path / "hpl.pth.tar", g, prefix=prefix)
     out = tmp_path / "ours.ckpt"
@@ -49,7 +48,7 @@ def test_imported_hplflownet_reproduces_the_reference_flow(tmp_path, prefix):
     assert (flow - ref).abs().max() <= 1e-5 * ref.abs().max()
 
 
-def test_imported_paper_model_reproduces_the_first_pose_iteration(tmp_path):
+def test_imported_paper_model_reproduces_the_first_pose_iteration(tmp_path, load_golden):
     g = load_golden("egoflow_w8_k2.npz")
     src = _reference_checkpoint(tmp_path / "ego.pth.tar", g)
     out = tmp_path / "ego.ckpt"
@@ -66,7 +65,7 @@ def test_imported_paper_model_reproduces_the_first_pose_iteration(tmp_path):
         assert (ours - ref).abs().max() <= 1e-5 * ref.abs().max(), key
 
 
-def test_missing_unexpected_and_misshaped_keys_are_all_listed(tmp_path):
+def test_missing_unexpected_and_misshaped_keys_are_all_listed(tmp_path, load_golden):
     g = load_golden("hplflownet_w8.npz")
 
     def damage(sd):
@@ -87,7 +86,7 @@ def test_missing_unexpected_and_misshaped_keys_are_all_listed(tmp_path):
     assert not out.exists() and list(tmp_path.iterdir()) == [src]
 
 
-def test_wrong_widths_and_wrong_variant_are_refused(tmp_path):
+def test_wrong_widths_and_wrong_variant_are_refused(tmp_path, load_golden):
     g = load_golden("hplflownet_w8.npz")
     src = _reference_checkpoint(tmp_path / "hpl.pth.tar", g)
     out = tmp_path / "x.ckpt"

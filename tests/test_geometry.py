@@ -9,7 +9,6 @@ import roma
 import torch
 
 from egoflow import geometry
-from tests.conftest import load_golden
 
 
 def _rx(a: float) -> np.ndarray:
@@ -27,13 +26,13 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def test_euler_to_matrix_matches_reference_float64():
+def test_euler_to_matrix_matches_reference_float64(load_golden):
     g = load_golden("metrics.npz")
     ours = geometry.euler_to_matrix(torch.from_numpy(g["rigidity/euler"]).double())
     np.testing.assert_array_equal(ours.numpy(), g["rigidity/euler2mat_f64"])
 
 
-def test_euler_to_matrix_matches_reference_float32():
+def test_euler_to_matrix_matches_reference_float32(load_golden):
     g = load_golden("metrics.npz")
     ours = geometry.euler_to_matrix(torch.from_numpy(g["rigidity/euler"]))
     assert ours.dtype == torch.float32
@@ -47,7 +46,7 @@ def test_euler_to_matrix_agrees_with_roma():
                                rtol=0, atol=1e-14)
 
 
-def test_matrix_to_euler_matches_reference():
+def test_matrix_to_euler_matches_reference(load_golden):
     g = load_golden("metrics.npz")
     mats = torch.from_numpy(g["rigidity/euler2mat"])
     ours = geometry.matrix_to_euler(mats)

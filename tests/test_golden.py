@@ -1,9 +1,10 @@
 """Golden tests: our lattice, layers, networks and metrics against arrays produced by running the published
 reference implementations (laoreja/HPLFlowNet, ivantishchenko/HPLFlowNet) on the CPU.
 
-The golden directory is ../shared/golden by default, any other through EGOFLOW_GOLDEN_DIR. Every size,
-count and weight comes from the files, so a held-out set in the documented format works too; a file the
-directory lacks skips its tests with the reason. Tests are named after the file they read:
+The golden directory is tests/golden by default (tests/golden/README.md describes every array), any other
+through EGOFLOW_GOLDEN_DIR. Every size, count and weight comes from the files, so a held-out set in the
+documented format works too; a file the directory lacks fails its tests, or skips them with the reason
+under EGOFLOW_ALLOW_MISSING_GOLDEN=1 (tests/conftest.py). Tests are named after the file they read:
 test_lattice_* (lattice.npz), test_bcl_* (bcl.npz), test_hplflownet_* / test_posenet_* / test_egoflow_*
 (hplflownet_w8.npz, posenet_w8.npz, egoflow_w8_k2.npz), test_metrics_* (metrics.npz).
 """
@@ -24,7 +25,6 @@ from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, reference_widths, splat
 from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
 from egoflow.models.widths import flow_reference_modules, pose_reference_modules
-from tests.conftest import load_golden
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -37,7 +37,7 @@ FLOAT_ATOL = 1e-6  # golden README: lattice floats bitwise or <= 1e-6
 
 
 @pytest.fixture(scope="module")
-def lattice_golden() -> dict:
+def lattice_golden(load_golden) -> dict:
     return load_golden("lattice.npz")
 
 
@@ -149,7 +149,7 @@ TOLERANCE = 1e-5
 
 
 @pytest.fixture(scope="module")
-def bcl_golden() -> dict:
+def bcl_golden(load_golden) -> dict:
     return load_golden("bcl.npz")
 
 
@@ -304,9 +304,8 @@ def _stored_cloud(lat: dict, s: int, c: str) -> CloudLattice:
         vertex_batch=torch.zeros(h, dtype=torch.int64), vertex_counts=torch.tensor([h]))
 
 
-def stored_pyramid(num_scales: int) -> LatticePyramid:
+def stored_pyramid(lat: dict, num_scales: int) -> LatticePyramid:
     """The reference's own lattice (lattice.npz) in our data structures, batch 1."""
-    lat = load_golden("lattice.npz")
     scales = []
     for s in range(num_scales):
         corr1, corr2 = lat.get(f"s{s}_pc1_corr_indices"), lat.get(f"s{s}_pc2_corr_indices")
@@ -318,8 +317,7 @@ def stored_pyramid(num_scales: int) -> LatticePyramid:
     return LatticePyramid(scales, batch_size=1)
 
 
-def _same_clouds(g: dict) -> bool:
-    lat = load_golden("lattice.npz")
+def _same_clouds(lat: dict, g: dict) -> bool:
     return np.array_equal(lat["pc1"], g["pc1"][0]) and np.array_equal(lat["pc2"], g["pc2"][0])
 
 
@@ -384,17 +382,17 @@ def _hplflownet(g: dict) -> HPLFlowNet:
     return net
 
 
-def test_hplflownet_w8_flow_on_stored_lattice():
+def test_hplflownet_w8_flow_on_stored_lattice(load_golden, lattice_golden):
     g = load_golden("hplflownet_w8.npz")
-    if not _same_clouds(g):
+    if not _same_clouds(lattice_golden, g):
         pytest.skip("hplflownet_w8.npz and lattice.npz hold different clouds")
     net = _hplflownet(g)
     with torch.no_grad():
-        flow = net(_cloud(g["pc1"])[0], _cloud(g["pc2"])[0], stored_pyramid(len(net.widths.scales)))
+        flow = net(_cloud(g["pc1"])[0], _cloud(g["pc2"])[0], stored_pyramid(lattice_golden, len(net.widths.scales)))
     _assert_rel(flow, g["flow"][0].T, 1e-5, "flow")
 
 
-def test_hplflownet_w8_flow():
+def test_hplflownet_w8_flow(load_golden):
     g = load_golden("hplflownet_w8.npz")
     net = _hplflownet(g)
     pc1, pc2 = _cloud(g["pc1"]), _cloud(g["pc2"])
@@ -404,7 +402,7 @@ def test_hplflownet_w8_flow():
     _assert_rel(flow, g["flow"][0].T, 1e-5, "flow")
 
 
-def test_hplflownet_w8_activations():
+def test_hplflownet_w8_activations(load_golden):
     g = load_golden("hplflownet_w8.npz")
     net = _hplflownet(g)
     pc1, pc2 = _cloud(g["pc1"]), _cloud(g["pc2"])
@@ -423,7 +421,7 @@ def _posenet(g: dict) -> PoseNet:
     return net
 
 
-def test_posenet_w8_pose():
+def test_posenet_w8_pose(load_golden):
     g = load_golden("posenet_w8.npz")
     net = _posenet(g)
     pc1, pc2 = _cloud(g["pc1"]), _cloud(g["pc2"])
@@ -436,7 +434,7 @@ def test_posenet_w8_pose():
     _assert_rel(euler, g["euler"], 1e-5, "euler")
 
 
-def test_posenet_w8_activations():
+def test_posenet_w8_activations(load_golden):
     g = load_golden("posenet_w8.npz")
     net = _posenet(g)
     pc1, pc2 = _cloud(g["pc1"]), _cloud(g["pc2"])
@@ -464,7 +462,7 @@ def _assert_norm_rel(ours: torch.Tensor, ref: np.ndarray, tol: float, what: str)
     assert diff <= tol, f"{what}: relative error {diff:.3g} > {tol}"
 
 
-def test_egoflow_w8_k2():
+def test_egoflow_w8_k2(load_golden):
     g = load_golden("egoflow_w8_k2.npz")
     k = _iterations(g)
     model = _egoflow(g)
@@ -489,7 +487,7 @@ def test_egoflow_w8_k2():
     _assert_rel(out.flow_nonrigid[0], g["sf_nr"][0].T, 5e-4, "sf_nr (pointwise)")
 
 
-def test_egoflow_w8_k2_nonrigid_branch_on_reference_warped_cloud():
+def test_egoflow_w8_k2_nonrigid_branch_on_reference_warped_cloud(load_golden):
     """The non-rigid branch alone, fed the reference's own final warped cloud: layer-level agreement."""
     g = load_golden("egoflow_w8_k2.npz")
     model = _egoflow(g)
@@ -514,7 +512,7 @@ def _cases(golden):
     return sorted({k.split("/")[0] for k in golden if k.startswith("case")})
 
 
-def test_metrics_3d_and_2d_cases():
+def test_metrics_3d_and_2d_cases(load_golden):
     golden = load_golden("metrics.npz")
     cases = _cases(golden)
     assert cases, "metrics.npz has no case*/ entries"
@@ -539,7 +537,7 @@ def test_metrics_3d_and_2d_cases():
         assert ours["EPE2D"].item() == pytest.approx(float(g["EPE2D"]), rel=1e-4)
 
 
-def test_metrics_rotation_and_translation():
+def test_metrics_rotation_and_translation(load_golden):
     golden = load_golden("metrics.npz")
     r_pred = metrics.euler_sxyz_to_rotmat(torch.from_numpy(golden["rot/euler_pred"]).double())
     r_gt = metrics.euler_sxyz_to_rotmat(torch.from_numpy(golden["rot/euler_gt"]).double())

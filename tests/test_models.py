@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import shutil
-from importlib import resources
 
 import pytest
 import torch
 
 from egoflow import geometry
-from egoflow.config import ConfigError, load_model_config, load_preset, preset_names
+from egoflow.config import ConfigError, configs_root, load_model_config, load_preset, preset_names
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean
 from egoflow.models.widths import (count_reference_parameters, flow_reference_modules, flow_reference_shapes,
                                    pose_reference_shapes, reference_state_dict_shapes)
-from tests.conftest import golden_dir, load_golden
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -38,7 +36,7 @@ def _tiny(**overrides) -> EgoFlowNet:
 
 def test_presets_are_package_resources_and_paths_work(tmp_path):
     assert {"paper", "w8", "tiny"} <= set(preset_names("model"))
-    src = resources.files("configs").joinpath("model", "tiny.yaml")
+    src = configs_root().joinpath("model", "tiny.yaml")
     copy = tmp_path / "mine.yaml"
     shutil.copyfile(str(src), copy)
     assert load_model_config(str(copy)).flow == load_model_config("tiny").flow
@@ -69,25 +67,22 @@ def test_config_round_trips_through_plain_data():
 
 # --- architecture table -------------------------------------------------------------------------
 
-def _published_keys() -> dict[str, tuple[int, ...]]:
-    path = golden_dir() / "hplflownet_state_dict_keys.txt"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
+@pytest.fixture(scope="module")
+def published_keys(golden_file) -> dict[str, tuple[int, ...]]:
     out = {}
-    for line in path.read_text().splitlines():
+    for line in golden_file("hplflownet_state_dict_keys.txt").read_text().splitlines():
         if line and not line.startswith("#"):
             key, shape, _ = line.split("\t")
             out[key] = tuple(int(x) for x in shape.strip("()").split(",") if x.strip())
     return out
 
 
-def test_paper_table_reproduces_the_published_state_dict_layout():
-    published = _published_keys()
+def test_paper_table_reproduces_the_published_state_dict_layout(published_keys):
     ours = flow_reference_shapes(load_model_config("paper").flow)
-    assert list(ours.items()) == list(published.items())
+    assert list(ours.items()) == list(published_keys.items())
 
 
-def test_w8_table_reproduces_the_golden_reduced_models():
+def test_w8_table_reproduces_the_golden_reduced_models(load_golden):
     cfg = load_model_config("w8")
     for name, layout in (("hplflownet_w8.npz", flow_reference_shapes(cfg.flow)),
                          ("posenet_w8.npz", pose_reference_shapes(cfg.pose)),
@@ -96,16 +91,15 @@ def test_w8_table_reproduces_the_golden_reduced_models():
         assert layout == {k[3:]: tuple(v.shape) for k, v in g.items() if k.startswith("sd/")}, name
 
 
-def test_parameter_counts_match_the_reference_layout_per_part():
-    published = _published_keys()
+def test_parameter_counts_match_the_reference_layout_per_part(published_keys):
     model = build_model("paper", variant="total")
     net = model.flow_net
-    assert sum(p.numel() for p in net.parameters()) == count_reference_parameters(published)
+    assert sum(p.numel() for p in net.parameters()) == count_reference_parameters(published_keys)
     counts = model.parameter_counts()
-    assert counts["flow_net"] == counts["total"] == count_reference_parameters(published)
+    assert counts["flow_net"] == counts["total"] == count_reference_parameters(published_keys)
     assert sum(v for k, v in counts.items() if k.startswith("flow_net.")) == counts["flow_net"]
     for ref, ours in flow_reference_modules(net.widths).items():
-        ref_part = {k: v for k, v in published.items() if k.startswith(ref + ".")}
+        ref_part = {k: v for k, v in published_keys.items() if k.startswith(ref + ".")}
         assert sum(p.numel() for p in net.get_submodule(ours).parameters()) == count_reference_parameters(ref_part), ref
 
 

@@ -18,7 +18,6 @@ from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.module import EgoFlowModule, NonFiniteLossError, step_decay_factor
-from tests.test_data import _write
 
 runner = CliRunner()
 POINTS = 128
@@ -31,8 +30,8 @@ def _config(mode: str, variant: str = "decomposed", iters: int = 1) -> dict:
 
 
 @pytest.fixture(scope="module")
-def pairs(tmp_path_factory):
-    return _write(tmp_path_factory.mktemp("data") / "train.h5", pairs=4, points=1500)
+def pairs(tmp_path_factory, write_pairs):
+    return write_pairs(tmp_path_factory.mktemp("data") / "train.h5", pairs=4, points=1500)
 
 
 def _batch(path):
@@ -200,10 +199,9 @@ def test_unlabelled_pairs_train_in_self_mode_only(tmp_path):
     assert result.exit_code != 0 and "no ground-truth flow" in result.output
 
 
-def test_init_from_an_imported_published_checkpoint(tmp_path):
+def test_init_from_an_imported_published_checkpoint(tmp_path, load_golden):
     """`fit --init` accepts what `import-checkpoint` writes: the weights land in the LightningModule."""
     from egoflow.training.run import load_weights
-    from tests.conftest import load_golden
 
     g = load_golden("egoflow_w8_k2.npz")
     src = tmp_path / "paper.pth.tar"
