@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from typing import Optional
 
+import click
 import typer
+from typer.core import TyperGroup
 
+from cli.common import fail
 from egoflow import __version__
+from egoflow.errors import EgoflowError
 
 from cli.commands import (
     bench,
@@ -20,7 +24,25 @@ from cli.commands import (
     test,
 )
 
+
+class _Commands(TyperGroup):
+    """The one place where errors become one line and a non-zero exit: an EgoflowError (bad input,
+    configuration, checkpoint: the message names the file) exits 1; a usage error (Typer's own checks of
+    paths and choices) exits 2 in click's plain form, whose error stays on one line where Typer's box
+    would wrap a long path."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except EgoflowError as err:
+            fail(str(err))
+        except click.UsageError as err:
+            err.show()
+            raise typer.Exit(err.exit_code) from None
+
+
 app = typer.Typer(
+    cls=_Commands,
     name="egoflow",
     help="Scene flow as ego-motion plus non-rigid residual flow (Tishchenko et al., 3DV 2020).",
     no_args_is_help=True,
@@ -40,8 +62,7 @@ prep_app.command("synthetic", help="Render a synthetic scene set (HDF5 pairs, or
 prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(prep_check.main)
 
 app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-supervised).")(fit.main)
-app.command("test", help="Evaluate a checkpoint with the paper's metrics.",
-            context_settings={"allow_extra_args": True})(test.main)
+app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
 app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
 app.command("import-checkpoint", help="Map a published HPLFlowNet / paper checkpoint onto egoflow.")(

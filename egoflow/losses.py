@@ -6,9 +6,12 @@ Every term is a mean over points per sample, then a mean over the batch. Clouds 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import torch
 from torch import Tensor
+
+from egoflow import geometry
 
 
 @dataclass(frozen=True)
@@ -71,3 +74,34 @@ def anchor_points(warped: Tensor, nearest: Tensor) -> Tensor:
 def cycle_loss(pc1: Tensor, anchor: Tensor, backward_flow: Tensor) -> Tensor:
     """L_fb: mean distance between x1 and x̃1 = x2* + d̂_backward at the end of the forward-backward cycle."""
     return torch.linalg.vector_norm(pc1 - (anchor + backward_flow), dim=-1).mean()
+
+
+def refinement_step_weights(k: int, kind: str, gamma: float) -> list[float]:
+    """Weights of the K partial products in the every-step rigid loss, summing to 1 so the term keeps the
+    scale of the final-pose loss: ``uniform`` 1/K each, ``increasing`` ∝ γ^(K−i) for step i = 1..K."""
+    if kind == "uniform":
+        raw = [1.0] * k
+    elif kind == "increasing":
+        raw = [gamma ** (k - i) for i in range(1, k + 1)]
+    else:
+        raise ValueError(f"step weights must be uniform or increasing, not {kind!r}")
+    total = sum(raw)
+    return [w / total for w in raw]
+
+
+def partial_products(steps: Sequence[Tensor]) -> list[Tensor]:
+    """ΔT_1, ΔT_2·ΔT_1, …, ΔT_K⋯ΔT_1 (each (B, 4, 4)): the pose after every refinement step."""
+    out, pose = [], None
+    for step in steps:
+        pose = step if pose is None else geometry.compose(step, pose)
+        out.append(pose)
+    return out
+
+
+def every_step_rigid_loss(steps: Sequence[Tensor], euler_gt: Tensor, t_gt: Tensor, w_rot: float,
+                          weights: Sequence[float]) -> Tensor:
+    """Σ_i w_i · L_r(ΔT_i⋯ΔT_1, T_gt): every step must bring the cloud closer, not only the last."""
+    terms = [w * rigid_loss(geometry.matrix_to_euler(geometry.rotation_of(p)), geometry.translation_of(p),
+                            euler_gt, t_gt, w_rot)
+             for w, p in zip(weights, partial_products(steps))]
+    return sum(terms)

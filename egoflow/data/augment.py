@@ -1,8 +1,10 @@
 """HPLFlowNet's augmentation with the ground-truth pose kept consistent.
 
-Both clouds get one random rotation about the vertical axis, a random shift and (only when the
-pose is not supervised, since scaling is non-rigid) a per-axis scaling; pc2 gets an extra shift;
-both get jitter. A static point with p2 = R p1 + t before stays static after: with p' = A p + a
+Both clouds get one random rotation about the vertical axis, a random shift and (only for
+total-flow models: the paper omits every non-rigid transformation, so a decomposed model's
+ego-motion stays rigid in every mode) a per-axis scaling; pc2 gets an extra shift; both get
+jitter ``clip(sigma * randn, -clip, clip)`` as the reference computes it, so the published
+``jitter_clip: 0`` adds no jitter at all. A static point with p2 = R p1 + t before stays static after: with p' = A p + a
 for both clouds and p2'' = p2' + b, R' = A R Aᵀ and t' = A t + a + b − R' a.
 """
 
@@ -19,11 +21,11 @@ from torch import Tensor
 class AugmentConfig:
     rotation_deg: float = 10.0      # |yaw| of the joint rotation (HPLFlowNet: 0.1745 rad)
     shift: float = 1.0              # joint translation, uniform in [-shift, shift]^3 (m)
-    scale_low: float = 0.95         # per-axis joint scaling; skipped when the pose is supervised
+    scale_low: float = 0.95         # per-axis joint scaling; never for decomposed models
     scale_high: float = 1.05
     pc2_shift: float = 0.3          # extra translation of pc2 alone
-    jitter_sigma: float = 0.01      # per-point Gaussian noise (m)
-    jitter_clip: float = 0.0        # clip of the noise; 0 = no clip
+    jitter_sigma: float = 0.01      # per-point Gaussian noise (m) before clipping
+    jitter_clip: float = 0.0        # noise clipped to [-clip, clip]: 0 (published) = no jitter
 
 
 def _yaw(angle: Tensor) -> Tensor:
@@ -33,8 +35,9 @@ def _yaw(angle: Tensor) -> Tensor:
 
 
 def _jitter(n: int, cfg: AugmentConfig, generator: torch.Generator | None) -> Tensor:
-    noise = torch.randn(n, 3, generator=generator) * cfg.jitter_sigma
-    return noise.clamp(-cfg.jitter_clip, cfg.jitter_clip) if cfg.jitter_clip > 0 else noise
+    if cfg.jitter_clip <= 0 or cfg.jitter_sigma <= 0:  # clip(·, -0, 0) is exactly zero: skip the draw
+        return torch.zeros(n, 3)
+    return (torch.randn(n, 3, generator=generator) * cfg.jitter_sigma).clamp(-cfg.jitter_clip, cfg.jitter_clip)
 
 
 def augment(sample: dict, cfg: AugmentConfig, generator: torch.Generator | None, keep_rigid: bool) -> dict:

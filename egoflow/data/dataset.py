@@ -2,10 +2,12 @@
 
 Per pair: depth filter (pc1, its flow target and pc2 nearer than ``max_depth``), then
 ``num_points`` drawn from pc1 with their flow and, independently, ``num_points`` from pc2
-(pc2 = pc1 + flow when the file has no pc2), so the two clouds share no correspondence.
-A pair with fewer points than ``num_points`` is sampled with replacement (training batches
-need equal sizes); ``num_points=None`` keeps every point (evaluation at batch size 1, as the
-published protocol). The non-rigid target is pc1 + flow − (R·pc1 + t) when a pose exists. Pairs without flow
+(pc2 = pc1 + flow when the file has no pc2), so the two clouds share no correspondence — the
+published protocol (HPLFlowNet's ``NO_CORR``) at 8192 points, for training and evaluation alike.
+A cloud with fewer points than ``num_points`` keeps all of them: evaluation uses exactly those (the
+reference's ``allow_less_points``, so evaluation runs at batch size 1); training repeats random
+points on top of every point once, since a batch needs equal sizes. ``num_points=None`` keeps every
+point (not the published protocol). The non-rigid target is pc1 + flow − (R·pc1 + t) when a pose exists. Pairs without flow
 (unlabelled, pc2 stored) have ``has_flow`` False and zero placeholders for the flow targets.
 """
 
@@ -88,7 +90,11 @@ class PairDataset(Dataset):
 
         out = {
             "pc1": sample["pc1"], "pc2": sample["pc2"], "flow": sample["flow"],
-            "proj": torch.from_numpy(rec.proj).double(),
+            # pairs without a camera (a KITTI import without calibration) get a NaN placeholder
+            # so batches still stack; `has_proj` tells the 2-D metrics to skip them
+            "proj": (torch.from_numpy(rec.proj).double() if rec.proj is not None
+                     else torch.full((3, 4), float("nan"), dtype=torch.float64)),
+            "has_proj": torch.tensor(rec.proj is not None),
             "has_pose": torch.tensor(pose is not None),
             "has_flow": torch.tensor(labelled),
             "pose": (sample["pose"] if pose is not None else torch.eye(4, dtype=torch.float64)).float(),
@@ -100,11 +106,11 @@ class PairDataset(Dataset):
 
     def _draw(self, n: int, g: torch.Generator | None) -> torch.Tensor:
         want = self.cfg.num_points
-        if want is None:
+        if want is None or (n < want and not self.train):
             return torch.arange(n)
         if n >= want:
             return torch.randperm(n, generator=g)[:want]
-        return torch.randint(n, (want,), generator=g)
+        return torch.cat([torch.arange(n), torch.randint(n, (want - n,), generator=g)])
 
 
 def collate_pairs(samples: list[dict]) -> dict:

@@ -65,6 +65,10 @@ def _move(pose: Tensor, clouds: Clouds) -> Clouds:
     return [geometry.apply_pose(pose[b], c) for b, c in enumerate(clouds)]
 
 
+def _detach(clouds: Clouds) -> Clouds:
+    return clouds.detach() if isinstance(clouds, Tensor) else [c.detach() for c in clouds]
+
+
 def _batch_size(clouds: Clouds) -> int:
     return clouds.shape[0] if isinstance(clouds, Tensor) else len(clouds)
 
@@ -108,8 +112,12 @@ class EgoFlowNet(nn.Module):
         return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales)
 
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
-                pyramid: Optional[LatticePyramid] = None) -> EgoFlowOutput:
-        """``pyramid``: the lattice of the unmoved (pc1, pc2), if already built (at least the pose scales)."""
+                pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False) -> EgoFlowOutput:
+        """``pyramid``: the lattice of the unmoved (pc1, pc2), if already built (at least the pose scales).
+
+        ``detach_between_steps``: each step (and the final HPLFlowNet) sees the moved cloud as a constant, as
+        iterative registration networks commonly train; the composed pose, and so the ego-motion part of the
+        flow, still carries every step's gradient."""
         _check_clouds(pc1, pc2)
         batch = _batch_size(pc1)
         flat2 = _flat(pc2)
@@ -133,14 +141,16 @@ class EgoFlowNet(nn.Module):
         feat2 = self.pose_net.encode(flat2, pc2_tables)
         pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
         moved = pc1
+        seen = pc1  # what the networks see: ``moved``, or a constant copy of it
         steps, eulers, translations, sizes = [], [], [], []
         for i in range(k):
-            translation, euler, _ = self.pose_net(_flat(moved), flat2, pyramid, feat2=feat2)
+            translation, euler, _ = self.pose_net(_flat(seen), flat2, pyramid, feat2=feat2)
             step = geometry.pose_from_euler(euler, translation)
             pose = geometry.compose(step, pose)
             moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
+            seen = _detach(moved) if detach_between_steps else moved
             last = i == k - 1
-            pyramid = self.build_lattice(moved, pc2, None if last else pose_scales)
+            pyramid = self.build_lattice(seen, pc2, None if last else pose_scales)
             if not last and not _same_tables(pc2_tables, [s.pc2 for s in pyramid.scales[:pose_scales]]):
                 pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
                 feat2 = self.pose_net.encode(flat2, pc2_tables)
@@ -149,7 +159,7 @@ class EgoFlowNet(nn.Module):
             translations.append(translation)
             sizes.append(_sizes(pyramid))
         moved_flat = _flat(moved)
-        nonrigid = self.flow_net(moved_flat, flat2, pyramid)
+        nonrigid = self.flow_net(_flat(seen), flat2, pyramid)
         return EgoFlowOutput(
             flow=_unflat(nonrigid + (moved_flat - first), pc1), flow_nonrigid=_unflat(nonrigid, pc1), pose=pose,
             euler=geometry.matrix_to_euler(geometry.rotation_of(pose)), translation=geometry.translation_of(pose),

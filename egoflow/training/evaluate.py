@@ -1,6 +1,7 @@
 """One evaluation harness for networks and baselines: per-pair metrics, means, files and pictures.
 
-A *predictor* maps (pc1 (1, N, 3), pc2 (1, M, 3)) to (flow (1, N, 3), pose (1, 4, 4) or None).
+A *predictor* maps (pc1 (1, N, 3), pc2 (1, M, 3)) to (flow (1, N, 3), pose (1, 4, 4) or None), or to
+(flow, pose, steps) where ``steps`` are the refinement steps ΔT_i (1, 4, 4) for the per-step table.
 Evaluation follows the published protocol: batch size 1, all points of a pair (unless the
 sampling config says otherwise), metrics averaged over points, then over pairs.
 """
@@ -21,6 +22,7 @@ from torch import Tensor
 
 from egoflow import metrics
 from egoflow.data.dataset import UnlabelledDataError
+from egoflow.training.refinement import StepTable, step_rows
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
 METRIC_ORDER = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "Acc2D", "ROE", "RLE")
@@ -44,6 +46,7 @@ class EvaluationResult:
     point_errors: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # all EPE3D values
     seconds_per_pair: float = 0.0
     predictions: dict = field(repr=False, default_factory=dict)  # pair_id -> Prediction, for the kept pairs
+    steps: list = field(default_factory=list)  # per-step refinement table (refinement.StepTable rows), if any
 
 
 def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
@@ -51,7 +54,7 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
     """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched).
 
     ``keep``: how many of the first pairs' predictions to keep in ``result.predictions`` (None = all)."""
-    acc = metrics.MetricAccumulator()
+    acc, step_table = metrics.MetricAccumulator(), StepTable()
     rows, errors, seconds, kept = [], [], 0.0, {}
     columns = (TextColumn(f"[bold]{name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=True) as bar:
@@ -64,7 +67,7 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             pc2 = sample["pc2"].to(device)[None]
             start = time.perf_counter()
             with torch.no_grad():
-                flow, pose = predictor(pc1, pc2)
+                flow, pose, *steps = predictor(pc1, pc2)
             if torch.device(device).type == "cuda":
                 torch.cuda.synchronize()
             elapsed = time.perf_counter() - start
@@ -72,10 +75,12 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             flow_gt = sample["flow"].to(device)
             has_pose = bool(sample["has_pose"]) and pose is not None
             row = metrics.pair_metrics(
-                pc1[0], flow[0], flow_gt, proj=sample["proj"].to(device),
+                pc1[0], flow[0], flow_gt, proj=sample["proj"].to(device) if bool(sample["has_proj"]) else None,
                 pose_pred=pose[0] if has_pose else None,
                 pose_gt=sample["pose"].to(device) if has_pose else None)
             acc.add(row)
+            if steps and has_pose:
+                step_table.add(step_rows([s[0] for s in steps[0]], sample["pose"].to(device)))
             errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
             rows.append({"pair_id": sample["pair_id"], **row, "seconds": elapsed})
             if keep is None or len(kept) < keep:
@@ -85,7 +90,8 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             bar.advance(task)
     if not rows:
         raise ValueError(f"{name}: nothing to evaluate (empty data set)")
-    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows), kept)
+    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows), kept,
+                            step_table.rows() if step_table.pairs else [])
 
 
 def write_predictions(result: EvaluationResult, path: Path) -> None:
@@ -110,6 +116,8 @@ def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] 
     out_dir.mkdir(parents=True, exist_ok=True)
     payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
                "seconds_per_pair": result.seconds_per_pair, **(extra or {})}
+    if result.steps:
+        payload["refinement_steps"] = result.steps
     (out_dir / "metrics.json").write_text(json.dumps(payload, indent=2))
     np.save(out_dir / "point_errors.npy", result.point_errors.astype(np.float32))  # for later histograms
     keys = ["pair_id"] + [k for k in METRIC_ORDER if k in result.per_pair[0]] + ["seconds"]

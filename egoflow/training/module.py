@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import random
 from typing import Any, Optional
 
 import lightning as L
@@ -33,17 +35,24 @@ class EgoFlowModule(L.LightningModule):
         self.model = build_model(config["model"])
         train = config["train"]
         self.weights = losses.LossWeights(**{**vars(losses.MODE_WEIGHTS[train["mode"]]),
-                                             **train.get("loss_weights", {})})
-        self.decomposed = config["model"].get("variant", "decomposed") != "total"
-        if self.decomposed and train.get("zero_init_pose", True):
-            # Start every refinement step at ΔT = I: a randomly initialised regressor moves pc1 by metres
-            # and the first steps are then spent undoing that. (--init / --resume overwrite this.)
-            torch.nn.init.zeros_(self.model.pose_net.fc_out.weight)
-            torch.nn.init.zeros_(self.model.pose_net.fc_out.bias)
+                                             **train["loss_weights"]})
+        self.decomposed = config["model"]["variant"] != "total"
+        self.refine = train["refine"]
+        if self.decomposed:
+            init_pose_net(self.model.pose_net, train["pose_init"])
 
     # --- forward -------------------------------------------------------------------------------
     def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None):
-        return self.model(pc1, pc2, iters=iters)
+        detach = self.training and bool(self.refine["detach_between_steps"])
+        return self.model(pc1, pc2, iters=iters, detach_between_steps=detach)
+
+    def training_iterations(self) -> Optional[int]:
+        """K_t of this batch: the config's ``iters_train``, or a draw from ``refine.random_iters`` so the step
+        map cannot count steps. Seeded by (seed, step), so every DDP rank draws the same K."""
+        bounds = self.refine["random_iters"]
+        if not bounds or not self.training:
+            return None
+        return draw_iterations(bounds, int(self.config["train"]["seed"]), self.global_step)
 
     # --- losses --------------------------------------------------------------------------------
     def _losses(self, batch: dict, w: Optional[losses.LossWeights] = None) -> dict[str, Tensor]:
@@ -52,7 +61,8 @@ class EgoFlowModule(L.LightningModule):
             missing = [p for p, f in zip(batch["pair_id"], batch["has_flow"]) if not f]
             raise UnlabelledDataError(f"mode {self.config['train']['mode']!r} needs ground-truth flow, but pairs "
                                       f"{missing} have none: train unlabelled data with --mode self")
-        out = self(batch["pc1"], batch["pc2"])
+        iters = self.training_iterations()
+        out = self(batch["pc1"], batch["pc2"], iters=iters)
         terms: dict[str, Tensor] = {}
         has_pose = bool(batch["has_pose"].all())
         if w.epe3d > 0:
@@ -61,14 +71,20 @@ class EgoFlowModule(L.LightningModule):
             terms["nonrigid"] = losses.end_point_error(out.flow_nonrigid, batch["flow_nonrigid"])
         if self.decomposed and has_pose and w.rigid > 0:
             euler_gt = geometry.matrix_to_euler(batch["pose"][:, :3, :3])
-            terms["rigid"] = losses.rigid_loss(out.euler, out.translation, euler_gt, batch["pose"][:, :3, 3],
-                                               w.rotation)
+            t_gt = batch["pose"][:, :3, 3]
+            if self.refine["supervise"] == "every_step" and out.iteration_poses:
+                weights = losses.refinement_step_weights(len(out.iteration_poses), self.refine["step_weights"],
+                                                         float(self.refine["gamma"]))
+                terms["rigid"] = losses.every_step_rigid_loss(out.iteration_poses, euler_gt, t_gt, w.rotation,
+                                                              weights)
+            else:
+                terms["rigid"] = losses.rigid_loss(out.euler, out.translation, euler_gt, t_gt, w.rotation)
         if w.self_supervised:
             warped = batch["pc1"] + out.flow
             nearest = losses.nearest_neighbours(warped, batch["pc2"])
             terms["nearest_neighbour"] = losses.nearest_neighbour_loss(warped, nearest)
             anchor = losses.anchor_points(warped, nearest)
-            backward = self(anchor, batch["pc1"]).flow
+            backward = self(anchor, batch["pc1"], iters=iters).flow
             terms["forward_backward"] = losses.cycle_loss(batch["pc1"], anchor, backward)
         weight_of = {"epe3d": w.epe3d, "nonrigid": w.nonrigid, "rigid": w.rigid,
                      "nearest_neighbour": w.nearest_neighbour, "forward_backward": w.forward_backward}
@@ -92,7 +108,8 @@ class EgoFlowModule(L.LightningModule):
         for b in range(batch["pc1"].shape[0]):
             pose_pred = out.pose[b] if self.decomposed and bool(batch["has_pose"][b]) else None
             rows.append(metrics.pair_metrics(
-                batch["pc1"][b], out.flow[b], batch["flow"][b], proj=batch["proj"][b],
+                batch["pc1"][b], out.flow[b], batch["flow"][b],
+                proj=batch["proj"][b] if bool(batch["has_proj"][b]) else None,
                 pose_pred=pose_pred, pose_gt=batch["pose"][b] if pose_pred is not None else None))
         return rows
 
@@ -115,12 +132,40 @@ class EgoFlowModule(L.LightningModule):
     # --- optimisation --------------------------------------------------------------------------
     def configure_optimizers(self):
         train = self.config["train"]
-        optimizer = torch.optim.Adam(self.parameters(), lr=float(train.get("lr", 1e-4)))
-        decay = train.get("lr_decay", {"start_epoch": 85, "every_epochs": 35, "factor": 0.7})
+        optimizer = torch.optim.Adam(self.parameters(), lr=float(train["lr"]))
+        decay = train["lr_decay"]
         start, every, factor = int(decay["start_epoch"]), int(decay["every_epochs"]), float(decay["factor"])
         scheduler = torch.optim.lr_scheduler.LambdaLR(
             optimizer, lambda epoch: step_decay_factor(epoch, start, every, factor))
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+
+def draw_iterations(bounds, seed: int, step: int) -> int:
+    """K_t in [lo, hi] for optimiser step ``step``: a function of (seed, step) only."""
+    lo, hi = int(bounds[0]), int(bounds[1])
+    return random.Random(seed * 1_000_003 + step).randint(lo, hi)
+
+
+def init_pose_net(pose_net: torch.nn.Module, kind: str) -> None:
+    """``zero``: PyTorch's default init with the last layer at zero, so every refinement step starts at
+    ΔT = I (a random regressor moves pc1 by metres and the first steps undo that). ``xavier``: every
+    layer Xavier-normal with zero biases, as the authors' code initialises. (--init / --resume overwrite
+    either.)"""
+    if kind == "zero":
+        torch.nn.init.zeros_(pose_net.fc_out.weight)
+        torch.nn.init.zeros_(pose_net.fc_out.bias)
+    elif kind == "xavier":
+        with torch.no_grad():
+            for name, param in pose_net.named_parameters():
+                if param.dim() == 1:
+                    param.zero_()
+                    continue
+                # Linear (out, in); lattice taps (T, in, out) act as a conv over T taps: fans in·T and out·T.
+                fan_in, fan_out = (param.shape[1], param.shape[0]) if param.dim() == 2 else \
+                    (param.shape[0] * param.shape[1], param.shape[0] * param.shape[2])
+                param.normal_(0.0, math.sqrt(2.0 / (fan_in + fan_out)))
+    else:
+        raise ValueError(f"pose_init must be zero or xavier, not {kind!r}")
 
 
 def step_decay_factor(epoch: int, start: int, every: int, factor: float) -> float:

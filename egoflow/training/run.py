@@ -14,6 +14,7 @@ from egoflow.checkpoints import CheckpointError, load_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import SamplingConfig
+from egoflow.training.config import stored_run_config
 from egoflow.training.module import EgoFlowModule
 
 
@@ -30,12 +31,15 @@ class TrainerOptions:
 
 def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
     data, train = config["data"], config["train"]
-    supervised_pose = train["mode"] != "self" and config["model"]["variant"] == "decomposed"
-    augment = AugmentConfig(**data["augment"]) if data.get("augment") else None
-    common = dict(max_depth=float(data["max_depth"]), seed=int(train["seed"]))
+    # The paper omits non-rigid augmentation (scaling) for the decomposed model in every mode: its
+    # ego-motion must stay a rigid motion; total-flow models keep HPLFlowNet's scaling.
+    decomposed = config["model"]["variant"] == "decomposed"
+    augment = AugmentConfig(**data["augment"]) if data["augment"] is not None else None
+    max_depth = float(data["max_depth"])
     train_cfg = SamplingConfig(num_points=data["num_points"], stride=int(data["stride"]), augment=augment,
-                               keep_rigid=supervised_pose, **common)
-    eval_cfg = SamplingConfig(num_points=data.get("eval_num_points"), **common)
+                               keep_rigid=decomposed, max_depth=max_depth, seed=int(train["seed"]))
+    eval_cfg = SamplingConfig(num_points=data["eval_num_points"], max_depth=max_depth,
+                              seed=int(data["eval_seed"]))
     return train_cfg, eval_cfg
 
 
@@ -52,7 +56,7 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     L.seed_everything(int(t["seed"]), workers=True, verbose=False)
 
     train_sampling, eval_sampling = sampling_configs(config)
-    eval_bs = t["batch_size"] if eval_sampling.num_points is not None else 1
+    eval_bs = 1  # the published protocol keeps every point of a cloud with fewer than num_points
     datamodule = PairDataModule(train=train, val=val, train_sampling=train_sampling, eval_sampling=eval_sampling,
                                 batch_size=int(t["batch_size"]), eval_batch_size=eval_bs,
                                 num_workers=int(config["data"]["num_workers"]))
@@ -74,7 +78,7 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     pl_trainer = L.Trainer(
         accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
         num_nodes=trainer.num_nodes, precision=t["precision"], max_epochs=int(t["epochs"]),
-        max_steps=int(t["max_steps"]), gradient_clip_val=t.get("gradient_clip"),
+        max_steps=int(t["max_steps"]), gradient_clip_val=t["gradient_clip"],
         check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
         logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir,
         plugins=[_SafeCheckpointIO(trust_checkpoint)], **extra)
@@ -128,7 +132,7 @@ def load_module(path: Path, map_location: str = "cpu", trust: bool = False) -> E
     config = (ckpt.get("hyper_parameters") or {}).get("config")
     if config is None:
         raise CheckpointError(f"{path}: not an egoflow training checkpoint (no config in hyper_parameters)")
-    module = EgoFlowModule(config)
+    module = EgoFlowModule(stored_run_config(config, f"{path}: stored config"))
     module.load_state_dict(ckpt["state_dict"])
     return module.eval().to(map_location)
 

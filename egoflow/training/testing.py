@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -11,6 +13,7 @@ import torch
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.training.evaluate import (EvaluationResult, evaluate, plot_error_histogram, plot_qualitative,
                                        write_predictions, write_result)
+from egoflow.training.refinement import plot_residual_vs_step, refinement_check
 from egoflow.training.run import eval_dataset, load_module
 
 
@@ -18,12 +21,16 @@ from egoflow.training.run import eval_dataset, load_module
 class TestOptions:
     data: Sequence[Path]
     out: Path
-    points: Optional[int] = None        # None: all points of each pair (the published protocol)
+    points: Optional[int] = 8192        # per cloud, pc1 and pc2 drawn independently (the published protocol);
+                                        # None: every point (not the published protocol)
+    seed: int = 0                       # seed of the evaluation sampling: a rerun scores the same points
     max_depth: float = 35.0
     device: str = "cpu"
     limit: Optional[int] = None         # evaluate only the first pairs
     renders: int = 2                    # qualitative pictures of the first pairs
     save_predictions: bool = False      # predictions.h5 beside metrics.json
+    refinement_check: bool = False      # one step on aligned / ±0.3 m offset pairs (egoflow.training.refinement)
+    check_pairs: int = 20               # pairs the refinement check uses
     trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoints)
 
 
@@ -32,8 +39,14 @@ def _predictor_of_module(module, iters: Optional[int]):
 
     def predict(pc1, pc2):
         out = module(pc1, pc2, iters=iters)
-        return out.flow, out.pose if decomposed else None
+        if not decomposed:
+            return out.flow, None
+        return out.flow, out.pose, out.iteration_poses
     return predict
+
+
+def _one_step_of_module(module):
+    return lambda pc1, pc2: module(pc1, pc2, iters=1).iteration_poses[0]
 
 
 def _baseline_predictor(name: str):
@@ -48,10 +61,10 @@ def _baseline_predictor(name: str):
 def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
               baseline: Optional[str] = None) -> list[EvaluationResult]:
     """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results."""
-    dataset = eval_dataset(opts.data, opts.points, opts.max_depth, limit=opts.limit)
-    runs = []
+    dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=opts.seed, limit=opts.limit)
+    runs = []  # (name, predictor, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, _baseline_predictor(baseline), opts.out))
+        runs.append((baseline, _baseline_predictor(baseline), opts.out, None))
         source = {"baseline": baseline}
     else:
         module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
@@ -59,19 +72,30 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         for k in iters:
             name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name, _predictor_of_module(module, k), sub))
+            runs.append((name, _predictor_of_module(module, k), sub, k if k is not None else default_k))
         source = {"checkpoint": str(checkpoint), "model": module.config["model"]["name"],
                   "variant": module.config["model"]["variant"]}
+    # The protocol travels with the numbers: a rerun with these settings scores the same points.
+    protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
+                "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,
+                "sampling": "pc1 and pc2 drawn independently" if opts.points is not None else "every point"}
     results = []
-    for name, predictor, out_dir in runs:
+    for name, predictor, out_dir, k in runs:
         result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
                           keep=None if opts.save_predictions else opts.renders)
         if opts.save_predictions:
             write_predictions(result, out_dir / "predictions.h5")
-        write_result(result, out_dir, extra={**source, "data": [str(p) for p in opts.data], "points": opts.points})
+        write_result(result, out_dir, extra={**source, **protocol, "iters": k})
         for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
             plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
                              out_dir / f"render_{pair_id}.png", title=f"{name}: pair {pair_id}")
         results.append(result)
     plot_error_histogram(results, opts.out / "epe3d_histogram.png")
+    steps = {r.name: r.steps for r in results if r.steps}
+    if steps:
+        plot_residual_vs_step(steps, opts.out / "residual_vs_step.png")
+    if opts.refinement_check and baseline is None and module.decomposed:
+        check = refinement_check(_one_step_of_module(module), itertools.islice(dataset, opts.check_pairs),
+                                 device=opts.device)
+        (opts.out / "refinement_check.json").write_text(json.dumps({**source, **protocol, **check}, indent=2))
     return results
