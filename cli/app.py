@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Optional
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -26,19 +25,15 @@ from cli.commands import (
 
 
 class _Commands(TyperGroup):
-    """The one place where errors become one line and a non-zero exit: an EgoflowError (bad input,
-    configuration, checkpoint: the message names the file) exits 1; a usage error (Typer's own checks of
-    paths and choices) exits 2 in click's plain form, whose error stays on one line where Typer's box
-    would wrap a long path."""
+    """The one place where an EgoflowError (bad input, configuration, checkpoint; its message names the
+    file and the problem) becomes one line and exit status 1. Usage errors (Typer's own checks of paths,
+    numbers and choices) exit 2 with Typer's message."""
 
-    def invoke(self, ctx: click.Context):
+    def invoke(self, ctx: typer.Context):
         try:
             return super().invoke(ctx)
         except EgoflowError as err:
             fail(str(err))
-        except click.UsageError as err:
-            err.show()
-            raise typer.Exit(err.exit_code) from None
 
 
 app = typer.Typer(

@@ -8,58 +8,60 @@ from typing import List, Optional
 import typer
 from rich.table import Table
 
+from cli.choices import Baseline, value
 from cli.common import console, fail
 from egoflow.metric_labels import METRIC_LABELS
 
+PUBLISHED_POINTS = 8192  # per cloud, as HPLFlowNet and the paper evaluate
+
+
+def parse_points(text: str) -> Optional[int]:
+    """``--points``: a positive count, or ``all`` (every point: None)."""
+    if text.strip().lower() == "all":
+        return None
+    if not text.strip().isdigit() or int(text) < 1:
+        raise typer.BadParameter(f"{text!r}: expected a positive number of points or 'all'")
+    return int(text)
+
+
+def parse_iters(items: List[str]) -> List[int]:
+    """``--iters 1,5,10`` and ``--iters 1 --iters 5`` (click options take one value each, so no ``--iters 1 5``)."""
+    parts = [k.strip() for item in items for k in item.split(",") if k.strip()]
+    if not all(k.isdigit() and int(k) >= 1 for k in parts):
+        raise typer.BadParameter(f"{','.join(items)!r}: expected integers K >= 1, e.g. --iters 1,5,10")
+    return [int(k) for k in parts]
+
 
 def main(
-    ctx: typer.Context,
-    checkpoint: Optional[Path] = typer.Argument(None, help="Checkpoint of `egoflow fit` (omit with --baseline)."),
-    data: List[Path] = typer.Option(..., "--data", help="Test pair file(s) (schema-v1 HDF5)."),
-    iters: Optional[List[str]] = typer.Option(
-        None, "--iters", help="Inference iterations K; several give the iterations table: --iters 1 5 10 20 30 "
-                              "(or 1,5,10,20,30, or --iters 1 --iters 5)."),
-    baseline: Optional[str] = typer.Option(None, help="Evaluate a baseline instead: icp | zero."),
-    points: Optional[int] = typer.Option(None, help="Points per cloud (default: all, the published protocol)."),
+    checkpoint: Optional[Path] = typer.Argument(None, exists=True, dir_okay=False,
+                                                help="Checkpoint of `egoflow fit` (omit with --baseline)."),
+    data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False,
+                                    help="Test pair file(s) (schema-v1 HDF5); repeat for several."),
+    iters: List[str] = typer.Option([], "--iters", callback=parse_iters, metavar="K[,K...]",
+                                    help="Inference iterations K; several give the iterations table: "
+                                         "--iters 1,5,10,20,30 (or --iters 1 --iters 5 ...)."),
+    baseline: Optional[Baseline] = typer.Option(None, help="Evaluate a baseline instead of a checkpoint."),
+    points: str = typer.Option(str(PUBLISHED_POINTS), callback=parse_points, metavar="N|all",
+                               help=f"Points per cloud, pc1 and pc2 drawn independently after the depth cut "
+                                    f"({PUBLISHED_POINTS}: the published protocol); 'all': every point "
+                                    f"(not the published protocol)."),
+    seed: int = typer.Option(0, help="Seed of the evaluation sampling (a rerun scores the same points)."),
     device: str = typer.Option("cpu", help="Torch device."),
-    limit: Optional[int] = typer.Option(None, help="Only the first N pairs."),
+    limit: Optional[int] = typer.Option(None, min=1, help="Only the first N pairs."),
     out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
     save_predictions: bool = typer.Option(False, "--save-predictions",
                                           help="Also write predictions.h5 (predicted flow and pose per pair)."),
+    trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
+                                          help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
+                                               "you trust: unpickling can run code)."),
 ) -> None:
-    # `--iters 1 5 10`: an option takes one value, so the further numbers arrive as positional
-    # arguments (the first of them possibly as CHECKPOINT); sort the numbers back into --iters.
-    positional = [str(checkpoint)] * (checkpoint is not None) + list(ctx.args)
-    numbers = [a for a in positional if iters and a.replace(",", "").isdigit()]
-    others = [a for a in positional if a not in numbers]
-    if len(others) > 1:
-        fail(f"unexpected argument(s): {' '.join(others[1:])}")
-    checkpoint = Path(others[0]) if others else None
-    iters = [*(iters or []), *numbers]
-    from data_prep.errors import DataFormatError
-    from egoflow.data.dataset import UnlabelledDataError
-    from egoflow.training.run import CheckpointError
     from egoflow.training.testing import TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline icp|zero")
-    if baseline is not None and baseline not in ("icp", "zero"):
-        fail(f"unknown baseline {baseline!r}: choose icp or zero")
-    for path in [*data, *([checkpoint] if checkpoint else [])]:
-        if not path.is_file():
-            fail(f"{path}: no such file")
-    try:
-        ks = [int(k) for item in iters for k in item.split(",") if k.strip()]
-    except ValueError:
-        fail(f"--iters {' '.join(iters)}: expected integers, e.g. --iters 1 5 10")
-    if any(k < 1 for k in ks):
-        fail("--iters: K must be at least 1")
-    opts = TestOptions(data=data, out=out, points=points, device=device, limit=limit,
-                       save_predictions=save_predictions)
-    try:
-        results = run_tests(opts, checkpoint, iters=ks or [None], baseline=baseline)
-    except (DataFormatError, CheckpointError, UnlabelledDataError) as exc:
-        fail(str(exc))
+    opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
+                       save_predictions=save_predictions, trust_checkpoint=trust_checkpoint)
+    results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")
     present = [(k, label) for k, label in METRIC_LABELS.items() if any(k in r.means for r in results)]

@@ -1,0 +1,32 @@
+"""The fixed choices of the command line as Enums, so that Typer lists them in --help and refuses others.
+
+Plain string values (no torch, no pydantic here): the commands pass ``.value`` on to the typed
+configuration, which names the same choices (tests/test_cli.py checks that they agree).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Mode(str, Enum):
+    """Training supervision (paper §3.3): ground truth, ground truth + self-supervised, self-supervised."""
+    full = "full"
+    hybrid = "hybrid"
+    self = "self"
+
+
+class Variant(str, Enum):
+    """``total``: HPLFlowNet alone; ``decomposed``: ego-motion + non-rigid residual."""
+    total = "total"
+    decomposed = "decomposed"
+
+
+class Baseline(str, Enum):
+    icp = "icp"
+    zero = "zero"
+
+
+def value(choice: Enum | None) -> str | None:
+    """The plain string of an optional choice."""
+    return None if choice is None else choice.value
