@@ -1,7 +1,7 @@
 """The pinhole camera and the HPL frame: intrinsics, the axis flips between camera frames, and the
 one back-projection of pixels at a depth into HPL points that every converter and benchmark uses.
 
-Frames (docs: DESIGN.md "Frame", DATA_SPEC.md §B5): OpenCV camera axes (CV: x right, y down, z
+Frames (docs/DESIGN.md "Coordinate frame", docs/DATA_SPEC.md §B5): OpenCV camera axes (CV: x right, y down, z
 forward), Blender camera axes (BL: x right, y up, z backward) and HPL (x left, y up, z forward).
 The flips between them are diagonal ±1 maps, each its own inverse, stored as their sign vectors.
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CV_TO_HPL = np.array([-1.0, -1.0, 1.0])  # S of DESIGN.md (HPL -> CV is the same flip)
-BL_TO_HPL = np.array([-1.0, 1.0, -1.0])  # N of DATA_SPEC.md §B5
+CV_TO_HPL = np.array([-1.0, -1.0, 1.0])  # S of docs/DESIGN.md (HPL -> CV is the same flip)
+BL_TO_HPL = np.array([-1.0, 1.0, -1.0])  # N of docs/DATA_SPEC.md §B5
 BL_TO_CV = BL_TO_HPL * CV_TO_HPL
 
 
@@ -26,7 +26,7 @@ def flip_matrix(signs: np.ndarray, homogeneous: bool = False) -> np.ndarray:
 class Intrinsics:
     """Square pixels, zero skew, pixel centres at integer (u right, v down); pixels and scene units.
 
-    The defaults are FlyingThings3D's real camera (DATA_SPEC.md §A3). ``width`` and ``height`` may
+    The defaults are FlyingThings3D's real camera (docs/DATA_SPEC.md §A3). ``width`` and ``height`` may
     stay unset where the image size comes from the files (the converters); ``baseline`` is the
     stereo baseline of the disparities.
     """
@@ -44,7 +44,7 @@ class Intrinsics:
         return self.proj()[:, :3]
 
     def proj(self) -> np.ndarray:
-        """(3, 4) P with [u, v, 1]ᵀ ∝ P · [p_cv ; 1] (DESIGN.md: P acts on S·p_hpl = p_cv)."""
+        """(3, 4) P with [u, v, 1]ᵀ ∝ P · [p_cv ; 1] (docs/DESIGN.md: P acts on S·p_hpl = p_cv)."""
         return np.array(
             [[self.focal, 0.0, self.cx, 0.0], [0.0, self.focal, self.cy, 0.0], [0.0, 0.0, 1.0, 0.0]],
             dtype=np.float64,

@@ -1,6 +1,6 @@
 """Rigid poses, batched: Euler sxyz <-> rotation matrix, 4x4 composition and application.
 
-Conventions (DESIGN.md "Coordinate frame", "Rotations"): a pose ``T = [R | t]`` maps
+Conventions (docs/DESIGN.md "Coordinate frame"): a pose ``T = [R | t]`` maps
 coordinates of the first camera to the second, ``p2 = R p1 + t``; Euler angles are
 static-axes x-y-z ("sxyz": ``R = Rz(e2) Ry(e1) Rx(e0)``), which is roma's lowercase
 ``"xyz"`` convention. Every function takes any number of leading batch dimensions.

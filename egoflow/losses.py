@@ -1,4 +1,4 @@
-"""The paper's loss terms (§3.2) and their weighting per training mode (DESIGN.md "Training modes").
+"""The paper's loss terms (§3.2) and their weighting per training mode (docs/DESIGN.md "Training modes").
 
 Every term is a mean over points per sample, then a mean over the batch. Clouds are (B, N, 3).
 """

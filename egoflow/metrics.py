@@ -1,4 +1,4 @@
-"""Evaluation metrics of the scene-flow protocol shared by every published method (DESIGN.md "Metrics").
+"""Evaluation metrics of the scene-flow protocol shared by every published method (docs/DESIGN.md "Metrics").
 
 Per pair each metric is a mean over points; a data set's figure is the mean over pairs
 (:class:`MetricAccumulator`). Inputs are torch tensors, channels-last. The names and table headers

@@ -1,4 +1,4 @@
-"""`egoflow prep flyingthings` end to end on the synthetic FlyingThings3D tree (DATA_SPEC.md §D2).
+"""`egoflow prep flyingthings` end to end on the synthetic FlyingThings3D tree (docs/DATA_SPEC.md §D2).
 
 The tree's truth (subset index -> scene and frame, poses, static pixels) comes from the generator,
 which renders by ray casting; the converter only sees the raw files. Back-projection is compared

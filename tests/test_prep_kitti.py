@@ -1,6 +1,6 @@
 """`egoflow prep kitti`: selection, back-projection, ego-motion, ground rules, bad input, resume.
 
-The end-to-end tests run on the synthetic KITTI tree (data_prep.synthetic, DATA_SPEC §D3): 3 scenes
+The end-to-end tests run on the synthetic KITTI tree (data_prep.synthetic, docs/DATA_SPEC.md §D3): 3 scenes
 of 320×96 with the real focal length, a known ego-motion and a car moving on its own.
 """
 
@@ -31,7 +31,7 @@ from data_prep.synthetic import render_kitti_tree
 runner = CliRunner()
 P_RECT_02 = np.array([[721.5377, 0.0, 609.5593, 44.85728],
                       [0.0, 721.5377, 172.854, 0.2163791],
-                      [0.0, 0.0, 1.0, 0.002745884]])  # the most common KITTI matrix (DATA_SPEC §C3)
+                      [0.0, 0.0, 1.0, 0.002745884]])  # the most common KITTI matrix (docs/DATA_SPEC.md §C3)
 CAM0_OFFSET_HPL = np.array([0.06, 0.0, 0.0])  # back-projected frame − camera-2 frame, HPL axes
 
 
@@ -96,7 +96,7 @@ def test_backprojection_matches_a_per_pixel_inverse_of_p_and_reprojects():
                                     P_RECT_02, 0.54)
     np.testing.assert_allclose(pts.pc1, ref1, rtol=0, atol=1e-5)
     np.testing.assert_allclose(pts.pc1 + pts.flow, ref2, rtol=0, atol=1e-5)
-    # proj contract (DESIGN.md): [u, v, 1] ∝ P · [S·p; 1] with S = diag(-1, -1, 1).
+    # proj contract (docs/DESIGN.md): [u, v, 1] ∝ P · [S·p; 1] with S = diag(-1, -1, 1).
     homogeneous = np.c_[pts.pc1 * [-1, -1, 1], np.ones(len(pts.pc1))] @ P_RECT_02.T
     np.testing.assert_allclose(homogeneous[:, :2] / homogeneous[:, 2:], np.c_[cols, rows], atol=1e-3)
 

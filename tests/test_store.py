@@ -1,4 +1,4 @@
-"""HDF5 pair store: round trips (our writer <-> raw h5py following DESIGN.md), refusals, resume, pickling."""
+"""HDF5 pair store: round trips (our writer <-> raw h5py following docs/DESIGN.md), refusals, resume, pickling."""
 
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def test_round_trip_every_field(tmp_path, fields, compression):
 
 
 def test_layout_matches_design_read_with_plain_h5py(tmp_path):
-    """Our writer's file, read without our reader, has exactly the DESIGN.md layout."""
+    """Our writer's file, read without our reader, has exactly the docs/DESIGN.md layout."""
     path = tmp_path / "t.h5"
     record = make_record(4, pose=True, masks=True)
     with PairWriter(path, **WRITER) as writer:
@@ -117,7 +117,7 @@ def test_layout_matches_design_read_with_plain_h5py(tmp_path):
 
 
 def write_by_hand(path, *, schema=SCHEMA, version=SCHEMA_VERSION):
-    """A file written straight from DESIGN.md with plain h5py (the independent writer)."""
+    """A file written straight from docs/DESIGN.md with plain h5py (the independent writer)."""
     record = make_record(2, pc2=True)
     with h5py.File(path, "w") as f:
         f.attrs.update(schema=schema, schema_version=version, dataset="kitti", split="training", frame="hpl",

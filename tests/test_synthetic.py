@@ -32,7 +32,7 @@ from data_prep.synthetic.layouts import flyingthings_scene
 from data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
 from data_prep.synthetic.world import Box, World, cast_rays
 
-N = np.diag([-1.0, 1.0, -1.0])  # Blender camera axes -> HPL (DATA_SPEC.md §B5), written out independently
+N = np.diag([-1.0, 1.0, -1.0])  # Blender camera axes -> HPL (docs/DATA_SPEC.md §B5), written out independently
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""`egoflow prep kitti`: KITTI Scene Flow 2015 training scenes -> OUT/training.h5 (DATA_SPEC §C)."""
+"""`egoflow prep kitti`: KITTI Scene Flow 2015 training scenes -> OUT/training.h5 (docs/DATA_SPEC.md §C)."""
 
 from __future__ import annotations
 

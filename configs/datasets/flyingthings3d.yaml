@@ -1,4 +1,4 @@
-# FlyingThings3D subset (DispNet/FlowNet2.0), 960x540: DATA_SPEC.md §A3, §A5.
+# FlyingThings3D subset (DispNet/FlowNet2.0), 960x540: docs/DATA_SPEC.md §A3, §A5.
 # Used by `egoflow prep flyingthings` (the default --preset).
 camera:
   focal: 1050.0     # pixels (35 mm virtual lens)

@@ -1,5 +1,5 @@
 # The small synthetic FlyingThings3D tree (96x54) of `egoflow prep synthetic --raw flyingthings`:
-# the real camera scaled by 1/10 (DATA_SPEC.md §D2).
+# the real camera scaled by 1/10 (docs/DATA_SPEC.md §D2).
 camera:
   focal: 105.0
   cx: 47.5

@@ -1,5 +1,5 @@
 # Every channel width of paper.yaml divided by 8: the reduced models of the golden test vectors
-# (../shared/golden/README.md "Width reduction"). HPLFlowNet alone: 321,047 parameters.
+# (tests/golden/README.md "Width reduction"). HPLFlowNet alone: 321,047 parameters.
 name: w8
 variant: decomposed
 iters_train: 2

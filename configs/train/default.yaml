@@ -2,7 +2,7 @@
 # `egoflow fit` merges, in order: this file, the file given with --config, then command-line options.
 # The resolved result is written to RUN_DIR/config.yaml and stored in every checkpoint.
 train:
-  mode: hybrid            # full | hybrid | self: loss weights from the table in DESIGN.md
+  mode: hybrid            # full | hybrid | self: loss weights from the table in docs/DESIGN.md
   loss_weights: {}        # per-term overrides, e.g. {forward_backward: 0.5}; rotation = w_rot (10)
   lr: 1.0e-4              # Adam
   lr_decay:               # constant for 85 epochs, then x0.7 every 35 epochs

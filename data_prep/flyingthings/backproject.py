@@ -1,4 +1,4 @@
-"""One subset pair's raw files -> index-aligned clouds pc1 and flow in the HPL frame (DATA_SPEC.md §A3–A5).
+"""One subset pair's raw files -> index-aligned clouds pc1 and flow in the HPL frame (docs/DATA_SPEC.md §A3–A5).
 
 Subset disparities are negative, d = −f·B/Z. A valid pixel (u, v) has both occlusion masks clear and
 every value finite (real .flo files hold NaN); it lands at depth Z1 = −f·B/d in frame t and, moved by

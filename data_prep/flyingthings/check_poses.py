@@ -1,4 +1,4 @@
-"""The pose-convention self-check of DATA_SPEC.md §B6, run on written pairs.
+"""The pose-convention self-check of docs/DATA_SPEC.md §B6, run on written pairs.
 
 For a sample of pairs, the share of points whose ground-truth flow the ego-motion explains,
 ‖pc1 + flow − (R·pc1 + t)‖ < tol, is computed for the chosen convention and for each plausible wrong

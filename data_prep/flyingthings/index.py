@@ -1,4 +1,4 @@
-"""Subset index <-> full-dataset frame (DATA_SPEC.md §B3).
+"""Subset index <-> full-dataset frame (docs/DATA_SPEC.md §B3).
 
 The subset numbers the frames of a split 0000000, 0000001, … in lexicographic order of
 (letter, scene, frame) over the full dataset's frames that are *not* in all_unused_files.txt.

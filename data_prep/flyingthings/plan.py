@@ -54,7 +54,7 @@ class SplitPlan:
 
 def pose_frames(index: SubsetIndex, i: int, pairing: str) -> tuple[FrameRef, FrameRef | None]:
     """The frames whose cameras give pair i's pose: (frame, frame + 1) exactly, or the reference's
-    (entry i, entry i + 1) of the subset order (DATA_SPEC.md §B4: wrong across a scene boundary)."""
+    (entry i, entry i + 1) of the subset order (docs/DATA_SPEC.md §B4: wrong across a scene boundary)."""
     ref = index.frames[i]
     if pairing == "exact":
         return ref, FrameRef(ref.scene, ref.frame + 1)

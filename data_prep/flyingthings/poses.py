@@ -1,4 +1,4 @@
-"""Relative camera poses from camera_data.txt matrices, in the HPL frame (DATA_SPEC.md §B5).
+"""Relative camera poses from camera_data.txt matrices, in the HPL frame (docs/DATA_SPEC.md §B5).
 
 camera_data.txt holds camera-to-world matrices in Blender camera axes (x right, y up, z backward).
 A static point seen at p1 (camera 1) is at p2 = R_rel p1 + t_rel (camera 2) with

@@ -1,4 +1,4 @@
-"""KITTI disparity + flow -> index-aligned point clouds in the HPL frame (DATA_SPEC §C3).
+"""KITTI disparity + flow -> index-aligned point clouds in the HPL frame (docs/DATA_SPEC.md §C3).
 
 The published protocol (HPLFlowNet's KITTI preprocessing) back-projects with each scene's
 ``P_rect_02`` and a 0.54 m baseline: ``Z = f·B / (d + 1e-5)``,

@@ -1,4 +1,4 @@
-"""KITTI Scene Flow 2015 training scenes -> ``OUT/training.h5`` (schema v1), DATA_SPEC §C.
+"""KITTI Scene Flow 2015 training scenes -> ``OUT/training.h5`` (schema v1), docs/DATA_SPEC.md §C.
 
 Per scene: back-project disparity and flow into index-aligned HPL clouds, fit the ego-motion on
 the static background (obj_map == 0, before ground removal: the road pins pitch and height),

@@ -1,7 +1,7 @@
 """Rigid motion between index-aligned point sets: weighted Kabsch, RANSAC start, robust refit.
 
 KITTI Scene Flow 2015 has no pose ground truth; the ego-motion of a scene is the rigid motion of
-its static background (DATA_SPEC §C5). Convention (DESIGN.md): q ≈ R p + t.
+its static background (docs/DATA_SPEC.md §C5). Convention (docs/DESIGN.md): q ≈ R p + t.
 """
 
 from __future__ import annotations

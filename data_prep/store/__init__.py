@@ -1,4 +1,4 @@
-"""The HDF5 pair store, schema version 1 (DESIGN.md "HDF5 pair store").
+"""The HDF5 pair store, schema version 1 (docs/DESIGN.md "HDF5 pair store").
 
 ``PairWriter`` writes pairs through a temporary file and resumes after an interruption,
 ``PairStore`` reads them (lazily; safe in DataLoader workers), ``check_store`` validates a file.

@@ -1,4 +1,4 @@
-"""Schema version 1 of the HDF5 pair store (DESIGN.md "HDF5 pair store"): names, dtypes, tolerances, validation.
+"""Schema version 1 of the HDF5 pair store (docs/DESIGN.md "HDF5 pair store"): names, dtypes, tolerances, validation.
 
 The same checks serve the writer (refuse a bad record before anything is written)
 and ``egoflow prep check`` (find what is wrong in an existing file).

@@ -1,7 +1,7 @@
 """Synthetic scenes with exact ground truth: analytic worlds, ray casting, raw-format trees, HDF5 pairs.
 
 ``render_flyingthings_tree`` and ``render_kitti_tree`` write trees in the datasets' own file formats
-(DATA_SPEC.md §D); ``write_synthetic_pairs`` writes schema-v1 HDF5 pairs directly.
+(docs/DATA_SPEC.md §D); ``write_synthetic_pairs`` writes schema-v1 HDF5 pairs directly.
 """
 
 from data_prep.synthetic.flyingthings_tree import FlyingThingsTruth, SubsetFrame, render_flyingthings_tree

@@ -29,7 +29,7 @@ class Intrinsics:
                            np.arange(self.height, dtype=np.float64))
 
 
-# FlyingThings3D: the real 960x540 camera (DATA_SPEC.md §A3) and the fast test size (§D2).
+# FlyingThings3D: the real 960x540 camera (docs/DATA_SPEC.md §A3) and the fast test size (§D2).
 FT3D_FULL = Intrinsics(960, 540, 1050.0, 479.5, 269.5)
 FT3D_SMALL = Intrinsics(96, 54, 105.0, 47.5, 26.5)
 # KITTI: a typical P_rect_02 at full size, and the 320x96 crop that keeps f (§D3).

@@ -1,6 +1,6 @@
 """A FlyingThings3D-subset tree with full-dataset camera data, rendered from analytic scenes.
 
-Reproduces the layout of DATA_SPEC.md §A1 (left-view items only), the camera data of
+Reproduces the layout of docs/DATA_SPEC.md §A1 (left-view items only), the camera data of
 §B1 and every quirk of the fixture plan §D2:
 
 * TRAIN/A/0000 frames 6-9, plain;
@@ -39,7 +39,7 @@ from data_prep.synthetic.poses import relative_pose_hpl, right_camera
 from data_prep.synthetic.render import hidden_from, render_view, scene_flow, shade
 from data_prep.synthetic.world import World
 
-BASELINE = 1.0  # FlyingThings3D scene units (DATA_SPEC.md §A3)
+BASELINE = 1.0  # FlyingThings3D scene units (docs/DATA_SPEC.md §A3)
 FIRST_FRAME = 6
 NAN_PIXELS = 5
 SPLIT_DIRS = {"TRAIN": "train", "TEST": "val"}

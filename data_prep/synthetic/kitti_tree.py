@@ -1,4 +1,4 @@
-"""A KITTI Scene Flow 2015 training tree rendered from analytic road scenes (DATA_SPEC.md §C, §D3).
+"""A KITTI Scene Flow 2015 training tree rendered from analytic road scenes (docs/DATA_SPEC.md §C, §D3).
 
 Each scene: ground 1.65 m below the camera, a wall 30 m ahead with sky above it, static blocks
 at the sides, one car (obj_map = 1) crossing laterally, ego-motion ~1 m forward and ~1° yaw.
@@ -28,7 +28,7 @@ from data_prep.synthetic.layouts import kitti_scene
 from data_prep.synthetic.poses import relative_pose_hpl
 from data_prep.synthetic.render import render_view, scene_flow, shade
 
-# The disparity baseline hpl assumes (DATA_SPEC.md §C3); disparities are written with it so that
+# The disparity baseline hpl assumes (docs/DATA_SPEC.md §C3); disparities are written with it so that
 # its Z = f·0.54/d reproduces the rendered depth up to quantisation.
 DISPARITY_BASELINE = 0.54
 MAX_DEPTH = 80.0  # beyond this the fixture marks disparity invalid (§D3)

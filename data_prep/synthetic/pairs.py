@@ -29,7 +29,7 @@ GENERATOR = "egoflow.synthetic.pairs v1"
 
 
 def projection(intr: Intrinsics) -> np.ndarray:
-    """P with [u, v, 1]ᵀ ∝ P·[S·p; 1] (DESIGN.md ``proj``)."""
+    """P with [u, v, 1]ᵀ ∝ P·[S·p; 1] (docs/DESIGN.md ``proj``)."""
     return np.hstack([intr.matrix, np.zeros((3, 1))])
 
 

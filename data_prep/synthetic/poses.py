@@ -2,7 +2,7 @@
 
 World: Blender style, z up, metres. Cameras are camera-to-world 4x4 matrices in
 Blender camera axes (x right, y up, z backward), as FlyingThings3D's
-``camera_data.txt`` stores them (DATA_SPEC.md §B2).
+``camera_data.txt`` stores them (docs/DATA_SPEC.md §B2).
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import numpy as np
 
 # Blender camera axes -> OpenCV camera axes (and back: it is its own inverse).
 BL_TO_CV = np.diag([1.0, -1.0, -1.0])
-# Blender camera axes -> HPL axes (x left, y up, z forward): N of DATA_SPEC.md §B5.
+# Blender camera axes -> HPL axes (x left, y up, z forward): N of docs/DATA_SPEC.md §B5.
 BL_TO_HPL = np.diag([-1.0, 1.0, -1.0])
-# OpenCV camera axes -> HPL axes: S of DESIGN.md.
+# OpenCV camera axes -> HPL axes: S of docs/DESIGN.md.
 CV_TO_HPL = np.diag([-1.0, -1.0, 1.0])
 # A camera looking along world +y with world +z up (the real camera_data sample's orientation).
 LOOK_ALONG_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -54,7 +54,7 @@ def right_camera(left_c2w: np.ndarray, baseline: float) -> np.ndarray:
 
 
 def relative_pose_hpl(c2w_1: np.ndarray, c2w_2: np.ndarray) -> np.ndarray:
-    """Pose T mapping points of camera 1 to camera 2, in HPL axes (DATA_SPEC.md §B5).
+    """Pose T mapping points of camera 1 to camera 2, in HPL axes (docs/DATA_SPEC.md §B5).
 
     In Blender camera axes R_rel = R2ᵀR1 and t_rel = R2ᵀ(t1 − t2); in HPL axes
     R_H = N R_rel N and t_H = N t_rel with N = diag(−1, 1, −1).

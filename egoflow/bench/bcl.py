@@ -2,7 +2,7 @@
 
 bcn1_ blurs 580 -> 1024 -> 1024 channels over 15 taps on the scale-0 lattice (≈18.6k vertices for
 two 8192-point clouds) and slices onto the 8192 input points; it is 2.99 s of the reference's
-7.25 s forward (LATTICE_NOTES, 2-core CPU). The baseline measured in the same run computes what
+7.25 s forward (docs/LATTICE_NOTES.md, 2-core CPU). The baseline measured in the same run computes what
 the reference does: gather into a (1, C, 15, H) tensor, Conv2d with (15, 1) kernels, a 1x1 Conv2d,
 slice. The lattice tables are random (timing only): uniform neighbour indices with a fraction of
 absent taps (51% was measured at scale 0 on an 8192-point street scene, 63% on the 2048-point
@@ -26,10 +26,10 @@ from egoflow.bench.report import BenchRow
 from egoflow.lattice.types import CloudLattice, LatticeScale
 from egoflow.layers import CorrBCL, UpBCL
 
-REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, LATTICE_NOTES (2-core CPU, 2 threads)
+REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, docs/LATTICE_NOTES.md (2-core CPU, 2 threads)
 IN_CHANNELS, WIDTHS, TAPS = 580, (1024, 1024), 15
 ABSENT_FRACTION = 0.51
-# corr1: scale 2 (5473 / 5601 vertices for the LATTICE_NOTES scene), 64 features, [32, 32] then [64, 64].
+# corr1: scale 2 (5473 / 5601 vertices for the docs/LATTICE_NOTES.md scene), 64 features, [32, 32] then [64, 64].
 REFERENCE_CORR_S = 1.60
 CORR_FEATURES, CORR_WIDTHS, CORR_OUT, CORR_VERTICES = 64, (32, 32), (64, 64), (5473, 5601)
 CORR_ABSENT = (0.22, 0.35)  # absent patch / displaced-patch taps at scale 2 of the golden scene
@@ -135,7 +135,7 @@ def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tenso
     rows = [BenchRow(f"{what}: forward", ours_fwd, "s", ref_fwd, "reference-style, same run", notes=notes)]
     if reference_s is not None:
         rows.append(BenchRow(f"{what}: forward", ours_fwd, "s", reference_s,
-                             "published code (LATTICE_NOTES, 2-core CPU)", notes="real lattice there"))
+                             "published code (docs/LATTICE_NOTES.md, 2-core CPU)", notes="real lattice there"))
     rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train, "reference-style, same run",
                          notes=notes))
     for name, training in (("forward", False), ("forward+backward", True)):

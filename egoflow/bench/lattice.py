@@ -18,7 +18,7 @@ from egoflow.bench.report import BenchRow
 from egoflow.lattice import PAPER_SCALES, build_lattice
 
 REFERENCE_MS = {1: 826.0, 2: 830.0}
-REFERENCE_NAME = "reference generator (LATTICE_NOTES, 2-core CPU)"
+REFERENCE_NAME = "reference generator (docs/LATTICE_NOTES.md, 2-core CPU)"
 
 
 def _sample_rect(rng, n, lo, hi):

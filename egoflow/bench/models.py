@@ -1,6 +1,6 @@
 """`egoflow bench models`: whole-network inference and training steps at the paper's widths.
 
-Inputs: two 8192-point clouds of the street-like scene of LATTICE_NOTES (the scene the
+Inputs: two 8192-point clouds of the street-like scene of docs/LATTICE_NOTES.md (the scene the
 reference was measured on), batch 1, float32, lattice built inside the model ("exact" mode).
 Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s at 2 threads,
 11.5 s at 1; 2.5 GiB peak RSS; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the
@@ -22,13 +22,13 @@ import torch
 
 from egoflow.bench.report import BenchRow
 
-REFERENCE = "reference HPLFlowNet (LATTICE_NOTES, 2-core CPU, 2 threads)"
+REFERENCE = "reference HPLFlowNet (docs/LATTICE_NOTES.md, 2-core CPU, 2 threads)"
 REFERENCE_FORWARD_S = {2: 7.25, 1: 11.5}  # by thread count
 REFERENCE_FORWARD_GIB = 2.5
 REFERENCE_TRAIN_STEP_S = 12.6 + 14.2
 REFERENCE_TRAIN_GIB = 4.0
 REFERENCE_HPLFLOWNET_PARAMS = 19_303_843  # float parameters of the published model (golden README)
-FORWARD_GFLOP = 543.0       # the reference's HPLFlowNet forward on that input (LATTICE_NOTES)
+FORWARD_GFLOP = 543.0       # the reference's HPLFlowNet forward on that input (docs/LATTICE_NOTES.md)
 MATMUL_SIZE = 2048
 
 

@@ -33,7 +33,7 @@ from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 MODES = ("exact", "reference")
 # Default "exact": coarse scales come from integer keys, (f'/f)·key, so every device
 # and every batch composition gives the same lattice, without the reference's float
-# noise (exact ties and "phantom" vertices of total weight < 1e-4, LATTICE_NOTES).
+# noise (exact ties and "phantom" vertices of total weight < 1e-4, docs/LATTICE_NOTES.md).
 # Scale 0 is identical in both modes. Use "reference" to reproduce the published
 # code's coarse lattices (golden vectors, checkpoints trained on them).
 DEFAULT_MODE = "exact"
