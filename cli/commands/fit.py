@@ -8,7 +8,8 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import console, fail
+from cli.choices import Mode, Variant, value
+from cli.common import console
 
 
 def _devices(value: str):
@@ -16,12 +17,12 @@ def _devices(value: str):
 
 
 def main(
-    data: List[Path] = typer.Option(..., "--data", help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
-    val: Optional[List[Path]] = typer.Option(None, "--val", help="Validation pair file(s)."),
-    mode: Optional[str] = typer.Option(None, help="full | hybrid | self (default from the config: hybrid)."),
+    data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False, help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
+    val: Optional[List[Path]] = typer.Option(None, "--val", exists=True, dir_okay=False, help="Validation pair file(s)."),
+    mode: Optional[Mode] = typer.Option(None, help="Supervision (default from the config: hybrid)."),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML merged over configs/train/default.yaml."),
     model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, tiny) or YAML path."),
-    variant: Optional[str] = typer.Option(None, help="total (HPLFlowNet alone) | decomposed."),
+    variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed."),
     iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),
     iters_eval: Optional[int] = typer.Option(None, help="K at validation / inference (default: the model's)."),
     epochs: Optional[int] = typer.Option(None, help="Epochs to train."),
@@ -40,29 +41,24 @@ def main(
     strategy: str = typer.Option("auto", help="auto, ddp, ddp_spawn, ..."),
     num_nodes: int = typer.Option(1, help="Nodes for multi-node DDP."),
     out: Path = typer.Option(Path("runs/fit"), "--out", help="Run folder."),
-    resume: Optional[Path] = typer.Option(None, help="Resume the whole trainer state from this checkpoint."),
-    init: Optional[Path] = typer.Option(None, help="Initialise the weights only from this checkpoint."),
+    resume: Optional[Path] = typer.Option(None, exists=True, dir_okay=False,
+                                          help="Resume the whole trainer state from this checkpoint."),
+    init: Optional[Path] = typer.Option(None, exists=True, dir_okay=False,
+                                        help="Initialise the weights only from this checkpoint."),
+    trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
+                                          help="Allow arbitrary pickled objects in --resume / --init (only for "
+                                               "files you trust: unpickling can run code)."),
     limit_val_batches: Optional[int] = typer.Option(None, help="Validate on at most this many batches."),
 ) -> None:
-    from data_prep.errors import DataFormatError
-    from egoflow.config import ConfigError
     from egoflow.training.config import resolve_run_config
-    from egoflow.data.dataset import UnlabelledDataError
-    from egoflow.training.module import NonFiniteLossError
-    from egoflow.training.run import CheckpointError, TrainerOptions, fit
+    from egoflow.training.run import TrainerOptions, fit
 
-    for path in [*data, *(val or []), *([resume] if resume else []), *([init] if init else [])]:
-        if not path.is_file():
-            fail(f"{path}: no such file")
-    try:
-        cfg = resolve_run_config(
-            config,
-            train={"mode": mode, "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
-                   "seed": seed, "precision": precision, "gradient_clip": gradient_clip},
-            data={"num_points": points, "stride": stride, "num_workers": workers},
-            model=model, model_overrides={"variant": variant, "iters_train": iters, "iters_eval": iters_eval})
-    except ConfigError as exc:
-        fail(str(exc))
+    cfg = resolve_run_config(
+        config,
+        train={"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
+               "seed": seed, "precision": precision, "gradient_clip": gradient_clip},
+        data={"num_points": points, "stride": stride, "num_workers": workers},
+        model=model, model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval})
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
     if max_minutes is not None:
         extra["max_time"] = timedelta(minutes=max_minutes)
@@ -70,8 +66,5 @@ def main(
                              num_nodes=num_nodes, extra=extra)
     console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
                   f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
-    try:
-        best = fit(cfg, data, val or [], out, options, resume=resume, init=init)
-    except (DataFormatError, CheckpointError, ConfigError, NonFiniteLossError, UnlabelledDataError) as exc:
-        fail(str(exc))
+    best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint)
     console.print(f"best checkpoint: {best}")

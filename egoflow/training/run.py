@@ -50,8 +50,6 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary objects (see :func:`load_checkpoint`)."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     t = config["train"]
     L.seed_everything(int(t["seed"]), workers=True, verbose=False)
 
@@ -63,6 +61,10 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     module = EgoFlowModule(config)
     if init is not None:
         load_weights(module, init, trust=trust_checkpoint)
+    if resume is not None:  # refused here, before the run folder is touched (Lightning then reads it again)
+        load_checkpoint(resume, trust=trust_checkpoint)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     checkpoints = out_dir / "checkpoints"
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
