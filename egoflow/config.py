@@ -1,22 +1,49 @@
-"""YAML configuration: presets shipped in the ``configs`` package, or a user's own file.
+"""The one configuration loader: YAML presets and files, validated by strict typed models.
 
-Presets are read through ``importlib.resources`` so they are found after a non-editable install
-(they ship as package data); a value with a ``/`` or a ``.yaml`` / ``.yml`` suffix is a path.
+Presets live in the repository's top-level ``configs/<kind>/<name>.yaml``; a wheel installs that folder as
+``egoflow/configs`` (package data, read through ``importlib.resources``), so no top-level ``configs``
+package is installed. A value with a ``/`` or a ``.yaml`` / ``.yml`` suffix is a path, anything else a
+preset name.
+
+Every typed section derives from :class:`StrictModel`: an unknown or misspelt key is an error that names
+its full path and the closest valid key, and every validation problem becomes a one-line
+:class:`ConfigError` naming the path of the value.
 """
 
 from __future__ import annotations
 
+import difflib
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
-from egoflow.models.widths import ModelConfig, model_config
+from egoflow.errors import EgoflowError
+
+if TYPE_CHECKING:
+    from egoflow.models.widths import ModelConfig
 
 
-class ConfigError(ValueError):
-    """A preset that does not exist or a YAML file that cannot be used; the message names it."""
+class ConfigError(EgoflowError, ValueError):
+    """A preset that does not exist or a configuration that cannot be used; the message names it.
+
+    Also a ValueError, so callers that validate other input alongside (lattice scale tables) catch both."""
+
+
+def configs_root() -> Traversable:
+    """The preset folder: ``egoflow/configs`` in an installed wheel, the repository's ``configs/`` otherwise.
+
+    An editable install or a plain checkout has no ``egoflow/configs`` (the wheel's copy is made from the
+    repository folder at build time), so it reads the folder beside the package.
+    """
+    packaged = resources.files("egoflow").joinpath("configs")
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "configs"
 
 
 def _is_path(name: str) -> bool:
@@ -25,7 +52,7 @@ def _is_path(name: str) -> bool:
 
 def preset_names(kind: str) -> list[str]:
     """Names of the presets of one kind (the YAML files in ``configs/<kind>/``)."""
-    folder = resources.files("configs").joinpath(kind)
+    folder = configs_root().joinpath(kind)
     if not folder.is_dir():
         return []
     return sorted(p.name.rsplit(".", 1)[0] for p in folder.iterdir() if p.name.endswith(".yaml"))
@@ -35,37 +62,131 @@ def _parse(text: str, where: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{where}: not valid YAML ({exc})") from exc
+        raise ConfigError(f"{where}: not valid YAML ({' '.join(str(exc).split())})") from exc
+    if data is None:
+        return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping at the top level, got {type(data).__name__}")
     return data
 
 
-def load_preset(kind: str, name_or_path: str) -> dict[str, Any]:
-    """The parsed YAML of preset ``configs/<kind>/<name>.yaml``, or of a user's file path."""
-    if _is_path(name_or_path):
-        path = Path(name_or_path)
+def preset_source(kind: str, name_or_path: str | Path) -> str:
+    """How a preset is named in messages: the user's path, or ``configs/<kind>/<name>.yaml``."""
+    name = str(name_or_path)
+    return name if _is_path(name) else f"configs/{kind}/{name}.yaml"
+
+
+def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
+    """The parsed YAML of preset ``configs/<kind>/<name>.yaml``, or of a user's file path (not validated)."""
+    name = str(name_or_path)
+    if _is_path(name):
+        path = Path(name)
         if not path.is_file():
             raise ConfigError(f"{path}: no such file")
         return _parse(path.read_text(), str(path))
-    resource = resources.files("configs").joinpath(kind, f"{name_or_path}.yaml")
+    resource = configs_root().joinpath(kind, f"{name}.yaml")
     if not resource.is_file():
         known = ", ".join(preset_names(kind)) or "none"
-        raise ConfigError(f"unknown {kind} preset {name_or_path!r} (known: {known}; or give a .yaml path)")
-    return _parse(resource.read_text(), f"configs/{kind}/{name_or_path}.yaml")
+        raise ConfigError(f"unknown {kind} preset {name!r} (known: {known}; or give a .yaml path)")
+    return _parse(resource.read_text(), preset_source(kind, name))
 
 
-def load_model_config(name_or_path: str | dict, **overrides: Any) -> ModelConfig:
+# --- strict typed models ----------------------------------------------------------------------------
+
+class StrictModel(BaseModel):
+    """A configuration section: unknown keys are errors that suggest the closest valid key."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            fields = list(cls.model_fields)
+            for key in data:
+                if key not in cls.model_fields:
+                    raise PydanticCustomError("unknown_key", "unknown key",
+                                              {"key": str(key), "close": closest_key(str(key), fields),
+                                               "valid": ", ".join(fields)})
+        return data
+
+
+def _initials(name: str) -> str:
+    return "".join(word[0] for word in name.split("_") if word)
+
+
+def closest_key(key: str, valid: list[str]) -> str:
+    """The valid key ``key`` most likely misspells ("" if none): difflib's closest, else an abbreviation
+    match either way (``learning_rate`` -> ``lr``, ``bs`` -> ``batch_size``)."""
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.6)
+    if close:
+        return close[0]
+    abbreviated = [v for v in valid if "_" in key + v and (_initials(key) == v or _initials(v) == key)]
+    return abbreviated[0] if abbreviated else ""
+
+
+def problem(at: str, message: str) -> PydanticCustomError:
+    """An error for a model validator to raise about its field ``at`` (a relative path like ``scales[2].up``)."""
+    return PydanticCustomError("config_problem", message, {"at": at})
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def _path(root: str, loc: tuple) -> str:
+    out = root
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out = f"{out}.{part}" if out else str(part)
+    return out
+
+
+def _describe(error: dict, root: str) -> str:
+    if error["type"] == "unknown_key":
+        ctx = error["ctx"]
+        parent = _path(root, error["loc"])
+        here = f"{parent}.{ctx['key']}" if parent else ctx["key"]
+        if ctx["close"]:
+            return f"{here}: unknown key (did you mean {parent + '.' if parent else ''}{ctx['close']}?)"
+        return f"{here}: unknown key (valid: {ctx['valid']})"
+    if error["type"] == "config_problem":
+        return f"{_path(_path(root, error['loc']), (error['ctx']['at'],))}: {error['msg']}"
+    loc = error["loc"]
+    message = error["msg"].removeprefix("Value error, ")
+    shown = repr(error.get("input"))
+    got = "" if error["type"] == "missing" or len(shown) > 60 else f" (got {shown})"
+    return f"{_path(root, loc) or '(top level)'}: {message}{got}"
+
+
+def validate(model: type[M], raw: Any, where: str, root: str = "") -> M:
+    """``raw`` validated as ``model``; a problem raises a one-line ConfigError ``where: root.path: problem``.
+
+    Only the first problem is reported when several share a location (the rest are usually its echoes).
+    """
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        lines = list(dict.fromkeys(_describe(e, root) for e in exc.errors()))
+        raise ConfigError(f"{where}: " + "; ".join(lines)) from None
+
+
+# --- model presets ------------------------------------------------------------------------------------
+
+def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",
+                      **overrides: Any) -> "ModelConfig":
     """A validated model config from a preset name (``paper``, ``w8``, ``tiny``), a YAML path or a dict.
 
-    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``).
+    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
+    name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).
     """
+    from egoflow.models.widths import ModelTable  # late: the models package pulls in torch
+
     if isinstance(name_or_path, dict):
-        raw, where = dict(name_or_path), "model config"
+        raw, label, name = dict(name_or_path), "model config", "custom"
     else:
-        raw, where = load_preset("model", name_or_path), name_or_path
-    raw |= {k: v for k, v in overrides.items() if v is not None}
-    try:
-        return model_config(raw, name=Path(where).stem if isinstance(name_or_path, str) else "custom")
-    except (ValueError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
+        raw, label = load_preset("model", name_or_path), preset_source("model", name_or_path)
+        name = Path(str(name_or_path)).stem
+    raw = {"name": name} | raw | {k: v for k, v in overrides.items() if v is not None}
+    return validate(ModelTable, raw, label if where is None else where, root).widths()

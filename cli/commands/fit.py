@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from cli.choices import Mode, Variant, value
-from cli.common import console
+from cli.common import checkpoint_path, console
 
 
 def _devices(value: str):
@@ -20,7 +20,8 @@ def main(
     data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False, help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
     val: Optional[List[Path]] = typer.Option(None, "--val", exists=True, dir_okay=False, help="Validation pair file(s)."),
     mode: Optional[Mode] = typer.Option(None, help="Supervision (default from the config: hybrid)."),
-    config: Optional[Path] = typer.Option(None, "--config", help="YAML merged over configs/train/default.yaml."),
+    config: Optional[str] = typer.Option(None, "--config", help="Experiment config merged over the defaults: a name "
+                                         "in configs/experiments (ablation-hybrid-decomposed-k5) or a YAML path."),
     model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, tiny) or YAML path."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed."),
     iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),
@@ -43,8 +44,8 @@ def main(
     out: Path = typer.Option(Path("runs/fit"), "--out", help="Run folder."),
     resume: Optional[Path] = typer.Option(None, exists=True, dir_okay=False,
                                           help="Resume the whole trainer state from this checkpoint."),
-    init: Optional[Path] = typer.Option(None, exists=True, dir_okay=False,
-                                        help="Initialise the weights only from this checkpoint."),
+    init: Optional[str] = typer.Option(None, callback=checkpoint_path, metavar="CHECKPOINT",
+                                       help="Initialise the weights only from this checkpoint (or pretrained:NAME)."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in --resume / --init (only for "
                                                "files you trust: unpickling can run code)."),

@@ -1,6 +1,9 @@
-# Training defaults of the paper (§4 "Implementation details", appendix A) and HPLFlowNet's data protocol.
-# `egoflow fit` merges, in order: this file, the file given with --config, then command-line options.
-# The resolved result is written to RUN_DIR/config.yaml and stored in every checkpoint.
+# The training defaults, for reading: the paper's (§4 "Implementation details", appendix A) and
+# HPLFlowNet's data protocol. The defaults themselves are the typed schema in egoflow/training/config.py;
+# `egoflow fit` does not read this file, and tests/test_config.py keeps it equal to the schema.
+# `egoflow fit` merges, in order: these defaults, the --config experiment (a name in configs/experiments
+# or a YAML path), then the command-line options; nested mappings merge key by key. An unknown key is an
+# error. The resolved result is written to RUN_DIR/config.yaml and stored in every checkpoint.
 train:
   mode: hybrid            # full | hybrid | self: loss weights from the table in docs/DESIGN.md
   loss_weights: {}        # per-term overrides, e.g. {forward_backward: 0.5}; rotation = w_rot (10)
@@ -13,25 +16,35 @@ train:
   max_steps: -1           # > 0 stops after that many optimiser steps instead
   batch_size: 1           # the paper trained at batch size 1
   seed: 0
-  precision: 32-true
+  precision: 32-true      # Lightning's names: 32-true, 16-mixed, bf16-mixed, ...
   gradient_clip: null     # e.g. 10.0 to clip the gradient norm
-  zero_init_pose: true    # the pose regressor's last layer starts at zero, i.e. every step at ΔT = I
+  pose_init: zero         # zero: the pose regressor's last layer starts at zero (every step at ΔT = I); xavier
+  refine:                 # how the K pose-refinement steps are trained
+    supervise: final      # final: the rigid loss on the last step's pose; every_step: on every step's
+    step_weights: uniform # every_step: uniform, or increasing (step i of K weighs gamma**(K-i))
+    gamma: 0.8            # in (0, 1]
+    detach_between_steps: false   # true: no gradient flows from one step's pose into the next step
+    random_iters: null    # [lo, hi]: draw K per training step from lo..hi (1 <= lo <= hi); null: iters_train
   val_every_epochs: 1
   log_every_steps: 10
 
 data:
   num_points: 8192        # drawn independently from pc1 and pc2 (with replacement when a pair has fewer)
-  eval_num_points: 8192   # null = every point of a pair (the published evaluation at batch size 1)
+  # The published evaluation: 8192 points per cloud, pc1 and pc2 sampled independently after the 35 m
+  # depth cut. null = every point of a pair (evaluated at batch size 1).
+  eval_num_points: 8192
+  eval_seed: 0            # seed of the evaluation sampling
   max_depth: 35.0
   stride: 4               # the paper trained on every 4th pair
   num_workers: 2
-  augment:                # HPLFlowNet's augmentation; scaling is skipped when a pose is supervised
+  augment:                # HPLFlowNet's augmentation (null: none); scaling is skipped for decomposed models
     rotation_deg: 10.0
     shift: 1.0
     scale_low: 0.95
     scale_high: 1.05
     pc2_shift: 0.3
-    jitter_sigma: 0.01
+    jitter_sigma: 0.01    # jitter = clip(sigma*randn, -clip, clip): clip 0 (published) adds no jitter
     jitter_clip: 0.0
 
-model: paper              # a preset of configs/model (paper, w8, tiny) or a YAML path
+model: paper              # a preset of configs/model (paper, w8, tiny), a YAML path, {preset: NAME, <overrides>}
+                          # or a full width table

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence, Union
 
-import yaml
+from egoflow.config import load_preset
 
 _FIELDS = ("scale_factor", "blur_radius", "corr_displacement_radius", "corr_patch_radius")
 
@@ -95,13 +94,9 @@ class ScaleTable:
 
     @classmethod
     def from_yaml(cls, path: Union[str, Path]) -> "ScaleTable":
-        """From a YAML file with a top-level ``scales:`` list (see configs/lattice/paper.yaml)."""
-        path = Path(path)
-        try:
-            document = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read scale table: {exc}") from None
-        if not isinstance(document, Mapping) or not isinstance(document.get("scales"), list):
+        """From a preset name of configs/lattice (``paper``) or a YAML file with a top-level ``scales:`` list."""
+        document = load_preset("lattice", path)   # ConfigError (a ValueError) naming the file
+        if not isinstance(document.get("scales"), list):
             raise ValueError(f"{path}: expected a mapping with a 'scales' list")
         try:
             return cls.from_rows(document["scales"])
@@ -118,11 +113,6 @@ class ScaleTable:
         return iter(self.specs)
 
 
-def _paper_scales() -> ScaleTable:
-    with resources.as_file(resources.files("configs") / "lattice" / "paper.yaml") as path:
-        return ScaleTable.from_yaml(path)
-
-
 # The paper's 7 scales (configs/lattice/paper.yaml): f = 3, 2, 1, 0.5, 0.25, 0.125, 0.0625,
 # blur radius 1 everywhere, correlation radii 1/1 at scales 2..6.
-PAPER_SCALES: ScaleTable = _paper_scales()
+PAPER_SCALES: ScaleTable = ScaleTable.from_yaml("paper")

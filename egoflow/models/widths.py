@@ -1,4 +1,4 @@
-"""The architecture table: every channel width of both networks, read from a model config.
+"""The architecture table: every channel width of both networks, validated from a model preset.
 
 One row per lattice scale (finest first) gives the scale factor, the DownBCL widths, the UpBCL
 widths and, where the scale has a correlation, the CorrBCL widths. The networks are built by
@@ -8,8 +8,12 @@ the reference's state-dict names and shapes (for checkpoint import and its check
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
-from typing import Any, Literal, Optional
+from dataclasses import asdict, dataclass
+from typing import Annotated, Any, Literal, Optional
+
+from pydantic import Field, PositiveFloat, PositiveInt, model_validator
+
+from egoflow.config import StrictModel, problem
 
 LATTICE_DIM = 3
 ELEVATED = LATTICE_DIM + 1       # el_minus_gr channels fed to every DownBCL / UpBCL
@@ -86,74 +90,114 @@ class ModelConfig:
     lattice_mode: str
     flow: FlowNetWidths
     pose: Optional[PoseNetWidths] = None
-    extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (what a checkpoint stores as ``egoflow_config``); inverse of :func:`model_config`."""
-        d = asdict(self)
-        d.pop("extra")
-        return d | dict(self.extra)
+        """Plain-data form (lists, no tuples: what a checkpoint stores); :func:`egoflow.config.load_model_config`
+        turns it back into an equal config."""
+        return _plain(asdict(self))
 
     @property
     def scale_factors(self) -> tuple[float, ...]:
         return tuple(r.factor for r in self.flow.scales)
 
 
-def _ints(values: Any, what: str) -> tuple[int, ...]:
-    if not isinstance(values, (list, tuple)) or not values or not all(isinstance(v, int) and v > 0 for v in values):
-        raise ValueError(f"{what}: expected a non-empty list of positive integers, got {values!r}")
-    return tuple(values)
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
-def _row(raw: dict, where: str, *, needs_up: bool) -> ScaleRow:
-    corr = raw.get("corr")
-    if corr is not None:
-        corr = CorrWidths(_ints(corr.get("patch"), f"{where}.corr.patch"), _ints(corr.get("out"), f"{where}.corr.out"))
-    factor = raw.get("factor")
-    if not isinstance(factor, (int, float)) or factor <= 0:
-        raise ValueError(f"{where}.factor: expected a positive number, got {factor!r}")
-    return ScaleRow(float(factor), _ints(raw.get("down"), f"{where}.down"),
-                    _ints(raw.get("up"), f"{where}.up") if needs_up else (), corr)
+# --- the validated model table (a model preset YAML) --------------------------------------------------
+
+Widths = Annotated[list[PositiveInt], Field(min_length=1)]
 
 
-def model_config(raw: dict, name: str = "custom") -> ModelConfig:
-    """Validate a plain dict (a parsed model YAML) into a :class:`ModelConfig`; errors name the field."""
-    known = {"name", "variant", "iters_train", "iters_eval", "lattice_mode", "flow", "pose"}
-    flow_raw = raw.get("flow") or {}
-    scales = tuple(_row(r, f"flow.scales[{i}]", needs_up=True) for i, r in enumerate(flow_raw.get("scales", [])))
-    if not scales:
-        raise ValueError("flow.scales: at least one scale is required")
-    factors = [r.factor for r in scales]
-    if any(b >= a for a, b in zip(factors, factors[1:])):
-        raise ValueError(f"flow.scales: factors must decrease from fine to coarse, got {factors}")
-    flow = FlowNetWidths(_ints(flow_raw.get("point_mlp"), "flow.point_mlp"), scales,
-                         _ints(flow_raw.get("head"), "flow.head"))
-    variant = raw.get("variant", "decomposed")
-    if variant not in ("total", "decomposed"):
-        raise ValueError(f"variant: expected 'total' or 'decomposed', got {variant!r}")
-    pose = None
-    if raw.get("pose") is not None:
-        p = raw["pose"]
-        rows = tuple(_row(r, f"pose.scales[{i}]", needs_up=False) for i, r in enumerate(p.get("scales", [])))
-        if not rows or rows[-1].corr is None or any(r.corr for r in rows[:-1]):
-            raise ValueError("pose.scales: the pose network needs a correlation at its last scale and only there")
-        if [r.factor for r in rows] != factors[:len(rows)]:
-            raise ValueError("pose.scales: factors must be the first scales of flow.scales (one lattice serves both)")
-        dropout = float(p.get("dropout", 0.5))
-        if not 0 <= dropout < 1:
-            raise ValueError(f"pose.dropout: expected a value in [0, 1), got {dropout}")
-        pose = PoseNetWidths(_ints(p.get("point_mlp"), "pose.point_mlp"), rows, _ints(p.get("fc"), "pose.fc"), dropout)
-    if variant == "decomposed" and pose is None:
-        raise ValueError("variant 'decomposed' needs a 'pose' section")
-    iters = {}
-    for key in ("iters_train", "iters_eval"):
-        value = raw.get(key, 1)
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f"{key}: expected an integer >= 1, got {value!r}")
-        iters[key] = value
-    return ModelConfig(
-        name=str(raw.get("name", name)), variant=variant, lattice_mode=str(raw.get("lattice_mode", "exact")),
-        flow=flow, pose=pose, extra={k: v for k, v in raw.items() if k not in known}, **iters)
+class CorrTable(StrictModel):
+    patch: Widths        # patch-correlation convs
+    out: Widths          # displacement filtering convs
+
+    def widths(self) -> CorrWidths:
+        return CorrWidths(tuple(self.patch), tuple(self.out))
+
+
+class ScaleTableRow(StrictModel):
+    factor: PositiveFloat
+    down: Widths
+    up: Optional[list[PositiveInt]] = None     # [] or absent where the scale has none (the pose network)
+    corr: Optional[CorrTable] = None
+
+    def widths(self) -> ScaleRow:
+        return ScaleRow(float(self.factor), tuple(self.down), tuple(self.up or ()),
+                        self.corr.widths() if self.corr else None)
+
+
+class FlowTable(StrictModel):
+    point_mlp: Widths
+    scales: Annotated[list[ScaleTableRow], Field(min_length=1)]
+    head: Widths
+
+    @model_validator(mode="after")
+    def _check(self) -> "FlowTable":
+        factors = [r.factor for r in self.scales]
+        if any(b >= a for a, b in zip(factors, factors[1:])):
+            raise problem("scales", f"factors must decrease from fine to coarse, got {factors}")
+        for i, row in enumerate(self.scales):
+            if not row.up:
+                raise problem(f"scales[{i}].up", "every HPLFlowNet scale needs UpBCL widths")
+        return self
+
+    def widths(self) -> FlowNetWidths:
+        return FlowNetWidths(tuple(self.point_mlp), tuple(r.widths() for r in self.scales), tuple(self.head))
+
+
+class PoseTable(StrictModel):
+    point_mlp: Widths
+    scales: Annotated[list[ScaleTableRow], Field(min_length=1)]
+    fc: Widths
+    dropout: Annotated[float, Field(ge=0, lt=1)] = 0.5
+
+    @model_validator(mode="after")
+    def _check(self) -> "PoseTable":
+        if self.scales[-1].corr is None or any(r.corr for r in self.scales[:-1]):
+            raise problem("scales", "the pose network needs a correlation at its last scale and only there")
+        for i, row in enumerate(self.scales):
+            if row.up:
+                raise problem(f"scales[{i}].up", "the pose network has no UpBCL")
+        return self
+
+    def widths(self) -> PoseNetWidths:
+        return PoseNetWidths(tuple(self.point_mlp), tuple(r.widths() for r in self.scales), tuple(self.fc),
+                             float(self.dropout))
+
+
+class ModelTable(StrictModel):
+    """A model preset (configs/model/*.yaml): variant, refinement steps, lattice mode and every width."""
+
+    name: str = "custom"
+    variant: Variant = "decomposed"
+    iters_train: PositiveInt = 1
+    iters_eval: PositiveInt = 1
+    lattice_mode: Literal["exact", "reference"] = "exact"
+    flow: FlowTable
+    pose: Optional[PoseTable] = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "ModelTable":
+        if self.pose is not None:
+            factors = [r.factor for r in self.flow.scales]
+            if [r.factor for r in self.pose.scales] != factors[:len(self.pose.scales)]:
+                raise problem("pose.scales", "factors must be the first scales of flow.scales (one lattice serves both)")
+        if self.variant == "decomposed" and self.pose is None:
+            raise problem("pose", "variant 'decomposed' needs a 'pose' section")
+        return self
+
+    def widths(self) -> ModelConfig:
+        """The frozen tables the networks are built from."""
+        return ModelConfig(name=self.name, variant=self.variant, iters_train=self.iters_train,
+                           iters_eval=self.iters_eval, lattice_mode=self.lattice_mode, flow=self.flow.widths(),
+                           pose=self.pose.widths() if self.pose else None)
 
 
 # --- the reference's state-dict layout, derived from the table ------------------------------------

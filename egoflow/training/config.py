@@ -1,12 +1,127 @@
-"""The resolved run configuration: training defaults + a user's YAML + command-line options."""
+"""The run configuration: its typed schema (the one place of the defaults) and its resolution.
+
+``egoflow fit`` resolves, in order: the defaults below, an experiment config (a name in
+``configs/experiments/`` or a YAML path), then the command-line options; nested mappings merge key by
+key. The result is a plain nested dict of builtin types with every default filled (``model`` resolved
+into the full width table), so it is written to ``RUN/config.yaml``, stored in checkpoints and read back
+with ``torch.load(weights_only=True)``. ``configs/train/default.yaml`` mirrors the defaults for reading;
+a test keeps it equal to :class:`RunConfig`.
+"""
 
 from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Any, Optional
+from typing import Annotated, Any, Literal, Optional
 
-from egoflow.config import ConfigError, load_model_config, load_preset
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_serializer, \
+    model_validator
+
+from egoflow.config import ConfigError, StrictModel, load_model_config, load_preset, preset_source, problem, \
+    validate
+
+Fraction = Annotated[float, Field(gt=0, le=1)]
+
+# Lightning's precision names (its Trainer would refuse others only once the run starts).
+Precision = Literal["64-true", "32-true", "16-true", "bf16-true", "16-mixed", "bf16-mixed", "transformer-engine",
+                    "transformer-engine-float16"]
+
+
+class LossWeightOverrides(StrictModel):
+    """Per-term overrides of the mode's loss weights (egoflow.losses.LossWeights); unset = the mode's."""
+
+    epe3d: Optional[NonNegativeFloat] = None
+    nonrigid: Optional[NonNegativeFloat] = None
+    rigid: Optional[NonNegativeFloat] = None
+    forward_backward: Optional[NonNegativeFloat] = None
+    nearest_neighbour: Optional[NonNegativeFloat] = None
+    rotation: Optional[NonNegativeFloat] = None     # w_rot inside the rigid loss
+
+    @model_serializer(mode="wrap")
+    def _only_set(self, handler) -> dict[str, float]:
+        # Only the overridden terms, so the consumer can splat them over the mode's weights.
+        return {k: v for k, v in handler(self).items() if v is not None}
+
+
+class LrDecay(StrictModel):
+    start_epoch: NonNegativeInt = 85
+    every_epochs: PositiveInt = 35
+    factor: Fraction = 0.7
+
+
+class RefineConfig(StrictModel):
+    """How the K pose-refinement steps are trained."""
+
+    supervise: Literal["final", "every_step"] = "final"
+    step_weights: Literal["uniform", "increasing"] = "uniform"
+    gamma: Fraction = 0.8                    # increasing: step i of K weighs gamma**(K - i)
+    detach_between_steps: bool = False
+    random_iters: Optional[list[int]] = None  # [lo, hi]: K drawn per training step from lo..hi
+
+    @model_validator(mode="after")
+    def _check(self) -> "RefineConfig":
+        r = self.random_iters
+        if r is not None and not (len(r) == 2 and 1 <= r[0] <= r[1]):
+            raise problem("random_iters", f"expected null or [lo, hi] with 1 <= lo <= hi, got {r}")
+        return self
+
+
+class TrainConfig(StrictModel):
+    mode: Literal["full", "hybrid", "self"] = "hybrid"
+    loss_weights: LossWeightOverrides = LossWeightOverrides()
+    lr: PositiveFloat = 1.0e-4
+    lr_decay: LrDecay = LrDecay()
+    epochs: PositiveInt = 85
+    max_steps: int = -1
+    batch_size: PositiveInt = 1
+    seed: int = 0
+    precision: Precision = "32-true"
+    gradient_clip: Optional[PositiveFloat] = None
+    pose_init: Literal["zero", "xavier"] = "zero"
+    refine: RefineConfig = RefineConfig()
+    val_every_epochs: PositiveInt = 1
+    log_every_steps: PositiveInt = 10
+
+    @model_validator(mode="after")
+    def _check(self) -> "TrainConfig":
+        if self.max_steps == 0 or self.max_steps < -1:
+            raise problem("max_steps", f"expected -1 (no limit) or a positive number, got {self.max_steps}")
+        return self
+
+
+class AugmentSchema(StrictModel):
+    """HPLFlowNet's augmentation (egoflow.data.augment.AugmentConfig)."""
+
+    rotation_deg: NonNegativeFloat = 10.0
+    shift: NonNegativeFloat = 1.0
+    scale_low: PositiveFloat = 0.95
+    scale_high: PositiveFloat = 1.05
+    pc2_shift: NonNegativeFloat = 0.3
+    jitter_sigma: NonNegativeFloat = 0.01
+    jitter_clip: NonNegativeFloat = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "AugmentSchema":
+        if self.scale_low > self.scale_high:
+            raise problem("scale_low", f"must not exceed scale_high ({self.scale_low} > {self.scale_high})")
+        return self
+
+
+class DataConfig(StrictModel):
+    num_points: PositiveInt = 8192
+    eval_num_points: Optional[PositiveInt] = 8192
+    eval_seed: int = 0
+    max_depth: PositiveFloat = 35.0
+    stride: PositiveInt = 4
+    num_workers: NonNegativeInt = 2
+    augment: Optional[AugmentSchema] = AugmentSchema()   # null: no augmentation
+
+
+class RunConfig(StrictModel):
+    train: TrainConfig = TrainConfig()
+    data: DataConfig = DataConfig()
+    # A model preset name or YAML path, {preset: NAME, <top-level overrides>}, or a full width table.
+    model: Any = "paper"
 
 
 def deep_merge(base: dict, override: dict) -> dict:
@@ -20,28 +135,58 @@ def deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def resolve_run_config(config_file: Optional[Path] = None, *, train: Optional[dict] = None,
+def _resolve_model(source: Any, overrides: dict, where: str) -> dict[str, Any]:
+    if isinstance(source, dict) and "flow" not in source:
+        # {preset: tiny, variant: total, iters_train: 5}: a preset with top-level overrides
+        if "preset" not in source:
+            raise ConfigError(f"{where}: model: give a preset name, a YAML path, a full width table "
+                              "or {preset: NAME, ...}")
+        overrides = {k: v for k, v in source.items() if k != "preset"} | overrides
+        source = source["preset"]
+    if isinstance(source, dict):
+        return load_model_config(source, where=where, root="model", **overrides).to_dict()
+    if not isinstance(source, str):
+        raise ConfigError(f"{where}: model: expected a preset name, a YAML path or a mapping, got {source!r}")
+    # A user's model file names itself in errors; a shipped preset is valid, so a problem is an override's.
+    is_file = preset_source("model", source) == source
+    return load_model_config(source, where=None if is_file else where, root="" if is_file else "model",
+                             **overrides).to_dict()
+
+
+def validate_run_config(raw: dict, where: str = "config", model_overrides: Optional[dict] = None) -> dict[str, Any]:
+    """A whole configuration (partial sections allowed) validated, with every default filled, as plain data."""
+    run = validate(RunConfig, raw, where)
+    clean = {k: v for k, v in (model_overrides or {}).items() if v is not None}
+    return {"train": run.train.model_dump(), "data": run.data.model_dump(),
+            "model": _resolve_model(run.model, clean, where)}
+
+
+def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optional[dict] = None,
                        data: Optional[dict] = None, model: Optional[str] = None,
                        model_overrides: Optional[dict] = None) -> dict[str, Any]:
-    """Defaults (configs/train/default.yaml), then ``config_file``, then the explicit options (None = unset).
+    """The defaults, then ``config_file`` (an experiment name or a YAML path), then the options (None = unset).
 
     The model section is resolved into the full width table, so the result alone rebuilds the network.
     """
-    config = load_preset("train", "default")
+    raw: dict = {}
+    where = "command line"
     if config_file is not None:
-        config = deep_merge(config, load_preset("train", str(config_file)))
+        raw = load_preset("experiments", config_file)
+        where = preset_source("experiments", config_file)
     clean = lambda d: {k: v for k, v in (d or {}).items() if v is not None}  # noqa: E731
-    config = deep_merge(config, {"train": clean(train), "data": clean(data)})
-    model_source = model if model is not None else config.get("model", "paper")
-    overrides = clean(model_overrides)
-    if isinstance(model_source, dict) and "flow" not in model_source:
-        # {preset: tiny, variant: total, iters_train: 5, ...}: a preset with overrides (the CLI's win)
-        if "preset" not in model_source:
-            raise ConfigError("model: give a preset name, a YAML path, a full width table or {preset: ..., ...}")
-        overrides = {k: v for k, v in model_source.items() if k != "preset"} | overrides
-        model_source = model_source["preset"]
-    config["model"] = load_model_config(model_source, **overrides).to_dict()
-    mode = config["train"]["mode"]
-    if mode not in ("full", "hybrid", "self"):
-        raise ConfigError(f"train.mode must be full, hybrid or self, not {mode!r}")
-    return config
+    for section, options in (("train", clean(train)), ("data", clean(data))):
+        if options:
+            raw = deep_merge(raw, {section: options})
+    if model is not None:
+        raw["model"] = model
+    return validate_run_config(raw, where, model_overrides)
+
+
+def stored_run_config(config: dict, where: str) -> dict[str, Any]:
+    """The configuration stored in a checkpoint, validated; older checkpoints' keys are mapped to today's."""
+    config = copy.deepcopy(config)
+    train = config.get("train")
+    if isinstance(train, dict) and "zero_init_pose" in train:
+        # Before train.pose_init, a bool chose between the zeroed and the default (xavier) initialisation.
+        train["pose_init"] = "zero" if train.pop("zero_init_pose") else "xavier"
+    return validate_run_config(config, where)

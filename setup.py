@@ -1,0 +1,17 @@
+"""Packages: those discovered, plus the repository's top-level configs/ folder installed as egoflow/configs.
+
+The presets are package data read through importlib.resources (egoflow.config.configs_root), so the wheel
+installs no top-level ``configs`` package. pyproject.toml holds everything else.
+"""
+
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+CONFIG_KINDS = sorted(p.name for p in Path(__file__).parent.joinpath("configs").iterdir() if p.is_dir())
+
+setup(
+    packages=find_packages(include=["egoflow*", "cli*", "data_prep*"])
+    + ["egoflow.configs", *(f"egoflow.configs.{kind}" for kind in CONFIG_KINDS)],
+    package_dir={"egoflow.configs": "configs"},
+)

@@ -1,0 +1,255 @@
+"""The typed configuration: strict keys with suggestions, one-line errors, defaults, presets, plain data."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import pytest
+import torch
+import yaml
+from typer.testing import CliRunner
+
+from egoflow.config import ConfigError, closest_key, configs_root, load_model_config, load_preset, preset_names
+from egoflow.errors import EgoflowError
+from egoflow.training.config import (AugmentSchema, LossWeightOverrides, RunConfig, resolve_run_config,
+                                     stored_run_config, validate_run_config)
+
+
+def _error(raw: dict) -> str:
+    with pytest.raises(ConfigError) as info:
+        validate_run_config(raw, "my.yaml")
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("my.yaml: ")
+    return message.removeprefix("my.yaml: ")
+
+
+def _write(path, document: dict):
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+# --- unknown keys and bad values ---------------------------------------------------------------------
+
+def test_misspelt_keys_name_their_path_and_the_closest_valid_key(tmp_path):
+    assert _error({"trian": {"mode": "full"}}) == "trian: unknown key (did you mean train?)"
+    assert _error({"train": {"learning_rate": 5e-3}}) == "train.learning_rate: unknown key (did you mean train.lr?)"
+    assert _error({"data": {"num_point": 256}}) == "data.num_point: unknown key (did you mean data.num_points?)"
+    assert _error({"data": {"augment": {"jitter_sigm": 0.1}}}) == \
+        "data.augment.jitter_sigm: unknown key (did you mean data.augment.jitter_sigma?)"
+    assert _error({"train": {"refine": {"gama": 0.5}}}) == \
+        "train.refine.gama: unknown key (did you mean train.refine.gamma?)"
+    assert _error({"train": {"loss_weights": {"rotaton": 2}}}) == \
+        "train.loss_weights.rotaton: unknown key (did you mean train.loss_weights.rotation?)"
+    assert _error({"model": {"preset": "tiny", "iter_train": 3}}) == \
+        "model.iter_train: unknown key (did you mean model.iters_train?)"
+    nothing_close = _error({"train": {"xyzzy": 1}})
+    assert nothing_close.startswith("train.xyzzy: unknown key (valid: mode, loss_weights, lr,")
+    # The same from a file: the message names the file first.
+    path = _write(tmp_path / "typo.yaml", {"train": {"learning_rate": 5e-3}})
+    with pytest.raises(ConfigError, match=r"^.*typo\.yaml: train\.learning_rate: unknown key \(did you mean train\.lr\?\)$"):
+        resolve_run_config(str(path))
+
+
+def test_the_suggestion_prefers_spelling_then_abbreviations():
+    fields = list(RunConfig.model_fields["train"].annotation.model_fields)
+    assert closest_key("batchsize", fields) == "batch_size"
+    assert closest_key("bs", fields) == "batch_size"
+    assert closest_key("learning_rate", fields) == "lr"
+    assert closest_key("qqq", fields) == ""
+
+
+def test_wrong_types_and_values_give_one_line_naming_the_path():
+    assert _error({"train": {"lr": "fast"}}).startswith("train.lr: Input should be a valid number")
+    assert _error({"train": {"mode": "semi"}}) == \
+        "train.mode: Input should be 'full', 'hybrid' or 'self' (got 'semi')"
+    assert _error({"data": {"num_points": 0}}).startswith("data.num_points: Input should be greater than 0")
+    assert _error({"train": {"max_steps": 0}}).startswith("train.max_steps: expected -1 (no limit)")
+    assert _error({"data": {"augment": {"scale_low": 2.0}}}).startswith("data.augment.scale_low: must not exceed")
+    assert _error({"model": 5}).startswith("model: expected a preset name")
+    # Two problems, one line.
+    both = _error({"train": {"lr": -1.0, "batch_size": 0}})
+    assert both.startswith("train.lr: ") and "; train.batch_size: " in both
+
+
+def test_yaml_1_1_exponents_without_a_dot_are_still_numbers():
+    # PyYAML reads `lr: 5e-3` as the string "5e-3"; the schema turns it into the number it means.
+    raw = yaml.safe_load("train: {lr: 5e-3}")
+    assert raw["train"]["lr"] == "5e-3"
+    assert validate_run_config(raw)["train"]["lr"] == 5e-3
+
+
+def test_model_tables_are_validated_with_their_paths():
+    raw = load_preset("model", "tiny")
+    raw["flow"]["scales"][3]["down"] = [8, -1]
+    with pytest.raises(ConfigError, match=r"^model config: flow\.scales\[3\]\.down\[1\]: Input should be greater"):
+        load_model_config(raw)
+    raw = load_preset("model", "tiny")
+    raw["flow"]["scales"][2]["factor"] = 9.0
+    assert _error({"model": raw}).startswith("model.flow.scales: factors must decrease")
+    raw = load_preset("model", "tiny")
+    raw["pose"]["scales"][0]["up"] = [8]
+    assert _error({"model": raw}) == "model.pose.scales[0].up: the pose network has no UpBCL"
+    raw = load_preset("model", "tiny")
+    del raw["pose"]
+    assert _error({"model": raw}) == "model.pose: variant 'decomposed' needs a 'pose' section"
+    assert _error({"model": {"preset": "tiny", "lattice_mode": "fast"}}).startswith("model.lattice_mode: Input should be")
+
+
+# --- the new refinement and initialisation keys --------------------------------------------------------
+
+def test_refinement_keys_have_their_defaults_and_are_validated():
+    train = validate_run_config({})["train"]
+    assert train["refine"] == {"supervise": "final", "step_weights": "uniform", "gamma": 0.8,
+                               "detach_between_steps": False, "random_iters": None}
+    assert train["pose_init"] == "zero"
+    ok = validate_run_config({"train": {"refine": {"random_iters": [2, 4], "supervise": "every_step",
+                                                   "step_weights": "increasing", "gamma": 1.0}}})
+    assert ok["train"]["refine"]["random_iters"] == [2, 4]
+    for bad in ([3, 1], [0, 2], [1, 2, 3], [2]):
+        assert _error({"train": {"refine": {"random_iters": bad}}}).startswith(
+            "train.refine.random_iters: expected null or [lo, hi] with 1 <= lo <= hi")
+    assert _error({"train": {"refine": {"supervise": "all"}}}) == \
+        "train.refine.supervise: Input should be 'final' or 'every_step' (got 'all')"
+    assert _error({"train": {"refine": {"step_weights": "decreasing"}}}).startswith("train.refine.step_weights: ")
+    for gamma in (0, 1.5):
+        assert _error({"train": {"refine": {"gamma": gamma}}}).startswith("train.refine.gamma: ")
+    assert _error({"train": {"pose_init": "random"}}).startswith("train.pose_init: Input should be 'zero' or 'xavier'")
+    assert _error({"train": {"zero_init_pose": True}}).startswith("train.zero_init_pose: unknown key")
+
+
+def test_data_evaluation_keys():
+    data = validate_run_config({})["data"]
+    assert (data["eval_num_points"], data["eval_seed"]) == (8192, 0)
+    assert validate_run_config({"data": {"eval_num_points": None}})["data"]["eval_num_points"] is None
+    assert _error({"data": {"eval_seed": "x"}}).startswith("data.eval_seed: ")
+    assert validate_run_config({"data": {"augment": None}})["data"]["augment"] is None
+
+
+# --- defaults, merging, presets --------------------------------------------------------------------------
+
+def test_the_documented_defaults_equal_the_schema():
+    # configs/train/default.yaml is documentation; the schema is the one source of the defaults.
+    assert load_preset("train", "default") == RunConfig().model_dump()
+
+
+def test_schema_field_sets_match_the_dataclasses_they_feed():
+    from egoflow.data.augment import AugmentConfig
+    from egoflow.losses import LossWeights
+
+    assert [f.name for f in dataclasses.fields(AugmentConfig)] == list(AugmentSchema.model_fields)
+    assert {f.name for f in dataclasses.fields(LossWeights)} == set(LossWeightOverrides.model_fields)
+    assert dataclasses.asdict(AugmentConfig()) == AugmentSchema().model_dump()
+
+
+def test_overrides_merge_key_by_key_over_the_defaults():
+    config = resolve_run_config(train={"lr": 1e-3, "lr_decay": None}, data={"stride": 1},
+                                model="tiny", model_overrides={"iters_train": 3})
+    assert config["train"]["lr"] == 1e-3 and config["train"]["epochs"] == 85
+    assert config["train"]["lr_decay"] == {"start_epoch": 85, "every_epochs": 35, "factor": 0.7}
+    assert config["data"]["stride"] == 1 and config["data"]["num_points"] == 8192
+    assert config["model"]["name"] == "tiny" and config["model"]["iters_train"] == 3
+    partial = validate_run_config({"train": {"lr_decay": {"factor": 0.5}, "loss_weights": {"rigid": 2.0}}})
+    assert partial["train"]["lr_decay"] == {"start_epoch": 85, "every_epochs": 35, "factor": 0.5}
+    assert partial["train"]["loss_weights"] == {"rigid": 2.0}
+
+
+def test_experiment_configs_by_name_and_by_path(tmp_path):
+    name = "ablation-hybrid-decomposed-k5"
+    assert name in preset_names("experiments")
+    by_name = resolve_run_config(name)
+    copy = tmp_path / "mine.yaml"
+    shutil.copyfile(str(configs_root().joinpath("experiments", f"{name}.yaml")), copy)
+    assert resolve_run_config(str(copy)) == by_name
+    assert by_name["train"]["mode"] == "hybrid" and by_name["data"]["num_points"] == 512
+    assert by_name["model"]["name"] == "tiny" and by_name["model"]["iters_train"] == 5
+    # Options still win over the experiment.
+    assert resolve_run_config(name, train={"mode": "self"})["train"]["mode"] == "self"
+    with pytest.raises(ConfigError, match="unknown experiments preset 'ablation-nope'.*ablation-full-total"):
+        resolve_run_config("ablation-nope")
+    with pytest.raises(ConfigError, match="missing.yaml: no such file"):
+        resolve_run_config(str(tmp_path / "missing.yaml"))
+
+
+def test_every_shipped_experiment_and_model_preset_validates():
+    for name in preset_names("experiments"):
+        assert resolve_run_config(name)["model"]["flow"]["scales"]
+    assert {"paper", "w8", "tiny"} <= set(preset_names("model"))
+    for name in preset_names("model"):
+        assert load_model_config(name).name == name
+
+
+def test_model_presets_by_name_and_by_path(tmp_path):
+    copy = tmp_path / "mine.yaml"
+    shutil.copyfile(str(configs_root().joinpath("model", "w8.yaml")), copy)
+    assert load_model_config(str(copy)) == load_model_config("w8")
+    assert resolve_run_config(model=str(copy))["model"] == resolve_run_config(model="w8")["model"]
+    # A saved config (model = the full width table) resolves to itself.
+    config = resolve_run_config(model="tiny")
+    assert validate_run_config(config) == config
+    bad = _write(tmp_path / "bad.yaml", {**load_preset("model", "tiny"), "widht": 2})
+    with pytest.raises(ConfigError, match=r"bad\.yaml: widht: unknown key"):
+        resolve_run_config(model=str(bad))
+
+
+def test_errors_share_the_base_error_type():
+    assert issubclass(ConfigError, EgoflowError) and issubclass(ConfigError, ValueError)
+
+
+# --- plain data --------------------------------------------------------------------------------------------
+
+def _builtin_only(value) -> bool:
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _builtin_only(v) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_builtin_only(v) for v in value)
+    return value is None or type(value) in (bool, int, float, str)
+
+
+def test_resolved_config_is_plain_data_that_survives_weights_only_loading(tmp_path):
+    config = resolve_run_config("ablation-self-decomposed-k5",
+                                train={"refine": {"random_iters": [1, 3]}, "loss_weights": {"rigid": 2.0}})
+    assert _builtin_only(config)
+    torch.save({"hyper_parameters": {"config": config}}, tmp_path / "c.ckpt")
+    loaded = torch.load(tmp_path / "c.ckpt", weights_only=True)["hyper_parameters"]["config"]
+    assert loaded == config
+    assert yaml.safe_load(yaml.safe_dump(config)) == config
+    assert load_model_config(loaded["model"]) == load_model_config("tiny", iters_train=5, iters_eval=5)
+
+
+def test_configs_stored_before_pose_init_are_mapped():
+    config = resolve_run_config(model="tiny")
+    old = {**config, "train": {k: v for k, v in config["train"].items() if k not in ("pose_init", "refine")}}
+    old["train"]["zero_init_pose"] = False
+    old["data"] = {k: v for k, v in config["data"].items() if k != "eval_seed"}
+    upgraded = stored_run_config(old, "old.ckpt")
+    assert upgraded["train"]["pose_init"] == "xavier"
+    assert upgraded["train"]["refine"] == config["train"]["refine"] and upgraded["data"] == config["data"]
+
+
+# --- packaging and the command line --------------------------------------------------------------------------
+
+def test_presets_are_egoflow_package_data_not_a_configs_package():
+    # The wheel installs configs/ as egoflow/configs (see setup.py); a package there would reintroduce
+    # a top-level `configs` import package in source checkouts.
+    root = configs_root()
+    assert root.joinpath("model", "paper.yaml").is_file()
+    assert not [p.name for p in _walk(root) if p.name.endswith(".py")]
+
+
+def _walk(folder):
+    for entry in folder.iterdir():
+        yield entry
+        if entry.is_dir():
+            yield from _walk(entry)
+
+
+def test_fit_refuses_a_misspelt_experiment_key_in_one_line(tmp_path, write_pairs):
+    from cli.app import app
+
+    data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)
+    path = _write(tmp_path / "exp.yaml", {"data": {"num_point": 256}})
+    result = CliRunner().invoke(app, ["fit", "--data", str(data), "--config", str(path), "--out", str(tmp_path / "run")])
+    assert result.exit_code != 0
+    assert "exp.yaml: data.num_point: unknown key (did you mean data.num_points?)" in result.output
+    assert not (tmp_path / "run").exists()
