@@ -18,22 +18,28 @@ from cli.commands import (
     import_checkpoint,
     prep_check,
     prep_flyingthings,
+    prep_hplflownet,
     prep_kitti,
     prep_synthetic,
+    pretrained,
     test,
 )
 
 
 class _Commands(TyperGroup):
     """The one place where an EgoflowError (bad input, configuration, checkpoint; its message names the
-    file and the problem) becomes one line and exit status 1. Usage errors (Typer's own checks of paths,
-    numbers and choices) exit 2 with Typer's message."""
+    file and the problem) becomes one line and exit status 1. A bad parameter (Typer's own checks of paths,
+    numbers and choices) exits 2 in click's plain form, whose error line a long path does not wrap, as
+    Typer's 80-column box would."""
 
     def invoke(self, ctx: typer.Context):
         try:
             return super().invoke(ctx)
         except EgoflowError as err:
             fail(str(err))
+        except typer.BadParameter as err:
+            err.show()
+            raise typer.Exit(err.exit_code) from None
 
 
 app = typer.Typer(
@@ -52,6 +58,8 @@ prep_app.command("flyingthings", help="FlyingThings3D subset + camera data -> HD
     prep_flyingthings.main)
 prep_app.command("kitti", help="KITTI Scene Flow 2015 -> HDF5 pairs, ground removed, ego-motion estimated.")(
     prep_kitti.main)
+prep_app.command("hplflownet", help="HPLFlowNet's preprocessed FlyingThings3D / KITTI folders -> HDF5 pairs.")(
+    prep_hplflownet.main)
 prep_app.command("synthetic", help="Render a synthetic scene set (HDF5 pairs, or a raw-format tree).")(
     prep_synthetic.main)
 prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(prep_check.main)
@@ -60,6 +68,7 @@ app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-s
 app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
 app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
+app.command("pretrained", help="List the models shipped inside the package (pretrained:NAME).")(pretrained.main)
 app.command("import-checkpoint", help="Map a published HPLFlowNet / paper checkpoint onto egoflow.")(
     import_checkpoint.main)
 

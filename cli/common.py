@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import shutil
 import sys
-from typing import NoReturn
+from pathlib import Path
+from typing import NoReturn, Optional
 
 import typer
 from rich.console import Console
@@ -30,3 +31,17 @@ def not_available(command: str) -> NoReturn:
 def command_line() -> str:
     """The full command line, recorded in outputs (`created_by`)."""
     return " ".join(sys.argv)
+
+
+def checkpoint_path(value: Optional[str]) -> Optional[Path]:
+    """A CHECKPOINT argument: an existing file, or ``pretrained:NAME`` (a model shipped in the package)."""
+    if value is None:
+        return None
+    from egoflow import pretrained
+
+    if value.startswith(pretrained.PREFIX):
+        return pretrained.resolve(value)
+    path = Path(value)
+    if not path.is_file():
+        raise typer.BadParameter(f"{value}: no such file (or give pretrained:NAME; see `egoflow pretrained`)")
+    return path

@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 
+from egoflow import pretrained
 from egoflow.errors import EgoflowError
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a
@@ -32,8 +33,8 @@ class CheckpointError(EgoflowError, ValueError):
 
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: bool = False) -> dict:
     """The checkpoint at ``path`` as a dict. ``trust=True`` allows arbitrary pickled objects
-    (``weights_only=False``): only for files whose origin you trust."""
-    path = Path(path)
+    (``weights_only=False``): only for files whose origin you trust. ``pretrained:NAME`` names a shipped model."""
+    path = pretrained.resolve(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:

@@ -21,6 +21,7 @@ BENCHMARKS = {
     "data": "egoflow.bench.data",
     "prep_flyingthings": "egoflow.bench.prep_flyingthings",
     "prep_kitti": "egoflow.bench.prep_kitti",
+    "prep_hplflownet": "egoflow.bench.prep_hplflownet",
 }
 ALIASES = {"model": "models"}  # the singular as the networks issue spells it
 

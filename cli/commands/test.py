@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from cli.choices import Baseline, value
-from cli.common import console, fail
+from cli.common import checkpoint_path, console, fail
 from egoflow.metric_labels import METRIC_LABELS
 
 PUBLISHED_POINTS = 8192  # per cloud, as HPLFlowNet and the paper evaluate
@@ -33,8 +33,9 @@ def parse_iters(items: List[str]) -> List[int]:
 
 
 def main(
-    checkpoint: Optional[Path] = typer.Argument(None, exists=True, dir_okay=False,
-                                                help="Checkpoint of `egoflow fit` (omit with --baseline)."),
+    checkpoint: Optional[str] = typer.Argument(None, callback=checkpoint_path, metavar="[CHECKPOINT]",
+                                               help="Checkpoint of `egoflow fit`, or pretrained:NAME (omit with "
+                                                    "--baseline)."),
     data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False,
                                     help="Test pair file(s) (schema-v1 HDF5); repeat for several."),
     iters: List[str] = typer.Option([], "--iters", callback=parse_iters, metavar="K[,K...]",
@@ -51,6 +52,10 @@ def main(
     out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
     save_predictions: bool = typer.Option(False, "--save-predictions",
                                           help="Also write predictions.h5 (predicted flow and pose per pair)."),
+    refinement_check: bool = typer.Option(False, "--refinement-check",
+                                          help="Also run one refinement step on aligned and on ±0.3 m offset "
+                                               "pairs (refinement_check.json): does a step move an aligned "
+                                               "pair little and an offset pair back?"),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
@@ -60,7 +65,8 @@ def main(
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline icp|zero")
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
-                       save_predictions=save_predictions, trust_checkpoint=trust_checkpoint)
+                       save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
+                       refinement_check=refinement_check)
     results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")
