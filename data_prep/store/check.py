@@ -20,6 +20,7 @@ from data_prep.store.schema import (
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
     REQUIRED_DATASETS,
+    CAMERA_PAIR_ATTRS,
     REQUIRED_PAIR_ATTRS,
     SCHEMA,
     SCHEMA_VERSION,
@@ -146,6 +147,9 @@ def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
         problems += cloud_problems("pc2", _array(group["pc2"], problems))
     if "pose" in group:
         problems += pose_problems(_array(group["pose"], problems))
+    # the camera is optional, but a pair stores both of its attributes or neither
+    problems += [f"attribute {name!r} is missing" for name in CAMERA_PAIR_ATTRS
+                 if name not in group.attrs and any(other in group.attrs for other in CAMERA_PAIR_ATTRS)]
     if "proj" in group.attrs:
         problems += proj_problems(np.asarray(group.attrs["proj"]))
     if "image_size" in group.attrs:

@@ -13,6 +13,7 @@ from data_prep.store.schema import (
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
     REQUIRED_DATASETS,
+    CAMERA_PAIR_ATTRS,
     REQUIRED_PAIR_ATTRS,
     SCHEMA,
     SCHEMA_VERSION,
@@ -98,14 +99,15 @@ class PairStore:
     @staticmethod
     def _record(pair_id: str, group: h5py.Group) -> PairRecord:
         known = set(REQUIRED_DATASETS + OPTIONAL_DATASETS)
-        extra = set(REQUIRED_PAIR_ATTRS)
+        extra = set(REQUIRED_PAIR_ATTRS + CAMERA_PAIR_ATTRS)
+        camera = "proj" in group.attrs
         return PairRecord(
             pair_id=pair_id,
             pc1=group["pc1"][()],
             flow=group["flow"][()] if "flow" in group else None,
             source=attr_value(group.attrs["source"]),
-            proj=np.asarray(group.attrs["proj"], dtype=np.float64),
-            image_size=tuple(int(v) for v in group.attrs["image_size"]),
+            proj=np.asarray(group.attrs["proj"], dtype=np.float64) if camera else None,
+            image_size=tuple(int(v) for v in group.attrs["image_size"]) if camera else None,
             pc2=group["pc2"][()] if "pc2" in group else None,
             pose=group["pose"][()] if "pose" in group else None,
             masks={name: group[name][()] for name in group if name not in known},

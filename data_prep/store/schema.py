@@ -24,7 +24,10 @@ MATRIX_DTYPE = np.dtype(np.float64)
 REQUIRED_DATASETS = ("pc1",)
 # flow may be absent only where pc2 is stored: unlabelled pairs for self-supervised training
 OPTIONAL_DATASETS = ("flow", "pc2", "pose")
-REQUIRED_PAIR_ATTRS = ("source", "proj", "image_size")
+REQUIRED_PAIR_ATTRS = ("source",)
+# The camera of a pair, for the 2-D metrics; absent where the source has no calibration (a KITTI
+# import without --calib): `egoflow test` then skips EPE2D / Acc2D.
+CAMERA_PAIR_ATTRS = ("proj", "image_size")
 FILE_ATTRS = ("schema", "schema_version", "dataset", "split", "frame", "created_by")
 
 # A stored pose comes from %.12g camera matrices (FlyingThings3D), a Kabsch fit (KITTI) or
@@ -41,8 +44,8 @@ class PairRecord:
     pc1: np.ndarray              # (N, 3) float32, HPL frame
     flow: np.ndarray | None      # (N, 3) float32; None only for unlabelled pairs, which then store pc2
     source: str                  # "TRAIN/A/0000 frame 6->7", "000010"
-    proj: np.ndarray             # (3, 4) float64
-    image_size: tuple[int, int]  # (H, W)
+    proj: np.ndarray | None             # (3, 4) float64; None: no camera known
+    image_size: tuple[int, int] | None  # (H, W); None with proj
     pc2: np.ndarray | None = None    # (M, 3) float32; absent: pc2 = pc1 + flow
     pose: np.ndarray | None = None   # (4, 4) float64 relative pose
     masks: dict[str, np.ndarray] = field(default_factory=dict)   # per-point (N,) bool, e.g. "static", "ground"
@@ -126,7 +129,7 @@ def pair_id_problems(pair_id: object) -> list[str]:
 
 MISSING_FLOW = "dataset 'flow' is missing (a pair without flow must store pc2)"
 
-RESERVED_NAMES = frozenset(REQUIRED_DATASETS + OPTIONAL_DATASETS + REQUIRED_PAIR_ATTRS)
+RESERVED_NAMES = frozenset(REQUIRED_DATASETS + OPTIONAL_DATASETS + REQUIRED_PAIR_ATTRS + CAMERA_PAIR_ATTRS)
 
 
 def record_problems(record: PairRecord) -> list[str]:
@@ -143,8 +146,12 @@ def record_problems(record: PairRecord) -> list[str]:
         problems += cloud_problems("pc2", np.asarray(record.pc2))
     if record.pose is not None:
         problems += pose_problems(np.asarray(record.pose))
-    problems += proj_problems(np.asarray(record.proj))
-    problems += image_size_problems(np.asarray(record.image_size))
+    if (record.proj is None) != (record.image_size is None):
+        problems.append("proj and image_size are stored together or not at all")
+    if record.proj is not None:
+        problems += proj_problems(np.asarray(record.proj))
+    if record.image_size is not None:
+        problems += image_size_problems(np.asarray(record.image_size))
     if not isinstance(record.source, str) or not record.source:
         problems.append(f"source {record.source!r} is not a non-empty string")
     for name, mask in record.masks.items():

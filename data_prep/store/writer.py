@@ -154,8 +154,9 @@ class PairWriter:
         if record.pose is not None:
             datasets.append(group.create_dataset("pose", data=record.pose))
         group.attrs["source"] = record.source
-        group.attrs["proj"] = record.proj
-        group.attrs["image_size"] = np.asarray(record.image_size, dtype=np.int64)
+        if record.proj is not None:
+            group.attrs["proj"] = record.proj
+            group.attrs["image_size"] = np.asarray(record.image_size, dtype=np.int64)
         for name, value in record.attrs.items():
             group.attrs[name] = value
         self._file.move(f"{INCOMPLETE_GROUP}/{record.pair_id}", f"{PAIRS_GROUP}/{record.pair_id}")
@@ -201,7 +202,7 @@ def _cast(record: PairRecord) -> PairRecord:
         pc1=cast(record.pc1, POINT_DTYPE),
         flow=None if record.flow is None else cast(record.flow, POINT_DTYPE),
         source=record.source,
-        proj=cast(record.proj, MATRIX_DTYPE),
+        proj=None if record.proj is None else cast(record.proj, MATRIX_DTYPE),
         image_size=record.image_size,
         pc2=None if record.pc2 is None else cast(record.pc2, POINT_DTYPE),
         pose=None if record.pose is None else cast(record.pose, MATRIX_DTYPE),

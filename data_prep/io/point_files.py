@@ -1,0 +1,139 @@
+"""Point clouds from the files people hold: .npy, .ply, .pcd and KITTI Velodyne .bin.
+
+``read_point_file`` returns the (N, 3) float32 x, y, z of any of them (extra columns such as
+intensity are dropped) and refuses an unreadable, empty, mis-shaped or non-finite file with a
+``DataFormatError`` naming it. PLY and PCD go through well-kept libraries (plyfile, pypcd4), which
+are imported only when such a file is read. ``write_ply`` writes points with per-vertex values.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from data_prep.errors import DataFormatError
+from data_prep.io._files import PathLike, check_finite
+
+POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
+# A KITTI Velodyne scan is a flat float32 file of (x, y, z, reflectance) rows.
+VELODYNE_COLUMNS = 4
+
+
+def _require_file(path: Path) -> None:
+    if not path.exists():
+        raise DataFormatError(path, "file not found")
+    if not path.is_file():
+        raise DataFormatError(path, "not a regular file")
+
+
+def load_npy(path: PathLike) -> np.ndarray:
+    """The array of a .npy file (no pickles); an unreadable or truncated file is a DataFormatError."""
+    path = Path(path)
+    _require_file(path)
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        raise DataFormatError(path, f"not a readable .npy array ({err})") from None
+
+
+def _xyz_columns(path: Path, array: np.ndarray) -> np.ndarray:
+    if array.dtype.kind not in "iuf":
+        raise DataFormatError(path, f"dtype {array.dtype}, expected numbers")
+    if array.ndim != 2 or array.shape[1] < 3:
+        raise DataFormatError(path, f"shape {array.shape}, expected (N, 3) or (N, >=3) with x, y, z first")
+    return array[:, :3]
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    return _xyz_columns(path, load_npy(path))
+
+
+def _read_bin(path: Path) -> np.ndarray:
+    size = path.stat().st_size
+    if size % (4 * VELODYNE_COLUMNS):
+        raise DataFormatError(path, f"{size} bytes is not a whole number of float32 (x, y, z, reflectance) rows")
+    try:
+        flat = np.fromfile(path, dtype="<f4")
+    except OSError as err:
+        raise DataFormatError(path, f"cannot read: {err.strerror or err}") from None
+    return flat.reshape(-1, VELODYNE_COLUMNS)[:, :3]
+
+
+def _named_xyz(path: Path, names: list[str], column) -> np.ndarray:
+    missing = [axis for axis in "xyz" if axis not in names]
+    if missing:
+        raise DataFormatError(path, f"no {', '.join(missing)} field (fields: {', '.join(names) or 'none'})")
+    return np.stack([np.asarray(column(axis)) for axis in "xyz"], axis=1)
+
+
+def _read_ply(path: Path) -> np.ndarray:
+    from plyfile import PlyData, PlyParseError
+
+    try:
+        ply = PlyData.read(str(path))
+    except (PlyParseError, ValueError, OSError, EOFError, UnicodeDecodeError) as err:
+        raise DataFormatError(path, f"not a readable PLY file ({err})") from None
+    if "vertex" not in ply:
+        raise DataFormatError(path, "no 'vertex' element")
+    vertex = ply["vertex"].data
+    return _named_xyz(path, list(vertex.dtype.names or ()), lambda axis: vertex[axis])
+
+
+def _read_pcd(path: Path) -> np.ndarray:
+    from pypcd4 import PointCloud
+
+    try:
+        cloud = PointCloud.from_path(path)
+    except (ValueError, OSError, EOFError, KeyError, IndexError, UnicodeDecodeError) as err:
+        # pypcd4 reports a bad header as a multi-line validation error; its first line says enough
+        first_line = (str(err).splitlines() or [type(err).__name__])[0]
+        raise DataFormatError(path, f"not a readable PCD file ({first_line})") from None
+    names = list(cloud.fields)
+    return _named_xyz(path, names, lambda axis: cloud.pc_data[axis])
+
+
+_READERS = {".npy": _read_npy, ".ply": _read_ply, ".pcd": _read_pcd, ".bin": _read_bin}
+
+
+def read_point_file(path: PathLike) -> np.ndarray:
+    """(N, 3) float32 x, y, z of a .npy, .ply, .pcd or KITTI .bin file, N >= 1, every value finite."""
+    path = Path(path)
+    reader = _READERS.get(path.suffix.lower())
+    if reader is None:
+        raise DataFormatError(path, f"unknown point-cloud format {path.suffix or '(no suffix)'!r}; "
+                                    f"expected one of {', '.join(POINT_SUFFIXES)}")
+    _require_file(path)
+    points = np.ascontiguousarray(reader(path), dtype=np.float32)
+    if len(points) == 0:
+        raise DataFormatError(path, "holds no points")
+    check_finite(path, points, "coordinate")
+    return points
+
+
+def write_ply(path: PathLike, points: np.ndarray, properties: Mapping[str, np.ndarray] = {},
+              colours: np.ndarray | None = None) -> None:
+    """Binary PLY of `points` (N, 3) with per-vertex float32 `properties` and optional uint8 RGB
+    `colours` (N, 3), written through a temporary sibling so a failure leaves no file."""
+    from plyfile import PlyData, PlyElement
+
+    path = Path(path)
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], **properties}
+    dtype = [(name, "f4") for name in columns]
+    if colours is not None:
+        dtype += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    vertex = np.empty(len(points), dtype=dtype)
+    for name, values in columns.items():
+        vertex[name] = values
+    if colours is not None:
+        for i, name in enumerate(("red", "green", "blue")):
+            vertex[name] = colours[:, i]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        PlyData([PlyElement.describe(vertex, "vertex")]).write(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
