@@ -157,6 +157,21 @@ def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: 
     return model
 
 
+def import_published(source: Path, output: Path, model: str | Path = "paper", *, variant: Optional[str] = None,
+                     iters_train: Optional[int] = None, iters_eval: Optional[int] = None,
+                     trusted: bool = False) -> tuple[nn.Module, ModelConfig, int]:
+    """``egoflow import-checkpoint``: read ``source``, take its variant (a contradicting ``variant`` is an
+    error), build ``model``'s widths and convert; returns the model, its config and the tensors mapped."""
+    from egoflow.config import load_model_config
+
+    if Path(output).exists() and Path(output).resolve() == Path(source).resolve():
+        raise CheckpointError(f"{output}: refusing to overwrite the source checkpoint")
+    sd = read_reference_checkpoint(source, trusted=trusted)
+    found = resolve_variant(sd, variant, str(source))
+    cfg = load_model_config(model, variant=found, iters_train=iters_train, iters_eval=iters_eval)
+    return import_checkpoint(source, output, cfg, state_dict=sd), cfg, len(sd)
+
+
 def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: str) -> str:
     """The checkpoint's variant; a requested one that contradicts it is an error naming the file."""
     found = detect_variant(strip_data_parallel(sd))

@@ -100,11 +100,11 @@ def test_wrong_widths_and_wrong_variant_are_refused(tmp_path, load_golden):
 def test_unreadable_sources_get_one_clear_error(tmp_path):
     out = tmp_path / "x.ckpt"
     result = runner.invoke(app, ["import-checkpoint", str(tmp_path / "absent.pth.tar"), str(out)])
-    assert result.exit_code == 1 and "absent.pth.tar: no such file" in result.output
+    assert result.exit_code == 2 and "absent.pth.tar" in result.output and "does not exist" in result.output
     junk = tmp_path / "junk.pth.tar"
     junk.write_bytes(b"not a checkpoint")
     result = runner.invoke(app, ["import-checkpoint", str(junk), str(out)])
-    assert result.exit_code == 1 and "junk.pth.tar: cannot read as a torch checkpoint" in result.output
+    assert result.exit_code == 1 and "junk.pth.tar: not a readable torch checkpoint" in result.output
     torch.save({"state_dict": {"a": 1}}, junk)
     result = runner.invoke(app, ["import-checkpoint", str(junk), str(out)])
     assert result.exit_code == 1 and "expected a dict with a 'state_dict' of tensors" in result.output

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from data_prep.store import PairStore
+from egoflow.checkpoints import load_checkpoint
 from egoflow.data import PairDataset, collate_pairs
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
@@ -77,19 +78,19 @@ def test_fit_resume_and_test_from_the_cli(pairs, tmp_path):
     assert result.exit_code == 0, result.output
     assert (run / "config.yaml").is_file() and (run / "logs" / "metrics.csv").is_file()
     last = run / "checkpoints" / "last.ckpt"
-    ckpt = torch.load(last, weights_only=False)
+    ckpt = load_checkpoint(last)  # Lightning's checkpoint needs no arbitrary unpickling
     assert ckpt["global_step"] == 2
     assert ckpt["hyper_parameters"]["config"]["train"]["mode"] == "hybrid"
 
     # Resuming restores weights, optimiser state and step; training then continues from there.
     result = runner.invoke(app, common + ["--max-steps", "3", "--resume", str(last)])
     assert result.exit_code == 0, result.output
-    resumed = torch.load(last, weights_only=False)
+    resumed = load_checkpoint(last)
     assert resumed["global_step"] == 3
     assert resumed["optimizer_states"][0]["state"][0]["step"].item() == 3
 
     out = tmp_path / "test"
-    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1", "2",
+    result = runner.invoke(app, ["test", str(last), "--data", str(pairs), "--points", "256", "--iters", "1,2",
                                  "--save-predictions", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for k in ("K1", "K2"):
@@ -129,7 +130,7 @@ def test_evaluation_of_known_predictions_gives_the_known_metrics(pairs):
 
 def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
     result = runner.invoke(app, ["fit", "--data", str(tmp_path / "missing.h5")])
-    assert result.exit_code != 0 and "missing.h5: no such file" in result.output
+    assert result.exit_code == 2 and "missing.h5" in result.output and "does not exist" in result.output
 
     foreign = tmp_path / "foreign.h5"
     import h5py
@@ -138,8 +139,10 @@ def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
         f.attrs["schema"] = "something.else"
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(foreign)])
     assert result.exit_code != 0 and "foreign.h5" in result.output and "Traceback" not in result.output
-    result = runner.invoke(app, ["test", "ckpt", "--data", str(pairs), "--iters", "1", "five"])
-    assert result.exit_code == 1 and "unexpected argument(s): five" in result.output
+    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--iters", "1,five"])
+    assert result.exit_code == 2 and "'1,five': expected integers" in " ".join(result.output.split())
+    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--iters", "1", "5"])
+    assert result.exit_code == 2 and "unexpected extra argument" in result.output  # click options take one value
 
     # A checkpoint of another variant does not silently initialise a model.
     total = EgoFlowModule(_config("hybrid", "total"))
@@ -159,7 +162,7 @@ def test_ddp_with_two_cpu_processes(pairs, tmp_path):
            "--max-steps", "2", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--out", str(run)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 2
+    assert load_checkpoint(run / "checkpoints" / "last.ckpt")["global_step"] == 2
 
 
 def test_non_finite_loss_stops_with_the_batch_named(pairs):
