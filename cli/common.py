@@ -45,3 +45,16 @@ def checkpoint_path(value: Optional[str]) -> Optional[Path]:
     if not path.is_file():
         raise typer.BadParameter(f"{value}: no such file (or give pretrained:NAME; see `egoflow pretrained`)")
     return path
+
+
+def compression_name(text: Optional[str]) -> Optional[str]:
+    """``--compression``: checked by the store's own parser (none, lzf, gzip or gzip1..9, optionally +shuffle)."""
+    if text is None:
+        return None
+    from data_prep.store import parse_compression
+
+    try:
+        parse_compression(text)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return text

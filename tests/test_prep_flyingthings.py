@@ -366,7 +366,8 @@ def test_compression_changes_the_bytes_not_the_content(tree, converted, tmp_path
         assert f["pairs/0000000/pc1"].compression == "lzf" and f["pairs/0000000/pc1"].shuffle
     assert_same_content(file_content(tmp_path / "train.h5"), file_content(out / "train.h5"))
     bad = run_cli(root, tmp_path / "x", "--compression", "zstd")
-    assert bad.exit_code == 1 and "--compression" in bad.output
+    assert bad.exit_code == 2 and "Invalid value for '--compression'" in bad.output and "'zstd'" in bad.output
+    assert not (tmp_path / "x").exists()
 
 
 # --- bad input ---------------------------------------------------------------------------------

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import re
+from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from cli.common import command_line, console, err_console, fail
-from data_prep.errors import DataFormatError
+from cli.common import command_line, compression_name, console, err_console, fail
 
 
 class SplitChoice(str, Enum):
@@ -32,86 +31,62 @@ def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:
         return None
     match = re.fullmatch(r"(\d+)/(\d+)", text.strip())
     if not match or not 1 <= int(match.group(1)) <= int(match.group(2)):
-        fail(f"--shard {text!r}: expected K/N with 1 <= K <= N, e.g. 1/4")
+        raise typer.BadParameter(f"{text!r}: expected K/N with 1 <= K <= N, e.g. 1/4")
     return int(match.group(1)), int(match.group(2))
 
 
 def main(
-    subset_root: Path = typer.Argument(..., help="FlyingThings3D subset root holding train/ and val/."),
-    camera_data: Path = typer.Option(..., "--camera-data", help="Full dataset's camera data root (TRAIN|TEST/A|B|C/NNNN/camera_data.txt)."),
-    unused_files: Path = typer.Option(..., "--unused-files", help="The full dataset's all_unused_files.txt."),
-    out: Path = typer.Option(..., "--out", help="Output folder: train.h5 and val.h5 (schema v1)."),
+    subset_root: Path = typer.Argument(..., exists=True, file_okay=False,
+                                       help="FlyingThings3D subset root holding train/ and val/."),
+    camera_data: Path = typer.Option(..., "--camera-data", exists=True, file_okay=False,
+                                     help="Full dataset's camera data root (TRAIN|TEST/A|B|C/NNNN/camera_data.txt)."),
+    unused_files: Path = typer.Option(..., "--unused-files", exists=True, dir_okay=False,
+                                      help="The full dataset's all_unused_files.txt."),
+    out: Path = typer.Option(..., "--out", file_okay=False, help="Output folder: train.h5 and val.h5 (schema v1)."),
     split: SplitChoice = typer.Option(SplitChoice.all, help="Which split(s) to convert."),
     preset: str = typer.Option("flyingthings3d", help="Dataset preset in configs/datasets (camera, max_depth) or a YAML path."),
     focal: Optional[float] = typer.Option(None, help="Override the preset's focal length (pixels)."),
     cx: Optional[float] = typer.Option(None, help="Override the preset's principal point x."),
     cy: Optional[float] = typer.Option(None, help="Override the preset's principal point y."),
-    max_depth: Optional[float] = typer.Option(None, help="Keep points with depth < this in both clouds (preset: 35)."),
-    compression: Optional[str] = typer.Option(None, help="HDF5 codec: none, lzf, gzip1..9, optionally +shuffle "
-                                              "(preset: none, the fastest)."),
+    max_depth: Optional[float] = typer.Option(None,
+                                              help="Keep points with depth < this in both clouds (preset: 35)."),
+    compression: Optional[str] = typer.Option(None, callback=compression_name,
+                                              help="HDF5 codec: none, lzf, gzip1..9, optionally +shuffle "
+                                                   "(preset: none, the fastest)."),
     pose_pairing: Pairing = typer.Option(Pairing.exact, help="exact: pose of frame -> frame+1 of the same scene; "
                                          "paper: the reference's subset index i -> i+1 (wrong across scene ends)."),
     require_pose: bool = typer.Option(True, "--require-pose/--no-require-pose",
                                       help="Skip pairs without both camera poses, or write them without `pose`."),
     workers: int = typer.Option(2, min=0, help="Worker processes computing pairs (0: in the main process)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Convert only the first N pairs of each split (after --shard)."),
-    shard: Optional[str] = typer.Option(None, help="K/N: convert the K-th of N contiguous blocks of pairs into "
-                                        "OUT/<split>.shard-K-of-N.h5; a later run without --shard merges them."),
+    shard: Optional[str] = typer.Option(None, callback=_parse_shard, metavar="K/N",
+                                        help="Convert the K-th of N contiguous blocks of pairs into "
+                                             "OUT/<split>.shard-K-of-N.h5; a later run without --shard merges them."),
     check_poses: int = typer.Option(0, "--check-poses", min=0, help="Afterwards, check the pose convention on N random pairs."),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Skip pairs with bad input files and list them, instead of failing."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
-    from egoflow.config import ConfigError, load_preset
-    from data_prep.camera import Intrinsics
-    from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, output_path
-    from data_prep.store import parse_compression
-    from data_prep.io import read_unused_files
+    from data_prep.flyingthings.prepare import convert_flyingthings, settings_from_preset
 
-    try:
-        config = load_preset("datasets", preset)
-        camera_cfg = dict(config.get("camera", {}))
-        camera_cfg |= {k: v for k, v in (("focal", focal), ("cx", cx), ("cy", cy)) if v is not None}
-        camera = Intrinsics(**{k: float(v) for k, v in camera_cfg.items()})
-        depth = float(max_depth if max_depth is not None else config.get("max_depth", 35.0))
-        codec = compression or str(config.get("compression", DEFAULT_COMPRESSION))
-    except ConfigError as exc:
-        fail(str(exc))
-    except (TypeError, ValueError) as exc:
-        fail(f"preset {preset}: {exc}")
-    try:
-        parse_compression(codec)
-    except ValueError as exc:
-        fail(f"{'--compression' if compression else f'preset {preset}'}: {exc}")
-    settings = ConvertSettings(camera=camera, max_depth=depth, pairing=pose_pairing.value, require_pose=require_pose,
-                               workers=workers, skip_bad=skip_bad, overwrite=overwrite, shard=_parse_shard(shard),
-                               compression=codec)
+    settings = settings_from_preset(preset, focal=focal, cx=cx, cy=cy, max_depth=max_depth, compression=compression,
+                                    pairing=pose_pairing.value, require_pose=require_pose, workers=workers,
+                                    skip_bad=skip_bad, overwrite=overwrite, shard=shard)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
     try:
-        if out.exists() and not out.is_dir():
-            raise DataFormatError(out, "exists and is not a folder (--out takes a folder)")
-        for name in splits:  # refuse before any work, so a refused run leaves nothing behind
-            path = output_path(out, name, settings.shard)
-            if path.exists() and not overwrite:
-                raise DataFormatError(path, "output file exists; pass --overwrite to replace it")
-        unused = read_unused_files(unused_files)
-        for name in splits:
-            _convert(name, subset_root, camera_data, unused, out, settings, limit, check_poses)
-    except DataFormatError as exc:
-        fail(str(exc))
+        for result in convert_flyingthings(subset_root, camera_data, unused_files, out, splits, settings,
+                                           limit=limit, check_pairs=check_poses, created_by=command_line(),
+                                           progress=_progress):
+            _print_report(result.report)
+            if result.pose_check is not None:
+                _print_pose_check(result.pose_check, settings)
     except KeyboardInterrupt:
         fail(f"interrupted; the finished pairs are kept in {out}/*.h5.partial: rerun the same command to "
              "continue", code=130)
 
 
-def _convert(split: str, subset_root: Path, camera_data: Path, unused, out: Path, settings, limit, check_poses) -> None:
-    from data_prep.flyingthings.convert import convert_split
-    from data_prep.flyingthings.merge import shard_files
-    from data_prep.flyingthings.plan import plan_split
-
-    plan = plan_split(subset_root, camera_data, unused, split, pairing=settings.pairing,
-                      require_pose=settings.require_pose, shard=settings.shard, limit=limit)
-    shards = shard_files(out, split) if settings.shard is None else []
+@contextmanager
+def _progress(split: str):
     progress = Progress(TextColumn(f"{split:>5}"), BarColumn(), MofNCompleteColumn(),
                         TextColumn("{task.fields[rate]}"), TextColumn("ETA"), TimeRemainingColumn(),
                         console=err_console, transient=True)
@@ -126,14 +101,12 @@ def _convert(split: str, subset_root: Path, camera_data: Path, unused, out: Path
             speed = progress.tasks[task].speed
             progress.update(task, rate=f"{speed:.1f} pairs/s" if speed else "")
 
-        report = convert_split(plan, out, settings, created_by=command_line(), shards=shards,
-                               on_start=on_start, on_pair=on_pair)
-    _print_report(report)
-    if check_poses:
-        _print_pose_check(report.path, plan, settings, check_poses)
+        yield on_start, on_pair
 
 
 def _print_report(report) -> None:
+    import numpy as np  # late: `egoflow --help` need not load it
+
     table = Table(title=f"prep flyingthings: {report.split} -> {report.path}", show_header=False)
     table.add_column("what")
     table.add_column("value", justify="right")
@@ -159,10 +132,9 @@ def _print_report(report) -> None:
         console.print(f"[yellow]skipped (bad input):[/] {line}", highlight=False, soft_wrap=True)
 
 
-def _print_pose_check(path: Path, plan, settings, pairs: int) -> None:
-    from data_prep.flyingthings.check_poses import check_poses
+def _print_pose_check(result, settings) -> None:
+    import numpy as np  # late: `egoflow --help` need not load it
 
-    result = check_poses(path, plan.index, settings.pairing, pairs=pairs, baseline=settings.camera.baseline)
     table = Table(title=f"pose convention check on {len(result.pairs)} pairs: share of points whose flow "
                         "the ego-motion explains within 1 cm")
     for column in ("convention", "mean", "min", "max"):
