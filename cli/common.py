@@ -58,3 +58,10 @@ def compression_name(text: Optional[str]) -> Optional[str]:
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from None
     return text
+
+
+def positive(value: Optional[float]) -> Optional[float]:
+    """A number option that must be > 0 (Typer's ``min`` allows the bound itself)."""
+    if value is not None and not value > 0:
+        raise typer.BadParameter(f"must be a positive number, got {value:g}")
+    return value

@@ -345,13 +345,16 @@ def test_compression_changes_the_codec_not_the_values(tree, tmp_path):
         assert np.array_equal(plain[name]["flow"], packed[name]["flow"])
     bad = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path / "bad"),
                               "--compression", "zstd"])
-    assert bad.exit_code == 1 and "--compression" in bad.output and not (tmp_path / "bad").exists()
+    assert bad.exit_code == 2 and "Invalid value for '--compression'" in bad.output
+    assert not (tmp_path / "bad").exists()
 
 
 def test_cli_refuses_two_ground_rules(tree, tmp_path):
     result = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path),
                                  "--ground-y", "-1.5", "--ground-plane", "0.3"])
     assert result.exit_code == 1 and "alternatives" in result.output
+    result = runner.invoke(app, ["prep", "kitti", str(kitti_root(tree)), "--out", str(tmp_path), "--baseline", "0"])
+    assert result.exit_code == 2 and "Invalid value for '--baseline': must be a positive number, got 0" in result.output
 
 
 def write_png(path: Path, pixels: np.ndarray) -> None:

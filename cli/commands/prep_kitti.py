@@ -10,35 +10,33 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import command_line, console, err_console, fail
-from data_prep.errors import DataFormatError
+from cli.common import command_line, compression_name, console, err_console, fail, positive
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
 from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y
 from data_prep.kitti.report import KittiReport
-from data_prep.store import parse_compression
 
 
 def main(
-    kitti_root: Path = typer.Argument(..., help="The data_scene_flow folder (training/disp_occ_0, disp_occ_1, "
+    kitti_root: Path = typer.Argument(..., exists=True, file_okay=False, help="The data_scene_flow folder (training/disp_occ_0, disp_occ_1, "
                                                 "flow_occ, obj_map)."),
-    out: Path = typer.Option(..., "--out", help="Output folder; the pairs go to OUT/training.h5."),
-    calib: Optional[Path] = typer.Option(None, help="calib_cam_to_cam folder (or the data_scene_flow_calib "
+    out: Path = typer.Option(..., "--out", file_okay=False, help="Output folder; the pairs go to OUT/training.h5."),
+    calib: Optional[Path] = typer.Option(None, exists=True, file_okay=False, help="calib_cam_to_cam folder (or the data_scene_flow_calib "
                                                     "folder); default: beside KITTI_ROOT."),
-    mapping: Optional[Path] = typer.Option(None, help="devkit mapping/train_mapping.txt: keep scene i iff line i "
+    mapping: Optional[Path] = typer.Option(None, exists=True, dir_okay=False, help="devkit mapping/train_mapping.txt: keep scene i iff line i "
                                                       "is non-empty (default: the shipped list of 142 scenes)."),
     all_scenes: bool = typer.Option(False, "--all-scenes", help="Convert every scene found, not only the 142 "
                                                                 "with KITTI raw data."),
     ground_y: Optional[float] = typer.Option(None, help=f"Ground = y below this (m, HPL y up) in both clouds "
                                                         f"(default {PUBLISHED_GROUND_Y}: the published rule)."),
-    ground_plane: Optional[float] = typer.Option(None, help="Instead fit the road plane per scene and call ground "
+    ground_plane: Optional[float] = typer.Option(None, callback=positive, help="Instead fit the road plane per scene and call ground "
                                                             "every point less than this many metres above it."),
     keep_ground: bool = typer.Option(False, "--keep-ground", help="Keep ground points and store a `ground` mask."),
-    max_depth: float = typer.Option(MAX_DEPTH_M, help="Keep points with depth below this in both clouds (m)."),
-    baseline: float = typer.Option(PUBLISHED_BASELINE_M, help="Stereo baseline for Z = f·B/d (m); the "
+    max_depth: float = typer.Option(MAX_DEPTH_M, callback=positive, help="Keep points with depth below this in both clouds (m)."),
+    baseline: float = typer.Option(PUBLISHED_BASELINE_M, callback=positive, help="Stereo baseline for Z = f·B/d (m); the "
                                                                        "published protocol's 0.54 (true ≈ 0.5327)."),
     workers: int = typer.Option(1, min=1, help="Processes reading and back-projecting scenes."),
-    compression: str = typer.Option(DEFAULT_COMPRESSION, help="HDF5 codec: none (the fastest), lzf, gzip1..9, "
+    compression: str = typer.Option(DEFAULT_COMPRESSION, callback=compression_name, help="HDF5 codec: none (the fastest), lzf, gzip1..9, "
                                                               "optionally +shuffle (gzip4+shuffle: 2.5x smaller)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
 ) -> None:
@@ -46,13 +44,6 @@ def main(
     background, remove the ground, and write one pair per scene."""
     if ground_y is not None and ground_plane is not None:
         fail("--ground-y and --ground-plane are alternatives; give one of them")
-    for name, value in (("--ground-plane", ground_plane), ("--max-depth", max_depth), ("--baseline", baseline)):
-        if value is not None and not value > 0:
-            fail(f"{name} must be a positive number of metres, got {value:g}")
-    try:
-        parse_compression(compression)
-    except ValueError as exc:
-        fail(f"--compression: {exc}")
     rule = GroundRule(plane_height=ground_plane,
                       y_threshold=PUBLISHED_GROUND_Y if ground_y is None else ground_y, keep=keep_ground)
     options = KittiOptions(root=kitti_root, out=out, calib=calib, mapping=mapping, all_scenes=all_scenes,
@@ -68,17 +59,15 @@ def main(
         progress.start()  # only now: the inputs have been checked and nothing was refused
 
     try:
-        report = convert_kitti(
-            options, created_by=command_line(), on_start=start,
-            on_scene=lambda r: progress.update(task, advance=1, description=r.scenes[-1].scene),
-        )
-    except DataFormatError as err:
-        _stop(progress)
-        fail(str(err))
+        try:
+            report = convert_kitti(
+                options, created_by=command_line(), on_start=start,
+                on_scene=lambda r: progress.update(task, advance=1, description=r.scenes[-1].scene),
+            )
+        finally:
+            _stop(progress)  # before any message: a live display would overdraw it
     except KeyboardInterrupt:
-        _stop(progress)
         fail("interrupted; finished scenes are kept in OUT/training.h5.partial and a rerun continues", code=130)
-    _stop(progress)
     print_report(report)
 
 
