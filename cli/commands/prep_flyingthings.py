@@ -12,7 +12,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from cli.common import command_line, compression_name, console, err_console, fail
+from cli.common import command_line, compression_name, console, err_console, fail, positive
 
 
 class SplitChoice(str, Enum):
@@ -45,10 +45,10 @@ def main(
     out: Path = typer.Option(..., "--out", file_okay=False, help="Output folder: train.h5 and val.h5 (schema v1)."),
     split: SplitChoice = typer.Option(SplitChoice.all, help="Which split(s) to convert."),
     preset: str = typer.Option("flyingthings3d", help="Dataset preset in configs/datasets (camera, max_depth) or a YAML path."),
-    focal: Optional[float] = typer.Option(None, help="Override the preset's focal length (pixels)."),
+    focal: Optional[float] = typer.Option(None, callback=positive, help="Override the preset's focal length (pixels)."),
     cx: Optional[float] = typer.Option(None, help="Override the preset's principal point x."),
     cy: Optional[float] = typer.Option(None, help="Override the preset's principal point y."),
-    max_depth: Optional[float] = typer.Option(None,
+    max_depth: Optional[float] = typer.Option(None, callback=positive,
                                               help="Keep points with depth < this in both clouds (preset: 35)."),
     compression: Optional[str] = typer.Option(None, callback=compression_name,
                                               help="HDF5 codec: none, lzf, gzip1..9, optionally +shuffle "
