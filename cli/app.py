@@ -20,6 +20,7 @@ from cli.commands import (
     prep_flyingthings,
     prep_hplflownet,
     prep_kitti,
+    predict,
     prep_synthetic,
     pretrained,
     test,
@@ -66,6 +67,7 @@ prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(p
 
 app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-supervised).")(fit.main)
 app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
+app.command("predict", help="Scene flow, ego-motion and non-rigid flow for your own pair of clouds.")(predict.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
 app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
 app.command("pretrained", help="List the models shipped inside the package (pretrained:NAME).")(pretrained.main)

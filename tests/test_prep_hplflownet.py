@@ -242,3 +242,20 @@ def test_prep_hplflownet_imports_no_torch(tmp_path):
             "print('torch' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_egoflow_test_skips_the_2d_metrics_of_pairs_without_a_camera(tmp_path):
+    import json
+
+    from tests.test_predict import tiny_checkpoint
+
+    _kitti_tree(tmp_path / "kitti", scenes=[2, 3])
+    _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", tmp_path / "out")
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.ckpt")
+    result = runner.invoke(app, ["test", str(checkpoint), "--data", str(tmp_path / "out" / "training.h5"),
+                                 "--out", str(tmp_path / "test")])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "2 of 2 pairs store no camera projection" in text and "EPE2D and Acc2D are left out" in text
+    metrics = json.loads((tmp_path / "test" / "metrics.json").read_text())["metrics"]
+    assert "EPE3D" in metrics and "EPE2D" not in metrics and "Acc2D" not in metrics

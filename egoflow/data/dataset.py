@@ -105,12 +105,18 @@ class PairDataset(Dataset):
         return out
 
     def _draw(self, n: int, g: torch.Generator | None) -> torch.Tensor:
-        want = self.cfg.num_points
-        if want is None or (n < want and not self.train):
-            return torch.arange(n)
-        if n >= want:
-            return torch.randperm(n, generator=g)[:want]
-        return torch.cat([torch.arange(n), torch.randint(n, (want - n,), generator=g)])
+        return draw_indices(n, self.cfg.num_points, g, train=self.train)
+
+
+def draw_indices(n: int, want: Optional[int], g: torch.Generator | None, train: bool = False) -> torch.Tensor:
+    """Which of a cloud's n points the protocol uses: ``want`` of them at random, all of them when there
+    are fewer (evaluation) or all plus random repeats (training, whose batches need equal sizes); all
+    for ``want`` None."""
+    if want is None or (n < want and not train):
+        return torch.arange(n)
+    if n >= want:
+        return torch.randperm(n, generator=g)[:want]
+    return torch.cat([torch.arange(n), torch.randint(n, (want - n,), generator=g)])
 
 
 def collate_pairs(samples: list[dict]) -> dict:

@@ -1,0 +1,136 @@
+"""`egoflow predict`: scene flow, ego-motion and non-rigid flow for your own pair of clouds (or a pair file)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+
+from cli.common import checkpoint_path, console, fail
+
+OUTPUTS = (".npz", ".ply", ".h5")
+
+
+def _points_option(value: str) -> Optional[int]:
+    if value == "all":
+        return None
+    if not value.isdigit() or int(value) < 1:
+        raise typer.BadParameter(f"{value!r}: give all or a positive number of points")
+    return int(value)
+
+
+def main(
+    checkpoint: str = typer.Argument(..., callback=checkpoint_path, metavar="CKPT",
+                                     help="Checkpoint of `egoflow fit` or `egoflow import-checkpoint`, or "
+                                          "pretrained:NAME."),
+    pc1: Optional[Path] = typer.Argument(None, help="First cloud: .npy (N×3, or N×≥3: x, y, z first), .ply, .pcd, "
+                                                    "or KITTI Velodyne .bin."),
+    pc2: Optional[Path] = typer.Argument(None, help="Second cloud, any of the same formats."),
+    out: Path = typer.Option(..., "--out", help="Output file: .npz, .ply (PC1 with the flow per vertex) or .h5 "
+                                                "(as `egoflow test --save-predictions`)."),
+    data: Optional[Path] = typer.Option(None, "--data", exists=True, dir_okay=False,
+                                        help="Instead of PC1 PC2: every pair of this schema-v1 pair file "
+                                             "(HPL frame, depth < 35 m as `egoflow test`); --out must be .h5."),
+    frame: str = typer.Option("hpl", help="Axes of the input clouds: hpl (x left, y up, z forward), opencv "
+                                          "(x right, y down, z forward) or lidar (x forward, y left, z up). "
+                                          "Outputs are in the same frame."),
+    points: str = typer.Option("all", callback=_points_option, metavar="all|N",
+                               help="all: every point of PC1 and PC2; N: N points of each, drawn as the protocol "
+                                    "does (all of a cloud with fewer)."),
+    iters: Optional[int] = typer.Option(None, min=0, help="Pose refinement steps K (default: the model's)."),
+    seed: int = typer.Option(0, help="Seed of the --points draw."),
+    device: str = typer.Option("cpu", help="Torch device, e.g. cpu or cuda."),
+    trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
+                                          help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
+) -> None:
+    """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
+    from egoflow.api import FRAMES
+
+    if out.suffix.lower() not in OUTPUTS:
+        fail(f"--out {out}: choose a .npz, .ply or .h5 file")
+    if frame not in FRAMES:
+        fail(f"--frame {frame!r}: choose one of {', '.join(FRAMES)}")
+    if data is None and (pc1 is None or pc2 is None):
+        fail("give PC1 and PC2, or --data FILE.h5")
+    if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
+        fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out")
+
+    from egoflow.api import load_model
+
+    model = load_model(checkpoint, device=device, trust=trust_checkpoint)
+    if data is not None:
+        _predict_pair_file(model, data, out, points, iters, seed)
+        return
+    from data_prep.io.point_files import read_point_file
+    from egoflow.api import as_points
+
+    clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]
+    result = model.predict(*clouds, iters=iters, frame=frame, points=points, seed=seed)
+    write_prediction(out, clouds[0][result.indices], result, name=f"{model.source} {pc1.name} -> {pc2.name}",
+                     pair_id=pc1.stem)
+    speed = np.linalg.norm(result.flow, axis=1)
+    console.print(f"{out}: flow of {len(result.flow)} of {len(clouds[0])} points of {pc1} "
+                  f"(|flow| median {np.median(speed):.3f}, max {speed.max():.3f}), "
+                  + (f"pose after K={result.iters}: rotation {_angle_deg(result.pose):.3f} deg, translation "
+                     f"{np.linalg.norm(result.pose[:3, 3]):.3f}" if result.decomposed else "total-flow model (no pose)")
+                  + f"; frame {frame}", soft_wrap=True, highlight=False)
+
+
+def _angle_deg(pose: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _predict_pair_file(model, data: Path, out: Path, points, iters, seed: int) -> None:
+    from egoflow.training.evaluate import write_prediction_pairs
+    from egoflow.training.run import eval_dataset
+
+    dataset = eval_dataset([data], None, seed=seed)
+
+    def pairs():
+        for sample in dataset:
+            result = model.predict(sample["pc1"], sample["pc2"], iters=iters, points=points, seed=seed)
+            cloud = sample["pc1"].numpy()[result.indices]
+            yield sample["pair_id"], cloud, result.flow, result.pose if result.decomposed else None
+
+    write_prediction_pairs(f"{model.source} on {data}", pairs(), out)
+    console.print(f"{out}: predictions for {len(dataset)} pairs of {data}", soft_wrap=True, highlight=False)
+
+
+def write_prediction(out: Path, cloud: np.ndarray, result, *, name: str, pair_id: str) -> None:
+    """One pair's prediction as .npz, .ply or .h5 (chosen by the suffix), written atomically."""
+    suffix = out.suffix.lower()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".h5":
+        from egoflow.training.evaluate import write_prediction_pairs
+
+        write_prediction_pairs(name, [(pair_id, cloud, result.flow, result.pose if result.decomposed else None)],
+                               out, frame=result.frame)
+    elif suffix == ".ply":
+        from data_prep.io.point_files import write_ply
+
+        properties = {f"{kind}_{axis}": values[:, i] for kind, values in
+                      (("flow", result.flow), ("ego_flow", result.ego_flow), ("nonrigid_flow", result.nonrigid_flow))
+                      for i, axis in enumerate("xyz")}
+        write_ply(out, cloud, properties, colours=magnitude_colours(result.flow))
+    else:
+        tmp = out.with_name(f".{out.name}.tmp{os.getpid()}.npz")
+        try:
+            np.savez(tmp, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,
+                     pose=result.pose, iters=result.iters, indices=result.indices, frame=result.frame,
+                     decomposed=result.decomposed)
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+def magnitude_colours(flow: np.ndarray) -> np.ndarray:
+    """uint8 RGB per point: viridis of |flow| scaled to its 99th percentile (a few fast outliers do
+    not wash out the rest)."""
+    from matplotlib import colormaps
+
+    speed = np.linalg.norm(flow, axis=1)
+    top = float(np.percentile(speed, 99)) or 1.0
+    return (colormaps["viridis"](np.clip(speed / top, 0.0, 1.0))[:, :3] * 255).round().astype(np.uint8)

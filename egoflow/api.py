@@ -1,0 +1,163 @@
+"""The Python API: a trained model that predicts scene flow for any two clouds, in the clouds' own frame.
+
+    from egoflow import load_model
+    model = load_model("runs/hybrid/checkpoints/last.ckpt")      # or "pretrained:NAME"
+    out = model.predict(pc1, pc2, iters=5, frame="lidar")        # numpy or torch, (N, 3) or (N, >=3)
+    out.flow, out.ego_flow, out.nonrigid_flow, out.pose          # in the frame of the input
+
+The network works in the HPL frame (x left, y up, z forward). An input frame is a rotation A
+with p_hpl = A·p: ``opencv`` (x right, y down, z forward) flips x and y, ``lidar`` (x forward,
+y left, z up; KITTI Velodyne) permutes the axes. Flows come back as Aᵀ·f and the pose as Aᵀ·T·A.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Union
+
+import numpy as np
+import torch
+
+from data_prep.camera import CV_TO_HPL, flip_matrix
+from egoflow.errors import EgoflowError
+
+# p_hpl = A @ p_frame; each A is a rotation (det +1), so Aᵀ maps back.
+HPL_FROM = {
+    "hpl": np.eye(3),
+    "opencv": flip_matrix(CV_TO_HPL),
+    "lidar": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+}
+FRAMES = tuple(HPL_FROM)
+# The network runs on any number of points, but no rigid motion is determined by fewer than three.
+MIN_POINTS = 3
+
+Cloud = Union[np.ndarray, torch.Tensor]
+
+
+class PredictionInputError(EgoflowError, ValueError):
+    """A cloud the model cannot take (shape, non-finite values, too few points, unknown frame)."""
+
+
+@dataclass
+class FlowPrediction:
+    """One pair's prediction, in the input's frame; rows follow ``indices`` of pc1 (all rows by default)."""
+
+    flow: np.ndarray            # (N, 3) float32: pc1[indices] + flow ≈ where the points are in pc2
+    ego_flow: np.ndarray        # (N, 3) the camera's motion at those points: (R - I)·p + t
+    nonrigid_flow: np.ndarray   # (N, 3) flow - ego_flow
+    pose: np.ndarray            # (4, 4) float64 T with p2 = R·p1 + t for static points (identity for "total")
+    iters: int                  # pose refinement steps K that were run
+    frame: str
+    indices: np.ndarray         # (N,) int64 rows of the input pc1
+    decomposed: bool            # False: a total-flow model (no pose; ego_flow is zero)
+
+
+def resolve_checkpoint(checkpoint: Union[str, os.PathLike]) -> Path:
+    """Every checkpoint argument of the API and of ``egoflow predict`` goes through here:
+    ``pretrained:NAME`` is a model shipped in the package, anything else a path."""
+    from egoflow import pretrained
+
+    return pretrained.resolve(checkpoint)
+
+
+def _load_network(path: Path, device: str, trust: bool) -> tuple[torch.nn.Module, int]:
+    """The network of a training checkpoint (``egoflow fit``, shipped models) or of an
+    ``egoflow import-checkpoint`` file, in eval mode, and its default K."""
+    from egoflow.checkpoints import load_checkpoint
+
+    payload = load_checkpoint(path, map_location="cpu", trust=trust)
+    if "hyper_parameters" not in payload and "egoflow_config" in payload:
+        from egoflow.checkpoint_import import load_imported
+
+        network = load_imported(path, map_location=device)
+        return network.eval().to(device), network.config.iters_eval
+    from egoflow.training.run import load_module
+
+    module = load_module(path, map_location=device, trust=trust)
+    return module.model, int(module.config["model"]["iters_eval"])
+
+
+def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False) -> EgoFlowModel:
+    """A model ready to predict; ``trust=True`` allows checkpoints that need arbitrary unpickling."""
+    path = resolve_checkpoint(checkpoint)
+    network, default_iters = _load_network(path, device, trust)
+    return EgoFlowModel(network, default_iters, device, source=str(path))
+
+
+def as_points(cloud: Cloud, name: str) -> np.ndarray:
+    """(N, 3) float32 from an (N, 3) or (N, >=3) numpy array or tensor (x, y, z first), checked."""
+    if isinstance(cloud, torch.Tensor):
+        cloud = cloud.detach().cpu().numpy()
+    array = np.asarray(cloud)
+    if array.dtype.kind not in "iuf" or array.ndim != 2 or array.shape[1] < 3:
+        raise PredictionInputError(f"{name}: shape {array.shape} ({array.dtype}), expected (N, 3) or (N, >=3) numbers")
+    points = np.ascontiguousarray(array[:, :3], dtype=np.float32)
+    if len(points) < MIN_POINTS:
+        raise PredictionInputError(f"{name}: {len(points)} point(s); the model needs at least {MIN_POINTS}")
+    bad = int(np.count_nonzero(~np.isfinite(points).all(axis=1)))
+    if bad:
+        raise PredictionInputError(f"{name}: {bad} point(s) with non-finite coordinates")
+    return points
+
+
+def _hpl_matrix(frame: str) -> np.ndarray:
+    if frame not in HPL_FROM:
+        raise PredictionInputError(f"frame {frame!r}: choose one of {', '.join(FRAMES)}")
+    return HPL_FROM[frame]
+
+
+def to_hpl(points: np.ndarray, frame: str) -> np.ndarray:
+    """Rows in ``frame`` -> rows in the HPL frame (the same for vectors such as flows)."""
+    return np.ascontiguousarray(points @ _hpl_matrix(frame).T.astype(points.dtype))
+
+
+def from_hpl(vectors: np.ndarray, frame: str) -> np.ndarray:
+    return np.ascontiguousarray(vectors @ _hpl_matrix(frame).astype(vectors.dtype))
+
+
+def pose_from_hpl(pose: np.ndarray, frame: str) -> np.ndarray:
+    """The same rigid motion expressed in ``frame``: Aᵀ·T·A."""
+    a = np.eye(4)
+    a[:3, :3] = _hpl_matrix(frame)
+    return a.T @ pose @ a
+
+
+class EgoFlowModel:
+    """A loaded network with the frame conversions and the protocol's point sampling around it."""
+
+    def __init__(self, network: torch.nn.Module, default_iters: int, device: str = "cpu", source: str = ""):
+        self.network = network.eval()
+        self.default_iters = default_iters
+        self.device = device
+        self.source = source
+        self.decomposed = getattr(network, "pose_net", None) is not None
+
+    def predict(self, pc1: Cloud, pc2: Cloud, *, iters: Optional[int] = None, frame: str = "hpl",
+                points: Optional[int] = None, seed: int = 0) -> FlowPrediction:
+        """Scene flow of pc1's points towards pc2. ``points`` None: every point of both clouds;
+        N: N points of each cloud drawn independently (all of a cloud that has fewer), as
+        ``egoflow test`` samples; ``seed`` fixes the draw."""
+        from egoflow.data.dataset import draw_indices
+
+        if points is not None and points < MIN_POINTS:
+            raise PredictionInputError(f"points={points}: the model needs at least {MIN_POINTS}")
+        k = self.default_iters if iters is None else int(iters)
+        if k < 0:
+            raise PredictionInputError(f"iters={k}: expected 0 or more refinement steps")
+        first, second = as_points(pc1, "pc1"), as_points(pc2, "pc2")
+        g = torch.Generator().manual_seed(seed)
+        rows1 = draw_indices(len(first), points, g).numpy()
+        rows2 = draw_indices(len(second), points, g).numpy()
+        hpl1, hpl2 = to_hpl(first[rows1], frame), to_hpl(second[rows2], frame)
+        with torch.no_grad():
+            out = self.network(torch.from_numpy(hpl1)[None].to(self.device),
+                               torch.from_numpy(hpl2)[None].to(self.device), iters=k)
+        flow = out.flow[0].cpu().numpy()
+        nonrigid = out.flow_nonrigid[0].cpu().numpy()
+        pose = out.pose[0].detach().cpu().double().numpy()
+        return FlowPrediction(flow=from_hpl(flow, frame), ego_flow=from_hpl(flow - nonrigid, frame),
+                              nonrigid_flow=from_hpl(nonrigid, frame), pose=pose_from_hpl(pose, frame),
+                              iters=k if self.decomposed else 0, frame=frame, indices=rows1.astype(np.int64),
+                              decomposed=self.decomposed)
