@@ -28,7 +28,7 @@ from data_prep.store import PairStore, check_store
 from data_prep.synthetic.camera import FT3D_FULL
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 from data_prep.synthetic.kitti_tree import render_kitti_tree
-from data_prep.synthetic.layouts import flyingthings_scene
+from data_prep.synthetic.layouts import street_scene
 from data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
 from data_prep.synthetic.world import Box, World, cast_rays
 
@@ -59,7 +59,7 @@ def reference_hit(world: World, frame: float, origin: np.ndarray, direction: np.
     best = (np.inf, -1)
     if direction[2] < 0 and -origin[2] / direction[2] > 0:
         best = (-origin[2] / direction[2], 0)
-    for index, box in enumerate(world.boxes, start=1):
+    for index, box in enumerate(world.solids, start=1):
         pose = box.pose(frame)
         o = pose[:3, :3].T @ (origin - pose[:3, 3])
         d = pose[:3, :3].T @ direction
@@ -357,7 +357,7 @@ def test_synthetic_pairs_truth_and_determinism(tmp_path):
 
 
 def test_scenes_vary_with_the_seed():
-    poses = [flyingthings_scene(np.random.default_rng(s), 1.0).camera.c2w(1.0) for s in range(4)]
+    poses = [street_scene(np.random.default_rng(s), 1.0).camera.c2w(1.0) for s in range(4)]
     assert all(not np.allclose(poses[0], p) for p in poses[1:])
 
 

@@ -2,6 +2,7 @@
 
 By default writes schema-v1 HDF5 pairs (OUT/train.h5, OUT/val.h5); with ``--raw`` a tree in
 the FlyingThings3D-subset or KITTI Scene Flow 2015 file formats, for the converters.
+``--scenes`` picks the scene kind (data_prep.synthetic.scenes): street or flyingthings.
 """
 
 from __future__ import annotations
@@ -34,6 +35,11 @@ class RawFormat(str, Enum):
     kitti = "kitti"
 
 
+class Scenes(str, Enum):
+    street = "street"
+    flyingthings = "flyingthings"
+
+
 class Size(str, Enum):
     small = "small"
     full = "full"
@@ -45,19 +51,26 @@ def main(
                                         "--raw flyingthings: at least this many into_future pairs (extra scenes "
                                         "beyond the fixture's 11). --raw kitti: scenes (default 3)."),
     seed: int = typer.Option(0, help="Random seed; the same seed gives the same data."),
+    scenes: Scenes = typer.Option(Scenes.street, help="street: ground, walls, a few moving boxes, gentle ego-motion; "
+                                  "flyingthings: 10-25 flying boxes, spheres and cylinders in a room, camera "
+                                  "motion drawn like FlyingThings3D's (HDF5 pairs and --raw flyingthings)."),
     raw: Optional[RawFormat] = typer.Option(None, help="Write a raw-format tree instead of HDF5 pairs."),
-    size: Size = typer.Option(Size.small, help="small: 96x54 FlyingThings3D tree, 160x90 HDF5 pairs, 320x96 KITTI crop; "
-                                                 "full: 960x540 (KITTI 1242x375)."),
-    points: int = typer.Option(4096, min=1, help="HDF5: points sampled per pair."),
+    size: Size = typer.Option(Size.small, help="small: 96x54 FlyingThings3D tree, HDF5 pairs 160x90 (street) or "
+                                                 "320x180 (flyingthings), 320x96 KITTI crop; full: 960x540 "
+                                                 "(KITTI 1242x375)."),
+    points: Optional[int] = typer.Option(None, min=1, help="HDF5: points sampled per pair (default 4096 street, "
+                                         "16384 flyingthings)."),
     val_fraction: float = typer.Option(0.2, min=0.0, max=0.99, help="HDF5: share of pairs in val.h5."),
     overwrite: bool = typer.Option(False, help="Replace existing output instead of resuming / refusing."),
 ) -> None:
     """Render synthetic scenes: HDF5 pairs by default, or a raw FlyingThings3D / KITTI tree."""
     started = time.perf_counter()
+    if raw is RawFormat.kitti and scenes is not Scenes.street:
+        fail(f"--scenes {scenes.value} has no KITTI tree: --raw kitti renders road scenes only")
     if raw is None:
-        _pairs(out, pairs or DEFAULT_PAIRS, seed, size.value, points, val_fraction, overwrite)
+        _pairs(out, pairs or DEFAULT_PAIRS, seed, scenes.value, size.value, points, val_fraction, overwrite)
     else:
-        _tree(out, raw.value, pairs, seed, size.value, overwrite)
+        _tree(out, raw.value, pairs, seed, scenes.value, size.value, overwrite)
     console.print(f"[green]done[/] in {time.perf_counter() - started:.1f} s: {out}", highlight=False)
 
 
@@ -66,7 +79,8 @@ def _progress() -> Progress:
                     console=err_console, transient=True)
 
 
-def _pairs(out: Path, pairs: int, seed: int, size: str, points: int, val_fraction: float, overwrite: bool) -> None:
+def _pairs(out: Path, pairs: int, seed: int, scenes: str, size: str, points: int | None, val_fraction: float,
+           overwrite: bool) -> None:
     from data_prep.synthetic.pairs import split_sizes, write_synthetic_pairs
 
     if out.exists() and not out.is_dir():
@@ -82,13 +96,13 @@ def _pairs(out: Path, pairs: int, seed: int, size: str, points: int, val_fractio
             progress.update(tasks[split], completed=done)
 
         try:
-            paths = write_synthetic_pairs(out, pairs=pairs, seed=seed, val_fraction=val_fraction, points=points,
-                                          size=size, overwrite=overwrite, created_by=command_line(),
+            paths = write_synthetic_pairs(out, pairs=pairs, seed=seed, scenes=scenes, val_fraction=val_fraction,
+                                          points=points, size=size, overwrite=overwrite, created_by=command_line(),
                                           progress=update)
         except DataFormatError as exc:
             progress.stop()
             fail(str(exc))
-    table = Table(title=f"synthetic pairs in {out}, seed {seed}")
+    table = Table(title=f"synthetic {scenes} pairs in {out}, seed {seed}")
     for column in ("file", "pairs", "points min / median / max", "static share", "MB"):
         table.add_column(column, justify="left" if column == "file" else "right")
     for path in paths:
@@ -102,7 +116,7 @@ def _pairs(out: Path, pairs: int, seed: int, size: str, points: int, val_fractio
     console.print(table)
 
 
-def _tree(out: Path, raw: str, pairs: int | None, seed: int, size: str, overwrite: bool) -> None:
+def _tree(out: Path, raw: str, pairs: int | None, seed: int, scenes: str, size: str, overwrite: bool) -> None:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         if not overwrite:
             fail(f"{out}: exists and is not empty; pass --overwrite to replace it")
@@ -121,7 +135,7 @@ def _tree(out: Path, raw: str, pairs: int | None, seed: int, size: str, overwrit
             def update(done: int, total: int) -> None:
                 progress.update(task, completed=done, total=total)
 
-            summary = (_flyingthings(partial, pairs, seed, size, update) if raw == "flyingthings"
+            summary = (_flyingthings(partial, pairs, seed, scenes, size, update) if raw == "flyingthings"
                        else _kitti(partial, pairs, seed, size, update))
     except DataFormatError as exc:
         shutil.rmtree(partial, ignore_errors=True)
@@ -132,15 +146,15 @@ def _tree(out: Path, raw: str, pairs: int | None, seed: int, size: str, overwrit
     console.print(summary)
 
 
-def _flyingthings(root: Path, pairs: int | None, seed: int, size: str, update) -> Table:
+def _flyingthings(root: Path, pairs: int | None, seed: int, scenes: str, size: str, update) -> Table:
     from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 
     extra = max(0, math.ceil(((pairs or 0) - FT3D_FIXTURE_PAIRS) / FT3D_PAIRS_PER_SCENE))
     extra_val = extra // 5
     truth = render_flyingthings_tree(root, seed=seed, size=size, extra_train_scenes=extra - extra_val,
-                                     extra_val_scenes=extra_val, progress=update)
+                                     extra_val_scenes=extra_val, scenes=scenes, progress=update)
     intr = truth.intrinsics
-    table = Table(title=f"FlyingThings3D-format tree, seed {seed}, {intr.width}x{intr.height}, f = {intr.focal:g}")
+    table = Table(title=f"FlyingThings3D-format tree ({scenes} scenes), seed {seed}, {intr.width}x{intr.height}, f = {intr.focal:g}")
     kinds = ("frames", "into_future", "exact_pose", "paper_pose", "paper_wrong_pose", "missing_pose")
     table.add_column("split")
     for kind in kinds:

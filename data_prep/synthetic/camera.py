@@ -51,6 +51,11 @@ def world_to_cv(c2w: np.ndarray, points: np.ndarray) -> np.ndarray:
     return rows_times(points - c2w[:3, 3], c2w[:3, :3] @ BL_TO_CV.T)
 
 
+def cv_to_world(c2w: np.ndarray, cv_points: np.ndarray) -> np.ndarray:
+    """OpenCV-axes points (n, 3) of the camera ``c2w`` in the world (the inverse of ``world_to_cv``)."""
+    return rows_times(cv_points, (c2w[:3, :3] @ BL_TO_CV).T) + c2w[:3, 3]
+
+
 def project(intr: Intrinsics, cv_points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(u, v, depth) of CV-frame points; u, v are meaningless where depth <= 0."""
     z = cv_points[:, 2]

@@ -34,9 +34,10 @@ from data_prep.io import (
     write_unused_files,
 )
 from data_prep.synthetic.camera import FT3D_FULL, FT3D_SMALL, Intrinsics
-from data_prep.synthetic.layouts import Scene, flyingthings_scene
+from data_prep.synthetic.layouts import Scene
 from data_prep.synthetic.poses import relative_pose_hpl, right_camera
 from data_prep.synthetic.render import hidden_from, render_view, scene_flow, shade
+from data_prep.synthetic.scenes import scene_layout
 from data_prep.synthetic.world import World
 
 BASELINE = 1.0  # FlyingThings3D scene units (docs/DATA_SPEC.md §A3)
@@ -163,32 +164,34 @@ def all_scenes(extra_train: int, extra_val: int) -> tuple[SceneSpec, ...]:
     return FIXTURE_SCENES + tuple(extra)
 
 
-def _scene_world(seed: int, spec: SceneSpec) -> Scene:
+def _scene_world(seed: int, spec: SceneSpec, layout: Callable[[np.random.Generator, float], Scene]) -> Scene:
     key = [seed, 0 if spec.split == "TRAIN" else 1, ord(spec.letter), spec.number]
-    return flyingthings_scene(np.random.default_rng(key), duration=len(spec.frames) - 1)
+    return layout(np.random.default_rng(key), len(spec.frames) - 1)
 
 
 def render_flyingthings_tree(out: Path, *, seed: int = 0, size: str | Intrinsics | tuple = "small",
-                             extra_train_scenes: int = 0, extra_val_scenes: int = 0,
+                             extra_train_scenes: int = 0, extra_val_scenes: int = 0, scenes: str = "street",
                              progress: Callable[[int, int], None] | None = None) -> FlyingThingsTruth:
-    """Write ``out/subset/{train,val}/…``, ``out/camera_data/…`` and ``out/all_unused_files.txt``."""
+    """Write ``out/subset/{train,val}/…``, ``out/camera_data/…`` and ``out/all_unused_files.txt``;
+    ``scenes`` is the scene kind (data_prep.synthetic.scenes) every scene is drawn from."""
     out = Path(out)
     intr = resolve_intrinsics(size, FT3D_SMALL, FT3D_FULL)
-    scenes = all_scenes(extra_train_scenes, extra_val_scenes)
-    worlds = {spec: _scene_world(seed, spec) for spec in scenes}
+    layout = scene_layout(scenes)  # an unknown kind fails before anything is written
+    specs = all_scenes(extra_train_scenes, extra_val_scenes)
+    worlds = {spec: _scene_world(seed, spec, layout) for spec in specs}
     cameras = {spec: {k: as_stored(worlds[spec].camera.c2w(k - spec.frames[0])) for k in spec.frames}
-               for spec in scenes}
+               for spec in specs}
 
     unused = [UnusedEntry(spec.split, spec.letter, spec.number, view, k)
-              for spec in scenes for k in sorted(spec.unused) for view in ("left", "right")]
+              for spec in specs for k in sorted(spec.unused) for view in ("left", "right")]
     write_unused_files(out / "all_unused_files.txt", unused)
-    for spec in scenes:
+    for spec in specs:
         blocks = {k: CameraFrame(cameras[spec][k], as_stored(right_camera(cameras[spec][k], BASELINE)))
                   for k in spec.frames if k not in spec.missing_camera}
         write_camera_data(out / "camera_data" / spec.name / "camera_data.txt", blocks)
 
     # Subset index = rank of (letter, scene, frame) among the split's used frames (§B3).
-    order = {split: sorted(((spec.letter, spec.number, k), spec) for spec in scenes if spec.split == split
+    order = {split: sorted(((spec.letter, spec.number, k), spec) for spec in specs if spec.split == split
                            for k in spec.frames if k not in spec.unused)
              for split in SPLIT_DIRS}
     total = sum(len(rows) for rows in order.values())
@@ -204,7 +207,7 @@ def render_flyingthings_tree(out: Path, *, seed: int = 0, size: str | Intrinsics
             if progress is not None:
                 progress(done, total)
         _pair_poses([frames[(split, i)] for i in range(len(rows))])
-    return FlyingThingsTruth(root=out, intrinsics=intr, baseline=BASELINE, scenes=scenes, frames=frames)
+    return FlyingThingsTruth(root=out, intrinsics=intr, baseline=BASELINE, scenes=specs, frames=frames)
 
 
 def _render_frame(root: Path, split: str, index: int, spec: SceneSpec, k: int, scene: Scene,
@@ -251,7 +254,7 @@ def _render_frame(root: Path, split: str, index: int, spec: SceneSpec, k: int, s
     frame.flow_occluded = truth.occluded
     frame.camera_pose_listed = k not in spec.missing_camera and k + 1 not in spec.missing_camera
     frame.exact_pose_hpl = relative_pose_hpl(left, cameras[k + 1])
-    frame.object_motions = {oid: box.motion(time, time + 1) for oid, box in scene.world.moving_boxes.items()}
+    frame.object_motions = {oid: solid.motion(time, time + 1) for oid, solid in scene.world.moving_solids.items()}
     return frame
 
 

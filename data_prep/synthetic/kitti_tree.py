@@ -145,7 +145,7 @@ def _render_scene(training: Path, out: Path, index: int, rng: np.random.Generato
     write_rgb(training / "image_2" / f"{name}_11.png", shade(scene.world, render_view(scene.world, 1.0, intr, c2w_11)))
     calib = out / "data_scene_flow_calib" / "training" / "calib_cam_to_cam" / f"{name}.txt"
     write_calib_cam_to_cam(calib, calib_entries(intr))
-    (car,) = scene.world.moving_boxes.values()
+    (car,) = scene.world.moving_solids.values()
     return KittiScene(index=index, kept=mapping_line(index) != "", pose_hpl=relative_pose_hpl(c2w_10, c2w_11),
                       p_rect_02=p_rect(intr, CAM0_OFFSET), depth=z1, object_id=view.object_id,
                       car_motion=car.motion(0.0, 1.0), c2w_10=c2w_10, c2w_11=c2w_11)

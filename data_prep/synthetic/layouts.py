@@ -1,4 +1,4 @@
-"""Random but reproducible worlds and camera paths: FlyingThings3D-like and KITTI-like.
+"""Random but reproducible worlds and camera paths: street scenes (ground, walls, a few moving boxes) and KITTI-like.
 
 World time runs from 0 at a scene's first frame. Every draw comes from the
 ``numpy.random.Generator`` passed in, so a seed fixes the scene completely.
@@ -10,22 +10,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.synthetic.poses import camera_to_world
+from data_prep.synthetic.poses import camera_to_world, rotation_about
 from data_prep.synthetic.world import Box, World
 
 
 @dataclass(frozen=True)
 class CameraPath:
-    """Left camera c2w at world time τ: yaw = yaw0 + τ·yaw_rate, position = start + τ·velocity."""
+    """Left camera c2w at world time τ: yaw = yaw0 + τ·yaw_rate, position = start + τ·velocity, the
+    orientation then turned by Exp(τ·spin)·Exp(tilt) (world rotation vectors), so that the motion
+    from any frame to the next turns by |spin| (with no yaw rate) and moves by |velocity|."""
 
     yaw0: float
     yaw_rate: float
     start: tuple[float, float, float]
     velocity: tuple[float, float, float]
+    tilt: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def c2w(self, time: float) -> np.ndarray:
-        return camera_to_world(self.yaw0 + time * self.yaw_rate,
-                               np.asarray(self.start) + time * np.asarray(self.velocity))
+        c2w = camera_to_world(self.yaw0 + time * self.yaw_rate,
+                              np.asarray(self.start) + time * np.asarray(self.velocity))
+        # Only multiplied in when set, so that yaw-only paths keep their exact matrices.
+        if any(a != 0.0 for a in self.tilt) or any(w != 0.0 for w in self.spin):
+            c2w[:3, :3] = rotation_about(time * np.asarray(self.spin)) @ rotation_about(self.tilt) @ c2w[:3, :3]
+        return c2w
 
     def heading(self, time: float) -> np.ndarray:
         """World direction the camera looks along (horizontal)."""
@@ -39,7 +47,7 @@ class Scene:
     camera: CameraPath
 
 
-def _colour(rng: np.random.Generator) -> tuple[float, float, float]:
+def colour(rng: np.random.Generator) -> tuple[float, float, float]:
     return tuple(float(c) for c in rng.uniform(0.15, 0.95, 3))
 
 
@@ -52,7 +60,7 @@ def _ahead(camera: CameraPath, time: float, distance: float, lateral: float, hei
     return float(point[0]), float(point[1]), float(height)
 
 
-def flyingthings_scene(rng: np.random.Generator, duration: float) -> Scene:
+def street_scene(rng: np.random.Generator, duration: float) -> Scene:
     """Ground, a back wall ~30 m ahead with a recess to ~48 m (depth > 35), static boxes at varied
     depths, and 2-3 flying boxes with their own translation and yaw; the camera moves ~0.5 m and
     turns ~1° per frame. ``duration`` is the number of frames after the first."""
@@ -79,7 +87,7 @@ def flyingthings_scene(rng: np.random.Generator, duration: float) -> Scene:
         on_ground = rng.random() < 0.6
         height = half[2] if on_ground else rng.uniform(half[2] + 0.5, 5.0)
         centre = _ahead(camera, duration, distance, rng.uniform(-0.45, 0.45) * distance, height)
-        boxes.append(Box(centre, tuple(half), _colour(rng), yaw=float(rng.uniform(0, np.pi))))
+        boxes.append(Box(centre, tuple(half), colour(rng), yaw=float(rng.uniform(0, np.pi))))
     for _ in range(int(rng.integers(2, 4))):
         half = rng.uniform(0.3, 0.75, 3)
         velocity = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1))
@@ -87,7 +95,7 @@ def flyingthings_scene(rng: np.random.Generator, duration: float) -> Scene:
         centre = _ahead(camera, duration / 2, distance, rng.uniform(-0.35, 0.35) * distance,
                         rng.uniform(1.0, 3.5))
         start = tuple(float(c - duration / 2 * v) for c, v in zip(centre, velocity))
-        boxes.append(Box(start, tuple(half), _colour(rng), yaw=float(rng.uniform(0, np.pi)),
+        boxes.append(Box(start, tuple(half), colour(rng), yaw=float(rng.uniform(0, np.pi)),
                          velocity=tuple(float(v) for v in velocity),
                          yaw_rate=float(np.deg2rad(rng.uniform(-5, 5)))))
     return Scene(World(tuple(boxes)), camera)
@@ -110,7 +118,7 @@ def kitti_scene(rng: np.random.Generator) -> Scene:
         for distance in rng.uniform(6.0, 26.0, int(rng.integers(2, 4))):
             half = (float(rng.uniform(0.3, 2.0)), float(rng.uniform(0.3, 2.0)), float(rng.uniform(0.8, 3.0)))
             lateral = side * (rng.uniform(2.5, 6.0) + half[0])
-            boxes.append(Box((float(lateral), float(distance), half[2]), half, _colour(rng)))
+            boxes.append(Box((float(lateral), float(distance), half[2]), half, colour(rng)))
     car_half = (2.0, 0.9, 0.75)
     car_distance = float(rng.uniform(9.0, 15.0))
     car_speed = float(rng.uniform(0.3, 0.8) * rng.choice([-1, 1]))

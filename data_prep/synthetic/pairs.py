@@ -1,31 +1,62 @@
-"""Schema-v1 HDF5 pairs rendered straight from random FlyingThings3D-like scenes.
+"""Schema-v1 HDF5 pairs rendered straight from random scenes of one kind (street or flyingthings).
 
-Every pair is its own scene (moving camera, 2-3 independently moving boxes), drawn from
-``default_rng([seed, split, index])``: the same seed gives the same file, a rerun skips the
-pairs already written, and train and val never share a scene. Points are kept as the
-FlyingThings3D conversion keeps them (visible in both frames, depth < ``max_depth`` in both),
-then ``points`` of them are sampled.
+Every pair is its own scene, drawn from ``default_rng([seed, split, index])``: the same seed gives
+the same file, a rerun skips the pairs already written, and train and val never share a scene.
+Points are kept as the FlyingThings3D conversion keeps them (visible in both frames, depth <
+``max_depth`` in both), then ``points`` of them are sampled. Each kind has its own image size and
+point count: flyingthings pairs are rendered at 320x180 and keep 16384 points, so that the
+published protocol's 8192 points per cloud, drawn independently from pc1 and pc2, rarely pick
+corresponding points (FlyingThings3D itself has 38k-336k points per pair).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from data_prep.errors import DataFormatError
 from data_prep.store import PairRecord, PairWriter
 from data_prep.synthetic.camera import Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
-from data_prep.synthetic.layouts import flyingthings_scene
+from data_prep.synthetic.layouts import Scene
 from data_prep.synthetic.poses import CV_TO_HPL, relative_pose_hpl, rows_times
 from data_prep.synthetic.render import scene_flow
+from data_prep.synthetic.scenes import scene_layout
 
 # 160x90 keeps the FlyingThings3D field of view (f = 1050 at 960 px) with ~14k pixels per view.
 PAIRS_SMALL = Intrinsics(160, 90, 175.0, 79.5, 44.5)
 PAIRS_FULL = Intrinsics(960, 540, 1050.0, 479.5, 269.5)
+# The same field of view at 320x180: ~57k pixels, of which ~?k survive occlusion and the 35 m cut.
+FLYING_SMALL = Intrinsics(320, 180, 350.0, 159.5, 89.5)
 SPLITS = ("train", "val")
+PROTOCOL_POINTS = 8192  # what the published evaluation samples from each cloud
+MAX_DRAWS = 50
 GENERATOR = "egoflow.synthetic.pairs v1"
+
+
+@dataclass(frozen=True)
+class PairDefaults:
+    """What a scene kind's pairs default to; ``generator`` names the kind in the file (a resume
+    with another kind is refused as changed settings)."""
+
+    small: Intrinsics
+    points: int
+    generator: str
+    min_points: int = 0  # scenes keeping fewer points are redrawn (see synthetic_pair)
+
+
+PAIR_DEFAULTS = {
+    "street": PairDefaults(PAIRS_SMALL, 4096, GENERATOR),
+    "flyingthings": PairDefaults(FLYING_SMALL, 32768, "egoflow.synthetic.flyingthings v1", min_points=PROTOCOL_POINTS),
+}
+
+
+def pair_defaults(scenes: str) -> PairDefaults:
+    scene_layout(scenes)  # the one place that names the kinds and rejects others
+    return PAIR_DEFAULTS[scenes]
 
 
 def projection(intr: Intrinsics) -> np.ndarray:
@@ -33,20 +64,33 @@ def projection(intr: Intrinsics) -> np.ndarray:
     return np.hstack([intr.matrix, np.zeros((3, 1))])
 
 
-def synthetic_pair(seed: int, split: str, index: int, *, intr: Intrinsics = PAIRS_SMALL, points: int = 4096,
-                   max_depth: float = 35.0) -> PairRecord:
-    """One pair: pc1, flow (HPL frame), exact pose, and ``static`` (True off the moving boxes).
+def synthetic_pair(seed: int, split: str, index: int, *, scenes: str = "street", intr: Intrinsics | None = None,
+                   points: int | None = None, max_depth: float = 35.0) -> PairRecord:
+    """One pair: pc1, flow (HPL frame), exact pose, and ``static`` (True off the moving objects).
 
-    Fewer than ``points`` points are kept when fewer pass the masks."""
+    ``intr`` and ``points`` default to the scene kind's; fewer than ``points`` points are kept when
+    fewer pass the masks. A kind with ``min_points`` redraws a scene (from the same generator, so
+    still deterministic) that keeps fewer than min(min_points, points)."""
+    defaults = pair_defaults(scenes)
+    intr = defaults.small if intr is None else intr
+    points = defaults.points if points is None else points
+    layout = scene_layout(scenes)
     rng = np.random.default_rng([seed, SPLITS.index(split), index])
-    scene = flyingthings_scene(rng, duration=1.0)
-    c2w_1, c2w_2 = scene.camera.c2w(0.0), scene.camera.c2w(1.0)
-    truth = scene_flow(scene.world, intr, 0.0, c2w_1, c2w_2)
-    cv1 = truth.cv1.reshape(-1, 3)
-    cv2 = truth.cv2.reshape(-1, 3)
-    keep = (truth.view.hit.ravel() & ~truth.occluded.ravel()
-            & (cv1[:, 2] < max_depth) & (cv2[:, 2] < max_depth))
-    chosen = np.flatnonzero(keep)
+    for _ in range(MAX_DRAWS):
+        scene: Scene = layout(rng, 1.0)
+        c2w_1, c2w_2 = scene.camera.c2w(0.0), scene.camera.c2w(1.0)
+        truth = scene_flow(scene.world, intr, 0.0, c2w_1, c2w_2)
+        cv1 = truth.cv1.reshape(-1, 3)
+        cv2 = truth.cv2.reshape(-1, 3)
+        keep = (truth.view.hit.ravel() & ~truth.occluded.ravel()
+                & (cv1[:, 2] < max_depth) & (cv2[:, 2] < max_depth))
+        chosen = np.flatnonzero(keep)
+        if chosen.size >= min(defaults.min_points, points):
+            break
+    else:
+        raise DataFormatError(None, f"{split} pair {index}: no {scenes} scene in {MAX_DRAWS} draws keeps "
+                                    f"{min(defaults.min_points, points)} points at {intr.width}x{intr.height}; "
+                                    "ask for fewer --points or a larger --size")
     if chosen.size > points:
         chosen = np.sort(rng.choice(chosen, points, replace=False))
     pc1 = rows_times(cv1[chosen], CV_TO_HPL.T)
@@ -75,16 +119,19 @@ def split_sizes(pairs: int, val_fraction: float) -> dict[str, int]:
     return {"train": pairs - val, "val": val}
 
 
-def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, val_fraction: float = 0.2, points: int = 4096,
-                          max_depth: float = 35.0, size: str | Intrinsics | tuple = "small", overwrite: bool = False,
-                          created_by: str = GENERATOR,
+def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str = "street", val_fraction: float = 0.2,
+                          points: int | None = None, max_depth: float = 35.0, size: str | Intrinsics | tuple = "small",
+                          overwrite: bool = False, created_by: str = GENERATOR,
                           progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
     """Write ``out_dir/train.h5`` and ``out_dir/val.h5`` (dataset "synthetic"); returns their paths.
 
-    ``progress(split, done, total)`` is called after every pair, skipped ones included."""
-    intr = resolve_intrinsics(size, PAIRS_SMALL, PAIRS_FULL)
+    ``points`` defaults to the scene kind's. ``progress(split, done, total)`` is called after every
+    pair, skipped ones included."""
+    defaults = pair_defaults(scenes)
+    intr = resolve_intrinsics(size, defaults.small, PAIRS_FULL)
+    points = defaults.points if points is None else points
     sizes = split_sizes(pairs, val_fraction)
-    settings = {"generator": GENERATOR, "seed": int(seed), "pairs": int(sizes["train"] + sizes["val"]),
+    settings = {"generator": defaults.generator, "seed": int(seed), "pairs": int(sizes["train"] + sizes["val"]),
                 "points": int(points), "max_depth": float(max_depth),
                 "intrinsics": f"{intr.width}x{intr.height} f={intr.focal:g} cx={intr.cx:g} cy={intr.cy:g}"}
     paths = []
@@ -94,7 +141,8 @@ def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, val_fraction:
                         **settings) as writer:
             for index in range(sizes[split]):
                 if f"{index:07d}" not in writer:
-                    writer.write(synthetic_pair(seed, split, index, intr=intr, points=points, max_depth=max_depth))
+                    writer.write(synthetic_pair(seed, split, index, scenes=scenes, intr=intr, points=points,
+                                                max_depth=max_depth))
                 if progress is not None:
                     progress(split, index + 1, sizes[split])
         paths.append(path)

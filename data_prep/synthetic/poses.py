@@ -25,6 +25,17 @@ def rot_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def rotation_about(rotvec) -> np.ndarray:
+    """Rotation by |rotvec| radians about the axis rotvec (Rodrigues); the identity for a zero vector."""
+    rotvec = np.asarray(rotvec, dtype=np.float64)
+    angle = float(np.linalg.norm(rotvec))
+    if angle == 0.0:
+        return np.eye(3)
+    k = rotvec / angle
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * (cross @ cross)
+
+
 def rigid(rotation: np.ndarray, translation) -> np.ndarray:
     """4x4 homogeneous matrix [R | t]."""
     out = np.eye(4)

@@ -94,7 +94,7 @@ def scene_flow(world: World, intr: Intrinsics, frame: float, c2w_1: np.ndarray, 
 
 def shade(world: World, view: View, sky=(0.6, 0.75, 0.95)) -> np.ndarray:
     """RGB uint8 image: Lambert shading of flat colours, a checkerboard on the ground."""
-    colours = np.array([world.ground_colour] + [box.colour for box in world.boxes] + [sky])
+    colours = np.array(world.colours + [sky])
     base = colours[view.primitive]  # primitive −1 (miss) picks the last row: sky
     lambert = 0.35 + 0.65 * np.clip(view.normal @ LIGHT, 0.0, 1.0)
     ground = view.primitive == 0
