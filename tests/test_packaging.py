@@ -1,4 +1,5 @@
-"""constraints.txt pins every dependency of pyproject.toml (runtime and test) to one exact version."""
+"""Packaging: constraints.txt pins every dependency of pyproject.toml (runtime and test) to one exact version,
+and the tests run under plain ``pytest`` as well as ``python -m pytest``."""
 
 from __future__ import annotations
 
@@ -6,8 +7,6 @@ import re
 from pathlib import Path
 
 import pytest
-
-tomllib = pytest.importorskip("tomllib")  # Python >= 3.11, what CI runs
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,6 +31,7 @@ def _pins() -> dict[str, str]:
 
 
 def test_every_dependency_has_an_exact_pin():
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11, what CI runs
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     requirements = list(project["dependencies"])
     for extra in project.get("optional-dependencies", {}).values():
@@ -46,3 +46,13 @@ def test_torch_pin_matches_what_ci_installs_first():
     installed = re.search(r"pip install -q torch==(\S+)", run).group(1)
     assert _pins()["torch"] == installed
     assert "-c constraints.txt" in run
+
+
+def test_no_test_module_imports_another():
+    """Plain ``pytest`` puts tests/ itself, not the repository root, on sys.path, so ``from tests.x import``
+    only works under ``python -m pytest``; shared helpers are fixtures of tests/conftest.py instead."""
+    pattern = re.compile(r"^\s*(?:from\s+tests(?:\.|\s)|import\s+tests\b)|^\s*from\s+(?:conftest|test_\w+)\s+import",
+                         re.MULTILINE)
+    offenders = [f"{path.relative_to(REPO)}: {match.group(0).strip()}"
+                 for path in sorted((REPO / "tests").glob("*.py")) for match in pattern.finditer(path.read_text())]
+    assert not offenders, "test modules importing other test modules:\n" + "\n".join(offenders)
