@@ -147,3 +147,25 @@ def test_interrupted_writer_file_is_not_mistaken_for_a_finished_one(tmp_path):
             raise RuntimeError("interrupted")
     assert check(path).exit_code == 1                  # no final file
     assert check(partial_path(path)).exit_code == 1    # the partial one has no pairs
+
+
+def test_static_share_quantiles_are_printed_when_a_static_mask_is_present(tmp_path):
+    path = tmp_path / "synthetic.h5"
+    with PairWriter(path, dataset="synthetic", split="train", created_by="pytest") as writer:
+        for i, static_points in enumerate((0, 1, 2, 3, 4)):  # shares 0, 0.25, 0.5, 0.75, 1
+            pc1 = np.zeros((4, 3), np.float32) + i
+            writer.write(PairRecord(f"{i:06d}", pc1, np.zeros_like(pc1), f"{i:06d}",
+                                    np.hstack([np.eye(3), np.zeros((3, 1))]), (90, 160), pose=np.eye(4),
+                                    masks={"static": np.arange(4) < static_points}))
+    result = check(path)
+    assert result.exit_code == 0, result.output
+    # 10% and 90% interpolate between the two lowest / highest shares.
+    assert "0.00 / 0.10 / 0.50 / 0.90 / 1.00" in result.output
+
+    bare = tmp_path / "no_mask.h5"
+    with PairWriter(bare, dataset="synthetic", split="train", created_by="pytest") as writer:
+        writer.write(PairRecord("000000", np.zeros((4, 3), np.float32), np.zeros((4, 3), np.float32), "0",
+                                np.hstack([np.eye(3), np.zeros((3, 1))]), (90, 160)))
+    result = check(bare)
+    assert result.exit_code == 0, result.output
+    assert "static share" not in result.output

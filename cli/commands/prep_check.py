@@ -11,6 +11,7 @@ from rich.table import Table
 from cli.common import console, err_console, fail
 from data_prep.errors import DataFormatError
 from data_prep.store import ROTATION_TOL, CheckReport, Stats, check_store
+from data_prep.store.check import Quantiles
 
 
 def main(
@@ -43,6 +44,10 @@ def _stats(stats: Stats, fmt: str) -> str:
     return f"{stats.min:{fmt}} / {stats.median:{fmt}} / {stats.max:{fmt}}"
 
 
+def _quantiles(quantiles: Quantiles) -> str:
+    return " / ".join(f"{v:.2f}" for v in quantiles.values)
+
+
 def _print_summary(report: CheckReport) -> None:
     attrs = report.attrs
     table = Table(title=str(report.path), show_header=False)
@@ -59,6 +64,8 @@ def _print_summary(report: CheckReport) -> None:
     table.add_row("pose |t|, min/median/max", _stats(report.translation, ".3f"))
     for name, count in sorted(report.masks.items()):
         table.add_row(f"mask {name!r}", f"in {count} pairs")
+    if report.static_share.count:
+        table.add_row("static share, min/10%/median/90%/max", _quantiles(report.static_share))
     table.add_row("rotation tolerance", f"|RᵀR - I|, |det R - 1| ≤ {ROTATION_TOL:g}")
     table.add_row("problems", f"[red]{len(report.problems)}[/]" if report.problems else "[green]0[/]")
     console.print(table)

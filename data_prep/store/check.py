@@ -51,6 +51,22 @@ class Stats:
 
 
 @dataclass
+class Quantiles:
+    """min / 10% / median / 90% / max of one quantity over the pairs that have it."""
+
+    LEVELS = (0.0, 0.1, 0.5, 0.9, 1.0)
+
+    count: int = 0
+    values: tuple[float, ...] = ()
+
+    @classmethod
+    def of(cls, values: list[float]) -> Quantiles:
+        if not values:
+            return cls()
+        return cls(len(values), tuple(float(q) for q in np.quantile(np.asarray(values, np.float64), cls.LEVELS)))
+
+
+@dataclass
 class CheckReport:
     path: Path
     attrs: dict = field(default_factory=dict)
@@ -61,6 +77,7 @@ class CheckReport:
     rotation_deg: Stats = field(default_factory=Stats)         # pose rotation angle, pairs with a pose
     translation: Stats = field(default_factory=Stats)          # |t| of the pose (metres / scene units)
     masks: dict[str, int] = field(default_factory=dict)        # mask name -> pairs that carry it
+    static_share: Quantiles = field(default_factory=Quantiles)  # share of pc1 in the 'static' mask, per pair
 
     @property
     def ok(self) -> bool:
@@ -87,7 +104,7 @@ def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] 
         ids = sorted(pairs.keys())
         if not ids:
             report.problems.append("no pairs")
-        points, pc2_points, angles, lengths = [], [], [], []
+        points, pc2_points, angles, lengths, shares = [], [], [], [], []
         for done, pair_id in enumerate(ids, 1):
             group = pairs[pair_id]
             if not isinstance(group, h5py.Group):
@@ -104,11 +121,16 @@ def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] 
                 angle, length = rotation_angle_and_translation(pose[()])
                 angles.append(angle)
                 lengths.append(length)
+            static = group.get("static")
+            if (isinstance(static, h5py.Dataset) and static.dtype == np.bool_ and static.ndim == 1 and static.size
+                    and not any("mask 'static'" in p for p in found)):
+                shares.append(float(np.count_nonzero(static[()]) / static.size))
             if on_pair is not None:
                 on_pair(done, len(ids))
         report.pairs = len(ids)
         report.points, report.pc2_points = Stats.of(points), Stats.of(pc2_points)
         report.rotation_deg, report.translation = Stats.of(angles), Stats.of(lengths)
+        report.static_share = Quantiles.of(shares)
     return report
 
 
