@@ -19,6 +19,7 @@ from data_prep.hplflownet.layout import PairFolder
 from data_prep.io.point_files import load_npy
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
 from data_prep.store import PairRecord
+from data_prep.store.schema import all_finite
 
 MAX_DEPTH_M = 35.0
 # Rt_rel.npy is float32: an honest rotation is orthonormal to ~1e-7 there, a wrong matrix is off by
@@ -49,7 +50,7 @@ def read_cloud(path: Path) -> np.ndarray:
         raise DataFormatError(path, f"dtype {array.dtype}, expected float32")
     if array.ndim != 2 or array.shape[1] != 3 or array.shape[0] == 0:
         raise DataFormatError(path, f"shape {array.shape}, expected (N, 3) with N >= 1")
-    if not np.isfinite(array.sum()):  # one pass for the common all-finite case
+    if not all_finite(array):
         bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
         raise DataFormatError(path, f"{bad} row(s) with non-finite values")
     return array
