@@ -135,3 +135,13 @@ def test_prep_commands_import_no_torch(tmp_path):
         assert "typer" in modules  # the listing is real
         assert not {m for m in modules if m.split(".")[0] in ("torch", "lightning")}, args
     assert (out / "val.h5").is_file()
+
+
+def test_a_failing_demo_step_stops_the_demo(tmp_path):
+    from cli.commands.demo import _run
+
+    bad = tmp_path / "pairs.h5"
+    bad.write_text("not HDF5")
+    with pytest.raises(typer.Exit) as stop:
+        _run(["prep", "check", str(bad)])
+    assert stop.value.exit_code == 1

@@ -18,16 +18,15 @@ from cli.common import console, fail
 
 
 def _run(args: list[str]) -> None:
-    """Run one egoflow command in-process, echoing it first."""
+    """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
     from cli.app import app
 
     console.print(f"\n[bold cyan]$ egoflow {shlex.join(args)}[/]")
     command = typer.main.get_command(app)
-    try:
-        command.main(args=args, prog_name="egoflow", standalone_mode=False)
-    except typer.Exit as exc:
-        if exc.exit_code:
-            raise typer.Exit(exc.exit_code)
+    # without standalone mode click returns a failed command's exit status instead of raising it
+    status = command.main(args=args, prog_name="egoflow", standalone_mode=False)
+    if status:
+        raise typer.Exit(status)
 
 
 def main(
