@@ -29,6 +29,19 @@ from egoflow.models.widths import flow_reference_modules, pose_reference_modules
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
+def test_a_missing_golden_file_fails_unless_skipping_is_allowed(load_golden, golden_file, tmp_path, monkeypatch):
+    """A clone without the vectors must not pass green: absent files fail, and skip only when allowed."""
+    monkeypatch.setenv("EGOFLOW_GOLDEN_DIR", str(tmp_path))
+    monkeypatch.delenv("EGOFLOW_ALLOW_MISSING_GOLDEN", raising=False)
+    with pytest.raises(pytest.fail.Exception, match="metrics.npz not present"):
+        load_golden("metrics.npz")
+    monkeypatch.setenv("EGOFLOW_ALLOW_MISSING_GOLDEN", "1")
+    with pytest.raises(pytest.skip.Exception, match="metrics.npz not present"):
+        golden_file("metrics.npz")
+    np.savez(tmp_path / "metrics.npz", x=np.arange(3))
+    assert load_golden("metrics.npz")["x"].tolist() == [0, 1, 2]
+
+
 # ====================================================================================================
 # lattice.npz: the data-side lattice generator
 # ====================================================================================================
