@@ -82,6 +82,29 @@ def write_pairs():
     return _write_pairs
 
 
+def _tiny_checkpoint(path, variant: str = "decomposed", iters: int = 2):
+    import torch
+
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.module import EgoFlowModule
+
+    config = resolve_run_config(model="tiny", train={"mode": "hybrid", "batch_size": 1, "seed": 0,
+                                                     "pose_init": "xavier"},
+                                model_overrides={"variant": variant, "iters_train": iters, "iters_eval": iters})
+    torch.manual_seed(0)
+    module = EgoFlowModule(config)
+    torch.save({"hyper_parameters": {"config": config}, "state_dict": module.state_dict()}, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint():
+    """``tiny_checkpoint(path, variant="decomposed", iters=2)``: an untrained tiny model saved as `egoflow fit`
+    saves it (weights and config), its pose regressor Xavier-initialised so that its pose, and so the
+    ego-motion flow, is not the identity; returns the path."""
+    return _tiny_checkpoint
+
+
 @pytest.fixture(params=["cpu"] + (["cuda"] if __import__("torch").cuda.is_available() else []))
 def device(request):
     """Every device test runs on the CPU, and on CUDA too where one is present."""

@@ -16,27 +16,14 @@ from data_prep.errors import DataFormatError
 from data_prep.io.point_files import read_point_file
 from egoflow import load_model
 from egoflow.api import PredictionInputError
-from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule
 
 runner = CliRunner()
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-def tiny_checkpoint(path, variant: str = "decomposed", iters: int = 2):
-    """A tiny untrained model saved as `egoflow fit` saves it; the pose regressor is Xavier-initialised
-    so its pose (and so the ego-motion flow) is not the identity."""
-    config = resolve_run_config(model="tiny", train={"mode": "hybrid", "batch_size": 1, "seed": 0,
-                                                     "pose_init": "xavier"},
-                                model_overrides={"variant": variant, "iters_train": iters, "iters_eval": iters})
-    torch.manual_seed(0)
-    module = EgoFlowModule(config)
-    torch.save({"hyper_parameters": {"config": config}, "state_dict": module.state_dict()}, path)
-    return path
-
-
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
+def checkpoint(tmp_path_factory, tiny_checkpoint):
     return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.ckpt")
 
 
@@ -131,7 +118,7 @@ def test_numpy_and_torch_inputs_agree_and_points_all_keeps_every_row(checkpoint)
     assert not np.array_equal(sampled.indices, np.arange(500))
 
 
-def test_total_flow_model_has_no_ego_motion(tmp_path):
+def test_total_flow_model_has_no_ego_motion(tmp_path, tiny_checkpoint):
     model = load_model(tiny_checkpoint(tmp_path / "total.ckpt", variant="total"))
     out = model.predict(*_scene(n=300))
     assert not out.decomposed and np.array_equal(out.pose, np.eye(4)) and not out.ego_flow.any()

@@ -244,10 +244,8 @@ def test_prep_hplflownet_imports_no_torch(tmp_path):
     assert done.stdout.strip() == "False"
 
 
-def test_egoflow_test_skips_the_2d_metrics_of_pairs_without_a_camera(tmp_path):
+def test_egoflow_test_skips_the_2d_metrics_of_pairs_without_a_camera(tmp_path, tiny_checkpoint):
     import json
-
-    from tests.test_predict import tiny_checkpoint
 
     _kitti_tree(tmp_path / "kitti", scenes=[2, 3])
     _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", tmp_path / "out")
