@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 from typing import get_args
 
 import pytest
@@ -14,6 +15,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from cli.choices import Mode, Variant
 from cli.commands.test import parse_iters, parse_points
+from data_prep.synthetic import render_kitti_tree
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 from egoflow.errors import EgoflowError
 
@@ -122,11 +124,13 @@ def _imported_modules(stderr: str) -> set[str]:
 def test_prep_commands_import_no_torch(tmp_path):
     """`python -X importtime` lists every module a command imported; torch (seconds of start-up) is not one."""
     render_flyingthings_tree(tmp_path / "raw", seed=0, size="small")
+    kitti = render_kitti_tree(tmp_path / "kitti", seed=0, num_scenes=1).root
     raw, out = tmp_path / "raw", tmp_path / "out"
     commands = [["prep", "flyingthings", "--help"],
                 ["prep", "flyingthings", str(raw / "subset"), "--camera-data", str(raw / "camera_data"),
                  "--unused-files", str(raw / "all_unused_files.txt"), "--out", str(out), "--split", "val",
-                 "--limit", "2", "--workers", "0", "--preset", "flyingthings3d_small"]]
+                 "--limit", "2", "--workers", "0", "--preset", "flyingthings3d_small"],
+                ["prep", "kitti", str(Path(kitti) / "data_scene_flow"), "--out", str(out), "--all-scenes"]]
     for args in commands:
         run = subprocess.run([sys.executable, "-X", "importtime", "-m", "cli.app", *args], capture_output=True,
                              text=True)
@@ -134,7 +138,7 @@ def test_prep_commands_import_no_torch(tmp_path):
         modules = _imported_modules(run.stderr)
         assert "typer" in modules  # the listing is real
         assert not {m for m in modules if m.split(".")[0] in ("torch", "lightning")}, args
-    assert (out / "val.h5").is_file()
+    assert (out / "val.h5").is_file() and (out / "training.h5").is_file()
 
 
 def test_a_failing_demo_step_stops_the_demo(tmp_path):
