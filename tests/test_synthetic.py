@@ -25,12 +25,21 @@ from data_prep.io import (
     read_unused_files,
 )
 from data_prep.store import PairStore, check_store
-from data_prep.synthetic.camera import FT3D_FULL
+from data_prep.synthetic.camera import FT3D_FULL, Intrinsics
+from data_prep.synthetic.flying_objects import (
+    CAMERA_ROTATION_DEG,
+    CAMERA_TRANSLATION_M,
+    MIN_MOVE_M,
+    camera_motion,
+    flying_objects_scene,
+)
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 from data_prep.synthetic.kitti_tree import render_kitti_tree
 from data_prep.synthetic.layouts import street_scene
 from data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
-from data_prep.synthetic.world import Box, World, cast_rays
+from data_prep.synthetic.poses import relative_pose_hpl
+from data_prep.synthetic.render import scene_flow
+from data_prep.synthetic.world import Box, Cylinder, Plane, Sphere, World, cast_rays
 
 N = np.diag([-1.0, 1.0, -1.0])  # Blender camera axes -> HPL (docs/DATA_SPEC.md §B5), written out independently
 
@@ -113,9 +122,10 @@ def back_project(disparity, flow, change, intr):
     return cloud(u, v, d), cloud(u + flow[..., 0], v + flow[..., 1], d + change.astype(np.float64))
 
 
-def check_occlusion(frame, flow, occluded, intr):
+def check_occlusion(frame, flow, occluded, intr, depth2):
     """Independently of the generator's test: a pixel is visible in the next view iff the ray of the
-    next camera through (u2, v2) first meets the same primitive at the moved point's depth."""
+    next camera through (u2, v2) first meets the same primitive at the moved point's depth ``depth2``
+    (read back from the files; a nearer hit on the same solid is its own front hiding a turned point)."""
     u, v = np.meshgrid(np.arange(intr.width, dtype=np.float64), np.arange(intr.height, dtype=np.float64))
     u2, v2 = u + flow[..., 0], v + flow[..., 1]
     finite = np.isfinite(flow).all(axis=-1)
@@ -128,16 +138,24 @@ def check_occlusion(frame, flow, occluded, intr):
     first = cast_rays(frame.world, frame.time, frame.c2w_left[:3, 3],
                       np.stack([(u[inside] - intr.cx) / intr.focal, -(v[inside] - intr.cy) / intr.focal,
                                 -np.ones(int(inside.sum()))], axis=1) @ frame.c2w_left[:3, :3].T)
-    visible = hits.primitive == first.primitive
+    visible = (hits.primitive == first.primitive) & (np.abs(hits.t - depth2[inside]) < 0.02)
     disagree = np.count_nonzero(visible == occluded[inside])
     assert disagree <= 0.005 * visible.size
-    assert (~visible).sum() > 0.02 * visible.size  # there is real occlusion inside the image
+    return int((~visible).sum()), visible.size  # hidden inside the image, and all inside
 
 
-def test_flyingthings_read_back_gives_exact_pose_and_flow(ft3d):
-    root, truth = ft3d
+@pytest.fixture(scope="module")
+def ft3d_things(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ft3d_things")
+    return root, render_flyingthings_tree(root, seed=0, size="small", scenes="flyingthings")
+
+
+@pytest.mark.parametrize("tree, min_static", [("ft3d", 0.5), ("ft3d_things", 0.0)])
+def test_flyingthings_read_back_gives_exact_pose_and_flow(tree, min_static, request):
+    root, truth = request.getfixturevalue(tree)
     intr = truth.intrinsics
     checked_moving = 0
+    occlusion = [0, 0]
     for (split, index), frame in sorted(truth.frames.items()):
         if not frame.has_into_future:
             continue
@@ -164,24 +182,28 @@ def test_flyingthings_read_back_gives_exact_pose_and_flow(ft3d):
         np.testing.assert_allclose(frame.exact_pose_hpl[:3, :3], rot, atol=1e-12)
         np.testing.assert_allclose(frame.exact_pose_hpl[:3, 3], trans, atol=1e-12)
 
-        check_occlusion(frame, flow, occluded, intr)
+        hidden, seen = check_occlusion(frame, flow, occluded, intr, p2[..., 2])
+        occlusion[0] += hidden
+        occlusion[1] += seen
         usable = ~occluded & np.isfinite(flow).all(axis=-1)
         static = usable & frame.static
         residual = p2 - (p1 @ rot.T + trans)
-        assert static.sum() > 0.5 * static.size
+        assert static.sum() > min_static * static.size
         assert np.linalg.norm(residual[static], axis=-1).max() < 1e-4
         # Moving objects: p2 = N R2ᵀ (M·P − t2), with P the frame-1 point in the world.
         c2w_1 = cameras[frame.frame].left
         world = (p1 @ N) @ c2w_1[:3, :3].T + c2w_1[:3, 3]
         for oid, motion in frame.object_motions.items():
             sel = usable & (frame.object_id == oid)
+            if not sel.any():  # out of view or hidden in this frame
+                continue
             moved = world[sel] @ motion[:3, :3].T + motion[:3, 3]
             expected = ((moved - nxt[:3, 3]) @ nxt[:3, :3]) @ N
             assert np.linalg.norm(p2[sel] - expected, axis=-1).max() < 1e-4
             checked_moving += int(sel.sum())
-            if sel.sum():
-                assert np.linalg.norm(residual[sel], axis=-1).max() > 1e-2  # they really move
+            assert np.linalg.norm(residual[sel], axis=-1).max() > 1e-2  # they really move
     assert checked_moving > 100
+    assert occlusion[0] > 0.02 * occlusion[1]  # there is real occlusion inside the images
 
 
 def test_flyingthings_quirks_and_counts(ft3d):
@@ -361,6 +383,147 @@ def test_scenes_vary_with_the_seed():
     assert all(not np.allclose(poses[0], p) for p in poses[1:])
 
 
+# --- FlyingThings3D-like scenes ------------------------------------------------------------------------
+
+TINY = Intrinsics(64, 36, 70.0, 31.5, 17.5)  # FlyingThings3D's field of view, fast
+
+
+def inside(solid, frame: float, points: np.ndarray, grow: float = 0.0) -> np.ndarray:
+    """Plain inside test of world points (n, 3), in the solid's own frame, the solid grown by ``grow``."""
+    pose = solid.pose(frame)
+    local = (points - pose[:3, 3]) @ pose[:3, :3]
+    if isinstance(solid, Box):
+        return (np.abs(local) <= np.asarray(solid.half_size) + grow).all(axis=1)
+    if isinstance(solid, Sphere):
+        return np.linalg.norm(local, axis=1) <= solid.radius + grow
+    return (np.hypot(local[:, 0], local[:, 1]) <= solid.radius + grow) & (np.abs(local[:, 2]) <= solid.half_height + grow)
+
+
+def test_cast_rays_curved_solids_and_planes_match_ray_marching():
+    rng = np.random.default_rng(3)
+    solids = []
+    for i in range(6):
+        common = dict(colour=(0.5, 0.5, 0.5), tilt=tuple(rng.uniform(-1, 1, 3)), velocity=(0.1, 0.2, 0.0),
+                      spin=tuple(rng.uniform(-0.1, 0.1, 3)))
+        centre = tuple(rng.uniform([-3, 4, 0.5], [3, 9, 3]))
+        solids.append(Sphere(centre, float(rng.uniform(0.4, 1.2)), **common) if i % 2 else
+                      Cylinder(centre, float(rng.uniform(0.3, 1.0)), float(rng.uniform(0.3, 1.2)), **common))
+    wall = Plane((0.0, 12.0, 0.0), (0.0, -1.0, 0.0), (0.9, 0.9, 0.9))
+    world = World(tuple(solids), ground=False, planes=(wall,))
+    origin = np.array([0.0, 0.0, 1.6])
+    directions = rng.normal(size=(250, 3)) * 0.35 + [0.0, 1.0, 0.0]
+    hits = cast_rays(world, 1.3, origin, directions)
+    step = 2e-3
+    t_grid = np.arange(step, 20.0, step)
+    agreed = 0
+    for i, direction in enumerate(directions):
+        points = origin + t_grid[:, None] * direction
+        first = []
+        for solid in solids:
+            inner = inside(solid, 1.3, points)
+            first.append(t_grid[np.argmax(inner)] if inner.any() else np.inf)
+        t, prim = hits.t[i], hits.primitive[i]
+        assert min(first) >= t - step  # marching finds no solid before the cast hit
+        if 1 <= prim <= len(solids):
+            # The hit lies on that solid's surface (grazing hits can be shorter than the marching step).
+            hit_point = (origin + t * direction)[None]
+            solid = solids[prim - 1]
+            assert inside(solid, 1.3, hit_point, grow=1e-9)[0] and not inside(solid, 1.3, hit_point, grow=-1e-6)[0]
+            agreed += int(int(np.argmin(first)) == prim - 1 and abs(min(first) - t) <= step)
+        elif prim == len(solids) + 1:  # the wall: t = distance to the plane along the ray
+            assert abs(t - (12.0 - origin[1]) / direction[1]) < 1e-9
+        else:  # nothing: the ray points away from the one-sided wall
+            assert direction[1] <= 0 and prim == -1
+    on_wall = hits.primitive == len(solids) + 1
+    assert agreed > 30 and on_wall.sum() > 30
+    assert (hits.object_id[on_wall] == 0).all() and (hits.normal[on_wall] == [0.0, -1.0, 0.0]).all()
+
+
+def test_flyingthings_scenes_objects_and_motion_ranges():
+    kinds = set()
+    for seed in range(30):
+        scene = flying_objects_scene(np.random.default_rng(seed), 1.0)
+        world = scene.world
+        assert 10 <= len(world.solids) <= 25
+        assert world.object_ids == tuple(range(1, len(world.solids) + 1))  # every object moves
+        assert len(world.planes) == 5 and world.ground  # the room: floor, back, rear, sides, ceiling
+        c2w_mid = scene.camera.c2w(0.5)
+        back = min(float(np.dot(np.asarray(p.point) - c2w_mid[:3, 3], -np.asarray(p.normal))) for p in world.planes)
+        assert back >= 10.0  # no wall nearer than the rear one
+        for solid in world.solids:
+            kinds.add(type(solid).__name__)
+            motion = solid.motion(0.0, 1.0)
+            angle = np.degrees(np.arccos(np.clip((np.trace(motion[:3, :3]) - 1) / 2, -1, 1)))
+            assert 0.0 < angle <= 10.0 + 1e-9
+            assert 0.5 - 1e-9 <= np.linalg.norm(np.asarray(solid.velocity)) <= 1.0 + 1e-9
+            extent = (2 * np.asarray(solid.half_size) if isinstance(solid, Box) else
+                      [2 * solid.radius] + ([2 * solid.half_height] if isinstance(solid, Cylinder) else []))
+            assert np.all((np.asarray(extent) >= 0.3 - 1e-9) & (np.asarray(extent) <= 3.0 + 1e-9))
+            # Placed 3-30 m in front of the camera at the middle frame.
+            centre = solid.pose(0.5)[:3, 3]
+            depth = -(c2w_mid[:3, :3].T @ (centre - c2w_mid[:3, 3]))[2]  # Blender camera looks along -z
+            assert 3.0 - 1e-6 <= depth <= 30.0 + 1e-6
+    assert kinds == {"Box", "Sphere", "Cylinder"}
+
+
+def test_camera_motion_draws_match_flyingthings_medians_and_tails():
+    rng = np.random.default_rng(0)
+    spins, velocities = zip(*(camera_motion(rng) for _ in range(4000)))
+    angles = np.degrees(np.linalg.norm(spins, axis=1))
+    lengths = np.linalg.norm(velocities, axis=1)
+    assert abs(np.median(angles) / 2.5 - 1) < 0.1 and abs(np.median(lengths) / 0.2 - 1) < 0.1
+    assert angles.max() > 6.0 and lengths.max() > 1.0  # the broad tails
+    assert (angles >= CAMERA_ROTATION_DEG[2]).all() and (angles <= CAMERA_ROTATION_DEG[3]).all()
+    assert (lengths >= CAMERA_TRANSLATION_M[2]).all() and (lengths <= CAMERA_TRANSLATION_M[3]).all()
+    assert np.quantile(angles, 0.1) < 1.2 and np.quantile(lengths, 0.9) > 0.5
+    # The camera path turns by exactly |spin| and moves by |velocity| from any frame to the next.
+    scene = flying_objects_scene(np.random.default_rng(5), 9.0)
+    for frame in (0.0, 4.0):
+        pose = relative_pose_hpl(scene.camera.c2w(frame), scene.camera.c2w(frame + 1))
+        angle = np.arccos(np.clip((np.trace(pose[:3, :3]) - 1) / 2, -1, 1))
+        assert abs(angle - np.linalg.norm(scene.camera.spin)) < 1e-9
+        assert abs(np.linalg.norm(pose[:3, 3]) - np.linalg.norm(scene.camera.velocity)) < 1e-9
+
+
+def test_flyingthings_pairs_deterministic_static_mask_is_the_5cm_test():
+    pairs = [synthetic_pair(7, "train", i, scenes="flyingthings", intr=TINY, points=600) for i in range(4)]
+    again = synthetic_pair(7, "train", 1, scenes="flyingthings", intr=TINY, points=600)
+    for name in ("pc1", "flow", "pose"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(pairs[1], name))
+    np.testing.assert_array_equal(again.masks["static"], pairs[1].masks["static"])
+    other = synthetic_pair(8, "train", 1, scenes="flyingthings", intr=TINY, points=600)
+    assert not np.array_equal(other.pose, pairs[1].pose)
+    assert not np.array_equal(synthetic_pair(7, "val", 1, scenes="flyingthings", intr=TINY, points=600).pose,
+                              pairs[1].pose)
+    moving = 0
+    for pair in pairs:
+        assert pair.pc1.shape == (600, 3) and (pair.pc1[:, 2] < 35).all() and (pair.pc1[:, 2] + pair.flow[:, 2] < 35).all()
+        residual = np.linalg.norm(pair.pc1 @ pair.pose[:3, :3].T + pair.pose[:3, 3] - (pair.pc1 + pair.flow), axis=1)
+        static = pair.masks["static"]
+        assert residual[static].max() < 1e-4
+        # Every point of a moving object moves at least MIN_MOVE_M: the mask and the 5 cm test agree.
+        assert residual[~static].min() > MIN_MOVE_M - 1e-4
+        moving += int((~static).sum())
+    assert moving > 100
+
+
+def test_occlusion_marks_a_point_an_object_moves_in_front_of():
+    """The centre pixel sees a wall at 10 m; between the frames a sphere moves across its line of sight."""
+    wall = Plane((0.0, 10.0, 0.0), (0.0, -1.0, 0.0), (0.8, 0.8, 0.8))
+    sphere = Sphere((-3.0, 5.0, 1.5), 0.8, (0.9, 0.1, 0.1), velocity=(3.0, 0.0, 0.0))
+    world = World((sphere,), planes=(wall,))
+    intr = Intrinsics(33, 33, 30.0, 16.0, 16.0)
+    c2w = np.eye(4)
+    c2w[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # looking along +y
+    c2w[:3, 3] = [0.0, 0.0, 1.5]
+    truth = scene_flow(world, intr, 0.0, c2w, c2w)
+    assert truth.view.object_id[16, 16] == 0 and abs(truth.view.depth[16, 16] - 10.0) < 1e-9
+    assert truth.occluded[16, 16] and not truth.out_of_view[16, 16]
+    assert not truth.occluded[16, 32] and not truth.occluded[2, 16]  # the wall far from the sphere's path
+    # The sphere's own points (moved with it) stay visible.
+    assert not truth.occluded[truth.view.object_id == 1].all()
+
+
 @pytest.mark.skipif(not os.environ.get("EGOFLOW_FULL_RENDER"), reason="960x540 render; set EGOFLOW_FULL_RENDER=1")
 def test_full_size_pair_truth():
     assert PAIRS_FULL == FT3D_FULL
@@ -391,6 +554,26 @@ def test_cli_writes_readable_pair_files(tmp_path):
     assert refused.exit_code == 1 and "seed" in refused.output and "Traceback" not in refused.output
     assert runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "6", "--seed", "9", "--points", "300",
                                "--overwrite"]).exit_code == 0
+
+
+def test_cli_flyingthings_scenes(tmp_path):
+    out = tmp_path / "things"
+    args = ["prep", "synthetic", str(out), "--scenes", "flyingthings", "--pairs", "2", "--points", "400",
+            "--val-fraction", "0.5"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    with PairStore(out / "train.h5") as store:
+        assert store.attrs["generator"] == "egoflow.synthetic.flyingthings v1"
+        assert tuple(store[0].image_size) == (180, 320) and store[0].pc1.shape == (400, 3)
+        np.testing.assert_array_equal(store[0].pc1, synthetic_pair(0, "train", 0, scenes="flyingthings",
+                                                                   points=400).pc1)
+    # Another scene kind into the same files is a change of settings.
+    refused = runner.invoke(app, args[:4] + ["street"] + args[5:])
+    assert refused.exit_code == 1 and "generator" in refused.output and "Traceback" not in refused.output
+    refused = runner.invoke(app, ["prep", "synthetic", str(tmp_path / "k"), "--raw", "kitti", "--scenes",
+                                  "flyingthings"])
+    assert refused.exit_code == 1 and "--scenes flyingthings" in refused.output
+    assert not (tmp_path / "k").exists()
 
 
 def test_cli_raw_trees_and_refusals(tmp_path):

@@ -13,6 +13,8 @@ the floor as static, which gives the pairs with little or no static point.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from data_prep.synthetic.camera import FT3D_FULL, cv_to_world
@@ -25,7 +27,8 @@ OBJECTS = (10, 25)
 OBJECT_SIZE_M = (0.3, 3.0)  # extent of each box side, sphere diameter, cylinder diameter and length
 OBJECT_DEPTH_M = (3.0, 30.0)  # depth in the camera at the scene's middle frame
 OBJECT_ROTATION_DEG = (4.0, 10.0)  # per frame, uniform
-OBJECT_TRANSLATION_M = (0.5, 1.0)  # per frame, uniform; well above the 5 cm of the static test
+OBJECT_TRANSLATION_M = (0.5, 1.0)  # per frame, uniform
+MIN_MOVE_M = 0.1  # every point of a moving object moves at least this far per frame (twice the 5 cm test)
 BACK_WALL_M = (20.0, 40.0)
 # Half the field of view, as tangents, of the FlyingThings3D camera (every pair size keeps it).
 TAN_HALF_W = FT3D_FULL.width / 2 / FT3D_FULL.focal
@@ -104,13 +107,20 @@ def _flying_object(rng: np.random.Generator, c2w: np.ndarray, middle: float) -> 
     velocity = rng.uniform(*OBJECT_TRANSLATION_M) * unit_vector(rng)
     centre = tuple(float(c) for c in cv_to_world(c2w, cv[None])[0] - middle * velocity)
     rotation = np.deg2rad(rng.uniform(*OBJECT_ROTATION_DEG)) * unit_vector(rng)
-    motion = dict(colour=colour(rng), tilt=tuple(float(a) for a in rng.uniform(-np.pi, np.pi) * unit_vector(rng)),
-                  velocity=tuple(float(v) for v in velocity), spin=tuple(float(w) for w in rotation))
+    look = dict(colour=colour(rng), tilt=tuple(float(a) for a in rng.uniform(-np.pi, np.pi) * unit_vector(rng)))
     kind = int(rng.integers(3))
     if kind == 0:
-        half = tuple(float(h) for h in log_uniform(rng, *OBJECT_SIZE_M, 3) / 2)
-        return Box(centre, half, **motion)
-    if kind == 1:
-        return Sphere(centre, float(log_uniform(rng, *OBJECT_SIZE_M)) / 2, **motion)
-    radius, half_height = log_uniform(rng, *OBJECT_SIZE_M, 2) / 2
-    return Cylinder(centre, float(radius), float(half_height), **motion)
+        shape, size = Box, (tuple(float(h) for h in log_uniform(rng, *OBJECT_SIZE_M, 3) / 2),)
+    elif kind == 1:
+        shape, size = Sphere, (float(log_uniform(rng, *OBJECT_SIZE_M)) / 2,)
+    else:
+        shape, size = Cylinder, tuple(float(r) for r in log_uniform(rng, *OBJECT_SIZE_M, 2) / 2)
+    solid = shape(centre, *size, **look, velocity=tuple(float(v) for v in velocity))
+    # A point at distance r from the centre moves at least |v| - 2 sin(θ/2)·r: cap θ so that every
+    # point of the object moves by MIN_MOVE or more, and the static mask is exactly the 5 cm test.
+    reach = 2.0 * np.sqrt(solid.bound2)
+    cap = 2.0 * np.arcsin(min(1.0, (np.linalg.norm(velocity) - MIN_MOVE_M) / reach))
+    angle = float(np.linalg.norm(rotation))
+    if angle > cap:
+        rotation = rotation * (cap / angle)
+    return dataclasses.replace(solid, spin=tuple(float(w) for w in rotation))
