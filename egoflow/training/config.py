@@ -168,18 +168,18 @@ def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optio
 
     The model section is resolved into the full width table, so the result alone rebuilds the network.
     """
+    clean = lambda d: {k: v for k, v in (d or {}).items() if v is not None}  # noqa: E731
+    options = {section: clean(values) for section, values in (("train", train), ("data", data)) if clean(values)}
+    if model is not None:
+        options["model"] = model
+    has_options = bool(options) or bool(clean(model_overrides))
     raw: dict = {}
     where = "command line"
     if config_file is not None:
         raw = load_preset("experiments", config_file)
-        where = preset_source("experiments", config_file)
-    clean = lambda d: {k: v for k, v in (d or {}).items() if v is not None}  # noqa: E731
-    for section, options in (("train", clean(train)), ("data", clean(data))):
-        if options:
-            raw = deep_merge(raw, {section: options})
-    if model is not None:
-        raw["model"] = model
-    return validate_run_config(raw, where, model_overrides)
+        # A bad value may come from either, so a message names both sources when both are given.
+        where = preset_source("experiments", config_file) + (" + command line" if has_options else "")
+    return validate_run_config(deep_merge(raw, options), where, model_overrides)
 
 
 def stored_run_config(config: dict, where: str) -> dict[str, Any]:
