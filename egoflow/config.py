@@ -161,10 +161,7 @@ def _describe(error: dict, root: str) -> str:
 
 
 def validate(model: type[M], raw: Any, where: str, root: str = "") -> M:
-    """``raw`` validated as ``model``; a problem raises a one-line ConfigError ``where: root.path: problem``.
-
-    Only the first problem is reported when several share a location (the rest are usually its echoes).
-    """
+    """``raw`` validated as ``model``; problems raise one ConfigError line ``where: root.path: problem; ...``."""
     try:
         return model.model_validate(raw)
     except ValidationError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import typing
 
 import pytest
 import torch
@@ -12,6 +13,8 @@ from typer.testing import CliRunner
 
 from egoflow.config import ConfigError, closest_key, configs_root, load_model_config, load_preset, preset_names
 from egoflow.errors import EgoflowError
+from egoflow.lattice.build import MODES as LATTICE_MODES
+from egoflow.models.widths import ModelTable
 from egoflow.training.config import (AugmentSchema, LossWeightOverrides, RunConfig, resolve_run_config,
                                      stored_run_config, validate_run_config)
 
@@ -140,6 +143,7 @@ def test_schema_field_sets_match_the_dataclasses_they_feed():
     assert [f.name for f in dataclasses.fields(AugmentConfig)] == list(AugmentSchema.model_fields)
     assert {f.name for f in dataclasses.fields(LossWeights)} == set(LossWeightOverrides.model_fields)
     assert dataclasses.asdict(AugmentConfig()) == AugmentSchema().model_dump()
+    assert typing.get_args(ModelTable.model_fields["lattice_mode"].annotation) == LATTICE_MODES
 
 
 def test_overrides_merge_key_by_key_over_the_defaults():
