@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import io
 from pathlib import Path
 from typing import Optional
 
@@ -65,6 +65,7 @@ def main(
         _predict_pair_file(model, data, out, points, iters, seed)
         return
     from data_prep.io.point_files import read_point_file
+    from data_prep.store import rotation_angle_and_translation
     from egoflow.api import as_points
 
     clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]
@@ -74,13 +75,10 @@ def main(
     speed = np.linalg.norm(result.flow, axis=1)
     console.print(f"{out}: flow of {len(result.flow)} of {len(clouds[0])} points of {pc1} "
                   f"(|flow| median {np.median(speed):.3f}, max {speed.max():.3f}), "
-                  + (f"pose after K={result.iters}: rotation {_angle_deg(result.pose):.3f} deg, translation "
-                     f"{np.linalg.norm(result.pose[:3, 3]):.3f}" if result.decomposed else "total-flow model (no pose)")
+                  + ("pose after K={}: rotation {:.3f} deg, translation {:.3f}".format(
+                      result.iters, *rotation_angle_and_translation(result.pose))
+                     if result.decomposed else "total-flow model (no pose)")
                   + f"; frame {frame}", soft_wrap=True, highlight=False)
-
-
-def _angle_deg(pose: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
 
 
 def _predict_pair_file(model, data: Path, out: Path, points, iters, seed: int) -> None:
@@ -116,14 +114,13 @@ def write_prediction(out: Path, cloud: np.ndarray, result, *, name: str, pair_id
                       for i, axis in enumerate("xyz")}
         write_ply(out, cloud, properties, colours=magnitude_colours(result.flow))
     else:
-        tmp = out.with_name(f".{out.name}.tmp{os.getpid()}.npz")
-        try:
-            np.savez(tmp, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,
-                     pose=result.pose, iters=result.iters, indices=result.indices, frame=result.frame,
-                     decomposed=result.decomposed)
-            os.replace(tmp, out)
-        finally:
-            tmp.unlink(missing_ok=True)
+        from data_prep.io._files import write_atomic
+
+        buffer = io.BytesIO()
+        np.savez(buffer, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,
+                 pose=result.pose, iters=result.iters, indices=result.indices, frame=result.frame,
+                 decomposed=result.decomposed)
+        write_atomic(out, buffer.getvalue())
 
 
 def magnitude_colours(flow: np.ndarray) -> np.ndarray:

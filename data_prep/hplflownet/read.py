@@ -19,7 +19,7 @@ from data_prep.hplflownet.layout import PairFolder
 from data_prep.io.point_files import load_npy
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
 from data_prep.store import PairRecord
-from data_prep.store.schema import all_finite
+from data_prep.store.schema import all_finite, pose_problems
 
 MAX_DEPTH_M = 35.0
 # Rt_rel.npy is float32: an honest rotation is orthonormal to ~1e-7 there, a wrong matrix is off by
@@ -71,17 +71,10 @@ def read_rt_rel(path: Path) -> np.ndarray:
     if rt.dtype.kind != "f" or rt.shape != (4, 4):
         raise DataFormatError(path, f"dtype {rt.dtype}, shape {rt.shape}; expected a floating 4x4 matrix")
     rt = rt.astype(np.float64)
-    if not np.isfinite(rt).all():
-        raise DataFormatError(path, "non-finite values")
-    if np.abs(rt[3] - [0.0, 0.0, 0.0, 1.0]).max() > RT_REL_TOL:
-        raise DataFormatError(path, f"last row is {rt[3].tolist()}, expected [0, 0, 0, 1]")
-    rotation = rt[:3, :3]
-    off = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
-    det = float(np.linalg.det(rotation))
-    if off > RT_REL_TOL or abs(det - 1.0) > RT_REL_TOL:
-        raise DataFormatError(path, f"not a rigid motion: max |RᵀR - I| = {off:.2e}, det R = {det:.6g} "
-                                    f"(tolerance {RT_REL_TOL:g})")
-    u, _, vt = np.linalg.svd(rotation)
+    problems = pose_problems(rt, tol=RT_REL_TOL)
+    if problems:
+        raise DataFormatError(path, "not a rigid motion: " + "; ".join(problems))
+    u, _, vt = np.linalg.svd(rt[:3, :3])
     pose = np.eye(4)
     pose[:3, :3] = u @ vt
     pose[:3, 3] = rt[:3, 3]

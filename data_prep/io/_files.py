@@ -12,13 +12,19 @@ from data_prep.errors import DataFormatError
 PathLike = str | os.PathLike
 
 
-def read_bytes(path: PathLike) -> bytes:
-    """The whole file; a missing or unreadable file becomes a DataFormatError."""
+def require_file(path: PathLike) -> None:
+    """A DataFormatError unless `path` is an existing regular file."""
     path = Path(path)
     if not path.exists():
         raise DataFormatError(path, "file not found")
     if not path.is_file():
         raise DataFormatError(path, "not a regular file")
+
+
+def read_bytes(path: PathLike) -> bytes:
+    """The whole file; a missing or unreadable file becomes a DataFormatError."""
+    path = Path(path)
+    require_file(path)
     try:
         return path.read_bytes()
     except OSError as err:

@@ -8,31 +8,24 @@ are imported only when such a file is read. ``write_ply`` writes points with per
 
 from __future__ import annotations
 
-import os
+import io
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io._files import PathLike, check_finite
+from data_prep.io._files import PathLike, check_finite, require_file, write_atomic
 
 POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
 # A KITTI Velodyne scan is a flat float32 file of (x, y, z, reflectance) rows.
 VELODYNE_COLUMNS = 4
 
 
-def _require_file(path: Path) -> None:
-    if not path.exists():
-        raise DataFormatError(path, "file not found")
-    if not path.is_file():
-        raise DataFormatError(path, "not a regular file")
-
-
 def load_npy(path: PathLike) -> np.ndarray:
     """The array of a .npy file (no pickles); an unreadable or truncated file is a DataFormatError."""
     path = Path(path)
-    _require_file(path)
+    require_file(path)
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as err:
@@ -105,7 +98,7 @@ def read_point_file(path: PathLike) -> np.ndarray:
     if reader is None:
         raise DataFormatError(path, f"unknown point-cloud format {path.suffix or '(no suffix)'!r}; "
                                     f"expected one of {', '.join(POINT_SUFFIXES)}")
-    _require_file(path)
+    require_file(path)
     points = np.ascontiguousarray(reader(path), dtype=np.float32)
     if len(points) == 0:
         raise DataFormatError(path, "holds no points")
@@ -113,14 +106,13 @@ def read_point_file(path: PathLike) -> np.ndarray:
     return points
 
 
-def write_ply(path: PathLike, points: np.ndarray, properties: Mapping[str, np.ndarray] = {},
+def write_ply(path: PathLike, points: np.ndarray, properties: Mapping[str, np.ndarray] | None = None,
               colours: np.ndarray | None = None) -> None:
     """Binary PLY of `points` (N, 3) with per-vertex float32 `properties` and optional uint8 RGB
-    `colours` (N, 3), written through a temporary sibling so a failure leaves no file."""
+    `colours` (N, 3), written atomically (a failure leaves no file)."""
     from plyfile import PlyData, PlyElement
 
-    path = Path(path)
-    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], **properties}
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], **(properties or {})}
     dtype = [(name, "f4") for name in columns]
     if colours is not None:
         dtype += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
@@ -130,10 +122,6 @@ def write_ply(path: PathLike, points: np.ndarray, properties: Mapping[str, np.nd
     if colours is not None:
         for i, name in enumerate(("red", "green", "blue")):
             vertex[name] = colours[:, i]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        PlyData([PlyElement.describe(vertex, "vertex")]).write(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    buffer = io.BytesIO()
+    PlyData([PlyElement.describe(vertex, "vertex")]).write(buffer)
+    write_atomic(path, buffer.getvalue())

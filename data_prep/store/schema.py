@@ -92,8 +92,9 @@ def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> 
     return [f"{name} has {bad} non-finite row(s)"] if bad else []
 
 
-def pose_problems(pose: np.ndarray) -> list[str]:
-    """Problems of a (4, 4) float64 rigid transform: finite, last row (0 0 0 1), R orthonormal with det +1."""
+def pose_problems(pose: np.ndarray, tol: float = ROTATION_TOL) -> list[str]:
+    """Problems of a (4, 4) float64 rigid transform: finite, last row (0 0 0 1), R orthonormal with det +1
+    within `tol` (a looser one for poses read from float32 files before they are re-orthonormalised)."""
     if pose.dtype != MATRIX_DTYPE:
         return [f"pose has dtype {pose.dtype}, expected float64"]
     if pose.shape != (4, 4):
@@ -105,10 +106,10 @@ def pose_problems(pose: np.ndarray) -> list[str]:
         problems.append(f"pose last row is {pose[3].tolist()}, expected [0, 0, 0, 1]")
     rotation = pose[:3, :3]
     off = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
-    if off > ROTATION_TOL:
-        problems.append(f"pose rotation is not orthonormal (max |RᵀR - I| = {off:.2e} > {ROTATION_TOL:g})")
+    if off > tol:
+        problems.append(f"pose rotation is not orthonormal (max |RᵀR - I| = {off:.2e} > {tol:g})")
     det = float(np.linalg.det(rotation))
-    if abs(det - 1.0) > ROTATION_TOL:
+    if abs(det - 1.0) > tol:
         problems.append(f"pose rotation has det {det:.6g}, expected +1")
     return problems
 
