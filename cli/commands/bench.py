@@ -37,6 +37,7 @@ def main(
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         fail(f"unknown benchmark {unknown[0]!r}; choose from {', '.join(BENCHMARKS)} or all")
+    from egoflow.bench import machine
     from egoflow.bench.report import print_rows
 
     results = {}
@@ -50,8 +51,10 @@ def main(
             if len(names) == 1:
                 raise typer.Exit(2)
             continue
+        marker = machine.measure(device, quick)  # the machine's speed in this run, beside every figure
         rows = module.run(device=device, repeats=repeats, quick=quick)
-        print_rows(f"egoflow bench {n} ({device})", rows, console)
-        results[n] = [asdict(r) | {"ratio": r.ratio} for r in rows]
+        print_rows(f"egoflow bench {n} ({device})", rows, console, machine=marker)
+        results[n] = {"machine": asdict(marker) | {"reference_marker": machine.REFERENCE_MARKER},
+                      "rows": [asdict(r) | {"ratio": r.ratio} for r in rows]}
     if json_out is not None:
         json_out.write_text(json.dumps(results, indent=2))

@@ -13,8 +13,6 @@ for both tables): use ``--repeats 3`` on a shared machine, ``--quick`` for a smo
 
 from __future__ import annotations
 
-import statistics
-import time
 from typing import Callable, Optional
 
 import torch
@@ -23,16 +21,18 @@ from torch import Tensor
 
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 from egoflow.lattice.types import CloudLattice, LatticeScale
 from egoflow.layers import CorrBCL, UpBCL
 
-REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, docs/LATTICE_NOTES.md (2-core CPU, 2 threads)
+REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, docs/LATTICE_NOTES.md (2-core CPU, 2 threads, another day)
 IN_CHANNELS, WIDTHS, TAPS = 580, (1024, 1024), 15
 ABSENT_FRACTION = 0.51
 # corr1: scale 2 (5473 / 5601 vertices for the docs/LATTICE_NOTES.md scene), 64 features, [32, 32] then [64, 64].
 REFERENCE_CORR_S = 1.60
 CORR_FEATURES, CORR_WIDTHS, CORR_OUT, CORR_VERTICES = 64, (32, 32), (64, 64), (5473, 5601)
 CORR_ABSENT = (0.22, 0.35)  # absent patch / displaced-patch taps at scale 2 of the golden scene
+QUICK_UP, QUICK_CORR = (256, 512), (256, 256)  # (points, vertices), (H1, H2) of a smoke run
 
 
 def random_cloud(points: int, vertices: int, absent: float, device: str, gen: torch.Generator) -> CloudLattice:
@@ -96,17 +96,6 @@ def reference_style(layer: UpBCL, table: Tensor, cloud: CloudLattice) -> Tensor:
     return sliced.T + layer.bias
 
 
-def median_seconds(step: Callable[[], object], repeats: int, device: str) -> float:
-    def timed() -> float:
-        start = time.perf_counter()
-        step()
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        return time.perf_counter() - start
-    timed()  # warm-up
-    return statistics.median(timed() for _ in range(repeats))
-
-
 def inference(compute: Callable[[Tensor], Tensor], table: Tensor) -> Callable[[], None]:
     def step() -> None:
         with torch.no_grad():
@@ -127,15 +116,13 @@ def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tenso
     with torch.no_grad():
         expected = theirs(source)
         agreement = float((ours(source) - expected).abs().max() / expected.abs().max())
-        ours_fwd = median_seconds(lambda: ours(source), repeats, device)
-        ref_fwd = median_seconds(lambda: theirs(source), repeats, device)
-    ours_train = median_seconds(forward_backward(ours, source), repeats, device)
-    ref_train = median_seconds(forward_backward(theirs, source), repeats, device)
+        ours_fwd = median_time(lambda: ours(source), repeats, device).wall_s
+        ref_fwd = median_time(lambda: theirs(source), repeats, device).wall_s
+    ours_train = median_time(forward_backward(ours, source), repeats, device).wall_s
+    ref_train = median_time(forward_backward(theirs, source), repeats, device).wall_s
     notes = f"random tables; max rel. diff to baseline {agreement:.1e}; median of {repeats}"
-    rows = [BenchRow(f"{what}: forward", ours_fwd, "s", ref_fwd, "reference-style, same run", notes=notes)]
-    if reference_s is not None:
-        rows.append(BenchRow(f"{what}: forward", ours_fwd, "s", reference_s,
-                             "published code (docs/LATTICE_NOTES.md, 2-core CPU)", notes="real lattice there"))
+    rows = [BenchRow(f"{what}: forward", ours_fwd, "s", ref_fwd, "reference-style, same run", notes=notes,
+                     reference=reference_s, reference_name="published code, real lattice, docs/LATTICE_NOTES.md")]
     rows.append(BenchRow(f"{what}: forward+backward", ours_train, "s", ref_train, "reference-style, same run",
                          notes=notes))
     for name, training in (("forward", False), ("forward+backward", True)):
@@ -148,7 +135,7 @@ def compare(what: str, ours: Callable[[Tensor], Tensor], theirs: Callable[[Tenso
 
 def up_case(quick: bool, absent: float, device: str, gen: torch.Generator):
     """The bcn1_-like layer, its input table and a lattice: (ours, reference-style, input)."""
-    points, vertices = (1024, 2048) if quick else (8192, 18606)
+    points, vertices = QUICK_UP if quick else (8192, 18606)
     layer = UpBCL(IN_CHANNELS, WIDTHS, taps=TAPS).to(device)
     with torch.no_grad():
         layer.bias.normal_(0.0, 0.1)
@@ -159,7 +146,7 @@ def up_case(quick: bool, absent: float, device: str, gen: torch.Generator):
 
 def corr_case(quick: bool, device: str, gen: torch.Generator):
     """The corr1-like layer and its inputs: (ours, reference-style, pc1 features)."""
-    h1, h2 = (1024, 1024) if quick else CORR_VERTICES
+    h1, h2 = QUICK_CORR if quick else CORR_VERTICES
     corr = CorrBCL(CORR_FEATURES, 0, CORR_WIDTHS, CORR_OUT).to(device)
     scale = random_scale(h1, h2, device, gen)
     feat1 = torch.randn(h1, CORR_FEATURES, generator=gen).to(device)
@@ -176,20 +163,20 @@ def memory_step(kind: str, quick: bool, absent: float, device: str, implementati
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
-    points, vertices = (1024, 2048) if quick else (8192, 18606)
+    points, vertices = QUICK_UP if quick else (8192, 18606)
     gen = torch.Generator().manual_seed(0)
     threads = f"{torch.get_num_threads()} threads" if device == "cpu" else device
     published = not quick and device == "cpu"
     rows = []
 
     size = f"{IN_CHANNELS}->{WIDTHS[-1]}, {TAPS} taps, H={vertices}, P={points}"
-    for absent in (ABSENT_FRACTION, 0.0):
+    for absent in (ABSENT_FRACTION,) if quick else (ABSENT_FRACTION, 0.0):  # quick: the measured table only
         ours, theirs, table = up_case(quick, absent, device, gen)
         rows += compare(f"bcn1_-like UpBCL ({size}, {absent:.0%} taps absent, {threads})", ours, theirs,
                         table, repeats, device, REFERENCE_FORWARD_S if published else None,
                         memory_case=("up", quick, absent, device))
 
-    h1, h2 = (1024, 1024) if quick else CORR_VERTICES
+    h1, h2 = QUICK_CORR if quick else CORR_VERTICES
     ours, theirs, feat1 = corr_case(quick, device, gen)
     rows += compare(f"corr1-like CorrBCL ({CORR_FEATURES} features, 15x15 taps, H1={h1}, H2={h2}, {threads})",
                     ours, theirs, feat1, repeats, device, REFERENCE_CORR_S if published else None,

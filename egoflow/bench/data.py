@@ -7,9 +7,7 @@ written with the store's default compression into a temporary file.
 
 from __future__ import annotations
 
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,18 +17,9 @@ from data_prep.store import PairStore, PairWriter
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.store import _pair
+from egoflow.bench.timing import median_time
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import PairDataset, SamplingConfig
-
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up: opens the file, fills the OS cache
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
 
 
 def read_step(path: Path):
@@ -67,11 +56,11 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
             with PairWriter(path, dataset="synthetic", split="bench", created_by="egoflow bench data") as writer:
                 writer.write(record)
             store = PairStore(path)
-            bare = _median_ms(lambda: store["0000000"], repeats)
+            bare = median_time(lambda: store["0000000"], repeats).wall_ms
             bare_memory = peak_in_fresh_process(read_step, path)
             for augment in (False, True):
                 torch.manual_seed(0)
-                ours = _median_ms(sample_step(path, points, augment), repeats)
+                ours = median_time(sample_step(path, points, augment), repeats).wall_ms
                 rows.append(BenchRow(
                     what=f"{kind} pair ({len(record.pc1)} points) -> sample of {points}+{points}"
                          + (", augmented" if augment else ""),

@@ -1,24 +1,23 @@
 """`egoflow bench lattice`: the 7-scale lattice build of two street-like clouds, per pair.
 
-Baseline: the published HPLFlowNet's data-side generator (numba + C hash) on the same
-kind of scene and machine: 826 ms per pair with 1 thread, 830 ms with 2
-(docs/LATTICE_NOTES.md, 2-core CPU). That figure is for batch 1; it has no batching.
+Published reference, printed beside ours (it cannot run here: it is the published HPLFlowNet's
+data-side generator, numba + C hash): 826 ms per pair with 1 thread, 830 ms with 2, measured on
+the same kind of scene and machine kind on another day (docs/LATTICE_NOTES.md, 2-core CPU), batch 1 (it
+has no batching). The machine marker of this run says how fast the machine ran today.
 """
 
 from __future__ import annotations
-
-import statistics
-import time
 
 import numpy as np
 import torch
 
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 from egoflow.lattice import PAPER_SCALES, build_lattice
 
 REFERENCE_MS = {1: 826.0, 2: 830.0}
-REFERENCE_NAME = "reference generator (docs/LATTICE_NOTES.md, 2-core CPU)"
+REFERENCE_NAME = "reference generator, docs/LATTICE_NOTES.md, 2-core CPU"
 
 
 def _sample_rect(rng, n, lo, hi):
@@ -62,25 +61,11 @@ def lattice_step(num_points: int, batch: int, mode: str, device: str):
     return lambda: build_lattice(pc1, pc2, PAPER_SCALES, mode=mode)
 
 
-def _median_ms(fn, repeats: int, device: str) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        fn()
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
-
-
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
     num_points = 1024 if quick else 8192
     batches = (1, 2) if quick else (1, 8)
     repeats = min(repeats, 3) if quick else max(repeats, 10)
-    threads = (1, 2) if device == "cpu" else (torch.get_num_threads(),)
+    threads = (1, 2) if device == "cpu" and not quick else (torch.get_num_threads(),)
     pairs = [street_scene(num_points, seed) for seed in range(max(batches))]
     pc1 = torch.from_numpy(np.stack([p[0] for p in pairs])).to(device)
     pc2 = torch.from_numpy(np.stack([p[1] for p in pairs])).to(device)
@@ -92,20 +77,20 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
             torch.set_num_threads(n_threads)
             for mode, batch_sizes in (("exact", batches), ("reference", batches[:1])):
                 for b in batch_sizes:
-                    ms = _median_ms(lambda: build_lattice(pc1[:b], pc2[:b], PAPER_SCALES, mode=mode),
-                                    repeats, device)
+                    ms = median_time(lambda: build_lattice(pc1[:b], pc2[:b], PAPER_SCALES, mode=mode),
+                                     repeats, device).wall_ms
                     if (mode, b) not in peaks:  # memory does not depend on the thread count
                         peaks[mode, b] = peak_in_fresh_process(lattice_step, num_points, b, mode, device, device=device)
                     sizes = build_lattice(pc1[:1], pc2[:1], PAPER_SCALES, mode=mode)
                     rows.append(BenchRow(
                         what=f"lattice build, 7 scales, {mode}, batch {b}, {n_threads} thread(s), per pair",
                         ours=ms / b,
-                        baseline=REFERENCE_MS.get(n_threads, REFERENCE_MS[2]),
-                        baseline_name=REFERENCE_NAME,
+                        reference=None if quick else REFERENCE_MS.get(n_threads, REFERENCE_MS[2]),
+                        reference_name=REFERENCE_NAME,
                         notes=f"{num_points} pts/cloud, median of {repeats}; s0 H = "
                               f"{sizes[0].pc1.num_vertices}/{sizes[0].pc2.num_vertices}; "
                               f"peak +{peaks[mode, b]:.0f} MiB for the batch"
-                              + ("; quick: baseline is for 8192 pts" if quick else ""),
+                              + ("; quick: the reference's figure is for 8192 pts, not shown" if quick else ""),
                         extra={"batch": b, "threads": n_threads, "mode": mode, "device": device,
                                "points": num_points, "total_ms": ms,
                                "peak_mib": peaks[mode, b]},

@@ -8,7 +8,8 @@ work itself needed. Elsewhere the process's lifetime peak (``ru_maxrss``) is all
 
 The allocator keeps memory a process freed (glibc raises its mmap threshold after a large free),
 so a second run of the same work needs little new memory: :func:`peak_in_fresh_process` measures
-the first run in a fresh process, which is what a DataLoader or converter worker pays.
+the first run in a fresh process (:func:`in_fresh_process`, the benchmarks' one runner), which is
+what a DataLoader or converter worker pays.
 """
 
 from __future__ import annotations
@@ -79,9 +80,34 @@ class PeakMemory:
         return self.above_start / MIB
 
 
-def _measure(setup: Callable[..., Callable[[], object]], args: tuple, device: str, threads: int | None) -> float:
-    if threads is not None:
-        torch.set_num_threads(threads)  # a spawned process starts with the default, not the parent's
+def _with_threads(threads: int, fn: Callable, args: tuple):
+    torch.set_num_threads(threads)  # a spawned process starts with the default, not the parent's
+    return fn(*args)
+
+
+def _fresh_context():
+    """Fresh processes fork from a server that has only imported torch: as fresh as a spawned
+    process (nothing has run or been freed in it) without paying torch's import (5-20 s on a busy
+    2-core machine) for every measurement. Spawn where the platform has no fork server."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    context = mp.get_context("forkserver")
+    context.set_forkserver_preload(["torch"])
+    return context
+
+
+def in_fresh_process(fn: Callable, *args, device: str = "cpu"):
+    """``fn(*args)`` in a fresh process with this process's torch thread count: the one runner of
+    the benchmarks. ``fn`` must be a module-level function, its arguments and result picklable.
+    On a GPU it runs in this process (the CUDA allocator's peak is per process already, and a
+    second CUDA context is slow)."""
+    if str(device).startswith("cuda"):
+        return fn(*args)
+    with _fresh_context().Pool(1) as pool:
+        return pool.apply(_with_threads, (torch.get_num_threads(), fn, args))
+
+
+def _peak_above_start(setup: Callable[..., Callable[[], object]], args: tuple, device: str) -> float:
     step = setup(*args)
     with PeakMemory(device) as memory:
         step()
@@ -89,13 +115,6 @@ def _measure(setup: Callable[..., Callable[[], object]], args: tuple, device: st
 
 
 def peak_in_fresh_process(setup: Callable[..., Callable[[], object]], *args, device: str = "cpu") -> float:
-    """MiB that ``step()`` needs above its start, for ``step = setup(*args)`` (the setup is not counted).
-
-    On the CPU this runs in a fresh (spawned) process, so ``setup`` must be a module-level function;
-    on a GPU in this process (the CUDA allocator's peak is exact, and a second CUDA context is slow).
-    """
-    threads = torch.get_num_threads()
-    if str(device).startswith("cuda"):
-        return _measure(setup, args, device, None)
-    with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(_measure, (setup, args, device, threads))
+    """MiB that ``step()`` needs above its start, for ``step = setup(*args)`` (the setup is not
+    counted), measured on the first run in a fresh process (:func:`in_fresh_process`)."""
+    return in_fresh_process(_peak_above_start, setup, args, device, device=device)

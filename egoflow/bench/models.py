@@ -2,51 +2,35 @@
 
 Inputs: two 8192-point clouds of the street-like scene of docs/LATTICE_NOTES.md (the scene the
 reference was measured on), batch 1, float32, lattice built inside the model ("exact" mode).
-Baselines: the reference HPLFlowNet forward measured on this machine kind (7.25 s at 2 threads,
-11.5 s at 1; 2.5 GiB peak RSS; train step 26.8 s, 4.0 GiB), and a float32 matmul measured in the
-same run: 543 GFLOP (the reference's count for that forward) / our time, beside the matmul rate,
-says how close to the machine's throughput we run (we skip absent neighbours, so it can exceed 100%).
-Each case runs in a fresh process so its peak RSS is its own. ``quick`` uses the w8 widths and
-2048 points (a smoke run: the reference figures do not apply to it).
+Same-run baselines: a float32 matmul (543 GFLOP, the reference's count for that forward, / our
+time, beside the matmul rate, says how close to the machine's throughput we run; we skip absent
+neighbours, so it can exceed 100%) and, for EgoFlow, our HPLFlowNet forward. The reference
+HPLFlowNet's published figures (this machine kind, another day: 7.25 s at 2 threads, 11.5 s at 1;
+2.5 GiB peak RSS; train step 26.8 s, 4.0 GiB) are printed beside ours, not divided. Each case
+runs in a fresh process, and its memory is that process's whole peak RSS (``ru_maxrss``), as the
+reference's figure is. ``quick`` uses the w8 widths, 1024 points, K = 1 and 2, and one training
+step of batch 2 (a smoke run: the reference figures do not apply to it).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import resource
-import statistics
-import time
 
 import torch
 
+from egoflow.bench.machine import MATMUL_SIZE, matmul_gflops
+from egoflow.bench.memory import in_fresh_process
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 
-REFERENCE = "reference HPLFlowNet (docs/LATTICE_NOTES.md, 2-core CPU, 2 threads)"
+REFERENCE = "reference HPLFlowNet, docs/LATTICE_NOTES.md, 2-core CPU, 2 threads"
 REFERENCE_FORWARD_S = {2: 7.25, 1: 11.5}  # by thread count
 REFERENCE_FORWARD_GIB = 2.5
 REFERENCE_TRAIN_STEP_S = 12.6 + 14.2
 REFERENCE_TRAIN_GIB = 4.0
 REFERENCE_HPLFLOWNET_PARAMS = 19_303_843  # float parameters of the published model (golden README)
 FORWARD_GFLOP = 543.0       # the reference's HPLFlowNet forward on that input (docs/LATTICE_NOTES.md)
-MATMUL_SIZE = 2048
-
-
-def _sync(device: str) -> None:
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-
-
-def _median_s(step, repeats: int, device: str) -> float:
-    step()  # warm-up (allocator, first-call paths)
-    times = []
-    for _ in range(repeats):
-        _sync(device)
-        start = time.perf_counter()
-        step()
-        _sync(device)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def _peak_gib(device: str) -> float:
@@ -56,12 +40,11 @@ def _peak_gib(device: str) -> float:
 
 
 def _case(case: dict) -> tuple[float, float]:
-    """One measurement in this (fresh) process: (median seconds, peak GiB)."""
+    """One measurement in this (fresh) process: (median seconds, peak GiB of the whole process)."""
     from egoflow.bench.lattice import street_scene
     from egoflow.models import build_model
 
     device, repeats = case["device"], case["repeats"]
-    torch.set_num_threads(case["threads"])  # a spawned process starts with the default, not the parent's
     torch.manual_seed(0)
     model = build_model(case["preset"], variant=case["variant"]).to(device)
     clouds = [street_scene(case["points"], seed=b) for b in range(case["batch"])]
@@ -84,30 +67,19 @@ def _case(case: dict) -> tuple[float, float]:
                 model(pc1, pc2, iters=case["iters"])
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
-    seconds = _median_s(step, repeats, device)
+    seconds = median_time(step, repeats, device).wall_s
     return seconds, _peak_gib(device)
 
 
 def _in_fresh_process(case: dict) -> tuple[float, float]:
-    if case["device"].startswith("cuda"):
-        return _case(case)  # CUDA peak memory is per-process already; avoid re-initialising the context
-    with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(_case, (case,))
-
-
-def matmul_gflops(device: str, repeats: int) -> float:
-    """Float32 square matmul throughput (GFLOP/s) with the current thread setting."""
-    a = torch.randn(MATMUL_SIZE, MATMUL_SIZE, device=device)
-    b = torch.randn(MATMUL_SIZE, MATMUL_SIZE, device=device)
-    seconds = _median_s(lambda: a @ b, max(repeats, 3), device)
-    return 2 * MATMUL_SIZE**3 / seconds / 1e9
+    return in_fresh_process(_case, case, device=case["device"])
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
-    preset, points = ("w8", 2048) if quick else ("paper", 8192)
+    preset, points = ("w8", 1024) if quick else ("paper", 8192)
     threads = torch.get_num_threads()
     where = f"{preset} widths, {points} points, {threads} threads" if device == "cpu" else f"{preset} widths, {points} points, {device}"
-    base = dict(device=device, preset=preset, points=points, batch=1, train=False, threads=threads)
+    base = dict(device=device, preset=preset, points=points, batch=1, train=False)
     # Whole-network steps take seconds on a CPU: a few repeats give a stable median.
     reps = min(repeats, 3) if device == "cpu" else repeats
     rows = []
@@ -117,9 +89,12 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     counts = build_model(preset).parameter_counts()
     for part, n in counts.items():
         is_hpl = part == "flow_net" and preset == "paper"
-        rows.append(BenchRow(f"parameters: {part} ({preset})", n, "params",
-                             REFERENCE_HPLFLOWNET_PARAMS if is_hpl else None,
-                             "published HPLFlowNet" if is_hpl else "", higher_is_better=True))
+        rows.append(BenchRow(f"parameters: {part} ({preset})", n, "params", higher_is_better=True,
+                             reference=REFERENCE_HPLFLOWNET_PARAMS if is_hpl else None,
+                             reference_name="published HPLFlowNet" if is_hpl else "",
+                             notes=("the published count exactly" if n == REFERENCE_HPLFLOWNET_PARAMS else
+                                    f"{n - REFERENCE_HPLFLOWNET_PARAMS:+d} against the published count")
+                             if is_hpl else ""))
 
     gflops = matmul_gflops(device, repeats)
     load = os.getloadavg()[0]
@@ -132,22 +107,25 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     achieved = FORWARD_GFLOP / hpl_s
     reference = REFERENCE.replace("2 threads", f"{threads} thread{'s' if threads > 1 else ''}")
     rows.append(BenchRow(f"HPLFlowNet forward, eval, batch 1 ({where})", hpl_s, "s",
-                         REFERENCE_FORWARD_S.get(threads) if full else None, reference if full else "",
-                         notes=f"{achieved:.0f} GFLOP/s-equivalent = {achieved / gflops:.0%} of matmul" if full else ""))
-    rows.append(BenchRow("  peak memory", hpl_gib, "GiB", REFERENCE_FORWARD_GIB if full else None,
-                         reference if full else "", notes="peak RSS of the process" if device == "cpu" else
-                         "max CUDA memory allocated"))
-    for k in (1, 5):
+                         reference=REFERENCE_FORWARD_S.get(threads) if full else None,
+                         reference_name=reference if full else "",
+                         notes=f"{achieved:.0f} GFLOP/s-equivalent = {achieved / gflops:.0%} of the matmul above"
+                         if full else ""))
+    rows.append(BenchRow("  peak memory", hpl_gib, "GiB", reference=REFERENCE_FORWARD_GIB if full else None,
+                         reference_name=reference if full else "",
+                         notes="whole-process peak RSS" if device == "cpu" else "max CUDA memory allocated"))
+    for k in (1, 2) if quick else (1, 5):
         s, gib = _in_fresh_process(base | dict(variant="decomposed", iters=k, repeats=reps))
         rows.append(BenchRow(f"EgoFlow forward K = {k}, eval, batch 1 ({where})", s, "s", hpl_s,
-                             "our HPLFlowNet forward, same run", notes=f"peak {gib:.2f} GiB"))
-    for batch in (1, 4):
+                             "our HPLFlowNet forward, same run", notes=f"whole-process peak {gib:.2f} GiB"))
+    for batch in (2,) if quick else (1, 4):
         # A full-width batch-4 step takes about a minute on 2 cores: one timed run after the warm-up.
         train_reps = 1 if batch > 1 and full else min(reps, 2)
         s, gib = _in_fresh_process(base | dict(variant="total", iters=1, repeats=train_reps, train=True,
                                                batch=batch))
         ref = full and batch == 1 and threads == 2
         rows.append(BenchRow(f"HPLFlowNet train step (fwd + bwd + Adam), batch {batch} ({where})", s, "s",
-                             REFERENCE_TRAIN_STEP_S if ref else None, REFERENCE if ref else "",
-                             notes=f"peak {gib:.2f} GiB" + (f" (reference {REFERENCE_TRAIN_GIB} GiB)" if ref else "")))
+                             reference=REFERENCE_TRAIN_STEP_S if ref else None, reference_name=REFERENCE if ref else "",
+                             notes=f"whole-process peak {gib:.2f} GiB"
+                             + (f" (published reference {REFERENCE_TRAIN_GIB} GiB)" if ref else "")))
     return rows

@@ -1,10 +1,11 @@
 """`egoflow bench prep_flyingthings`: FlyingThings3D conversion speed and size at the real 960x540.
 
 Raw pairs in the subset's formats (negative-disparity PFM, .flo, occlusion PNGs) are made from an
-analytic depth map and a rigid camera motion, so no dataset is needed. Baselines are the reference
-converter's figures measured on this machine kind (issue 3): 75.6 ms per pair in one process and
-7.5 MB per pair (two float32 .npy clouds; for bytes the same format is sized for the bench's own
-points, which outnumber the real data's). The conversion is CPU work: ``device`` is ignored.
+analytic depth map and a rigid camera motion, so no dataset is needed. The reference converter's
+figure, measured on this machine kind on another day (issue 3), is printed beside ours: 75.6 ms per
+pair in one process. For bytes its format (two float32 .npy clouds, 7.5 MB per pair on the real
+data) is sized in the same run for the bench's own points, which outnumber the real data's. The
+conversion is CPU work: ``device`` is ignored.
 """
 
 from __future__ import annotations
@@ -13,13 +14,12 @@ import resource
 import shutil
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
-from data_prep.camera import Intrinsics
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.flyingthings.memory import keep_freed_memory
@@ -27,10 +27,11 @@ from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io import write_flo, write_occlusion, write_pfm
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 
 REFERENCE_MS_PER_PAIR = 75.6
 REFERENCE_MB_PER_PAIR = 7.5
-REFERENCE_NAME = "reference converter, one process (issue 3, this machine kind)"
+REFERENCE_NAME = "reference converter, one process, issue 3, this machine kind"
 HEIGHT, WIDTH = 540, 960
 
 
@@ -42,7 +43,7 @@ def write_raw_pair(split_dir: Path, index: int, camera: Intrinsics) -> None:
     for left, top, size, z in ((100, 150, 120, 6.0), (400, 80, 200, 11.0), (700, 250, 160, 4.0)):
         block = (u >= left) & (u < left + size) & (v >= top) & (v < top + size)
         depth[block] = z
-    cv1 = np.stack([(u - camera.cx) * depth / camera.focal, (v - camera.cy) * depth / camera.focal, depth], -1)
+    cv1 = backproject_hpl(u, v, depth, camera.focal, camera.cx, camera.cy) * CV_TO_HPL
     yaw = np.deg2rad(1.0)
     rotation = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
     cv2 = cv1 @ rotation.T + np.array([0.05, 0.0, -0.5])
@@ -105,17 +106,12 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
         out = Path(tmp) / "out"
         keep_freed_memory()  # as in the converter's workers
         memory = peak_in_fresh_process(pair_step, plan.split_dir, camera)
-        wall, cpu = [], []
-        for _ in range(max(repeats, 3)):
-            start, start_cpu = time.perf_counter(), time.process_time()
-            cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
-            wall.append(time.perf_counter() - start)
-            cpu.append(time.process_time() - start_cpu)
+        cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
+        timing = median_time(lambda: backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0), max(repeats, 3))
         # CPU time is less disturbed than wall time when other work shares the cores.
-        rows.append(BenchRow("read + back-project one 960x540 pair, one process", statistics.median(wall) * 1e3,
-                             "ms", REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
-                             notes=f"{len(cloud.pc1)} points; CPU {statistics.median(cpu) * 1e3:.1f} ms; "
-                                   "goal <= 25 ms"))
+        rows.append(BenchRow("read + back-project one 960x540 pair, one process", timing.wall_ms, "ms",
+                             reference=REFERENCE_MS_PER_PAIR, reference_name=REFERENCE_NAME,
+                             notes=f"{len(cloud.pc1)} points; CPU {timing.cpu_ms:.1f} ms; goal <= 25 ms"))
         rows.append(BenchRow("  peak memory per pair", memory, "MiB",
                              notes="above the process before the pair, first pair of a fresh process "
                                    "(a worker's working set)"))
@@ -124,8 +120,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
             seconds, cpu, size = _convert(plan, out, settings, conversions)
             what = "in the main process" if workers == 0 else f"{workers} worker process{'es' if workers > 1 else ''}"
             rows.append(BenchRow(f"convert {pairs} pairs incl. HDF5 write ({settings.compression}), {what}",
-                                 1.0 / seconds, "pairs/s", 1000.0 / REFERENCE_MS_PER_PAIR, REFERENCE_NAME,
-                                 higher_is_better=True,
+                                 1.0 / seconds, "pairs/s", higher_is_better=True,
+                                 reference=1000.0 / REFERENCE_MS_PER_PAIR, reference_name=REFERENCE_NAME,
                                  notes=f"{seconds * 1e3:.1f} ms/pair; CPU {cpu * 1e3:.1f} ms/pair, all processes"))
         # np.save of pc1 and pc2, (N, 3) float32 each, with its 128-byte header.
         reference_bytes = 2 * (128 + len(cloud.pc1) * 3 * 4)
@@ -133,7 +129,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
             settings = ConvertSettings(camera=camera, workers=0, overwrite=True, compression=codec)
             seconds, cpu, size = _convert(plan, out, settings, conversions)
             rows.append(BenchRow(f"bytes per pair, {codec}", size / 1e6, "MB", reference_bytes / 1e6,
-                                 "reference format for the same points: two float32 .npy clouds",
+                                 "the reference's format (two float32 .npy clouds) for the same points, same run",
                                  notes=f"one process: {seconds * 1e3:.1f} ms/pair, CPU {cpu * 1e3:.1f} ms/pair; "
                                        f"the reference's mean on the real data: {REFERENCE_MB_PER_PAIR} MB"))
     return rows

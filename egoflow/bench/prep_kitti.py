@@ -1,18 +1,18 @@
 """`egoflow bench prep_kitti`: KITTI conversion speed on full-size (1242×375) synthetic scenes.
 
-Baseline: the reference preprocessing (HPLFlowNet's process_kitti.py, a Python loop over the
-pixels) takes 720 ms per dense 1242×375 scene in one process on this project's 2-core machine
-kind (figure from issue 4). Rows: the per-scene work without the HDF5 write (read 4 PNGs + the
-calibration, back-project, fit the pose, ground rule) as wall and as CPU time (the latter is
-what to compare when other jobs share the cores), then whole runs of the command's converter
-(all of that plus writing OUT/training.h5 with the command's default compression), with 1 and
-2 worker processes (the main process writes while the workers compute).
+Published reference, printed beside ours: the reference preprocessing (HPLFlowNet's
+process_kitti.py, a Python loop over the pixels) took 720 ms per dense 1242×375 scene in one
+process on this project's 2-core machine kind, another day (figure from issue 4). Rows: the
+per-scene work without the HDF5 write (read 4 PNGs + the calibration, back-project, fit the pose,
+ground rule) as wall and as CPU time (the latter is what to compare when other jobs share the
+cores), then whole runs of the command's converter (all of that plus writing OUT/training.h5 with
+the command's default compression), with 1 and 2 worker processes (the main process writes while
+the workers compute).
 """
 
 from __future__ import annotations
 
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +21,10 @@ from data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, 
 from data_prep.synthetic import render_kitti_tree
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 
 REFERENCE_MS_PER_SCENE = 720.0
-REFERENCE = "reference process_kitti.py, 1 process (issue 4, this machine kind)"
+REFERENCE = "reference process_kitti.py, 1 process, issue 4, this machine kind"
 
 
 def scene_step(paths, options: KittiOptions):
@@ -42,31 +43,25 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
         results = [convert_scene(paths, options) for paths in tasks]  # warm-up
         points = int(np.median([r.summary.points_before_ground for r in results]))
 
-        wall, cpu = [], []
-        for _ in range(repeats):
-            for paths in tasks:
-                started, started_cpu = time.perf_counter(), time.process_time()
-                convert_scene(paths, options)
-                wall.append(time.perf_counter() - started)
-                cpu.append(time.process_time() - started_cpu)
+        # One pass over the scenes a step: per scene, the median pass over the number of scenes.
+        timing = median_time(lambda: [convert_scene(paths, options) for paths in tasks], repeats, warmup=False)
         memory = peak_in_fresh_process(scene_step, tasks[0], options)
         what = f"read + back-project + pose + ground, per scene ({points} points)"
-        rows = [BenchRow(what + ", wall", float(np.median(wall)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
-                         notes="no HDF5 write"),
-                BenchRow(what + ", CPU", float(np.median(cpu)) * 1e3, "ms", REFERENCE_MS_PER_SCENE, REFERENCE,
+        rows = [BenchRow(what + ", wall", timing.wall_ms / num_scenes, "ms", reference=REFERENCE_MS_PER_SCENE,
+                         reference_name=REFERENCE, notes="no HDF5 write"),
+                BenchRow(what + ", CPU", timing.cpu_ms / num_scenes, "ms", reference=REFERENCE_MS_PER_SCENE,
+                         reference_name=REFERENCE,
                          notes="process CPU time: what a busy shared machine does not inflate"),
                 BenchRow("  peak memory per scene", memory, "MiB",
                          notes="above the process before the scene, first scene of a fresh process "
                                "(a worker's working set)")]
 
         for workers in (1, 2):
-            runs = []
-            for _ in range(repeats):
-                started = time.perf_counter()
-                convert_kitti(KittiOptions(**{**options.__dict__, "workers": workers}), created_by="bench")
-                runs.append(time.perf_counter() - started)
-            rate = num_scenes / float(np.median(runs))
+            run_options = KittiOptions(**{**options.__dict__, "workers": workers})
+            whole = median_time(lambda: convert_kitti(run_options, created_by="bench"), repeats, warmup=False)
+            rate = num_scenes / whole.wall_s
             rows.append(BenchRow(f"whole run incl. HDF5 write, {num_scenes} scenes, {workers} worker(s)", rate,
-                                 "scenes/s", 1e3 / REFERENCE_MS_PER_SCENE, REFERENCE, higher_is_better=True,
+                                 "scenes/s", higher_is_better=True, reference=1e3 / REFERENCE_MS_PER_SCENE,
+                                 reference_name=REFERENCE,
                                  notes=f"compression {options.compression}"))
     return rows

@@ -11,15 +11,16 @@ not the disk, which is what a DataLoader sees once the OS has cached the file.
 
 from __future__ import annotations
 
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from data_prep.camera import backproject_hpl
 from data_prep.store import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression, PairRecord, PairStore, PairWriter
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 
 CANDIDATES = [
     Compression("lzf"),
@@ -62,7 +63,7 @@ def _pair(rng, pair_id: str, *, kitti: bool) -> PairRecord:
         disparity = np.round(disparity * 256) / 256  # 16-bit PNG quantisation
     z = f * baseline / disparity.astype(np.float64)
     v, u = np.mgrid[0:height, 0:width]
-    pc1 = np.stack([-(u - cx) * z / f, -(v - cy) * z / f, z], axis=-1)  # HPL frame
+    pc1 = backproject_hpl(u, v, z, f, cx, cy)
     angle = rng.normal(0, 0.02, 3)
     rotation = _rotation(angle)
     motion = pc1 @ rotation.T + rng.normal(0, 0.3, 3) - pc1
@@ -88,7 +89,7 @@ def _rotation(angle: np.ndarray) -> np.ndarray:
 
 
 def _measure(records: list[PairRecord], compression: Compression, folder: Path, repeats: int):
-    """(bytes per pair on disk, median read ms per pair, median write ms per pair)."""
+    """(bytes per pair on disk, read ms per pair (median pass over the file), write ms per pair)."""
     path = folder / (compression.name.replace(" ", "_").replace(",", "") + ".h5")
     start = time.perf_counter()
     with PairWriter(path, dataset="synthetic", split="bench", created_by="egoflow bench store",
@@ -96,17 +97,11 @@ def _measure(records: list[PairRecord], compression: Compression, folder: Path, 
         for record in records:
             writer.write(record)
     write_ms = (time.perf_counter() - start) * 1e3 / len(records)
-    reads = []
-    with PairStore(path) as store:
-        store[0]  # open the file outside the timing
-        for _ in range(repeats):
-            for pair_id in store.ids:
-                start = time.perf_counter()
-                store[pair_id]
-                reads.append((time.perf_counter() - start) * 1e3)
+    with PairStore(path) as store:  # the warm-up pass opens the file outside the timing
+        read_ms = median_time(lambda: [store[pair_id] for pair_id in store.ids], repeats).wall_ms / len(records)
     size = path.stat().st_size / len(records)
     path.unlink()
-    return size, statistics.median(reads), write_ms
+    return size, read_ms, write_ms
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:

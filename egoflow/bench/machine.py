@@ -1,0 +1,59 @@
+"""The machine-speed marker printed with every benchmark: float32 matmul GFLOP/s and memory copy GB/s,
+measured in the same run.
+
+A published reference figure was measured on another day, and a shared machine's speed moves by up
+to 3x with other load: a ratio against it says little about us. The marker says how fast this
+machine ran today, so our absolute figures can be set beside the reference's (and beside the
+reference's own marker, where that is known) without dividing by a constant.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+
+from egoflow.bench.timing import median_time
+
+MATMUL_SIZE = 2048
+COPY_BYTES = 256 * 2**20
+# The published reference figures (docs/LATTICE_NOTES.md, issues 3 and 4) were measured on this
+# project's 2-core machine kind without a speed marker: the marker of their day is unknown.
+REFERENCE_MARKER = "unknown"
+
+
+@dataclass(frozen=True)
+class MachineSpeed:
+    matmul_gflops: float  # float32 square matmul, current torch thread setting
+    copy_gbs: float       # bytes read + written per second copying a large float32 buffer
+    threads: int
+    load: float           # 1-minute load average at the start (other jobs on the machine)
+    device: str
+
+    def describe(self) -> str:
+        where = f"{self.threads} thread{'s' if self.threads > 1 else ''}" if self.device == "cpu" else self.device
+        return (f"machine marker, this run: float32 matmul {self.matmul_gflops:.0f} GFLOP/s, memory copy "
+                f"{self.copy_gbs:.1f} GB/s ({where}, load average {self.load:.1f} on {os.cpu_count()} cores)")
+
+
+def matmul_gflops(device: str = "cpu", repeats: int = 5, size: int = MATMUL_SIZE) -> float:
+    """Float32 square matmul throughput (GFLOP/s) with the current thread setting."""
+    a = torch.randn(size, size, device=device)
+    b = torch.randn(size, size, device=device)
+    return 2 * size**3 / median_time(lambda: a @ b, max(repeats, 3), device).wall_s / 1e9
+
+
+def copy_gbs(device: str = "cpu", repeats: int = 5, nbytes: int = COPY_BYTES) -> float:
+    """Memory copy bandwidth (GB/s, read + write) of a float32 buffer far larger than the caches."""
+    source = torch.rand(nbytes // 4, device=device)
+    target = torch.empty_like(source)
+    return 2 * nbytes / median_time(lambda: target.copy_(source), max(repeats, 3), device).wall_s / 1e9
+
+
+def measure(device: str = "cpu", quick: bool = False) -> MachineSpeed:
+    """The marker; ``quick`` uses smaller sizes (a smoke run: less stable figures)."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    size, nbytes = (1024, 32 * 2**20) if quick else (MATMUL_SIZE, COPY_BYTES)
+    return MachineSpeed(matmul_gflops(device, size=size), copy_gbs(device, nbytes=nbytes),
+                        torch.get_num_threads(), load, device)
