@@ -224,7 +224,9 @@ def test_bad_input_stops_with_one_line_and_no_output(tmp_path, kind, file, words
 def test_a_rerun_resumes_and_keeps_the_pairs(tmp_path):
     _kitti_tree(tmp_path / "kitti", scenes=[2, 3, 7])
     out = tmp_path / "out"
-    assert _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out).exit_code == 0
+    assert _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out, "--limit", "1").exit_code == 0
+    rest = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out)  # goes on past the earlier --limit
+    assert rest.exit_code == 0 and "2 pairs written, 1 already there" in rest.output
     again = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out)
     assert again.exit_code == 0 and "0 pairs written, 3 already there" in again.output
     other = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out, "--keep-ground")

@@ -78,7 +78,7 @@ def print_report(report: SplitReport) -> None:
         return
     say(f"[bold]{escape(str(report.path))}[/]: {report.written} pairs written"
         + (f", {report.resumed} already there from an earlier run" if report.resumed else "")
-        + f" — {report.coverage()}; converted: {report.selection}")
+        + f" — {report.coverage()}; {report.planned} selected ({report.selection})")
     if report.written:
         say(f"  {report.with_pose} with pose; {report.points_written} of {report.points_in_files} points kept")
     for pair_id in report.empty:

@@ -51,8 +51,9 @@ class HplOptions:
 
     def file_attrs(self, selection: str) -> dict:
         """Settings recorded in the file; a resume with different ones is refused by the writer."""
-        attrs = {"source_format": SOURCE_FORMAT, "source_root": str(Path(self.root).resolve()),
-                 "selection": selection}
+        # no root path and no --limit here: a rerun from another mount point, or one that goes on past
+        # an earlier --limit, continues the same file
+        attrs = {"source_format": SOURCE_FORMAT, "selection": selection}
         if self.dataset == "kitti":
             rule = KittiRule(keep_ground=self.keep_ground)
             attrs |= {"ground_rule": f"y < {rule.ground_y:g} m in pc1 and pc2, "
@@ -105,18 +106,15 @@ def plan_splits(options: HplOptions) -> list[SplitPlan]:
     for split in splits_of(options.dataset):
         folders = pair_folders(options.root, options.dataset, split)
         found = len(folders)
-        selection = f"all {found} folders"
+        selection = "all folders"  # the rule, not counts: a copy that grows later continues the same file
         if options.dataset == "kitti":
             chosen = select_scenes([int(f.pair_id) for f in folders], all_scenes=options.all_scenes)
             keep = set(chosen.selected)
             folders = [f for f in folders if int(f.pair_id) in keep]
-            selection = (f"{len(folders)} of {found} scenes ("
-                         + ("all scenes" if options.all_scenes else f"the {len(KEPT_SCENES)} with KITTI raw data")
-                         + ")")
+            selection = "all scenes" if options.all_scenes else f"the {len(KEPT_SCENES)} scenes with KITTI raw data"
+        plan = SplitPlan(split, found, [], selection)
         if options.limit is not None:
             folders = folders[:options.limit]
-            selection += f", first {len(folders)}"
-        plan = SplitPlan(split, found, [], selection)
         for folder in folders:
             needed = (folder.pc1, folder.pc2) + ((calib / f"{folder.pair_id}.txt",) if calib else ())
             missing = next((p for p in needed if not p.is_file()), None)
