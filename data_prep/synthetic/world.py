@@ -245,6 +245,7 @@ def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.nd
     normal = np.zeros((3, n))
     length2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        unit = d / np.sqrt(length2) if single_origin else None
         if world.ground:
             t_ground = -o[2] / d[2]
             sel = (d[2] < 0) & (t_ground > T_MIN)
@@ -257,12 +258,18 @@ def cast_rays(world: World, frame: float, origins: np.ndarray, directions: np.nd
             radius2 = solid.bound2
             to_centre = centre - o
             if single_origin:
-                along = to_centre[0, 0] * d[0] + to_centre[1, 0] * d[1] + to_centre[2, 0] * d[2]
+                centre2 = float(to_centre[:, 0] @ to_centre[:, 0])
+                if centre2 <= radius2:  # inside the bounding sphere (walls): every ray
+                    reach = None
+                else:
+                    # A ray meets the sphere iff its unit direction projects at least sqrt(|c|² − r²) on
+                    # the centre: one product per ray. Loosened a hair, as the exact test decides anyway.
+                    reach = to_centre[:, 0] @ unit >= np.sqrt(centre2 - radius2) * (1.0 - 1e-9)
             else:
                 along = (d * to_centre).sum(axis=0)
-            centre2 = (to_centre * to_centre).sum(axis=0)
-            reach = (centre2 - along**2 / length2 <= radius2) & ((along > 0) | (centre2 <= radius2))
-            everything = bool(reach.all())  # walls: skip the gathers
+                centre2 = (to_centre * to_centre).sum(axis=0)
+                reach = (centre2 - along**2 / length2 <= radius2) & ((along > 0) | (centre2 <= radius2))
+            everything = reach is None or bool(reach.all())  # walls: skip the gathers
             rays = np.arange(n) if everything else np.flatnonzero(reach)
             if rays.size == 0:
                 continue
