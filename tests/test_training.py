@@ -141,7 +141,7 @@ def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
     assert result.exit_code != 0 and "foreign.h5" in result.output and "Traceback" not in result.output
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--iters", "1,five"])
     assert result.exit_code == 2 and "'1,five': expected integers" in " ".join(result.output.split())
-    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--iters", "1", "5"])
+    result = runner.invoke(app, ["test", str(pairs), "--data", str(pairs), "--iters", "1", "5"])
     assert result.exit_code == 2 and "unexpected extra argument" in result.output  # click options take one value
 
     # A checkpoint of another variant does not silently initialise a model.
