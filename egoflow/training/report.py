@@ -47,7 +47,41 @@ def markdown_table(results: list[EvaluationResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def iteration_sweeps(root: Path) -> dict[str, dict[int, dict]]:
+    """RUN/iters/K*/metrics.json of every run: run -> K -> payload (metrics, refinement_steps)."""
+    sweeps: dict[str, dict[int, dict]] = {}
+    for metrics in sorted(root.glob("*/iters/K*/metrics.json")):
+        payload = json.loads(metrics.read_text())
+        sweeps.setdefault(metrics.parents[2].name, {})[int(payload["iters"])] = payload
+    return sweeps
+
+
+def sweep_table(sweeps: dict[str, dict[int, dict]], metric: str) -> str:
+    ks = sorted({k for runs in sweeps.values() for k in runs})
+    lines = [f"| {metric} | " + " | ".join(f"K_i={k}" for k in ks) + " |", "|---" * (len(ks) + 1) + "|"]
+    for name, runs in sweeps.items():
+        cells = [f"{runs[k]['metrics'][metric]:.4f}" if k in runs and metric in runs[k]["metrics"] else "–"
+                 for k in ks]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def refinement_checks(root: Path) -> str:
+    """RUN/test/refinement_check.json of every run as one table."""
+    rows = [(p.parents[1].name, json.loads(p.read_text())) for p in sorted(root.glob("*/test/refinement_check.json"))]
+    if not rows:
+        return ""
+    lines = ["| run | aligned: step |t| [m] | aligned: step angle [deg] | ±0.3 m offset: fraction undone | "
+             "offset left [m] |", "|---|---|---|---|---|"]
+    for name, c in rows:
+        lines.append(f"| {name} | {c['aligned_step_translation_m']:.4f} | {c['aligned_step_rotation_deg']:.3f} | "
+                     f"{c['offset_fraction_undone']:.3f} | {c['offset_residual_m']:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(root: Path) -> None:
+    from egoflow.training.refinement import plot_residual_vs_step
+
     results = collect(root)
     if not results:
         raise SystemExit(f"{root}: no metrics.json found")
@@ -55,6 +89,19 @@ def main(root: Path) -> None:
     (root / "table.md").write_text(table)
     plot_error_histogram(results, root / "epe3d_histograms.png")
     print(table)
+    sweeps = iteration_sweeps(root)
+    if sweeps:
+        text = "".join(f"\n{sweep_table(sweeps, m)}" for m in ("EPE3D", "RLE", "ROE"))
+        (root / "iters_table.md").write_text(text)
+        print(text)
+        longest = {name: runs[max(runs)]["refinement_steps"] for name, runs in sweeps.items()
+                   if "refinement_steps" in runs[max(runs)]}
+        if longest:
+            plot_residual_vs_step(longest, root / "residual_vs_step.png")
+    checks = refinement_checks(root)
+    if checks:
+        (root / "refinement_check.md").write_text(checks)
+        print(checks)
 
 
 if __name__ == "__main__":

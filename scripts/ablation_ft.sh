@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Table 4 again on FlyingThings3D-like scenes at the published protocol (issue 12 B), on the CPU.
+# One fixed data set (`prep synthetic --scenes flyingthings`, 400 train / 100 test pairs, seed 11), the twelve
+# configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging), equal budgets,
+# training and testing at 512 points per cloud; second seeds of the rows the claims rest on; ICP and zero flow;
+# K_i sweeps 1/5/10/20/30 with the per-step table and the one-step check for the K=5 models.
+# Every step skips what is already done, so an interrupted study resumes where it stopped.
+# Usage: scripts/ablation_ft.sh [OUT=runs/ft] [PARALLEL_JOBS=2]
+set -euo pipefail
+out=${1:-runs/ft}
+jobs=${2:-2}
+points=512
+mkdir -p "$out"
+[ -f "$out/data/val.h5" ] || egoflow prep synthetic "$out/data" --scenes flyingthings --pairs 500 --seed 11 \
+    --val-fraction 0.2
+run() {  # NAME [SEED]: fit, then test on the held-out split at the training point count
+  name=$1; seed=${2:-0}; dir=$out/$name$([ "$seed" = 0 ] || echo "-seed$seed")
+  [ -f "$dir/test/metrics.json" ] && return 0
+  OMP_NUM_THREADS=1 egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" \
+      --accelerator cpu --devices 1 --out "$dir" > "$dir.log" 2>&1
+  OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
+      --out "$dir/test" --refinement-check >> "$dir.log" 2>&1
+}
+sweep() {  # NAME: the inference-iterations table of a K=5 model
+  dir=$out/$1
+  [ -f "$dir/iters/residual_vs_step.png" ] && return 0
+  [ -f "$dir/checkpoints/last.ckpt" ] || return 0
+  OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
+      --iters 1,5,10,20,30 --out "$dir/iters" >> "$dir.log" 2>&1
+}
+baselines() {
+  for baseline in icp zero; do
+    [ -f "$out/$baseline/metrics.json" ] || OMP_NUM_THREADS=1 egoflow test --baseline $baseline \
+        --data "$out/data/val.h5" --points $points --out "$out/$baseline" > "$out/$baseline.log" 2>&1
+  done
+}
+export -f run sweep baselines; export out points
+# Most informative first (the claims rest on the hybrid and self rows), so a study cut short still says most.
+{
+  echo baselines
+  for mode in hybrid self; do
+    for row in k5-conv k5; do echo "run ft-$mode-$row 0 && sweep ft-$mode-$row"; done
+    for row in k1 total; do echo "run ft-$mode-$row 0"; done
+  done
+  for row in k5-conv k5 k1 total; do echo "run ft-full-$row 0"; done
+  echo "run ft-hybrid-k5-conv 1"; echo "run ft-self-k5-conv 1"; echo "run ft-hybrid-k1 1"; echo "run ft-self-k1 1"
+} | xargs -P "$jobs" -I{} bash -c '{}'
+python -m egoflow.training.report "$out"
