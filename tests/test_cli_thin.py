@@ -149,3 +149,11 @@ def test_a_failing_demo_step_stops_the_demo(tmp_path):
     with pytest.raises(typer.Exit) as stop:
         _run(["prep", "check", str(bad)])
     assert stop.value.exit_code == 1
+
+
+def test_bench_names_are_a_choice():
+    from egoflow.bench.registry import BENCHMARKS, resolve
+
+    assert resolve("model") == ["models"] and resolve("all") == list(BENCHMARKS) and resolve("bcl") == ["bcl"]
+    result = runner.invoke(app, ["bench", "lattic"])
+    assert result.exit_code == 2 and "'lattic' is not one of" in result.output
