@@ -81,7 +81,7 @@ class PeakMemory:
 
 
 def _with_threads(threads: int, fn: Callable, args: tuple):
-    torch.set_num_threads(threads)  # a spawned process starts with the default, not the parent's
+    torch.set_num_threads(threads)  # a new process starts with torch's default, not the parent's
     return fn(*args)
 
 
