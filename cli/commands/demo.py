@@ -1,7 +1,8 @@
-"""`egoflow demo`: the whole pipeline on built-in synthetic data, as the real commands a user would type.
+"""`egoflow demo`: the whole pipeline on fresh synthetic data, as the real commands a user would type.
 
-raw FlyingThings3D-format tree -> `prep flyingthings` -> `fit --mode hybrid` (tiny model, a few minutes on
-the CPU) -> `test` beside the ICP and zero-flow baselines.
+FlyingThings3D-like pairs of a seed no shipped model saw -> `prep check` -> a short `fit --mode hybrid`
+of the shipped model's own configuration -> `test` of the shipped model, of that short run, of ICP and
+of zero flow on the same held-out pairs at the same protocol.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ from rich.table import Table
 
 from cli.common import console, fail
 
-
-
 def _run(args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
     from cli.app import app
@@ -29,41 +28,60 @@ def _run(args: list[str]) -> None:
         raise typer.Exit(status)
 
 
+DEFAULT_MODEL = "ft-hybrid-tiny"  # the shipped model the demo compares with, when it ships
+DATA_SEED = 2027                 # scenes of another seed than any shipped model's training data (11)
+ROWS = {
+    "shipped": "the model shipped in the package (pretrained:{name}), trained on other scenes",
+    "egoflow": "this demo's own {minutes:g}-minute training run of the same configuration",
+    "icp": "point-to-point ICP (small_gicp): a rigid motion for the whole cloud",
+    "zero": "no motion at all: the floor every method must beat",
+}
+
+
 def main(
     out: Path = typer.Option(Path("runs/demo"), "--out", help="Folder for the data, the run and the reports."),
-    minutes: float = typer.Option(3.0, min=0.1, help="Training time budget on this machine."),
-    pairs: int = typer.Option(60, min=12, help="Synthetic into_future pairs to render."),
-    points: int = typer.Option(1024, min=64, help="Points per cloud in training and testing."),
-    seed: int = typer.Option(0, help="Seed of the scenes and of training."),
+    minutes: float = typer.Option(1.5, min=0.05, help="Training time budget of the demo's own run."),
+    pairs: int = typer.Option(40, min=12, help="FlyingThings3D-like pairs to render (20 % held out)."),
+    points: int = typer.Option(512, min=64, help="Points per cloud in training and testing."),
+    seed: int = typer.Option(0, help="Added to the scene seed, and the seed of training."),
+    model: str = typer.Option(DEFAULT_MODEL, help="Shipped model to evaluate (see `egoflow pretrained`)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start afresh in an existing --out."),
 ) -> None:
-    raw, data, run, reports = out / "raw", out / "data", out / "run", out / "test"
+    from egoflow import pretrained
+
+    data, run, reports = out / "data", out / "run", out / "test"
     if out.exists() and any(out.iterdir()) and not overwrite:
         fail(f"{out}: exists and is not empty; pass --overwrite or choose another --out")
+    shipped = pretrained.get(model) if model in pretrained.names() else None
+    config = shipped.card["config_name"] if shipped else "ft-hybrid-k5-conv"
     flag = ["--overwrite"] if overwrite else []
-    _run(["prep", "synthetic", str(raw), "--raw", "flyingthings", "--pairs", str(pairs), "--seed", str(seed), *flag])
-    _run(["prep", "flyingthings", str(raw / "subset"), "--camera-data", str(raw / "camera_data"),
-          "--unused-files", str(raw / "all_unused_files.txt"), "--out", str(data),
-          "--preset", "flyingthings3d_small", "--workers", "0", *flag])
-    _run(["prep", "check", str(data / "train.h5")])
-    _run(["fit", "--data", str(data / "train.h5"), "--val", str(data / "val.h5"), "--mode", "hybrid",
-          "--model", "tiny", "--points", str(points), "--batch-size", "4", "--stride", "1", "--workers", "0",
-          "--epochs", "1000", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
+    _run(["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),
+          "--seed", str(DATA_SEED + seed), *flag])
+    _run(["prep", "check", str(data / "val.h5")])
+    _run(["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
+          "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
           "--devices", "1", "--out", str(run)])
-    best = sorted((run / "checkpoints").glob("best-*.ckpt")) or [run / "checkpoints" / "last.ckpt"]
     test = ["--data", str(data / "val.h5"), "--points", str(points)]
-    _run(["test", str(best[-1]), *test, "--out", str(reports / "egoflow")])
+    rows = ["egoflow", "icp", "zero"]
+    if shipped:
+        _run(["test", f"pretrained:{model}", *test, "--out", str(reports / "shipped")])
+        rows.insert(0, "shipped")
+    else:
+        console.print(f"[yellow]no shipped model {model!r} in this installation: its row is left out[/]")
+    _run(["test", str(run / "checkpoints" / "last.ckpt"), *test, "--out", str(reports / "egoflow")])
     _run(["test", "--baseline", "icp", *test, "--out", str(reports / "icp")])
     _run(["test", "--baseline", "zero", *test, "--out", str(reports / "zero")])
 
     from egoflow.metric_labels import METRIC_LABELS
 
-    table = Table(title=f"egoflow demo: validation pairs of {data / 'val.h5'}")
-    table.add_column("method")
+    table = Table(title=f"egoflow demo: {points} points per cloud, held-out pairs of {data / 'val.h5'}")
+    table.add_column("row")
     for label in METRIC_LABELS.values():
         table.add_column(label, justify="right")
-    for method in ("egoflow", "icp", "zero"):
-        means = json.loads((reports / method / "metrics.json").read_text())["metrics"]
-        table.add_row(method, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])
+    for row in rows:
+        means = json.loads((reports / row / "metrics.json").read_text())["metrics"]
+        table.add_row(row, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])
     console.print(table)
+    for row in rows:
+        console.print(f"  [bold]{row}[/]: " + ROWS[row].format(name=model, minutes=minutes))
     console.print(f"pictures: {reports}/*/epe3d_histogram.png and render_*.png; run folder: {run}")

@@ -1,0 +1,80 @@
+"""Shipped models: pretrained:NAME resolution, packaging a run, `egoflow pretrained`, and the models we ship."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from cli.app import app
+from egoflow import pretrained
+from egoflow.checkpoints import CheckpointError, load_checkpoint
+from egoflow.training.config import resolve_run_config
+from egoflow.training.module import EgoFlowModule
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def shelf(tmp_path, monkeypatch):
+    """An empty folder of shipped models instead of the package's own."""
+    folder = tmp_path / "shelf"
+    folder.mkdir()
+    monkeypatch.setattr(pretrained, "_folder", lambda: folder)
+    return folder
+
+
+def _run_dir(tmp_path):
+    config = resolve_run_config(model="tiny", train={"mode": "hybrid"}, data={"num_points": 64})
+    module = EgoFlowModule(config)
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "test").mkdir()
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": {"config": config}, "global_step": 7,
+                "optimizer_states": [{"state": {0: {"exp_avg": torch.zeros(1000)}}}]},
+               run / "checkpoints" / "last.ckpt")
+    (run / "test" / "metrics.json").write_text(json.dumps({"metrics": {"EPE3D": 0.5, "ROE": 1.0}, "points": 64,
+                                                           "seed": 0, "iters": 2}))
+    return run, module
+
+
+def test_ship_resolve_and_list(tmp_path, shelf):
+    run, module = _run_dir(tmp_path)
+    shipped = pretrained.ship(run, "toy", "ft-hybrid-k5-conv", "40 toy pairs", "10 toy pairs")
+    assert pretrained.names() == ["toy"]
+    assert pretrained.resolve("pretrained:toy") == shelf / "toy.ckpt" == shipped.checkpoint
+    assert pretrained.resolve("some/file.ckpt").as_posix() == "some/file.ckpt"
+    ckpt = load_checkpoint("pretrained:toy")  # the one safe reader understands the prefix
+    assert "optimizer_states" not in ckpt and ckpt["global_step"] == 7
+    for key, value in module.state_dict().items():
+        torch.testing.assert_close(ckpt["state_dict"][key], value)
+    card = pretrained.get("toy").card
+    assert card["metrics"]["EPE3D"] == 0.5 and card["trained_on"] == "40 toy pairs" and card["mode"] == "hybrid"
+
+    listed = runner.invoke(app, ["pretrained", "--names"])
+    assert listed.exit_code == 0 and listed.output.split() == ["toy"]
+    table = runner.invoke(app, ["pretrained"])
+    assert table.exit_code == 0 and "toy" in table.output and "0.5000" in table.output
+
+
+def test_unknown_names_are_one_line_errors(shelf):
+    with pytest.raises(pretrained.PretrainedError, match="pretrained:nope: no such shipped model"):
+        pretrained.resolve("pretrained:nope")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(shelf / "missing.ckpt")
+    result = runner.invoke(app, ["test", "pretrained:nope", "--data", str(shelf)])
+    assert result.exit_code != 0
+
+
+@pytest.mark.parametrize("name", pretrained.names())
+def test_every_shipped_model_loads_offline_and_is_small(name):
+    from egoflow.training.run import load_module
+
+    shipped = pretrained.get(name)
+    assert shipped.checkpoint.stat().st_size <= 5 * 1024 * 1024
+    module = load_module(f"pretrained:{name}")
+    out = module(torch.rand(1, 128, 3) * 5, torch.rand(1, 128, 3) * 5)
+    assert out.flow.shape == (1, 128, 3) and torch.isfinite(out.flow).all()
+    assert {"trained_on", "evaluated_on", "metrics", "config_name"} <= set(shipped.card)
