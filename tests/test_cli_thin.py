@@ -157,3 +157,20 @@ def test_bench_names_are_a_choice():
     assert resolve("model") == ["models"] and resolve("all") == list(BENCHMARKS) and resolve("bcl") == ["bcl"]
     result = runner.invoke(app, ["bench", "lattic"])
     assert result.exit_code == 2 and "'lattic' is not one of" in result.output
+
+
+def test_every_user_facing_error_is_an_egoflow_error():
+    """cli/app.py catches EgoflowError alone: each error a user can cause must derive from it."""
+    from data_prep.errors import DataFormatError
+    from egoflow.checkpoint_import import CheckpointImportError
+    from egoflow.checkpoints import CheckpointError
+    from egoflow.config import ConfigError
+    from egoflow.data.dataset import UnlabelledDataError
+    from egoflow.lattice.packing import LatticeRangeError
+    from egoflow.layers.reference_keys import ReferenceStateDictError
+    from egoflow.training.module import NonFiniteLossError
+
+    for error in (DataFormatError, CheckpointImportError, CheckpointError, ConfigError, UnlabelledDataError,
+                  LatticeRangeError, ReferenceStateDictError, NonFiniteLossError):
+        assert issubclass(error, EgoflowError), error
+    assert issubclass(DataFormatError, ValueError) and issubclass(NonFiniteLossError, RuntimeError)  # as before
