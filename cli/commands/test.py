@@ -11,8 +11,10 @@ from rich.table import Table
 from cli.choices import Baseline, value
 from cli.common import checkpoint_path, console, fail
 from egoflow.metric_labels import METRIC_LABELS
+from egoflow.training.config import DataConfig
 
-PUBLISHED_POINTS = 8192  # per cloud, as HPLFlowNet and the paper evaluate
+# per cloud, as HPLFlowNet and the paper evaluate: the configuration's default evaluation size
+PUBLISHED_POINTS = DataConfig.model_fields["eval_num_points"].default
 
 
 def parse_points(text: str) -> Optional[int]:
