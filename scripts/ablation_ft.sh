@@ -40,6 +40,7 @@ export -f run sweep baselines; export out points
   echo baselines
   for mode in hybrid self; do
     for row in k5-conv k5; do echo "run ft-$mode-$row 0 && sweep ft-$mode-$row"; done
+    [ $mode = hybrid ] && echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against k5's zero (issue 11 C)
     for row in k1 total; do echo "run ft-$mode-$row 0"; done
   done
   for row in k5-conv k5 k1 total; do echo "run ft-full-$row 0"; done

@@ -5,23 +5,25 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+from enum import Enum
+
 import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cli.common import command_line, console, err_console, fail
-from data_prep.errors import DataFormatError
+from cli.common import command_line, compression_name, console, err_console, fail
 from data_prep.hplflownet import HplOptions, SplitReport, convert_hplflownet
 from data_prep.hplflownet.layout import DATASETS
-from data_prep.store import parse_compression
+
+Dataset = Enum("Dataset", [(name, name) for name in DATASETS], type=str)
 
 
 def main(
-    root: Path = typer.Argument(..., help="FlyingThings3D_subset_processed_35m (train/, val/) or "
+    root: Path = typer.Argument(..., exists=True, file_okay=False, help="FlyingThings3D_subset_processed_35m (train/, val/) or "
                                           "KITTI_processed_occ_final (<6-digit scene>/)."),
-    dataset: str = typer.Option(..., "--dataset", help="flyingthings3d | kitti"),
-    out: Path = typer.Option(..., "--out", help="Output folder: train.h5 + val.h5, or training.h5 (KITTI)."),
-    calib: Optional[Path] = typer.Option(None, help="KITTI: the calib_cam_to_cam folder; gives each scene proj = "
+    dataset: Dataset = typer.Option(..., "--dataset", help="Which processed folder ROOT is."),
+    out: Path = typer.Option(..., "--out", file_okay=False, help="Output folder: train.h5 + val.h5, or training.h5 (KITTI)."),
+    calib: Optional[Path] = typer.Option(None, exists=True, file_okay=False, help="KITTI: the calib_cam_to_cam folder; gives each scene proj = "
                                                     "P_rect_02 (without it EPE2D / Acc2D are not computed)."),
     all_scenes: bool = typer.Option(False, "--all-scenes", help="KITTI: keep all 200 scenes, not only the 142 "
                                                                 "with KITTI raw data."),
@@ -30,20 +32,15 @@ def main(
     workers: int = typer.Option(1, min=0, help="Threads reading pairs ahead of the writer (0: none)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Only the first N pairs of each split."),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Skip and list pairs with bad files instead of stopping."),
-    compression: str = typer.Option("none", help="HDF5 codec: none (the fastest), lzf, gzip1..9, optionally "
+    compression: str = typer.Option("none", callback=compression_name, help="HDF5 codec: none (the fastest), lzf, gzip1..9, optionally "
                                                  "+shuffle."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Discard existing output and start afresh."),
 ) -> None:
     """Copy each pair folder (pc1.npy, pc2.npy[, Rt_rel.npy]) into a schema-v1 pair named by the folder,
     in the HPL frame."""
-    if dataset not in DATASETS:
-        fail(f"--dataset {dataset!r}: choose flyingthings3d or kitti")
+    dataset = dataset.value
     if dataset != "kitti" and (calib is not None or all_scenes or keep_ground):
         fail("--calib, --all-scenes and --keep-ground apply to --dataset kitti only")
-    try:
-        parse_compression(compression)
-    except ValueError as exc:
-        fail(f"--compression: {exc}")
     options = HplOptions(root=root, dataset=dataset, out=out, calib=calib, all_scenes=all_scenes,
                          keep_ground=keep_ground, workers=workers, limit=limit, skip_bad=skip_bad,
                          overwrite=overwrite, compression=compression)
@@ -56,15 +53,13 @@ def main(
         progress.start()  # only now: the inputs have been checked and nothing was refused
 
     try:
-        reports = convert_hplflownet(options, created_by=command_line(), on_start=start,
-                                     on_pair=lambda r: progress.advance(tasks[r.split]))
-    except DataFormatError as err:
-        progress.stop()
-        fail(str(err))
+        try:
+            reports = convert_hplflownet(options, created_by=command_line(), on_start=start,
+                                         on_pair=lambda r: progress.advance(tasks[r.split]))
+        finally:
+            progress.stop()  # before any message: a live display would overdraw it
     except KeyboardInterrupt:
-        progress.stop()
         fail("interrupted; finished pairs are kept in OUT/<split>.h5.partial and a rerun continues", code=130)
-    progress.stop()
     for report in reports:
         print_report(report)
 
