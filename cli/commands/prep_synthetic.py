@@ -7,27 +7,19 @@ the FlyingThings3D-subset or KITTI Scene Flow 2015 file formats, for the convert
 
 from __future__ import annotations
 
-import math
-import shutil
 import time
 from enum import Enum
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from cli.common import command_line, console, err_console, fail
 from data_prep.errors import DataFormatError
-from data_prep.store import open_pair_file
-
-DEFAULT_PAIRS = 256
-FT3D_FIXTURE_PAIRS = 11  # into_future pairs of the §D2 fixture scenes (train 9 + val 2)
-FT3D_PAIRS_PER_SCENE = 9  # an extra scene has frames 6-15
-TREE_ENTRIES = {"flyingthings": {"subset", "camera_data", "all_unused_files.txt"},
-                "kitti": {"data_scene_flow", "data_scene_flow_calib", "devkit"}}
+from data_prep.store import rotation_angle_and_translation
+from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
 
 
 class RawFormat(str, Enum):
@@ -59,102 +51,54 @@ def main(
                                                  "320x180 (flyingthings), 320x96 KITTI crop; full: 960x540 "
                                                  "(KITTI 1242x375)."),
     points: Optional[int] = typer.Option(None, min=1, help="HDF5: points sampled per pair (default 4096 street, "
-                                         "16384 flyingthings)."),
+                                         "32768 flyingthings)."),
     val_fraction: float = typer.Option(0.2, min=0.0, max=0.99, help="HDF5: share of pairs in val.h5."),
     overwrite: bool = typer.Option(False, help="Replace existing output instead of resuming / refusing."),
 ) -> None:
     """Render synthetic scenes: HDF5 pairs by default, or a raw FlyingThings3D / KITTI tree."""
     started = time.perf_counter()
-    if raw is RawFormat.kitti and scenes is not Scenes.street:
-        fail(f"--scenes {scenes.value} has no KITTI tree: --raw kitti renders road scenes only")
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                        console=err_console, transient=True)
+    try:
+        with progress:
+            if raw is None:
+                task = progress.add_task("rendering pairs", total=None)
+                summaries = prepare_pairs(
+                    out, pairs=pairs or DEFAULT_PAIRS, seed=seed, scenes=scenes.value, size=size.value,
+                    points=points, val_fraction=val_fraction, overwrite=overwrite, created_by=command_line(),
+                    progress=lambda split, done, total: progress.update(
+                        task, description=f"rendering {split}.h5", completed=done, total=total))
+            else:
+                task = progress.add_task(f"rendering {raw.value} tree", total=None)
+                truth = prepare_tree(out, raw.value, pairs=pairs, seed=seed, scenes=scenes.value, size=size.value,
+                                     overwrite=overwrite,
+                                     progress=lambda done, total: progress.update(task, completed=done, total=total))
+    except DataFormatError as exc:
+        fail(str(exc))
     if raw is None:
-        _pairs(out, pairs or DEFAULT_PAIRS, seed, scenes.value, size.value, points, val_fraction, overwrite)
+        console.print(_pairs_table(summaries, f"synthetic {scenes.value} pairs in {out}, seed {seed}"))
+    elif raw is RawFormat.flyingthings:
+        console.print(_flyingthings_table(truth, scenes.value, seed))
     else:
-        _tree(out, raw.value, pairs, seed, scenes.value, size.value, overwrite)
+        console.print(_kitti_table(truth, seed))
     console.print(f"[green]done[/] in {time.perf_counter() - started:.1f} s: {out}", highlight=False)
 
 
-def _progress() -> Progress:
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                    console=err_console, transient=True)
-
-
-def _pairs(out: Path, pairs: int, seed: int, scenes: str, size: str, points: int | None, val_fraction: float,
-           overwrite: bool) -> None:
-    from data_prep.synthetic.pairs import split_sizes, write_synthetic_pairs
-
-    if out.exists() and not out.is_dir():
-        fail(f"{out}: exists and is not a directory")
-    sizes = split_sizes(pairs, val_fraction)
-    progress = _progress()
-    tasks = {}
-    with progress:
-        for split in ("train", "val"):
-            tasks[split] = progress.add_task(f"rendering {split}.h5", total=sizes[split])
-
-        def update(split: str, done: int, total: int) -> None:
-            progress.update(tasks[split], completed=done)
-
-        try:
-            paths = write_synthetic_pairs(out, pairs=pairs, seed=seed, scenes=scenes, val_fraction=val_fraction,
-                                          points=points, size=size, overwrite=overwrite, created_by=command_line(),
-                                          progress=update)
-        except DataFormatError as exc:
-            progress.stop()
-            fail(str(exc))
-    table = Table(title=f"synthetic {scenes} pairs in {out}, seed {seed}")
+def _pairs_table(summaries, title: str) -> Table:
+    table = Table(title=title)
     for column in ("file", "pairs", "points min / median / max", "static share", "MB"):
         table.add_column(column, justify="left" if column == "file" else "right")
-    for path in paths:
-        with open_pair_file(path) as f:
-            groups = [f["pairs"][pair_id] for pair_id in f["pairs"]]
-            counts = np.array([g["pc1"].shape[0] for g in groups])
-            static = sum(int(np.count_nonzero(g["static"][()])) for g in groups)
-        shown = f"{counts.min()} / {int(np.median(counts))} / {counts.max()}" if counts.size else "—"
-        share = f"{static / counts.sum():.2f}" if counts.size else "—"
-        table.add_row(path.name, str(counts.size), shown, share, f"{path.stat().st_size / 1e6:.1f}")
-    console.print(table)
+    for s in summaries:
+        shown = " / ".join(str(n) for n in s.points) if s.points else "—"
+        share = f"{s.static_share:.2f}" if s.static_share is not None else "—"
+        table.add_row(s.path.name, str(s.pairs), shown, share, f"{s.megabytes:.1f}")
+    return table
 
 
-def _tree(out: Path, raw: str, pairs: int | None, seed: int, scenes: str, size: str, overwrite: bool) -> None:
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        if not overwrite:
-            fail(f"{out}: exists and is not empty; pass --overwrite to replace it")
-        strangers = sorted({p.name for p in out.iterdir()} - TREE_ENTRIES[raw]) if out.is_dir() else [out.name]
-        if strangers:
-            fail(f"{out}: holds {', '.join(strangers[:3])}, which a synthetic {raw} tree does not; "
-                 "refusing to replace it, choose another OUT")
-    partial = out.with_name(out.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)  # an interrupted earlier render: trees are deterministic, start over
-    progress = _progress()
-    try:
-        with progress:
-            task = progress.add_task(f"rendering {raw} tree", total=None)
-
-            def update(done: int, total: int) -> None:
-                progress.update(task, completed=done, total=total)
-
-            summary = (_flyingthings(partial, pairs, seed, scenes, size, update) if raw == "flyingthings"
-                       else _kitti(partial, pairs, seed, size, update))
-    except DataFormatError as exc:
-        shutil.rmtree(partial, ignore_errors=True)
-        fail(str(exc))
-    if out.exists():
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
-    partial.rename(out)
-    console.print(summary)
-
-
-def _flyingthings(root: Path, pairs: int | None, seed: int, scenes: str, size: str, update) -> Table:
-    from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
-
-    extra = max(0, math.ceil(((pairs or 0) - FT3D_FIXTURE_PAIRS) / FT3D_PAIRS_PER_SCENE))
-    extra_val = extra // 5
-    truth = render_flyingthings_tree(root, seed=seed, size=size, extra_train_scenes=extra - extra_val,
-                                     extra_val_scenes=extra_val, scenes=scenes, progress=update)
+def _flyingthings_table(truth, scenes: str, seed: int) -> Table:
     intr = truth.intrinsics
-    table = Table(title=f"FlyingThings3D-format tree ({scenes} scenes), seed {seed}, {intr.width}x{intr.height}, f = {intr.focal:g}")
+    table = Table(title=f"FlyingThings3D-format tree ({scenes} scenes), seed {seed}, {intr.width}x{intr.height}, "
+                        f"f = {intr.focal:g}")
     kinds = ("frames", "into_future", "exact_pose", "paper_pose", "paper_wrong_pose", "missing_pose")
     table.add_column("split")
     for kind in kinds:
@@ -167,17 +111,14 @@ def _flyingthings(root: Path, pairs: int | None, seed: int, scenes: str, size: s
     return table
 
 
-def _kitti(root: Path, pairs: int | None, seed: int, size: str, update) -> Table:
-    from data_prep.synthetic.kitti_tree import render_kitti_tree
-
-    truth = render_kitti_tree(root, seed=seed, num_scenes=pairs or 3, size=size, progress=update)
+def _kitti_table(truth, seed: int) -> Table:
     intr = truth.intrinsics
     table = Table(title=f"KITTI-format tree, seed {seed}, {intr.width}x{intr.height}, f = {intr.focal:g}")
     for column in ("scene", "kept", "rotation °", "|t| m", "car pixels"):
         table.add_column(column, justify="right")
     for scene in truth.scenes:
-        angle = np.degrees(np.arccos(np.clip((np.trace(scene.pose_hpl[:3, :3]) - 1) / 2, -1, 1)))
-        table.add_row(scene.name, "yes" if scene.kept else "no", f"{angle:.3f}",
-                      f"{np.linalg.norm(scene.pose_hpl[:3, 3]):.3f}", str(int((scene.object_id == 1).sum())))
+        angle, length = rotation_angle_and_translation(scene.pose_hpl)
+        table.add_row(scene.name, "yes" if scene.kept else "no", f"{angle:.3f}", f"{length:.3f}",
+                      str(int((scene.object_id == 1).sum())))
     table.caption = f"{len(truth.kept_indices)} of {len(truth.scenes)} scenes kept by train_mapping.txt"
     return table
