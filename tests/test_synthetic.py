@@ -396,7 +396,8 @@ def inside(solid, frame: float, points: np.ndarray, grow: float = 0.0) -> np.nda
         return (np.abs(local) <= np.asarray(solid.half_size) + grow).all(axis=1)
     if isinstance(solid, Sphere):
         return np.linalg.norm(local, axis=1) <= solid.radius + grow
-    return (np.hypot(local[:, 0], local[:, 1]) <= solid.radius + grow) & (np.abs(local[:, 2]) <= solid.half_height + grow)
+    radial = np.hypot(local[:, 0], local[:, 1])
+    return (radial <= solid.radius + grow) & (np.abs(local[:, 2]) <= solid.half_height + grow)
 
 
 def test_cast_rays_curved_solids_and_planes_match_ray_marching():
@@ -497,7 +498,8 @@ def test_flyingthings_pairs_deterministic_static_mask_is_the_5cm_test():
                               pairs[1].pose)
     moving = 0
     for pair in pairs:
-        assert pair.pc1.shape == (600, 3) and (pair.pc1[:, 2] < 35).all() and (pair.pc1[:, 2] + pair.flow[:, 2] < 35).all()
+        assert pair.pc1.shape == (600, 3)
+        assert (pair.pc1[:, 2] < 35).all() and (pair.pc1[:, 2] + pair.flow[:, 2] < 35).all()
         residual = np.linalg.norm(pair.pc1 @ pair.pose[:3, :3].T + pair.pose[:3, 3] - (pair.pc1 + pair.flow), axis=1)
         static = pair.masks["static"]
         assert residual[static].max() < 1e-4

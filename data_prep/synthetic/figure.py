@@ -37,7 +37,8 @@ def scene_figure(out: Path, seed: int = 0, index: int = 0) -> Path:
         row[1].set_xlim(-0.5, intr.width - 0.5)
         row[1].set_ylim(intr.height - 0.5, -0.5)
         row[1].set_aspect("equal")
-        row[1].set_title(f"pc1 by depth (m), {len(depth)} points\nmoving ones outlined; static share {static.mean():.2f}")
+        row[1].set_title(f"pc1 by depth (m), {len(depth)} points\n"
+                         f"moving ones outlined; static share {static.mean():.2f}")
         fig.colorbar(shown, ax=row[1], fraction=0.03)
         pc2 = pair.pc1 + pair.flow
         angle = np.degrees(np.arccos(np.clip((np.trace(pair.pose[:3, :3]) - 1) / 2, -1, 1)))
@@ -46,7 +47,8 @@ def scene_figure(out: Path, seed: int = 0, index: int = 0) -> Path:
         row[2].set_xlabel("x right (m)")
         row[2].set_ylabel("depth (m)")
         row[2].set_aspect("equal")
-        row[2].set_title(f"top view of pc1 and pc1 + flow\ncamera turns {angle:.1f}°, moves {np.linalg.norm(pair.pose[:3, 3]):.2f} m")
+        row[2].set_title(f"top view of pc1 and pc1 + flow\n"
+                         f"camera turns {angle:.1f}°, moves {np.linalg.norm(pair.pose[:3, 3]):.2f} m")
         row[2].legend(loc="upper right", markerscale=12)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
