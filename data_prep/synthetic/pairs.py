@@ -5,8 +5,8 @@ the same file, a rerun skips the pairs already written, and train and val never 
 Points are kept as the FlyingThings3D conversion keeps them (visible in both frames, depth <
 ``max_depth`` in both), then ``points`` of them are sampled. Each kind has its own image size and
 point count: flyingthings pairs are rendered at 320x180 and keep 32768 points, so that the
-published protocol's 8192 points per cloud, drawn independently from pc1 and pc2, rarely pick
-corresponding points (FlyingThings3D itself has 38k-336k points per pair).
+published protocol's 8192 points per cloud, drawn independently from pc1 and pc2, correspond for
+only about a quarter of them (FlyingThings3D itself has 38k-336k points per pair).
 """
 
 from __future__ import annotations
