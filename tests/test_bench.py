@@ -106,4 +106,6 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
     demo = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--minutes", "0.1", "--pairs", "12",
                                "--points", "64"])
     assert demo.exit_code == 0, demo.output
-    assert "EPE3D [m]" in demo.output and (tmp_path / "demo/test/egoflow/metrics.json").is_file()
+    assert "egoflow demo:" in demo.output
+    for method in ("egoflow", "icp", "zero"):
+        assert "EPE3D" in json.loads((tmp_path / f"demo/test/{method}/metrics.json").read_text())["metrics"]

@@ -12,6 +12,7 @@ import shlex
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from cli.common import console, fail
@@ -77,7 +78,7 @@ def main(
     table = Table(title=f"egoflow demo: {points} points per cloud, held-out pairs of {data / 'val.h5'}")
     table.add_column("row")
     for label in METRIC_LABELS.values():
-        table.add_column(label, justify="right")
+        table.add_column(escape(label), justify="right")  # "[m]" is not rich markup
     for row in rows:
         means = json.loads((reports / row / "metrics.json").read_text())["metrics"]
         table.add_row(row, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])

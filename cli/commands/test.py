@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Baseline, value
@@ -74,7 +75,7 @@ def main(
     table.add_column("run")
     present = [(k, label) for k, label in METRIC_LABELS.items() if any(k in r.means for r in results)]
     for _, label in present:
-        table.add_column(label, justify="right")
+        table.add_column(escape(label), justify="right")  # "[m]" is not rich markup
     table.add_column("s / pair", justify="right")
     for r in results:
         table.add_row(r.name, *[f"{r.means[k]:.4f}" if k in r.means else "-" for k, _ in present],
