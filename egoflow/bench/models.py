@@ -96,9 +96,10 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                                     f"{n - REFERENCE_HPLFLOWNET_PARAMS:+d} against the published count")
                              if is_hpl else ""))
 
-    gflops = matmul_gflops(device, repeats)
+    size = 1024 if quick else MATMUL_SIZE
+    gflops = matmul_gflops(device, repeats, size)
     load = os.getloadavg()[0]
-    rows.append(BenchRow(f"float32 matmul {MATMUL_SIZE}^3 ({device}, {threads} threads)", gflops, "GFLOP/s",
+    rows.append(BenchRow(f"float32 matmul {size}^3 ({device}, {threads} threads)", gflops, "GFLOP/s",
                          higher_is_better=True, notes=f"attainable throughput, same run; load average {load:.1f} "
                                                       f"on {os.cpu_count()} cores at the start"))
 
