@@ -231,6 +231,8 @@ def test_a_rerun_resumes_and_keeps_the_pairs(tmp_path):
     assert again.exit_code == 0 and "0 pairs written, 3 already there" in again.output
     other = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out, "--keep-ground")
     assert "overwrite" in _error_line(other)
+    (tmp_path / "a_file").write_text("")
+    assert "not a folder" in _error_line(_prep(tmp_path / "kitti", "--dataset", "kitti", "--out", tmp_path / "a_file"))
     with PairStore(out / "training.h5") as store:
         assert store.ids == ["000002", "000003", "000007"] and store["000002"].masks == {}
 

@@ -237,6 +237,8 @@ def convert_hplflownet(
     """Convert every split; ``on_start(report, pairs_to_read)`` and ``on_pair(report)`` drive a
     progress display. Bad input raises DataFormatError (unless ``skip_bad``) after removing every
     file this run started afresh."""
+    if Path(options.out).exists() and not Path(options.out).is_dir():
+        raise DataFormatError(options.out, "exists and is not a folder (--out takes a folder)")
     plans = plan_splits(options)
     reports, created = [], []
     try:
