@@ -7,6 +7,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
+from data_prep.errors import DataFormatError
+from data_prep.hplflownet import HplOptions, convert_hplflownet
 from data_prep.io import write_calib_cam_to_cam
 from data_prep.store import PairStore, check_store
 
@@ -232,7 +234,10 @@ def test_a_rerun_resumes_and_keeps_the_pairs(tmp_path):
     other = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", out, "--keep-ground")
     assert "overwrite" in _error_line(other)
     (tmp_path / "a_file").write_text("")
-    assert "not a folder" in _error_line(_prep(tmp_path / "kitti", "--dataset", "kitti", "--out", tmp_path / "a_file"))
+    refused = _prep(tmp_path / "kitti", "--dataset", "kitti", "--out", tmp_path / "a_file")  # Typer's own check
+    assert refused.exit_code == 2 and "is a file" in refused.output
+    with pytest.raises(DataFormatError, match="not a folder"):
+        convert_hplflownet(HplOptions(tmp_path / "kitti", "kitti", tmp_path / "a_file"), created_by="test")
     with PairStore(out / "training.h5") as store:
         assert store.ids == ["000002", "000003", "000007"] and store["000002"].masks == {}
 
