@@ -1,32 +1,12 @@
-"""Pinhole intrinsics, pixel rays and projection for Blender-axes camera-to-world matrices."""
+"""The synthetic cameras (data_prep.camera.Intrinsics), pixel rays and projection for Blender-axes
+camera-to-world matrices."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from data_prep.camera import Intrinsics
 from data_prep.synthetic.poses import BL_TO_CV, rows_times
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Square pixels, zero skew; pixel centres at integer coordinates (u right, v down)."""
-
-    width: int
-    height: int
-    focal: float
-    cx: float
-    cy: float
-
-    @property
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.focal, 0.0, self.cx], [0.0, self.focal, self.cy], [0.0, 0.0, 1.0]])
-
-    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u, v) of every pixel, each (H, W) float64."""
-        return np.meshgrid(np.arange(self.width, dtype=np.float64),
-                           np.arange(self.height, dtype=np.float64))
 
 
 # FlyingThings3D: the real 960x540 camera (docs/DATA_SPEC.md §A3) and the fast test size (§D2).

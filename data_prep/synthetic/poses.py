@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-# Blender camera axes -> OpenCV camera axes (and back: it is its own inverse).
-BL_TO_CV = np.diag([1.0, -1.0, -1.0])
-# Blender camera axes -> HPL axes (x left, y up, z forward): N of docs/DATA_SPEC.md §B5.
-BL_TO_HPL = np.diag([-1.0, 1.0, -1.0])
-# OpenCV camera axes -> HPL axes: S of docs/DESIGN.md.
-CV_TO_HPL = np.diag([-1.0, -1.0, 1.0])
+from data_prep import camera
+
+# The frame flips of data_prep.camera as (3, 3) matrices (each its own inverse): Blender camera axes ->
+# OpenCV, Blender -> HPL (N of docs/DATA_SPEC.md §B5), OpenCV -> HPL (S of docs/DESIGN.md).
+BL_TO_CV = camera.flip_matrix(camera.BL_TO_CV)
+BL_TO_HPL = camera.flip_matrix(camera.BL_TO_HPL)
+CV_TO_HPL = camera.flip_matrix(camera.CV_TO_HPL)
 # A camera looking along world +y with world +z up (the real camera_data sample's orientation).
 LOOK_ALONG_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ import numpy as np
 from data_prep.hplflownet.convert import HplOptions, convert_hplflownet
 from data_prep.hplflownet.layout import pair_folders
 from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
 
 BASELINE = "bare np.load of the same files, same run"
 
@@ -66,14 +66,6 @@ def _bare_copy(root: Path, out: Path) -> None:
             np.save(out / f"{folder.pair_id}_{path.name}", np.load(path))
 
 
-def _timed(step, files: list[Path], cold: bool) -> float:
-    if cold:
-        _evict(files)
-    started = time.perf_counter()
-    step()
-    return time.perf_counter() - started
-
-
 def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[BenchRow]:
     """Medians over `repeats` passes over the tree (after one warm-up pass of each), from the warm page
     cache and from disk (inputs evicted before every pass; bare read and import alike)."""
@@ -86,12 +78,11 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
         megabytes = sum(p.stat().st_size for p in files) / 1e6
         for cold in (False, True):
             cache = "from disk (evicted)" if cold else "warm page cache"
-            _bare_read(root)
-            bare = float(np.median([_timed(lambda: _bare_read(root), files, cold) for _ in range(repeats)]))
+            evict = (lambda: _evict(files)) if cold else None
+            bare = median_time(lambda: _bare_read(root), repeats, setup=evict).wall_s
             rows.append(BenchRow(f"bare np.load, {pairs} pairs of {points} points, {cache}", pairs / bare,
                                  "pairs/s", higher_is_better=True, notes=f"{megabytes / bare:.0f} MB/s"))
-            copy = float(np.median([_timed(lambda: _bare_copy(root, Path(tmp) / "copy"), files, cold)
-                                    for _ in range(repeats)]))
+            copy = median_time(lambda: _bare_copy(root, Path(tmp) / "copy"), repeats, setup=evict).wall_s
             rows.append(BenchRow(f"  bare copy (np.load + np.save), {cache}", pairs / copy, "pairs/s", pairs / bare,
                                  BASELINE, higher_is_better=True,
                                  notes=f"{megabytes / copy:.0f} MB/s: the floor of any importer that writes"))
@@ -99,8 +90,7 @@ def run(device: str = "cpu", repeats: int = 3, quick: bool = False) -> list[Benc
                 options = HplOptions(root=root, dataset="flyingthings3d", out=Path(tmp) / "out", workers=workers,
                                      overwrite=True)
                 convert = lambda: convert_hplflownet(options, created_by="bench")  # noqa: E731
-                convert()
-                seconds = float(np.median([_timed(convert, files, cold) for _ in range(repeats)]))
+                seconds = median_time(convert, repeats, setup=evict).wall_s
                 rows.append(BenchRow(f"  prep hplflownet, {workers} reader thread(s), {cache}", pairs / seconds,
                                      "pairs/s", pairs / bare, BASELINE, higher_is_better=True,
                                      notes=f"{megabytes / seconds:.0f} MB/s (bare {megabytes / bare:.0f} MB/s); "

@@ -25,8 +25,10 @@ class Timing:
         return self.cpu_s * 1e3
 
 
-def median_time(step: Callable[[], object], repeats: int, device: str = "cpu", *, warmup: bool = True) -> Timing:
-    """Run ``step`` once to warm up (allocator, caches, first-call paths), then ``repeats`` timed times.
+def median_time(step: Callable[[], object], repeats: int, device: str = "cpu", *, warmup: bool = True,
+                setup: Callable[[], object] | None = None) -> Timing:
+    """Run ``step`` once to warm up (allocator, caches, first-call paths), then ``repeats`` timed times;
+    ``setup`` runs untimed before every timed repetition (e.g. evicting the inputs from the page cache).
 
     On a GPU the device is synchronised around each step, so queued work is not timed into the
     next step and the step's own work is all inside its time.
@@ -38,6 +40,8 @@ def median_time(step: Callable[[], object], repeats: int, device: str = "cpu", *
     for _ in range(max(repeats, 1)):
         if cuda:
             torch.cuda.synchronize()
+        if setup is not None:
+            setup()
         start, start_cpu = time.perf_counter(), time.process_time()
         step()
         if cuda:

@@ -21,11 +21,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from torch import Tensor
 
 from egoflow import metrics
+from egoflow.metric_labels import METRIC_LABELS
 from egoflow.data.dataset import UnlabelledDataError
 from egoflow.training.refinement import StepTable, step_rows
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
-METRIC_ORDER = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "EPE2D", "Acc2D", "ROE", "RLE")
+METRIC_ORDER = tuple(METRIC_LABELS)
 
 
 @dataclass
