@@ -79,6 +79,29 @@ def refinement_checks(root: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total") -> None:
+    """``term`` against the step for every run of ``root`` with a ``logs/metrics.csv``, one line each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for log in sorted(root.glob("*/logs/metrics.csv")):
+        with open(log) as f:
+            points = [(int(r["step"]), float(r[term])) for r in csv.DictReader(f) if r.get(term)]
+        if points:
+            ax.plot(*zip(*points), linewidth=1.2, label=log.parents[1].name)
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel(f"{term} (log)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(root: Path) -> None:
     from egoflow.training.refinement import plot_residual_vs_step
 
@@ -88,6 +111,7 @@ def main(root: Path) -> None:
     table = markdown_table(results)
     (root / "table.md").write_text(table)
     plot_error_histogram(results, root / "epe3d_histograms.png")
+    plot_loss_curves(root, root / "loss_curves.png")
     print(table)
     sweeps = iteration_sweeps(root)
     if sweeps:
