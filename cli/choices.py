@@ -27,6 +27,32 @@ class Baseline(str, Enum):
     zero = "zero"
 
 
+class RawFormat(str, Enum):
+    flyingthings = "flyingthings"
+    kitti = "kitti"
+
+
+class Scenes(str, Enum):
+    street = "street"
+    flyingthings = "flyingthings"
+
+
+class Size(str, Enum):
+    small = "small"
+    full = "full"
+
+
+class SplitChoice(str, Enum):
+    train = "train"
+    val = "val"
+    all = "all"
+
+
+class Pairing(str, Enum):
+    exact = "exact"
+    paper = "paper"
+
+
 def value(choice: Enum | None) -> str | None:
     """The plain string of an optional choice."""
     return None if choice is None else choice.value

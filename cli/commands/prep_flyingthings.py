@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import re
 from contextlib import contextmanager
-from enum import Enum
 from pathlib import Path
 from typing import Optional
 
@@ -12,18 +11,8 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from cli.choices import Pairing, SplitChoice
 from cli.common import command_line, compression_name, console, err_console, fail, positive
-
-
-class SplitChoice(str, Enum):
-    train = "train"
-    val = "val"
-    all = "all"
-
-
-class Pairing(str, Enum):
-    exact = "exact"
-    paper = "paper"
 
 
 def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:

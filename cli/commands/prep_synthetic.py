@@ -8,7 +8,6 @@ the FlyingThings3D-subset or KITTI Scene Flow 2015 file formats, for the convert
 from __future__ import annotations
 
 import time
-from enum import Enum
 from pathlib import Path
 from typing import Optional
 
@@ -16,25 +15,11 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from cli.choices import RawFormat, Scenes, Size
 from cli.common import command_line, console, err_console, fail
 from data_prep.errors import DataFormatError
 from data_prep.store import rotation_angle_and_translation
 from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
-
-
-class RawFormat(str, Enum):
-    flyingthings = "flyingthings"
-    kitti = "kitti"
-
-
-class Scenes(str, Enum):
-    street = "street"
-    flyingthings = "flyingthings"
-
-
-class Size(str, Enum):
-    small = "small"
-    full = "full"
 
 
 def main(
