@@ -220,3 +220,32 @@ def test_init_from_an_imported_published_checkpoint(tmp_path, load_golden):
     ours = module.model.state_dict()
     assert imported.keys() == ours.keys()
     assert all(torch.equal(ours[k], v) for k, v in imported.items())
+
+
+@pytest.mark.slow
+def test_a_run_without_validation_checkpoints_every_epoch_and_resumes_after_a_kill(pairs, tmp_path):
+    """Long studies are split with --resume: an interrupted run must have left its last finished epoch."""
+    import time
+
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
+           "--points", "64", "--batch-size", "2", "--workers", "0", "--stride", "1", "--iters", "1",
+           "--epochs", "1000", "--accelerator", "cpu", "--devices", "1", "--out", str(run)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = run / "checkpoints" / "last.ckpt"
+    try:
+        deadline = time.monotonic() + 300
+        while not last.is_file() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+        time.sleep(1.0)  # let the write finish before the kill
+    finally:
+        proc.kill()
+        proc.wait()
+    steps = load_checkpoint(last)["global_step"]
+    assert steps >= 2 and steps % 2 == 0  # whole epochs of 2 steps (4 pairs, batch 2)
+    result = runner.invoke(app, ["fit", "--data", str(pairs), "--model", "tiny", "--mode", "full", "--points", "64",
+                                 "--batch-size", "2", "--workers", "0", "--stride", "1", "--iters", "1",
+                                 "--max-steps", str(steps + 2), "--accelerator", "cpu", "--devices", "1",
+                                 "--out", str(run), "--resume", str(last)])
+    assert result.exit_code == 0, result.output
+    assert load_checkpoint(last)["global_step"] == steps + 2

@@ -70,7 +70,8 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
     best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor="val/EPE3D",
                            mode="min", save_last=True, save_top_k=1) if val else \
-        ModelCheckpoint(dirpath=checkpoints, filename="last", save_top_k=0, save_last=True)
+        ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1, every_n_epochs=1,
+                        save_last=True)  # the newest epoch and last.ckpt after every epoch: --resume has a point
     callbacks.append(best)
     extra = dict(trainer.extra)
     if not val:  # nothing to validate on: Lightning must not ask the datamodule for a val loader
