@@ -16,8 +16,9 @@ mkdir -p "$out"
 run() {  # NAME [SEED]: fit, then test on the held-out split at the training point count
   name=$1; seed=${2:-0}; dir=$out/$name$([ "$seed" = 0 ] || echo "-seed$seed")
   [ -f "$dir/test/metrics.json" ] && return 0
+  resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
   OMP_NUM_THREADS=1 egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" \
-      --accelerator cpu --devices 1 --out "$dir" > "$dir.log" 2>&1
+      --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1
   OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
       --out "$dir/test" --refinement-check >> "$dir.log" 2>&1
 }
@@ -35,15 +36,14 @@ baselines() {
   done
 }
 export -f run sweep baselines; export out points
-# Most informative first (the claims rest on the hybrid and self rows), so a study cut short still says most.
+# Most informative first (the claims rest on the K=5 hybrid and self rows), so a study cut short still says most.
 {
   echo baselines
-  for mode in hybrid self; do
-    for row in k5-conv k5; do echo "run ft-$mode-$row 0 && sweep ft-$mode-$row"; done
-    [ $mode = hybrid ] && echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against k5's zero (issue 11 C)
-    for row in k1 total; do echo "run ft-$mode-$row 0"; done
+  for row in hybrid-k5-conv hybrid-k5 self-k5-conv self-k5; do echo "run ft-$row 0 && sweep ft-$row"; done
+  echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against ft-hybrid-k5's zero (issue 11 C)
+  for row in hybrid-k1 self-k1 hybrid-total self-total full-k5-conv full-k5 full-k1 full-total; do
+    echo "run ft-$row 0"
   done
-  for row in k5-conv k5 k1 total; do echo "run ft-full-$row 0"; done
   echo "run ft-hybrid-k5-conv 1"; echo "run ft-self-k5-conv 1"; echo "run ft-hybrid-k1 1"; echo "run ft-self-k1 1"
 } | xargs -P "$jobs" -I{} bash -c '{}'
 python -m egoflow.training.report "$out"

@@ -1,5 +1,5 @@
 # The pose-initialisation comparison (issue 11 C): ft-hybrid-k5 with every pose-network layer Xavier-normal.
-# Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps, lr 1.0e-3
+# Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
 # (the paper's 1e-4 learned little within a few hundred steps in the earlier ablation), seed 0; scripts/ablation_ft.sh runs them all.
 train:
   mode: hybrid

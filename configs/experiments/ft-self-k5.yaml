@@ -1,5 +1,5 @@
 # Table 4 again on FlyingThings3D-like scenes (issue 12 B): mode "self", variant decomposed, K = 5.
-# Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps, lr 1.0e-3
+# Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
 # (the paper's 1e-4 learned little within a few hundred steps in the earlier ablation), seed 0; scripts/ablation_ft.sh runs them all.
 train:
   mode: self
