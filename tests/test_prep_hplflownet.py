@@ -9,6 +9,9 @@ from typer.testing import CliRunner
 from cli.app import app
 from data_prep.errors import DataFormatError
 from data_prep.hplflownet import HplOptions, convert_hplflownet
+from data_prep.hplflownet.convert import FT3D_CAMERA
+from data_prep.hplflownet.layout import pair_folders
+from data_prep.hplflownet.read import flyingthings_record
 from data_prep.io import write_calib_cam_to_cam
 from data_prep.store import PairStore, check_store
 
@@ -120,6 +123,20 @@ def test_flyingthings_import_flips_into_hpl_and_conjugates_the_pose(tmp_path):
                 assert rec.proj[0, 0] == 1050.0 and rec.image_size == (540, 960)
 
 
+
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_flyingthings_record_is_exact_over_several_blocks_and_either_memory_order(tmp_path, order):
+    motions = _ft3d_tree(tmp_path / "ft3d", counts=(1, 0), points=20_001)  # 2 whole blocks + a partial one
+    pc1, pc2 = motions[("train", "0000000")]
+    pc1[0, 0] = -0.0  # a flip toggles the sign bit of zeros too
+    folder = pair_folders(tmp_path / "ft3d", "flyingthings3d", "train")[0]
+    np.save(folder.pc1, np.asarray(pc1, order=order))
+    np.save(folder.pc2, np.asarray(pc2, order=order))
+    rec = flyingthings_record(folder, FT3D_CAMERA)
+    signs = np.float32([-1, 1, -1])
+    assert rec.pc1.tobytes() == (pc1 * signs).tobytes()
+    assert rec.flow.tobytes() == ((pc2 - pc1) * signs).tobytes()
+
 def test_flyingthings_without_rt_rel_writes_no_pose_and_limit_takes_the_first(tmp_path):
     _ft3d_tree(tmp_path / "ft3d", with_pose=False)
     out = tmp_path / "out"
@@ -192,6 +209,15 @@ def _corrupt(folder, kind):
     elif kind == "non-finite":
         pc1[5, 1] = np.nan
         np.save(folder / "pc1.npy", pc1)
+    elif kind == "non-finite pc2":
+        pc2 = np.load(folder / "pc2.npy")
+        pc2[7, 2] = np.inf
+        np.save(folder / "pc2.npy", pc2)
+    elif kind == "overflow":  # both clouds finite, their difference is not
+        pc1[3, 0], pc2 = 3e38, pc1.copy()
+        pc2[3, 0] = -3e38
+        np.save(folder / "pc1.npy", pc1)
+        np.save(folder / "pc2.npy", pc2)
     elif kind == "non-rigid":
         rt = np.load(folder / "Rt_rel.npy")
         rt[:3, :3] *= 1.01
@@ -203,7 +229,8 @@ def _corrupt(folder, kind):
 @pytest.mark.parametrize("kind,file,words", [
     ("missing pc2", "pc2.npy", "file not found"), ("length", "pc2.npy", "index-aligned"),
     ("dtype", "pc2.npy", "float64, expected float32"), ("shape", "pc2.npy", "expected (N, 3)"),
-    ("non-finite", "pc1.npy", "non-finite"), ("non-rigid", "Rt_rel.npy", "not a rigid motion"),
+    ("non-finite", "pc1.npy", "non-finite"), ("non-finite pc2", "pc2.npy", "1 row(s) with non-finite"),
+    ("overflow", "pc2.npy", "pc2 − pc1 overflows float32 in 1 row(s)"), ("non-rigid", "Rt_rel.npy", "not a rigid motion"),
     ("unreadable", "pc1.npy", "not a readable .npy"),
 ])
 def test_bad_input_stops_with_one_line_and_no_output(tmp_path, kind, file, words):

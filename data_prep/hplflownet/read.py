@@ -9,6 +9,7 @@ rule (y < -1.4 m in both clouds) and depth cut (z < 35 m in both) are applied he
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -43,22 +44,33 @@ class KittiRule:
     max_depth: float = MAX_DEPTH_M
 
 
-def read_cloud(path: Path) -> np.ndarray:
-    """A stored cloud: float32 (N, 3), N >= 1, every value finite."""
+def load_cloud(path: Path) -> np.ndarray:
+    """A stored cloud: float32 (N, 3), N >= 1 (values not yet checked: see read_cloud)."""
     array = load_npy(path)
     if array.dtype != np.float32:
         raise DataFormatError(path, f"dtype {array.dtype}, expected float32")
     if array.ndim != 2 or array.shape[1] != 3 or array.shape[0] == 0:
         raise DataFormatError(path, f"shape {array.shape}, expected (N, 3) with N >= 1")
-    if not all_finite(array):
-        bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
-        raise DataFormatError(path, f"{bad} row(s) with non-finite values")
     return array
 
 
-def read_clouds(folder: PairFolder) -> tuple[np.ndarray, np.ndarray]:
-    """pc1 and pc2 of a folder, index-aligned (same length)."""
-    pc1, pc2 = read_cloud(folder.pc1), read_cloud(folder.pc2)
+def _require_finite(path: Path, array: np.ndarray) -> None:
+    bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
+    if bad:
+        raise DataFormatError(path, f"{bad} row(s) with non-finite values")
+
+
+def read_cloud(path: Path) -> np.ndarray:
+    """A stored cloud: float32 (N, 3), N >= 1, every value finite."""
+    array = load_cloud(path)
+    if not all_finite(array):
+        _require_finite(path, array)
+    return array
+
+
+def read_clouds(folder: PairFolder, check=read_cloud) -> tuple[np.ndarray, np.ndarray]:
+    """pc1 and pc2 of a folder, index-aligned (same length), each read with `check`."""
+    pc1, pc2 = check(folder.pc1), check(folder.pc2)
     if len(pc1) != len(pc2):
         raise DataFormatError(folder.pc2, f"{len(pc2)} points, but pc1.npy has {len(pc1)} "
                                           "(the clouds must be index-aligned)")
@@ -82,21 +94,53 @@ def read_rt_rel(path: Path) -> np.ndarray:
     return flip @ pose @ flip
 
 
-def _apply_flip_in_place(points: np.ndarray, signs: np.ndarray) -> None:
-    """points * signs without a temporary: a column negation runs ~9x faster than numpy's
-    broadcast multiply by a length-3 vector (measured on 300k rows)."""
-    for axis in np.flatnonzero(np.asarray(signs) < 0):
-        np.negative(points[:, axis], out=points[:, axis])
+# Rows per block of the sweep below: 96 kB per cloud, so both blocks stay in L2 through its four steps.
+_BLOCK_ROWS = 8192
+
+
+@lru_cache(maxsize=4)
+def _sign_bits(signs: tuple[float, ...]) -> np.ndarray:
+    """The sign bits to toggle in _BLOCK_ROWS rows of a C-ordered float32 cloud (read-only)."""
+    mask = np.tile(np.where(np.asarray(signs) < 0, np.uint32(0x80000000), np.uint32(0)), _BLOCK_ROWS)
+    mask.flags.writeable = False
+    return mask
+
+
+def to_hpl_and_flow(folder: PairFolder, pc1: np.ndarray, pc2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pc1, pc2 − pc1) in the HPL frame, computed in place in the clouds' own buffers (np.load gives
+    writable arrays of their own), in one sweep of cache-sized blocks: flip, subtract and a
+    finiteness test per block, instead of a pass per step over 3.6 MB clouds (~2x faster on 300k
+    rows, and it leaves the memory bus to the reads and writes). A float32 negation is exactly a
+    toggle of its sign bit, so the flip is an XOR with a tiled mask. A finite pc1 and a finite flow
+    imply a finite pc2, so pc2 is never tested itself; the sum of squares is NaN or inf as soon as one
+    value is (see all_finite), and only then is the exact diagnosis paid for."""
+    pc1, pc2 = np.ascontiguousarray(pc1), np.ascontiguousarray(pc2)  # a Fortran-ordered .npy: a copy
+    mask = _sign_bits(tuple(float(s) for s in BL_TO_HPL))
+    first, second = pc1.reshape(-1), pc2.reshape(-1)
+    first_bits, second_bits = first.view(np.uint32), second.view(np.uint32)
+    squares = np.float32(0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for start in range(0, first.size, mask.size):
+            stop = start + mask.size
+            bits = mask[:min(stop, first.size) - start]
+            np.bitwise_xor(first_bits[start:stop], bits, out=first_bits[start:stop])
+            np.bitwise_xor(second_bits[start:stop], bits, out=second_bits[start:stop])
+            np.subtract(second[start:stop], first[start:stop], out=second[start:stop])
+            squares += np.dot(first[start:stop], first[start:stop]) + np.dot(second[start:stop], second[start:stop])
+    if not np.isfinite(squares):
+        _require_finite(folder.pc1, pc1)
+        read_cloud(folder.pc2)  # pc2's own non-finite rows (its buffer holds the flow now: read it again)
+        overflow = int(np.count_nonzero(~np.isfinite(pc2).all(axis=1)))
+        if overflow:
+            raise DataFormatError(folder.pc2, f"pc2 − pc1 overflows float32 in {overflow} row(s)")
+    return pc1, pc2
 
 
 def flyingthings_record(folder: PairFolder, camera: Camera) -> PairRecord:
     """pc1 and flow in the HPL frame; `pose` from Rt_rel.npy where the folder has one."""
-    pc1, pc2 = read_clouds(folder)
+    pc1, flow = to_hpl_and_flow(folder, *read_clouds(folder, check=load_cloud))
     pose = read_rt_rel(folder.rt_rel) if folder.rt_rel.is_file() else None
-    for cloud in (pc1, pc2):  # np.load gives writable arrays of their own: flip in place, no copy
-        _apply_flip_in_place(cloud, BL_TO_HPL)
-    np.subtract(pc2, pc1, out=pc2)  # pc2 becomes the flow
-    return PairRecord(folder.pair_id, pc1, pc2, folder.source, camera.proj, camera.image_size, pose=pose)
+    return PairRecord(folder.pair_id, pc1, flow, folder.source, camera.proj, camera.image_size, pose=pose)
 
 
 def kitti_record(folder: PairFolder, rule: KittiRule, camera: Camera | None) -> tuple[PairRecord | None, int]:
