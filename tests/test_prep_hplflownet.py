@@ -11,7 +11,7 @@ from data_prep.errors import DataFormatError
 from data_prep.hplflownet import HplOptions, convert_hplflownet
 from data_prep.hplflownet.convert import FT3D_CAMERA
 from data_prep.hplflownet.layout import pair_folders
-from data_prep.hplflownet.read import flyingthings_record
+from data_prep.hplflownet.read import CloudBuffers, flyingthings_record
 from data_prep.io import write_calib_cam_to_cam
 from data_prep.store import PairStore, check_store
 
@@ -137,6 +137,29 @@ def test_flyingthings_record_is_exact_over_several_blocks_and_either_memory_orde
     assert rec.pc1.tobytes() == (pc1 * signs).tobytes()
     assert rec.flow.tobytes() == ((pc2 - pc1) * signs).tobytes()
 
+
+def test_pooled_buffers_are_reused_for_the_next_pairs_and_give_exact_values(tmp_path):
+    root = tmp_path / "ft3d"
+    sizes = (1000, 900, 2000)  # smaller: the first pair's buffer serves; larger than its headroom: a new one
+    clouds = {}
+    for i, points in enumerate(sizes):
+        motions = _ft3d_tree(tmp_path / f"t{i}", counts=(1, 0), points=points)
+        (root / "train").mkdir(parents=True, exist_ok=True)
+        (tmp_path / f"t{i}" / "train" / "0000000").rename(root / "train" / f"{i:07d}")
+        clouds[i] = motions[("train", "0000000")]
+    folders = pair_folders(root, "flyingthings3d", "train")
+    buffers, signs = CloudBuffers(), np.float32([-1, 1, -1])
+    lent = []
+    for i, folder in enumerate(folders):
+        rec = flyingthings_record(folder, FT3D_CAMERA, buffers)
+        pc1, pc2 = clouds[i]
+        assert rec.pc1.tobytes() == (pc1 * signs).tobytes()
+        assert rec.flow.tobytes() == ((pc2 - pc1) * signs).tobytes()
+        reused = any(np.shares_memory(rec.pc1, old) for old in lent)
+        assert reused == (i == 1), i
+        lent = [rec.pc1, rec.flow]
+        buffers.give_back(rec.pc1, rec.flow)
+
 def test_flyingthings_without_rt_rel_writes_no_pose_and_limit_takes_the_first(tmp_path):
     _ft3d_tree(tmp_path / "ft3d", with_pose=False)
     out = tmp_path / "out"
@@ -222,6 +245,9 @@ def _corrupt(folder, kind):
         rt = np.load(folder / "Rt_rel.npy")
         rt[:3, :3] *= 1.01
         np.save(folder / "Rt_rel.npy", rt)
+    elif kind == "truncated":
+        data = (folder / "pc1.npy").read_bytes()
+        (folder / "pc1.npy").write_bytes(data[:-10])
     elif kind == "unreadable":
         (folder / "pc1.npy").write_bytes(b"\x93NUMPY garbage")
 
@@ -231,7 +257,7 @@ def _corrupt(folder, kind):
     ("dtype", "pc2.npy", "float64, expected float32"), ("shape", "pc2.npy", "expected (N, 3)"),
     ("non-finite", "pc1.npy", "non-finite"), ("non-finite pc2", "pc2.npy", "1 row(s) with non-finite"),
     ("overflow", "pc2.npy", "pc2 − pc1 overflows float32 in 1 row(s)"), ("non-rigid", "Rt_rel.npy", "not a rigid motion"),
-    ("unreadable", "pc1.npy", "not a readable .npy"),
+    ("unreadable", "pc1.npy", "not a readable .npy"), ("truncated", "pc1.npy", "truncated"),
 ])
 def test_bad_input_stops_with_one_line_and_no_output(tmp_path, kind, file, words):
     _ft3d_tree(tmp_path / "ft3d", counts=(2, 2), points=60)

@@ -22,7 +22,7 @@ from pathlib import Path
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.hplflownet.layout import FULL_COUNTS, PairFolder, expected_layout, pair_folders, splits_of
-from data_prep.hplflownet.read import Camera, KittiRule, flyingthings_record, kitti_record
+from data_prep.hplflownet.read import Camera, CloudBuffers, KittiRule, flyingthings_record, kitti_record
 from data_prep.io import read_calib_cam_to_cam
 from data_prep.kitti.convert import _image_size
 from data_prep.kitti.layout import find_calib_dir
@@ -161,14 +161,14 @@ class _Read:
     error: DataFormatError | None = None
 
 
-def _reader(options: HplOptions) -> Callable[[PairFolder], _Read]:
+def _reader(options: HplOptions, buffers: CloudBuffers) -> Callable[[PairFolder], _Read]:
     camera_of = _cameras(options)
     rule = KittiRule(keep_ground=options.keep_ground)
 
     def read(folder: PairFolder) -> _Read:
         try:
             if options.dataset == "flyingthings3d":
-                record = flyingthings_record(folder, camera_of(folder))
+                record = flyingthings_record(folder, camera_of(folder), buffers)
                 points = len(record.pc1)
             else:
                 record, points = kitti_record(folder, rule, camera_of(folder))
@@ -210,7 +210,8 @@ def _convert_split(plan: SplitPlan, options: HplOptions, created_by: str, report
         report.resumed = len(plan.folders) - len(todo)
         if on_start:
             on_start(report, len(todo))
-        for result in read_ahead(_reader(options), todo, options.workers):
+        buffers = CloudBuffers()
+        for result in read_ahead(_reader(options, buffers), todo, options.workers):
             if result.error is not None:
                 if not options.skip_bad:
                     raise result.error
@@ -222,6 +223,7 @@ def _convert_split(plan: SplitPlan, options: HplOptions, created_by: str, report
                 report.written += 1
                 report.with_pose += result.record.pose is not None
                 report.points_written += len(result.record.pc1)
+                buffers.give_back(result.record.pc1, result.record.flow)  # written: the next pair reads into them
             report.points_in_files += result.points_in_file
             report.bytes_read += result.bytes_read
             if on_pair:

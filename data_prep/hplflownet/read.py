@@ -8,16 +8,18 @@ rule (y < -1.4 m in both clouds) and depth cut (z < 35 m in both) are applied he
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+import weakref
 
 import numpy as np
 
 from data_prep.camera import BL_TO_HPL, flip_matrix
 from data_prep.errors import DataFormatError
 from data_prep.hplflownet.layout import PairFolder
-from data_prep.io.point_files import load_npy
+from data_prep.io.point_files import load_npy, require_file
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
 from data_prep.store import PairRecord
 from data_prep.store.schema import all_finite, pose_problems
@@ -52,6 +54,71 @@ def load_cloud(path: Path) -> np.ndarray:
     if array.ndim != 2 or array.shape[1] != 3 or array.shape[0] == 0:
         raise DataFormatError(path, f"shape {array.shape}, expected (N, 3) with N >= 1")
     return array
+
+
+class CloudBuffers:
+    """Memory for the clouds of the pairs in flight, handed back once a pair is written.
+
+    Each pair's two 3.6 MB clouds in fresh arrays cost ~1800 page faults: malloc returns freed
+    blocks that size to the system, so every np.load maps (and the kernel zeroes) new pages, which
+    made up a third of an import's time. Reading into memory that earlier pairs used keeps it mapped.
+    Safe with reader threads (deque and dict operations are atomic); it holds no more buffers than
+    were in flight at once.
+    """
+
+    _HEADROOM = 1.25  # clouds differ in size: a buffer serves later pairs up to 25% larger
+
+    def __init__(self):
+        self._free: deque[np.ndarray] = deque()
+        # weak: a buffer of a pair that was not written (bad input, a rule left no point) is just freed
+        self._lent: dict[int, weakref.ref] = {}
+
+    def cloud(self, rows: int) -> np.ndarray:
+        """An uninitialised float32 (rows, 3) array, a view of a pooled buffer."""
+        try:
+            buffer = self._free.popleft()
+        except IndexError:
+            buffer = None
+        if buffer is None or buffer.size < 3 * rows:
+            buffer = np.empty(3 * int(rows * self._HEADROOM + 1), dtype=np.float32)
+        self._lent[id(buffer)] = weakref.ref(buffer)
+        return buffer[:3 * rows].reshape(rows, 3)
+
+    def give_back(self, *arrays: np.ndarray) -> None:
+        """Reuse the buffers behind `arrays` (which must not be used afterwards); others are ignored."""
+        for array in arrays:
+            while array.base is not None:
+                array = array.base
+            lent = self._lent.pop(id(array), None)
+            if lent is not None and lent() is array:
+                self._free.append(array)
+
+
+def read_cloud_into(path: Path, buffers: CloudBuffers) -> np.ndarray:
+    """load_cloud, reading the values into a pooled buffer: a .npy is a header and the raw values.
+    np.load reads the rare others (format 3.0, Fortran order)."""
+    require_file(path)
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            if version not in ((1, 0), (2, 0)):
+                return load_cloud(path)
+            header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = header(f)
+            if dtype != np.float32:
+                raise DataFormatError(path, f"dtype {dtype}, expected float32")
+            if len(shape) != 2 or shape[1] != 3 or shape[0] == 0:
+                raise DataFormatError(path, f"shape {shape}, expected (N, 3) with N >= 1")
+            if fortran:
+                return load_cloud(path)
+            cloud = buffers.cloud(shape[0])
+            read = f.readinto(memoryview(cloud.reshape(-1)).cast("B"))
+    except (OSError, ValueError, EOFError) as err:
+        raise DataFormatError(path, f"not a readable .npy array ({err})") from None
+    if read != cloud.nbytes:
+        buffers.give_back(cloud)
+        raise DataFormatError(path, f"not a readable .npy array (truncated: {read} of {cloud.nbytes} bytes)")
+    return cloud
 
 
 def _require_finite(path: Path, array: np.ndarray) -> None:
@@ -136,9 +203,11 @@ def to_hpl_and_flow(folder: PairFolder, pc1: np.ndarray, pc2: np.ndarray) -> tup
     return pc1, pc2
 
 
-def flyingthings_record(folder: PairFolder, camera: Camera) -> PairRecord:
-    """pc1 and flow in the HPL frame; `pose` from Rt_rel.npy where the folder has one."""
-    pc1, flow = to_hpl_and_flow(folder, *read_clouds(folder, check=load_cloud))
+def flyingthings_record(folder: PairFolder, camera: Camera, buffers: CloudBuffers | None = None) -> PairRecord:
+    """pc1 and flow in the HPL frame; `pose` from Rt_rel.npy where the folder has one. With `buffers`
+    the clouds are read into its memory (give them back once the record is written)."""
+    check = load_cloud if buffers is None else (lambda path: read_cloud_into(path, buffers))
+    pc1, flow = to_hpl_and_flow(folder, *read_clouds(folder, check=check))
     pose = read_rt_rel(folder.rt_rel) if folder.rt_rel.is_file() else None
     return PairRecord(folder.pair_id, pc1, flow, folder.source, camera.proj, camera.image_size, pose=pose)
 
