@@ -176,7 +176,7 @@ def _sign_bits(signs: tuple[float, ...]) -> np.ndarray:
 def to_hpl_and_flow(folder: PairFolder, pc1: np.ndarray, pc2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pc1, pc2 − pc1) in the HPL frame, computed in place in the clouds' own buffers (np.load gives
     writable arrays of their own), in one sweep of cache-sized blocks: flip, subtract and a
-    finiteness test per block, instead of a pass per step over 3.6 MB clouds (~2x faster on 300k
+    finiteness test per block, instead of a pass per step over 3.6 MB clouds (~1.5x faster on 300k
     rows, and it leaves the memory bus to the reads and writes). A float32 negation is exactly a
     toggle of its sign bit, so the flip is an XOR with a tiled mask. A finite pc1 and a finite flow
     imply a finite pc2, so pc2 is never tested itself; the sum of squares is NaN or inf as soon as one
