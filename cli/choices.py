@@ -53,6 +53,14 @@ class Pairing(str, Enum):
     paper = "paper"
 
 
+class Frame(str, Enum):
+    """Axes of a user's clouds: hpl (x left, y up, z forward), opencv (x right, y down, z forward), lidar (x
+    forward, y left, z up); egoflow.api.FRAMES names the same (tests/test_predict.py)."""
+    hpl = "hpl"
+    opencv = "opencv"
+    lidar = "lidar"
+
+
 def value(choice: Enum | None) -> str | None:
     """The plain string of an optional choice."""
     return None if choice is None else choice.value

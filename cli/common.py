@@ -59,3 +59,12 @@ def positive(value: Optional[float]) -> Optional[float]:
     if value is not None and not value > 0:
         raise typer.BadParameter(f"must be a positive number, got {value:g}")
     return value
+
+
+def parse_points(text: str) -> Optional[int]:
+    """``--points``: a positive count, or ``all`` (every point: None)."""
+    if text.strip().lower() == "all":
+        return None
+    if not text.strip().isdigit() or int(text) < 1:
+        raise typer.BadParameter(f"{text!r}: expected a positive number of points or 'all'")
+    return int(text)

@@ -225,3 +225,10 @@ def test_import_egoflow_stays_light():
     code = "import sys, egoflow; print('torch' in sys.modules, 'load_model' in egoflow.__all__)"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["False", "True"]
+
+
+def test_the_frame_choices_of_the_cli_are_the_apis():
+    from cli.choices import Frame
+    from egoflow.api import FRAMES
+
+    assert tuple(f.value for f in Frame) == tuple(FRAMES)

@@ -9,17 +9,10 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.common import checkpoint_path, console, fail
+from cli.choices import Frame
+from cli.common import checkpoint_path, console, fail, parse_points
 
 OUTPUTS = (".npz", ".ply", ".h5")
-
-
-def _points_option(value: str) -> Optional[int]:
-    if value == "all":
-        return None
-    if not value.isdigit() or int(value) < 1:
-        raise typer.BadParameter(f"{value!r}: give all or a positive number of points")
-    return int(value)
 
 
 def main(
@@ -34,10 +27,10 @@ def main(
     data: Optional[Path] = typer.Option(None, "--data", exists=True, dir_okay=False,
                                         help="Instead of PC1 PC2: every pair of this schema-v1 pair file "
                                              "(HPL frame, depth < 35 m as `egoflow test`); --out must be .h5."),
-    frame: str = typer.Option("hpl", help="Axes of the input clouds: hpl (x left, y up, z forward), opencv "
+    frame: Frame = typer.Option(Frame.hpl, help="Axes of the input clouds: hpl (x left, y up, z forward), opencv "
                                           "(x right, y down, z forward) or lidar (x forward, y left, z up). "
                                           "Outputs are in the same frame."),
-    points: str = typer.Option("all", callback=_points_option, metavar="all|N",
+    points: str = typer.Option("all", callback=parse_points, metavar="all|N",
                                help="all: every point of PC1 and PC2; N: N points of each, drawn as the protocol "
                                     "does (all of a cloud with fewer)."),
     iters: Optional[int] = typer.Option(None, min=0, help="Pose refinement steps K (default: the model's)."),
@@ -47,12 +40,9 @@ def main(
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
-    from egoflow.api import FRAMES
-
+    frame = frame.value
     if out.suffix.lower() not in OUTPUTS:
         fail(f"--out {out}: choose a .npz, .ply or .h5 file")
-    if frame not in FRAMES:
-        fail(f"--frame {frame!r}: choose one of {', '.join(FRAMES)}")
     if data is None and (pc1 is None or pc2 is None):
         fail("give PC1 and PC2, or --data FILE.h5")
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):

@@ -10,21 +10,12 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Baseline, value
-from cli.common import checkpoint_path, console, fail
+from cli.common import checkpoint_path, console, fail, parse_points
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.training.config import DataConfig
 
 # per cloud, as HPLFlowNet and the paper evaluate: the configuration's default evaluation size
 PUBLISHED_POINTS = DataConfig.model_fields["eval_num_points"].default
-
-
-def parse_points(text: str) -> Optional[int]:
-    """``--points``: a positive count, or ``all`` (every point: None)."""
-    if text.strip().lower() == "all":
-        return None
-    if not text.strip().isdigit() or int(text) < 1:
-        raise typer.BadParameter(f"{text!r}: expected a positive number of points or 'all'")
-    return int(text)
 
 
 def parse_iters(items: List[str]) -> List[int]:
