@@ -107,5 +107,9 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
                                "--points", "64"])
     assert demo.exit_code == 0, demo.output
     assert "egoflow demo:" in demo.output
-    for method in ("egoflow", "icp", "zero"):
+    from egoflow import pretrained
+
+    rows = ("egoflow", "icp", "zero") + (("shipped",) if "ft-hybrid-tiny" in pretrained.names() else ())
+    for method in rows:  # every row evaluated, and said plainly what it is
         assert "EPE3D" in json.loads((tmp_path / f"demo/test/{method}/metrics.json").read_text())["metrics"]
+        assert f"{method}: " in demo.output
