@@ -173,7 +173,7 @@ def validate(model: type[M], raw: Any, where: str, root: str = "") -> M:
 
 def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",
                       **overrides: Any) -> "ModelConfig":
-    """A validated model config from a preset name (``paper``, ``w8``, ``tiny``), a YAML path or a dict.
+    """A validated model config from a preset name (``paper``, ``w8``, ``small``, ``tiny``), a YAML path or a dict.
 
     ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
     name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).

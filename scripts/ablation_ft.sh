@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Table 4 again on FlyingThings3D-like scenes at the published protocol (issue 12 B), on the CPU.
 # One fixed data set (`prep synthetic --scenes flyingthings`, 400 train / 100 test pairs, seed 11), the twelve
-# configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging), equal budgets,
+# configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging, and K=5 at lr 1e-4), equal budgets,
 # training and testing at 512 points per cloud; second seeds of the rows the claims rest on; ICP and zero flow;
 # K_i sweeps 1/5/10/20/30 with the per-step table and the one-step check for the K=5 models.
 # Every step skips what is already done, so an interrupted study resumes where it stopped.
@@ -36,14 +36,17 @@ baselines() {
   done
 }
 export -f run sweep baselines; export out points
-# Most informative first (the claims rest on the K=5 hybrid and self rows), so a study cut short still says most.
+# Most informative first, so a study cut short still says most: the K=5 hybrid and self rows the claims rest
+# on, the paper's lr against 1e-3, the rest of Table 4, then the second seeds.
 {
   echo baselines
   for row in hybrid-k5-conv hybrid-k5 self-k5-conv self-k5; do echo "run ft-$row 0 && sweep ft-$row"; done
   echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against ft-hybrid-k5's zero (issue 11 C)
-  for row in hybrid-k1 self-k1 hybrid-total self-total full-k5-conv full-k5 full-k1 full-total; do
-    echo "run ft-$row 0"
-  done
-  echo "run ft-hybrid-k5-conv 1"; echo "run ft-self-k5-conv 1"; echo "run ft-hybrid-k1 1"; echo "run ft-self-k1 1"
+  echo "run ft-hybrid-k5-lr1e-4 0"  # the paper's lr against 1e-3
+  for row in hybrid-k1 self-k1 hybrid-total self-total full-total full-k1 full-k5; do echo "run ft-$row 0"; done
+  for row in hybrid-k5 self-k5; do echo "run ft-$row 1"; done  # second seeds of the claims' rows
+  echo "run ft-self-k5-lr1e-4 0"
+  echo "run ft-full-k5-conv 0"
+  for row in hybrid-k5-conv self-k5-conv hybrid-k1 self-k1; do echo "run ft-$row 1"; done
 } | xargs -P "$jobs" -I{} bash -c '{}'
 python -m egoflow.training.report "$out"

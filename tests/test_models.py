@@ -35,12 +35,23 @@ def _tiny(**overrides) -> EgoFlowNet:
 # --- configuration ----------------------------------------------------------------------------
 
 def test_presets_are_package_resources_and_paths_work(tmp_path):
-    assert {"paper", "w8", "tiny"} <= set(preset_names("model"))
+    assert {"paper", "w8", "small", "tiny"} <= set(preset_names("model"))
     src = configs_root().joinpath("model", "tiny.yaml")
     copy = tmp_path / "mine.yaml"
     shutil.copyfile(str(src), copy)
     assert load_model_config(str(copy)).flow == load_model_config("tiny").flow
     assert load_preset("model", "paper")["name"] == "paper"
+
+
+def test_small_preset_sits_between_tiny_and_w8():
+    sizes = {name: sum(p.numel() for p in build_model(name).parameters()) for name in ("tiny", "small", "w8")}
+    assert sizes["tiny"] < sizes["small"] < sizes["w8"]
+    torch.manual_seed(0)
+    model = build_model("small", iters_eval=2).eval()
+    pc1 = torch.randn(1, 64, 3) * 4.0
+    with torch.no_grad():
+        out = model(pc1, pc1 + 0.1)
+    assert out.flow.shape == (1, 64, 3) and torch.isfinite(out.flow).all()
 
 
 def test_config_errors_name_the_problem(tmp_path):

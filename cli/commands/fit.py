@@ -22,7 +22,7 @@ def main(
     mode: Optional[Mode] = typer.Option(None, help="Supervision (default from the config: hybrid)."),
     config: Optional[str] = typer.Option(None, "--config", help="Experiment config merged over the defaults: a name "
                                          "in configs/experiments (ablation-hybrid-decomposed-k5) or a YAML path."),
-    model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, tiny) or YAML path."),
+    model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, small, tiny) or YAML path."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed."),
     iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),
     iters_eval: Optional[int] = typer.Option(None, help="K at validation / inference (default: the model's)."),

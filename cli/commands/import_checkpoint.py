@@ -17,7 +17,7 @@ def main(
                                        "without the DataParallel 'module.' prefix)."),
     output: Path = typer.Argument(..., dir_okay=False,
                                   help="Where to write our checkpoint (state_dict + egoflow_config)."),
-    model: str = typer.Option("paper", help="Model preset (paper, w8, tiny) or a model YAML path: the widths."),
+    model: str = typer.Option("paper", help="Model preset (paper, w8, small, tiny) or a model YAML path: the widths."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed (with "
                                                          "pose_net.*); default: what the checkpoint holds."),
     iters_train: Optional[int] = typer.Option(None, min=1, help="Pose iterations K for training (default: preset)."),
