@@ -1,13 +1,16 @@
 """Collect the `metrics.json` of several evaluation folders into one Markdown table and one histogram.
 
 ``python -m egoflow.training.report RUNS_DIR`` reads RUNS_DIR/*/test/metrics.json (trained runs) and
-RUNS_DIR/*/metrics.json (baselines), writes RUNS_DIR/table.md and RUNS_DIR/epe3d_histograms.png.
+RUNS_DIR/*/metrics.json (baselines), writes RUNS_DIR/table.md and RUNS_DIR/epe3d_histograms.png, and where
+the run names follow the ablation's ``[ft-]MODE-VARIANT[-seedN]`` pattern also Table 4's grid over seeds
+(RUNS_DIR/table4.md), the per-seed spread (RUNS_DIR/seeds.md) and one loss-curve panel per mode.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -47,6 +50,67 @@ def markdown_table(results: list[EvaluationResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# An ablation run's name: mode, Table 4 column and seed (no suffix = seed 0), e.g. ft-hybrid-k5-conv-seed1.
+ROW_NAME = re.compile(r"^(?:ft-)?(?P<mode>full|hybrid|self)-(?P<column>total|k1|k5|k5-conv)(?:-seed(?P<seed>\d+))?$")
+TABLE4_MODES = ("full", "hybrid", "self")
+TABLE4_COLUMNS = {"total": "total flow", "k1": "decomposed K=1", "k5": "decomposed K=5",
+                  "k5-conv": "decomposed K=5, converging"}
+SEED_SUFFIX = re.compile(r"-seed(\d+)$")
+
+
+def seed_groups(results: list[EvaluationResult]) -> dict[str, dict[int, EvaluationResult]]:
+    """Runs grouped by their name without the ``-seedN`` suffix: name -> seed -> result."""
+    groups: dict[str, dict[int, EvaluationResult]] = {}
+    for r in results:
+        match = SEED_SUFFIX.search(r.name)
+        base, seed = (r.name[:match.start()], int(match.group(1))) if match else (r.name, 0)
+        groups.setdefault(base, {})[seed] = r
+    return groups
+
+
+def seeds_table(results: list[EvaluationResult], metrics: tuple[str, ...] = ("EPE3D", "ROE", "RLE")) -> str:
+    """Every run trained with more than one seed: each seed's value, the mean and the spread (max - min)."""
+    groups = {name: runs for name, runs in seed_groups(results).items() if len(runs) > 1}
+    if not groups:
+        return ""
+    lines = ["| run | metric | per seed | mean | spread |", "|---|---|---|---|---|"]
+    for name, runs in groups.items():
+        for metric in metrics:
+            values = [runs[s].means[metric] for s in sorted(runs) if metric in runs[s].means]
+            if values:
+                per_seed = " / ".join(f"{v:.4f}" for v in values)
+                lines.append(f"| {name} | {metric} | {per_seed} (seeds {', '.join(map(str, sorted(runs)))}) | "
+                             f"{np.mean(values):.4f} | {max(values) - min(values):.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def table4_grid(results: list[EvaluationResult], metric: str = "EPE3D") -> str:
+    """Table 4's layout: supervision mode x (total, K=1, K=5, K=5 converging), the mean of ``metric`` over
+    the seeds that ran (their count in brackets when more than one); "not run" where none did."""
+    cells: dict[tuple[str, str], list[float]] = {}
+    for r in results:
+        match = ROW_NAME.match(r.name)
+        if match and metric in r.means:
+            cells.setdefault((match["mode"], match["column"]), []).append(r.means[metric])
+    if not cells:
+        return ""
+    # Table 4's nine cells always; the converging setting's column where it ran
+    columns = [c for c in TABLE4_COLUMNS if c != "k5-conv" or any(col == c for _, col in cells)]
+    lines = [f"| {metric} | " + " | ".join(TABLE4_COLUMNS[c] for c in columns) + " |",
+             "|---" * (len(columns) + 1) + "|"]
+    for mode in TABLE4_MODES:
+        row = []
+        for c in columns:
+            values = cells.get((mode, c))
+            row.append("not run" if not values else
+                       f"{np.mean(values):.3f}" + (f" ({len(values)} seeds)" if len(values) > 1 else ""))
+        lines.append(f"| {mode} | " + " | ".join(row) + " |")
+    baselines = {r.name: r.means[metric] for r in results if r.name in ("icp", "zero") and metric in r.means}
+    for name, value in baselines.items():
+        lines.append(f"| {name} (baseline) | {value:.3f} |" + " |" * (len(columns) - 1))
+    return "\n".join(lines) + "\n"
+
+
 def iteration_sweeps(root: Path) -> dict[str, dict[int, dict]]:
     """RUN/iters/K*/metrics.json of every run: run -> K -> payload (metrics, refinement_steps)."""
     sweeps: dict[str, dict[int, dict]] = {}
@@ -80,25 +144,35 @@ def refinement_checks(root: Path) -> str:
 
 
 def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total") -> None:
-    """``term`` against the step for every run of ``root`` with a ``logs/metrics.csv``, one line each."""
+    """``term`` against the step for every run of ``root`` with a ``logs/metrics.csv``: one panel per
+    supervision mode (the losses of different modes are not comparable), second seeds dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    curves: dict[str, list[tuple[str, list[tuple[int, float]]]]] = {}
     for log in sorted(root.glob("*/logs/metrics.csv")):
         with open(log) as f:
             points = [(int(r["step"]), float(r[term])) for r in csv.DictReader(f) if r.get(term)]
         if points:
-            ax.plot(*zip(*points), linewidth=1.2, label=log.parents[1].name)
-    ax.set_xlabel("optimiser step")
-    ax.set_ylabel(f"{term} (log)")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+            name = log.parents[1].name
+            mode = next((m for m in TABLE4_MODES if f"{m}-" in name), "other")
+            curves.setdefault(mode, []).append((name, points))
+    panels = [m for m in (*TABLE4_MODES, "other") if m in curves] or ["other"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
+    for ax, mode in zip(axes[0], panels):
+        for name, points in curves.get(mode, []):
+            ax.plot(*zip(*points), linewidth=1.1, label=name, linestyle="--" if SEED_SUFFIX.search(name) else "-")
+        ax.set_title(mode)
+        ax.set_xlabel("optimiser step")
+        ax.set_ylabel(f"{term} (log)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        if curves.get(mode):
+            ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -113,6 +187,10 @@ def main(root: Path) -> None:
     plot_error_histogram(results, root / "epe3d_histograms.png")
     plot_loss_curves(root, root / "loss_curves.png")
     print(table)
+    for name, text in (("table4.md", table4_grid(results)), ("seeds.md", seeds_table(results))):
+        if text:
+            (root / name).write_text(text)
+            print(text)
     sweeps = iteration_sweeps(root)
     if sweeps:
         text = "".join(f"\n{sweep_table(sweeps, m)}" for m in ("EPE3D", "RLE", "ROE"))

@@ -1,0 +1,63 @@
+"""`python -m egoflow.training.report`: the study's tables from evaluation folders."""
+
+import csv
+import json
+
+from egoflow.training import report
+
+
+def _evaluation(folder, epe3d, rle=0.3, losses=None):
+    folder.mkdir(parents=True)
+    metrics = {"EPE3D": epe3d, "Acc3DS": 0.1, "ROE": 2.0, "RLE": rle}
+    (folder / "metrics.json").write_text(json.dumps({"metrics": metrics, "seconds_per_pair": 0.5}))
+    with open(folder / "per_pair.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["pair", "EPE3D"])
+        writer.writeheader()
+        writer.writerows([{"pair": 0, "EPE3D": epe3d - 0.1}, {"pair": 1, "EPE3D": epe3d + 0.1}])
+    if losses is not None:
+        log = folder.parent / "logs" / "metrics.csv"
+        log.parent.mkdir()
+        with open(log, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["step", "train/loss_total"])
+            writer.writeheader()
+            writer.writerows({"step": i, "train/loss_total": v} for i, v in enumerate(losses))
+
+
+def _study(root):
+    _evaluation(root / "ft-hybrid-k5" / "test", 0.5, losses=[3.0, 2.0])
+    _evaluation(root / "ft-hybrid-k5-seed1" / "test", 0.7, rle=0.5, losses=[3.0, 2.5])
+    _evaluation(root / "ft-self-k1" / "test", 0.9, losses=[1.0, 0.9])
+    _evaluation(root / "ft-hybrid-k5-lr1e-4" / "test", 0.8)
+    _evaluation(root / "icp", 0.4)
+
+
+def test_table4_grid_averages_seeds_and_marks_rows_not_run(tmp_path):
+    _study(tmp_path)
+    lines = report.table4_grid(report.collect(tmp_path)).splitlines()
+    assert lines[0] == "| EPE3D | total flow | decomposed K=1 | decomposed K=5 |"  # no converging run: no column
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
+    assert rows["hybrid"] == ["not run", "not run", "0.600 (2 seeds)"]
+    assert rows["self"] == ["not run", "0.900", "not run"]
+    assert rows["full"] == ["not run"] * 3
+    assert rows["icp (baseline)"][0] == "0.400"
+    assert not any("lr1e-4" in line for line in lines)  # not a Table 4 cell
+
+
+def test_seeds_table_lists_each_seed_mean_and_spread(tmp_path):
+    _study(tmp_path)
+    text = report.seeds_table(report.collect(tmp_path))
+    epe = next(line for line in text.splitlines() if "| EPE3D |" in line)
+    assert epe.startswith("| ft-hybrid-k5 |")
+    assert "0.5000 / 0.7000 (seeds 0, 1)" in epe and epe.endswith("| 0.6000 | 0.2000 |")
+    rle = next(line for line in text.splitlines() if "| RLE |" in line)
+    assert rle.endswith("| 0.4000 | 0.2000 |")
+    assert "ft-self-k1" not in text  # one seed only
+
+
+def test_main_writes_every_table_and_the_loss_panels(tmp_path, capsys):
+    _study(tmp_path)
+    report.main(tmp_path)
+    for name in ("table.md", "table4.md", "seeds.md", "epe3d_histograms.png", "loss_curves.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert "ft-hybrid-k5-lr1e-4" in (tmp_path / "table.md").read_text()
+    assert "0.600 (2 seeds)" in capsys.readouterr().out
