@@ -61,3 +61,10 @@ def test_main_writes_every_table_and_the_loss_panels(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 0, name
     assert "ft-hybrid-k5-lr1e-4" in (tmp_path / "table.md").read_text()
     assert "0.600 (2 seeds)" in capsys.readouterr().out
+
+
+def test_running_mean_averages_consecutive_logs_at_the_window_end():
+    points = [(0, 1.0), (10, 3.0), (20, 5.0), (30, 7.0)]
+    assert report.running_mean(points, 2) == [(10, 2.0), (20, 4.0), (30, 6.0)]
+    assert report.running_mean(points, 1) == points
+    assert report.running_mean(points[:1], 3) == points[:1]  # too short to average: as logged

@@ -143,9 +143,18 @@ def refinement_checks(root: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total") -> None:
+def running_mean(points: list[tuple[int, float]], window: int) -> list[tuple[int, float]]:
+    """(step, value) pairs averaged over ``window`` consecutive logged values, at the window's last step."""
+    if window <= 1 or len(points) < window:
+        return points
+    values = np.convolve([v for _, v in points], np.ones(window) / window, mode="valid")
+    return list(zip([s for s, _ in points][window - 1:], values.tolist()))
+
+
+def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total", window: int = 5) -> None:
     """``term`` against the step for every run of ``root`` with a ``logs/metrics.csv``: one panel per
-    supervision mode (the losses of different modes are not comparable), second seeds dashed."""
+    supervision mode (the losses of different modes are not comparable), second seeds dashed, each curve
+    the running mean of ``window`` logged values (a logged value is one batch's loss: mostly noise)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -163,10 +172,10 @@ def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total") -> 
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
     for ax, mode in zip(axes[0], panels):
         for name, points in curves.get(mode, []):
-            ax.plot(*zip(*points), linewidth=1.1, label=name, linestyle="--" if SEED_SUFFIX.search(name) else "-")
+            ax.plot(*zip(*running_mean(points, window)), linewidth=1.1, label=name, linestyle="--" if SEED_SUFFIX.search(name) else "-")
         ax.set_title(mode)
         ax.set_xlabel("optimiser step")
-        ax.set_ylabel(f"{term} (log)")
+        ax.set_ylabel(f"{term}, running mean of {window} logs (log)")
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
         if curves.get(mode):
