@@ -29,13 +29,23 @@ sweep() {  # NAME: the inference-iterations table of a K=5 model
   OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
       --iters 1,5,10,20,30 --out "$dir/iters" >> "$dir.log" 2>&1
 }
+longer() {  # NAME STEPS: NAME's seed-0 run continued to STEPS steps (a budget check, not an equal-budget row)
+  name=$1; steps=$2; dir=$out/$name-${steps}steps
+  [ -f "$dir/test/metrics.json" ] && return 0
+  [ -f "$out/$name/checkpoints/last.ckpt" ] || return 0
+  from=$out/$name/checkpoints/last.ckpt; [ -f "$dir/checkpoints/last.ckpt" ] && from=$dir/checkpoints/last.ckpt
+  OMP_NUM_THREADS=1 egoflow fit --config "$name" --max-steps "$steps" --data "$out/data/train.h5" \
+      --accelerator cpu --devices 1 --out "$dir" --resume "$from" >> "$dir.log" 2>&1
+  OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
+      --out "$dir/test" --refinement-check >> "$dir.log" 2>&1
+}
 baselines() {
   for baseline in icp zero; do
     [ -f "$out/$baseline/metrics.json" ] || OMP_NUM_THREADS=1 egoflow test --baseline $baseline \
         --data "$out/data/val.h5" --points $points --out "$out/$baseline" > "$out/$baseline.log" 2>&1
   done
 }
-export -f run sweep baselines; export out points
+export -f run sweep longer baselines; export out points
 # Most informative first, so a study cut short still says most: the K=5 hybrid and self rows the claims rest
 # on, the paper's lr against 1e-3, the rest of Table 4, then the second seeds.
 {
@@ -48,5 +58,6 @@ export -f run sweep baselines; export out points
   echo "run ft-self-k5-lr1e-4 0"
   echo "run ft-full-k5-conv 0"
   for row in hybrid-k5-conv self-k5-conv hybrid-k1 self-k1; do echo "run ft-$row 1"; done
+  for row in hybrid-k5 self-k5; do echo "longer ft-$row 600"; done  # does twice the budget learn the ego-motion?
 } | xargs -P "$jobs" -I{} bash -c '{}'
 python -m egoflow.training.report "$out"
