@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Table 4 again on FlyingThings3D-like scenes at the published protocol (issue 12 B), on the CPU.
-# One fixed data set (`prep synthetic --scenes flyingthings`, 400 train / 100 test pairs, seed 11), the twelve
-# configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging, and K=5 at lr 1e-4), equal budgets,
-# training and testing at 512 points per cloud; second seeds of the rows the claims rest on; ICP and zero flow;
+# One fixed data set (`prep synthetic --scenes flyingthings`, 400 train / 100 test pairs, seed 11), the
+# configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging; K=5 at lr 1e-4 and
+# with Xavier pose init), equal budgets, training and testing at 512 points per cloud; second seeds of the rows
+# the claims rest on; ICP and zero flow;
 # K_i sweeps 1/5/10/20/30 with the per-step table and the one-step check for the K=5 models.
 # Every step skips what is already done, so an interrupted study resumes where it stopped.
 # Usage: scripts/ablation_ft.sh [OUT=runs/ft] [PARALLEL_JOBS=2]
@@ -13,14 +14,17 @@ points=512
 mkdir -p "$out"
 [ -f "$out/data/val.h5" ] || egoflow prep synthetic "$out/data" --scenes flyingthings --pairs 500 --seed 11 \
     --val-fraction 0.2
-run() {  # NAME [SEED]: fit, then test on the held-out split at the training point count
+score() {  # DIR: test DIR's last checkpoint on the held-out split at the training point count
+  OMP_NUM_THREADS=1 egoflow test "$1/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
+      --out "$1/test" --refinement-check >> "$1.log" 2>&1
+}
+run() {  # NAME [SEED]: fit, then score
   name=$1; seed=${2:-0}; dir=$out/$name$([ "$seed" = 0 ] || echo "-seed$seed")
   [ -f "$dir/test/metrics.json" ] && return 0
   resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
   OMP_NUM_THREADS=1 egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" \
       --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1
-  OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
-      --out "$dir/test" --refinement-check >> "$dir.log" 2>&1
+  score "$dir"
 }
 sweep() {  # NAME: the inference-iterations table of a K=5 model
   dir=$out/$1
@@ -36,8 +40,7 @@ longer() {  # NAME STEPS: NAME's seed-0 run continued to STEPS steps (a budget c
   from=$out/$name/checkpoints/last.ckpt; [ -f "$dir/checkpoints/last.ckpt" ] && from=$dir/checkpoints/last.ckpt
   OMP_NUM_THREADS=1 egoflow fit --config "$name" --max-steps "$steps" --data "$out/data/train.h5" \
       --accelerator cpu --devices 1 --out "$dir" --resume "$from" >> "$dir.log" 2>&1
-  OMP_NUM_THREADS=1 egoflow test "$dir/checkpoints/last.ckpt" --data "$out/data/val.h5" --points $points \
-      --out "$dir/test" --refinement-check >> "$dir.log" 2>&1
+  score "$dir"
 }
 baselines() {
   for baseline in icp zero; do
@@ -45,7 +48,7 @@ baselines() {
         --data "$out/data/val.h5" --points $points --out "$out/$baseline" > "$out/$baseline.log" 2>&1
   done
 }
-export -f run sweep longer baselines; export out points
+export -f score run sweep longer baselines; export out points
 # Most informative first, so a study cut short still says most: the K=5 hybrid and self rows the claims rest
 # on, the paper's lr against 1e-3, the rest of Table 4, then the second seeds.
 {
