@@ -14,7 +14,7 @@ from egoflow.data.dataset import SamplingConfig
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule, draw_iterations, init_pose_net
 from egoflow.training.refinement import refinement_check, step_rows
-from egoflow.training import testing
+from egoflow.training import evaluation_run as testing
 
 POINTS = 96
 

@@ -54,7 +54,7 @@ def main(
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
 ) -> None:
-    from egoflow.training.testing import TestOptions, run_tests
+    from egoflow.training.evaluation_run import TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline icp|zero")
