@@ -25,7 +25,7 @@ from pydantic_core import PydanticCustomError
 from egoflow.errors import EgoflowError
 
 if TYPE_CHECKING:
-    from egoflow.models.widths import ModelConfig
+    from egoflow.models.config import ModelConfig
 
 
 class ConfigError(EgoflowError, ValueError):
@@ -178,7 +178,7 @@ def load_model_config(name_or_path: str | dict, *, where: str | None = None, roo
     ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
     name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).
     """
-    from egoflow.models.widths import ModelTable  # late: the models package pulls in torch
+    from egoflow.models.config import ModelTable  # late: the models package pulls in torch
 
     if isinstance(name_or_path, dict):
         raw, label, name = dict(name_or_path), "model config", "custom"

@@ -74,7 +74,7 @@ def test_typer_checks_the_paths(tmp_path):
 
 
 def test_cli_choices_are_the_configurations():
-    from egoflow.models.widths import Variant as ConfigVariant
+    from egoflow.models.config import Variant as ConfigVariant
     from egoflow.training.config import TrainConfig
 
     assert {m.value for m in Mode} == set(get_args(TrainConfig.model_fields["mode"].annotation))

@@ -3,7 +3,7 @@
 from egoflow.models.egoflow_net import EgoFlowNet, EgoFlowOutput, lattice_scales
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
-from egoflow.models.widths import ModelConfig
+from egoflow.models.config import ModelConfig
 
 
 def build_model(name_or_path="paper", **overrides) -> EgoFlowNet:

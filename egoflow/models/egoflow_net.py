@@ -23,7 +23,7 @@ from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.lattice.types import LatticePyramid
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
-from egoflow.models.widths import ModelConfig
+from egoflow.models.config import ModelConfig
 
 Clouds = Union[Tensor, Sequence[Tensor]]  # (B, N, 3), or B clouds (N_b, 3) of any sizes
 

@@ -1,6 +1,6 @@
 """HPLFlowNet (Gu et al., CVPR 2019): scene flow of pc1 from two clouds' permutohedral lattices.
 
-Built from the architecture table (:class:`egoflow.models.widths.FlowNetWidths`): a DownBCL per
+Built from the architecture table (:class:`egoflow.models.config.FlowNetWidths`): a DownBCL per
 scale for both clouds (shared weights), a CorrBCL at every scale that has one (fed the previous
 scale's correlation), an UpBCL per scale back to pc1's points with skip connections, a per-point head.
 """
@@ -13,7 +13,7 @@ from torch import Tensor, nn
 from egoflow.lattice.types import LatticePyramid
 from egoflow.layers import CorrBCL, DownBCL, UpBCL
 from egoflow.models.mlp import PointMLP
-from egoflow.models.widths import LATTICE_DIM, FlowNetWidths
+from egoflow.models.config import LATTICE_DIM, FlowNetWidths
 
 
 class HPLFlowNet(nn.Module):

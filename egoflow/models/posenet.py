@@ -11,7 +11,7 @@ from torch import Tensor, nn
 from egoflow.lattice.types import CloudLattice, LatticePyramid
 from egoflow.layers import CorrBCL, DownBCL
 from egoflow.models.mlp import PointMLP
-from egoflow.models.widths import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
+from egoflow.models.config import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
 
 
 def vertex_mean(features: Tensor, vertex_batch: Tensor, batch_size: int) -> Tensor:
