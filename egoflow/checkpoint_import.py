@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from egoflow.checkpoints import CheckpointError, load_checkpoint
-from egoflow.models.config import (ModelConfig, flow_reference_modules, pose_reference_modules,
+from egoflow.models.config import (ModelConfig, flow_reference_modules, load_model_config, pose_reference_modules,
                                    reference_state_dict_shapes)
 
 DATA_PARALLEL_PREFIX = "module."
@@ -162,8 +162,6 @@ def import_published(source: Path, output: Path, model: str | Path = "paper", *,
                      trusted: bool = False) -> tuple[nn.Module, ModelConfig, int]:
     """``egoflow import-checkpoint``: read ``source``, take its variant (a contradicting ``variant`` is an
     error), build ``model``'s widths and convert; returns the model, its config and the tensors mapped."""
-    from egoflow.config import load_model_config
-
     if Path(output).exists() and Path(output).resolve() == Path(source).resolve():
         raise CheckpointError(f"{output}: refusing to overwrite the source checkpoint")
     sd = read_reference_checkpoint(source, trusted=trusted)
@@ -184,7 +182,6 @@ def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: 
 
 def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
     """An :class:`~egoflow.models.EgoFlowNet` from a checkpoint written by :func:`import_checkpoint`."""
-    from egoflow.config import load_model_config
     from egoflow.models import EgoFlowNet
 
     payload = load_checkpoint(path, map_location=map_location)

@@ -16,16 +16,13 @@ import difflib
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from egoflow.errors import EgoflowError
-
-if TYPE_CHECKING:
-    from egoflow.models.config import ModelConfig
 
 
 class ConfigError(EgoflowError, ValueError):
@@ -167,23 +164,3 @@ def validate(model: type[M], raw: Any, where: str, root: str = "") -> M:
     except ValidationError as exc:
         lines = list(dict.fromkeys(_describe(e, root) for e in exc.errors()))
         raise ConfigError(f"{where}: " + "; ".join(lines)) from None
-
-
-# --- model presets ------------------------------------------------------------------------------------
-
-def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",
-                      **overrides: Any) -> "ModelConfig":
-    """A validated model config from a preset name (``paper``, ``w8``, ``small``, ``tiny``), a YAML path or a dict.
-
-    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
-    name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).
-    """
-    from egoflow.models.config import ModelTable  # late: the models package pulls in torch
-
-    if isinstance(name_or_path, dict):
-        raw, label, name = dict(name_or_path), "model config", "custom"
-    else:
-        raw, label = load_preset("model", name_or_path), preset_source("model", name_or_path)
-        name = Path(str(name_or_path)).stem
-    raw = {"name": name} | raw | {k: v for k, v in overrides.items() if v is not None}
-    return validate(ModelTable, raw, label if where is None else where, root).widths()

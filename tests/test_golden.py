@@ -17,7 +17,7 @@ import torch
 
 from egoflow import metrics
 from egoflow.checkpoint_import import load_reference_flow, load_reference_model, load_reference_pose
-from egoflow.config import load_model_config
+from egoflow.models.config import load_model_config
 from egoflow.lattice import (ScaleTable, build_lattice, elevate, elevation_matrix, enclosing_simplex, expected_std,
                              neighbor_offsets)
 from egoflow.lattice.simplex import reference_next_points

@@ -8,11 +8,11 @@ import pytest
 import torch
 
 from egoflow import geometry
-from egoflow.config import ConfigError, configs_root, load_model_config, load_preset, preset_names
+from egoflow.config import ConfigError, configs_root, load_preset, preset_names
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean
 from egoflow.models.config import (count_reference_parameters, flow_reference_modules, flow_reference_shapes,
-                                   pose_reference_shapes, reference_state_dict_shapes)
+                                   load_model_config, pose_reference_shapes, reference_state_dict_shapes)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -9,11 +9,12 @@ the reference's state-dict names and shapes (for checkpoint import and its check
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
-from egoflow.config import StrictModel, problem
+from egoflow.config import StrictModel, load_preset, preset_source, problem, validate
 
 LATTICE_DIM = 3
 ELEVATED = LATTICE_DIM + 1       # el_minus_gr channels fed to every DownBCL / UpBCL
@@ -92,7 +93,7 @@ class ModelConfig:
     pose: Optional[PoseNetWidths] = None
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (lists, no tuples: what a checkpoint stores); :func:`egoflow.config.load_model_config`
+        """Plain-data form (lists, no tuples: what a checkpoint stores); :func:`load_model_config`
         turns it back into an equal config."""
         return _plain(asdict(self))
 
@@ -198,6 +199,22 @@ class ModelTable(StrictModel):
         return ModelConfig(name=self.name, variant=self.variant, iters_train=self.iters_train,
                            iters_eval=self.iters_eval, lattice_mode=self.lattice_mode, flow=self.flow.widths(),
                            pose=self.pose.widths() if self.pose else None)
+
+
+def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",
+                      **overrides: Any) -> ModelConfig:
+    """A validated model config from a preset name (``paper``, ``w8``, ``small``, ``tiny``), a YAML path or a dict.
+
+    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
+    name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).
+    """
+    if isinstance(name_or_path, dict):
+        raw, label, name = dict(name_or_path), "model config", "custom"
+    else:
+        raw, label = load_preset("model", name_or_path), preset_source("model", name_or_path)
+        name = Path(str(name_or_path)).stem
+    raw = {"name": name} | raw | {k: v for k, v in overrides.items() if v is not None}
+    return validate(ModelTable, raw, label if where is None else where, root).widths()
 
 
 # --- the reference's state-dict layout, derived from the table ------------------------------------

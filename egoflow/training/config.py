@@ -17,8 +17,7 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_serializer, \
     model_validator
 
-from egoflow.config import ConfigError, StrictModel, load_model_config, load_preset, preset_source, problem, \
-    validate
+from egoflow.config import ConfigError, StrictModel, load_preset, preset_source, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
@@ -136,6 +135,8 @@ def deep_merge(base: dict, override: dict) -> dict:
 
 
 def _resolve_model(source: Any, overrides: dict, where: str) -> dict[str, Any]:
+    from egoflow.models.config import load_model_config  # late: the models package pulls in torch
+
     if isinstance(source, dict) and "flow" not in source:
         # {preset: tiny, variant: total, iters_train: 5}: a preset with top-level overrides
         if "preset" not in source:
