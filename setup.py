@@ -11,7 +11,7 @@ from setuptools import find_packages, setup
 CONFIG_KINDS = sorted(p.name for p in Path(__file__).parent.joinpath("configs").iterdir() if p.is_dir())
 
 setup(
-    packages=find_packages(include=["egoflow*", "cli*", "data_prep*"])
+    packages=find_packages(include=["base*", "egoflow*", "cli*", "data_prep*"])
     + ["egoflow.configs", *(f"egoflow.configs.{kind}" for kind in CONFIG_KINDS)],
     package_dir={"egoflow.configs": "configs"},
 )

@@ -7,9 +7,9 @@ from typing import Optional
 import typer
 from typer.core import TyperGroup
 
+from base.errors import EgoflowError
 from cli.common import fail
 from egoflow import __version__
-from egoflow.errors import EgoflowError
 
 from cli.commands import (
     bench,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from egoflow.errors import EgoflowError
+from base.errors import EgoflowError
 
 
 class DataFormatError(EgoflowError, ValueError):

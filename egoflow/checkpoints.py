@@ -18,8 +18,8 @@ from typing import Any
 
 import torch
 
+from base.errors import EgoflowError
 from egoflow import pretrained
-from egoflow.errors import EgoflowError
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a
 # trusted pickle naming a class that no longer exists); anything else is a bug and keeps its traceback

@@ -22,7 +22,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from egoflow.errors import EgoflowError
+from base.errors import EgoflowError
 
 
 class ConfigError(EgoflowError, ValueError):

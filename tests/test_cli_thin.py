@@ -12,13 +12,13 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from base.errors import EgoflowError
 from cli.app import app
 from cli.choices import Mode, Variant
 from cli.commands.test import parse_iters
 from cli.common import parse_points
 from data_prep.synthetic import render_kitti_tree
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
-from egoflow.errors import EgoflowError
 
 runner = CliRunner()
 

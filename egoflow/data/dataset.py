@@ -20,10 +20,10 @@ from typing import Optional, Sequence
 import torch
 from torch.utils.data import Dataset
 
+from base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.store import PairStore
 from egoflow.data.augment import AugmentConfig, augment
-from egoflow.errors import EgoflowError
 
 
 class UnlabelledDataError(EgoflowError, ValueError):

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Mapping
 import torch
 from torch import Tensor, nn
 
-from egoflow.errors import EgoflowError
+from base.errors import EgoflowError
 
 if TYPE_CHECKING:
     from egoflow.layers.bcl import TapStack

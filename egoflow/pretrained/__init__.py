@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from egoflow.errors import EgoflowError
+from base.errors import EgoflowError
 
 PREFIX = "pretrained:"
 

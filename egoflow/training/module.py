@@ -10,9 +10,9 @@ import lightning as L
 import torch
 from torch import Tensor
 
+from base.errors import EgoflowError
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
-from egoflow.errors import EgoflowError
 
 
 class NonFiniteLossError(EgoflowError, RuntimeError):
