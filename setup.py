@@ -1,6 +1,6 @@
 """Packages: those discovered, plus the repository's top-level configs/ folder installed as egoflow/configs.
 
-The presets are package data read through importlib.resources (egoflow.config.configs_root), so the wheel
+The presets are package data that base.presets.configs_root finds in the installed egoflow package, so the wheel
 installs no top-level ``configs`` package. pyproject.toml holds everything else.
 """
 

@@ -1,9 +1,4 @@
-"""The one configuration loader: YAML presets and files, validated by strict typed models.
-
-Presets live in the repository's top-level ``configs/<kind>/<name>.yaml``; a wheel installs that folder as
-``egoflow/configs`` (package data, read through ``importlib.resources``), so no top-level ``configs``
-package is installed. A value with a ``/`` or a ``.yaml`` / ``.yml`` suffix is a path, anything else a
-preset name.
+"""Strict typed configuration models: what a preset or a user's YAML (base.presets) is validated as.
 
 Every typed section derives from :class:`StrictModel`: an unknown or misspelt key is an error that names
 its full path and the closest valid key, and every validation problem becomes a one-line
@@ -13,82 +8,13 @@ its full path and the closest valid key, and every validation problem becomes a 
 from __future__ import annotations
 
 import difflib
-from importlib import resources
-from importlib.resources.abc import Traversable
-from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from base.errors import EgoflowError
+from base.errors import ConfigError
 
-
-class ConfigError(EgoflowError, ValueError):
-    """A preset that does not exist or a configuration that cannot be used; the message names it.
-
-    Also a ValueError, so callers that validate other input alongside (lattice scale tables) catch both."""
-
-
-def configs_root() -> Traversable:
-    """The preset folder: ``egoflow/configs`` in an installed wheel, the repository's ``configs/`` otherwise.
-
-    An editable install or a plain checkout has no ``egoflow/configs`` (the wheel's copy is made from the
-    repository folder at build time), so it reads the folder beside the package.
-    """
-    packaged = resources.files("egoflow").joinpath("configs")
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parent.parent / "configs"
-
-
-def _is_path(name: str) -> bool:
-    return "/" in name or "\\" in name or name.endswith((".yaml", ".yml"))
-
-
-def preset_names(kind: str) -> list[str]:
-    """Names of the presets of one kind (the YAML files in ``configs/<kind>/``)."""
-    folder = configs_root().joinpath(kind)
-    if not folder.is_dir():
-        return []
-    return sorted(p.name.rsplit(".", 1)[0] for p in folder.iterdir() if p.name.endswith(".yaml"))
-
-
-def _parse(text: str, where: str) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{where}: not valid YAML ({' '.join(str(exc).split())})") from exc
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
-
-
-def preset_source(kind: str, name_or_path: str | Path) -> str:
-    """How a preset is named in messages: the user's path, or ``configs/<kind>/<name>.yaml``."""
-    name = str(name_or_path)
-    return name if _is_path(name) else f"configs/{kind}/{name}.yaml"
-
-
-def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
-    """The parsed YAML of preset ``configs/<kind>/<name>.yaml``, or of a user's file path (not validated)."""
-    name = str(name_or_path)
-    if _is_path(name):
-        path = Path(name)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such file")
-        return _parse(path.read_text(), str(path))
-    resource = configs_root().joinpath(kind, f"{name}.yaml")
-    if not resource.is_file():
-        known = ", ".join(preset_names(kind)) or "none"
-        raise ConfigError(f"unknown {kind} preset {name!r} (known: {known}; or give a .yaml path)")
-    return _parse(resource.read_text(), preset_source(kind, name))
-
-
-# --- strict typed models ----------------------------------------------------------------------------
 
 class StrictModel(BaseModel):
     """A configuration section: unknown keys are errors that suggest the closest valid key."""

@@ -7,8 +7,9 @@ import shutil
 import pytest
 import torch
 
+from base.errors import ConfigError
+from base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
-from egoflow.config import ConfigError, configs_root, load_preset, preset_names
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean
 from egoflow.models.config import (count_reference_parameters, flow_reference_modules, flow_reference_shapes,

@@ -17,7 +17,9 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_serializer, \
     model_validator
 
-from egoflow.config import ConfigError, StrictModel, load_preset, preset_source, problem, validate
+from base.errors import ConfigError
+from base.presets import load_preset, preset_source
+from egoflow.config import StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
