@@ -16,10 +16,10 @@ from typing import Optional
 from pydantic import PositiveFloat, field_validator
 
 from base.presets import load_preset, preset_source
+from base.schema import StrictModel, validate
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path
-from egoflow.config import StrictModel, validate
 
 # (on_start(report, pairs_to_compute), on_pair(report)): what convert_split calls while it works
 Hooks = tuple[Callable, Callable]

@@ -19,7 +19,7 @@ from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Pos
 
 from base.errors import ConfigError
 from base.presets import load_preset, preset_source
-from egoflow.config import StrictModel, problem, validate
+from base.schema import StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
