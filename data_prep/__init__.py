@@ -1,4 +1,5 @@
 """Raw dataset formats and their conversion into the egoflow HDF5 pair store.
 
-This package never imports the network code in :mod:`egoflow`.
+This package never imports :mod:`egoflow`; what both need (the error types, presets, config schemas)
+is in :mod:`base`.
 """
