@@ -27,14 +27,15 @@ def command_line() -> str:
     return " ".join(sys.argv)
 
 
-def checkpoint_path(value: Optional[str]) -> Optional[Path]:
-    """A CHECKPOINT argument: an existing file, or ``pretrained:NAME`` (a model shipped in the package)."""
+def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:
+    """A CHECKPOINT argument: an existing file, or ``pretrained:NAME`` (a model shipped in the package),
+    passed on as it is: the checkpoint reader resolves the name."""
     if value is None:
         return None
     from egoflow import pretrained
 
     if value.startswith(pretrained.PREFIX):
-        return pretrained.resolve(value)
+        return value
     path = Path(value)
     if not path.is_file():
         raise typer.BadParameter(f"{value}: no such file (or give pretrained:NAME; see `egoflow pretrained`)")

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
@@ -54,36 +53,29 @@ class FlowPrediction:
     decomposed: bool            # False: a total-flow model (no pose; ego_flow is zero)
 
 
-def resolve_checkpoint(checkpoint: Union[str, os.PathLike]) -> Path:
-    """Every checkpoint argument of the API and of ``egoflow predict`` goes through here:
-    ``pretrained:NAME`` is a model shipped in the package, anything else a path."""
-    from egoflow import pretrained
-
-    return pretrained.resolve(checkpoint)
-
-
-def _load_network(path: Path, device: str, trust: bool) -> tuple[torch.nn.Module, int]:
+def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool) -> tuple[torch.nn.Module, int]:
     """The network of a training checkpoint (``egoflow fit``, shipped models) or of an
-    ``egoflow import-checkpoint`` file, in eval mode, and its default K."""
+    ``egoflow import-checkpoint`` file, in eval mode, and its default K; the file is read once."""
     from egoflow.checkpoints import load_checkpoint
 
-    payload = load_checkpoint(path, map_location="cpu", trust=trust)
+    payload = load_checkpoint(checkpoint, map_location="cpu", trust=trust)
     if "hyper_parameters" not in payload and "egoflow_config" in payload:
-        from egoflow.checkpoint_import import load_imported
+        from egoflow.checkpoint_import import imported_network
 
-        network = load_imported(path, map_location=device)
+        network = imported_network(payload, checkpoint)
         return network.eval().to(device), network.config.iters_eval
-    from egoflow.training.run import load_module
+    from egoflow.training.run import trained_module
 
-    module = load_module(path, map_location=device, trust=trust)
+    module = trained_module(payload, checkpoint, map_location=device)
     return module.model, int(module.config["model"]["iters_eval"])
 
 
 def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False) -> EgoFlowModel:
-    """A model ready to predict; ``trust=True`` allows checkpoints that need arbitrary unpickling."""
-    path = resolve_checkpoint(checkpoint)
-    network, default_iters = _load_network(path, device, trust)
-    return EgoFlowModel(network, default_iters, device, source=str(path))
+    """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
+    package, resolved by :func:`egoflow.checkpoints.load_checkpoint`); ``trust=True`` allows checkpoints
+    that need arbitrary unpickling."""
+    network, default_iters = _load_network(checkpoint, device, trust)
+    return EgoFlowModel(network, default_iters, device, source=str(checkpoint))
 
 
 def as_points(cloud: Cloud, name: str) -> np.ndarray:

@@ -182,9 +182,13 @@ def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: 
 
 def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
     """An :class:`~egoflow.models.EgoFlowNet` from a checkpoint written by :func:`import_checkpoint`."""
+    return imported_network(load_checkpoint(path, map_location=map_location), path)
+
+
+def imported_network(payload: dict, path: str | os.PathLike) -> nn.Module:
+    """The :class:`~egoflow.models.EgoFlowNet` of an already read :func:`import_checkpoint` file ``path``."""
     from egoflow.models import EgoFlowNet
 
-    payload = load_checkpoint(path, map_location=map_location)
     if "state_dict" not in payload or "egoflow_config" not in payload:
         raise CheckpointError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")
     model = EgoFlowNet(load_model_config(payload["egoflow_config"]))

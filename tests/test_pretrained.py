@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from egoflow import pretrained
 from egoflow.checkpoints import CheckpointError, load_checkpoint
+from egoflow.pretrained.shipping import ship
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule
 
@@ -42,7 +43,7 @@ def _run_dir(tmp_path):
 
 def test_ship_resolve_and_list(tmp_path, shelf):
     run, module = _run_dir(tmp_path)
-    shipped = pretrained.ship(run, "toy", "ft-hybrid-k5-conv", "40 toy pairs", "10 toy pairs")
+    shipped = ship(run, "toy", "ft-hybrid-k5-conv", "40 toy pairs", "10 toy pairs")
     assert pretrained.names() == ["toy"]
     assert pretrained.resolve("pretrained:toy") == shelf / "toy.ckpt" == shipped.checkpoint
     assert pretrained.resolve("some/file.ckpt").as_posix() == "some/file.ckpt"

@@ -131,7 +131,11 @@ def load_weights(module: EgoFlowModule, path: Path, trust: bool = False) -> None
 
 def load_module(path: Path, map_location: str = "cpu", trust: bool = False) -> EgoFlowModule:
     """A trained module from one of our checkpoints, in eval mode."""
-    ckpt = load_checkpoint(path, map_location=map_location, trust=trust)
+    return trained_module(load_checkpoint(path, map_location=map_location, trust=trust), path, map_location)
+
+
+def trained_module(ckpt: dict, path: str | Path, map_location: str = "cpu") -> EgoFlowModule:
+    """The module of an already read training checkpoint ``path``, in eval mode on ``map_location``."""
     config = (ckpt.get("hyper_parameters") or {}).get("config")
     if config is None:
         raise CheckpointError(f"{path}: not an egoflow training checkpoint (no config in hyper_parameters)")
