@@ -148,7 +148,7 @@ def test_a_failing_demo_step_stops_the_demo(tmp_path):
     bad = tmp_path / "pairs.h5"
     bad.write_text("not HDF5")
     with pytest.raises(typer.Exit) as stop:
-        _run(["prep", "check", str(bad)])
+        _run(typer.Context(typer.main.get_command(app)), ["prep", "check", str(bad)])
     assert stop.value.exit_code == 1
 
 

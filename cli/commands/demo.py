@@ -17,12 +17,11 @@ from rich.table import Table
 
 from cli.common import console, fail
 
-def _run(args: list[str]) -> None:
+def _run(ctx: typer.Context, args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
-    from cli.app import app
-
     console.print(f"\n[bold cyan]$ egoflow {shlex.join(args)}[/]")
-    command = typer.main.get_command(app)
+    # the application this command runs in, taken from its context: cli.app imports this module
+    command = ctx.find_root().command
     # without standalone mode click returns a failed command's exit status instead of raising it
     status = command.main(args=args, prog_name="egoflow", standalone_mode=False)
     if status:
@@ -40,6 +39,7 @@ ROWS = {
 
 
 def main(
+    ctx: typer.Context,
     out: Path = typer.Option(Path("runs/demo"), "--out", help="Folder for the data, the run and the reports."),
     minutes: float = typer.Option(1.5, min=0.05, help="Training time budget of the demo's own run."),
     pairs: int = typer.Option(40, min=12, help="FlyingThings3D-like pairs to render (20 % held out)."),
@@ -56,22 +56,22 @@ def main(
     shipped = pretrained.get(model) if model in pretrained.names() else None
     config = shipped.card["config_name"] if shipped else "ft-hybrid-k5-conv"
     flag = ["--overwrite"] if overwrite else []
-    _run(["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),
+    _run(ctx, ["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),
           "--seed", str(DATA_SEED + seed), *flag])
-    _run(["prep", "check", str(data / "val.h5")])
-    _run(["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
+    _run(ctx, ["prep", "check", str(data / "val.h5")])
+    _run(ctx, ["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
           "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
           "--devices", "1", "--out", str(run)])
     test = ["--data", str(data / "val.h5"), "--points", str(points)]
     rows = ["egoflow", "icp", "zero"]
     if shipped:
-        _run(["test", f"pretrained:{model}", *test, "--out", str(reports / "shipped")])
+        _run(ctx, ["test", f"pretrained:{model}", *test, "--out", str(reports / "shipped")])
         rows.insert(0, "shipped")
     else:
         console.print(f"[yellow]no shipped model {model!r} in this installation: its row is left out[/]")
-    _run(["test", str(run / "checkpoints" / "last.ckpt"), *test, "--out", str(reports / "egoflow")])
-    _run(["test", "--baseline", "icp", *test, "--out", str(reports / "icp")])
-    _run(["test", "--baseline", "zero", *test, "--out", str(reports / "zero")])
+    _run(ctx, ["test", str(run / "checkpoints" / "last.ckpt"), *test, "--out", str(reports / "egoflow")])
+    _run(ctx, ["test", "--baseline", "icp", *test, "--out", str(reports / "icp")])
+    _run(ctx, ["test", "--baseline", "zero", *test, "--out", str(reports / "zero")])
 
     from egoflow.metric_labels import METRIC_LABELS
 
