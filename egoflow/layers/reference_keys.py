@@ -8,15 +8,12 @@ activation is named ``<stack>.<i>.composed_module.0.*``, one without ``<stack>.<
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Mapping
+from typing import Mapping
 
 import torch
 from torch import Tensor, nn
 
 from base.errors import EgoflowError
-
-if TYPE_CHECKING:
-    from egoflow.layers.bcl import TapStack
 
 
 class ReferenceStateDictError(EgoflowError, ValueError):
@@ -43,8 +40,9 @@ def _reference_layer_name(prefix: str, index: int, activated: bool) -> str:
     return f"{prefix}.{index}.composed_module.0" if activated else f"{prefix}.{index}"
 
 
-def reference_stack_shapes(stack: "TapStack", prefix: str, ours: str) -> dict[str, tuple[str, tuple[int, ...]]]:
-    """Reference key -> (our parameter name, expected reference shape) for one TapStack."""
+def reference_stack_shapes(stack: nn.Module, prefix: str, ours: str) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """Reference key -> (our parameter name, expected reference shape) for one
+    :class:`~egoflow.layers.bcl.TapStack` (typed as a module: bcl imports this one)."""
     taps, in_channels, width = stack.tap_weight.shape
     ref_tap_shape = (width, in_channels, taps, 1) if stack.reference_ndim == 4 else (width, in_channels, 1, taps, 1)
     ones = (1,) * (stack.reference_ndim - 2)
