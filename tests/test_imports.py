@@ -1,0 +1,130 @@
+"""The package import graph: no two modules import each other, however indirectly, and data_prep needs no egoflow.
+
+Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of base/, egoflow/,
+cli/ and data_prep/ counts, at the top of a module or inside a function, and under ``if TYPE_CHECKING`` too
+(a circle a type checker must untangle is still a circle). ``from package import name`` is an edge to the
+submodule ``package.name`` where one exists, else to the package.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("base", "egoflow", "cli", "data_prep")
+
+
+def _modules() -> dict[str, tuple[Path, bool]]:
+    """Dotted module name -> (file, is a package's __init__)."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((REPO / package).rglob("*.py")):
+            parts = list(path.relative_to(REPO).with_suffix("").parts)
+            is_package = parts[-1] == "__init__"
+            found[".".join(parts[:-1] if is_package else parts)] = (path, is_package)
+    return found
+
+
+def _known(name: str, modules: dict) -> str | None:
+    """``name`` or its nearest enclosing module that is one of ours (None: outside the packages)."""
+    while name:
+        if name in modules:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the modules of ours it imports."""
+    modules = _modules()
+    graph = {}
+    for name, (path, is_package) in modules.items():
+        package = name if is_package else name.rpartition(".")[0]
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets |= {_known(alias.name, modules) for alias in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module
+                targets |= {_known(f"{source}.{alias.name}", modules) for alias in node.names}
+        graph[name] = targets - {None, name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each as one circle through them."""
+    index, low, stack, on_stack, components = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(_circle(graph, component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return components
+
+
+def _circle(graph: dict[str, set[str]], component: set[str]) -> list[str]:
+    """A shortest path from the component's first module back to itself (breadth first), to print."""
+    start = min(component)
+    paths = {start: [start]}
+    frontier = [start]
+    while frontier:
+        following = []
+        for v in frontier:
+            for w in sorted(graph[v] & component):
+                if w == start:
+                    return paths[v] + [start]
+                if w not in paths:
+                    paths[w] = paths[v] + [w]
+                    following.append(w)
+        frontier = following
+    return sorted(component)
+
+
+def test_the_graph_is_read():
+    graph = import_graph()
+    assert "base.errors" in graph["data_prep.errors"]
+    assert "egoflow.checkpoints" in graph["egoflow.training.run"]
+    assert "cli.common" in graph["cli.commands.predict"]
+
+
+def test_the_cycle_finder_finds_a_circle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circles():
+    found = cycles(import_graph())
+    assert not found, "import circles:\n" + "\n".join(" -> ".join(circle) for circle in found)
+
+
+def test_data_prep_and_base_import_no_egoflow():
+    graph = import_graph()
+    for layer, forbidden in (("data_prep", ("egoflow", "cli")), ("base", ("egoflow", "cli", "data_prep"))):
+        edges = sorted(f"{a} -> {b}" for a, targets in graph.items() if a.split(".")[0] == layer
+                       for b in targets if b.split(".")[0] in forbidden)
+        assert not edges, f"{layer} imports {', '.join(forbidden)}:\n" + "\n".join(edges)
