@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Optional
 
@@ -11,8 +10,7 @@ import typer
 
 from cli.choices import Frame
 from cli.common import checkpoint_path, console, fail, parse_points
-
-OUTPUTS = (".npz", ".ply", ".h5")
+from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
 
 def main(
@@ -41,7 +39,7 @@ def main(
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
-    if out.suffix.lower() not in OUTPUTS:
+    if out.suffix.lower() not in SUFFIXES:
         fail(f"--out {out}: choose a .npz, .ply or .h5 file")
     if data is None and (pc1 is None or pc2 is None):
         fail("give PC1 and PC2, or --data FILE.h5")
@@ -72,7 +70,6 @@ def main(
 
 
 def _predict_pair_file(model, data: Path, out: Path, points, iters, seed: int) -> None:
-    from egoflow.training.evaluate import write_prediction_pairs
     from egoflow.training.run import eval_dataset
 
     dataset = eval_dataset([data], None, seed=seed)
@@ -85,39 +82,3 @@ def _predict_pair_file(model, data: Path, out: Path, points, iters, seed: int) -
 
     write_prediction_pairs(f"{model.source} on {data}", pairs(), out)
     console.print(f"{out}: predictions for {len(dataset)} pairs of {data}", soft_wrap=True, highlight=False)
-
-
-def write_prediction(out: Path, cloud: np.ndarray, result, *, name: str, pair_id: str) -> None:
-    """One pair's prediction as .npz, .ply or .h5 (chosen by the suffix), written atomically."""
-    suffix = out.suffix.lower()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".h5":
-        from egoflow.training.evaluate import write_prediction_pairs
-
-        write_prediction_pairs(name, [(pair_id, cloud, result.flow, result.pose if result.decomposed else None)],
-                               out, frame=result.frame)
-    elif suffix == ".ply":
-        from data_prep.io.point_files import write_ply
-
-        properties = {f"{kind}_{axis}": values[:, i] for kind, values in
-                      (("flow", result.flow), ("ego_flow", result.ego_flow), ("nonrigid_flow", result.nonrigid_flow))
-                      for i, axis in enumerate("xyz")}
-        write_ply(out, cloud, properties, colours=magnitude_colours(result.flow))
-    else:
-        from data_prep.io._files import write_atomic
-
-        buffer = io.BytesIO()
-        np.savez(buffer, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,
-                 pose=result.pose, iters=result.iters, indices=result.indices, frame=result.frame,
-                 decomposed=result.decomposed)
-        write_atomic(out, buffer.getvalue())
-
-
-def magnitude_colours(flow: np.ndarray) -> np.ndarray:
-    """uint8 RGB per point: viridis of |flow| scaled to its 99th percentile (a few fast outliers do
-    not wash out the rest)."""
-    from matplotlib import colormaps
-
-    speed = np.linalg.norm(flow, axis=1)
-    top = float(np.percentile(speed, 99)) or 1.0
-    return (colormaps["viridis"](np.clip(speed / top, 0.0, 1.0))[:, :3] * 255).round().astype(np.uint8)

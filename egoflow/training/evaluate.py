@@ -95,36 +95,6 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
                             step_table.rows() if step_table.pairs else [])
 
 
-def write_predictions(result: EvaluationResult, path: Path) -> None:
-    """``/pairs/<id>/{pc1, flow_pred[, pose_pred]}`` (the evaluated points, HPL frame), written atomically."""
-    write_prediction_pairs(result.name, ((pair_id, p.pc1, p.flow, p.pose) for pair_id, p in result.predictions.items()),
-                           path)
-
-
-def write_prediction_pairs(name: str, pairs: Iterable[tuple[str, np.ndarray, np.ndarray, Optional[np.ndarray]]],
-                           path: Path, frame: str = "hpl") -> None:
-    """The predictions file of ``egoflow test --save-predictions`` (and ``egoflow predict``) from
-    (pair_id, pc1, flow, pose or None) tuples; ``frame`` names the axes they are given in."""
-    import h5py
-
-    partial = path.with_suffix(path.suffix + ".partial")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with h5py.File(partial, "w") as f:
-            f.attrs["egoflow_predictions"] = name
-            f.attrs["frame"] = frame
-            for pair_id, pc1, flow, pose in pairs:
-                group = f.create_group(f"pairs/{pair_id}")
-                group.create_dataset("pc1", data=pc1.astype(np.float32), compression="gzip", shuffle=True)
-                group.create_dataset("flow_pred", data=flow.astype(np.float32), compression="gzip", shuffle=True)
-                if pose is not None:
-                    group.create_dataset("pose_pred", data=pose)
-    except BaseException:
-        partial.unlink(missing_ok=True)  # an interrupted or failed run leaves no partial file
-        raise
-    partial.replace(path)
-
-
 def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] = None) -> None:
     """``metrics.json`` (means, timing, provenance) and ``per_pair.csv`` in ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -11,8 +11,8 @@ from typing import Optional, Sequence
 import torch
 
 from egoflow.baselines import icp_flow, zero_flow
-from egoflow.training.evaluate import (EvaluationResult, evaluate, plot_error_histogram, plot_qualitative,
-                                       write_predictions, write_result)
+from egoflow.prediction_files import write_predictions
+from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.training.refinement import plot_residual_vs_step, refinement_check
 from egoflow.training.run import eval_dataset, load_module
 
