@@ -77,11 +77,6 @@ def translation_error(t_pred: Tensor, t_gt: Tensor) -> Tensor:
     return torch.linalg.vector_norm(t_pred - t_gt, dim=-1)
 
 
-def euler_sxyz_to_rotmat(euler: Tensor) -> Tensor:
-    """Static-axes x-y-z Euler angles (..., 3) to rotation matrices: R = Rz(e2) Ry(e1) Rx(e0)."""
-    return roma.euler_to_rotmat("xyz", euler)
-
-
 def pair_metrics(
     pc1: Tensor,
     flow_pred: Tensor,

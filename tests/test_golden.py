@@ -15,16 +15,15 @@ import numpy as np
 import pytest
 import torch
 
-from egoflow import metrics
+from egoflow import geometry, metrics
 from egoflow.checkpoint_import import load_reference_flow, load_reference_model, load_reference_pose
-from egoflow.models.config import load_model_config
 from egoflow.lattice import (ScaleTable, build_lattice, elevate, elevation_matrix, enclosing_simplex, expected_std,
                              neighbor_offsets)
 from egoflow.lattice.simplex import reference_next_points
 from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, reference_widths, splat
 from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
-from egoflow.models.config import flow_reference_modules, pose_reference_modules
+from egoflow.models.config import flow_reference_modules, load_model_config, pose_reference_modules
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -552,11 +551,11 @@ def test_metrics_3d_and_2d_cases(load_golden):
 
 def test_metrics_rotation_and_translation(load_golden):
     golden = load_golden("metrics.npz")
-    r_pred = metrics.euler_sxyz_to_rotmat(torch.from_numpy(golden["rot/euler_pred"]).double())
-    r_gt = metrics.euler_sxyz_to_rotmat(torch.from_numpy(golden["rot/euler_gt"]).double())
+    r_pred = geometry.euler_to_matrix(torch.from_numpy(golden["rot/euler_pred"]).double())
+    r_gt = geometry.euler_to_matrix(torch.from_numpy(golden["rot/euler_gt"]).double())
     np.testing.assert_allclose(metrics.rotation_error_deg(r_pred, r_gt).numpy(), golden["rot/rot_err_deg"],
                                rtol=1e-6, atol=1e-6)
-    same = metrics.euler_sxyz_to_rotmat(torch.from_numpy(golden["rot/identical_euler"]).double())
+    same = geometry.euler_to_matrix(torch.from_numpy(golden["rot/identical_euler"]).double())
     assert metrics.rotation_error_deg(same, same).item() == pytest.approx(float(golden["rot/identical_rot_err_deg"]),
                                                                           abs=1e-5)
     t_err = metrics.translation_error(torch.from_numpy(golden["trans/t_pred"]), torch.from_numpy(golden["trans/t_gt"]))
