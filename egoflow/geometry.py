@@ -70,12 +70,6 @@ def compose(later: Tensor, earlier: Tensor) -> Tensor:
     return later @ earlier
 
 
-def invert_pose(pose: Tensor) -> Tensor:
-    """Exact inverse of a rigid pose: ``[R^T | -R^T t]``."""
-    rot_t = rotation_of(pose).transpose(-1, -2)
-    return make_pose(rot_t, -(rot_t @ translation_of(pose).unsqueeze(-1)).squeeze(-1))
-
-
 def apply_pose(pose: Tensor, points: Tensor) -> Tensor:
     """Move (B, N, 3) points by (B, 4, 4) poses: ``R p + t`` per point.
 
@@ -84,8 +78,3 @@ def apply_pose(pose: Tensor, points: Tensor) -> Tensor:
     """
     moved = rotation_of(pose) @ points.transpose(-1, -2)
     return moved.transpose(-1, -2) + translation_of(pose).unsqueeze(-2)
-
-
-def ego_motion_flow(pose: Tensor, points: Tensor) -> Tensor:
-    """Flow of static points under the camera motion: ``(R - I) p + t``."""
-    return apply_pose(pose, points) - points

@@ -12,10 +12,22 @@ from base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean
-from egoflow.models.config import (count_reference_parameters, flow_reference_modules, flow_reference_shapes,
-                                   load_model_config, pose_reference_shapes, reference_state_dict_shapes)
+from egoflow.models.config import (flow_reference_modules, flow_reference_shapes, load_model_config,
+                                   pose_reference_shapes, reference_state_dict_shapes)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def count_reference_parameters(shapes: dict[str, tuple[int, ...]]) -> int:
+    """Learnable parameters of a reference layout (the int64 ``*_indices`` buffers excluded)."""
+    total = 0
+    for name, shape in shapes.items():
+        if not name.endswith("_indices"):
+            n = 1
+            for d in shape:
+                n *= d
+            total += n
+    return total
 
 
 def _clouds(batch: int, n: int, seed: int = 0, m: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,7 +155,7 @@ def test_pose_composes_and_total_flow_is_nonrigid_plus_ego_motion(tiny_run):
     for step in out.iteration_poses:
         composed = step @ composed
     torch.testing.assert_close(out.pose, composed)
-    torch.testing.assert_close(out.flow - out.flow_nonrigid, geometry.ego_motion_flow(out.pose, pc1),
+    torch.testing.assert_close(out.flow - out.flow_nonrigid, geometry.apply_pose(out.pose, pc1) - pc1,
                                atol=1e-5, rtol=0)
     torch.testing.assert_close(geometry.euler_to_matrix(out.euler), out.pose[:, :3, :3], atol=1e-6, rtol=0)
 

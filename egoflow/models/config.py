@@ -329,14 +329,3 @@ def reference_state_dict_shapes(cfg: ModelConfig) -> dict[str, tuple[int, ...]]:
         shapes |= pose_reference_shapes(cfg.pose, "pose_net.")
     return shapes
 
-
-def count_reference_parameters(shapes: dict[str, tuple[int, ...]]) -> int:
-    """Learnable parameters of a reference layout (the int64 ``*_indices`` buffers excluded)."""
-    total = 0
-    for name, shape in shapes.items():
-        if not name.endswith("_indices"):
-            n = 1
-            for d in shape:
-                n *= d
-            total += n
-    return total
