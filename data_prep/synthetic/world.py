@@ -23,8 +23,17 @@ from data_prep.synthetic.poses import apply, invert, rigid, rot_z, rotation_abou
 T_MIN = 1e-9
 
 
+@dataclass(frozen=True, kw_only=True)
 class RigidMotion:
-    """Pose and motion of a solid from its ``centre``, ``yaw``, ``tilt``, ``velocity``, ``yaw_rate``, ``spin``."""
+    """Pose and motion of a solid from its ``centre``, ``yaw``, ``tilt``, ``velocity``, ``yaw_rate``, ``spin``.
+
+    Keyword-only, so that each solid's own fields (``centre`` first) stay its positional ones."""
+
+    yaw: float = 0.0
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world metres per frame
+    yaw_rate: float = 0.0  # radians per frame
+    tilt: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    spin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def moving(self) -> bool:
@@ -53,11 +62,6 @@ class Box(RigidMotion):
     centre: tuple[float, float, float]
     half_size: tuple[float, float, float]
     colour: tuple[float, float, float]
-    yaw: float = 0.0
-    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world metres per frame
-    yaw_rate: float = 0.0  # radians per frame
-    tilt: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    spin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def bound2(self) -> float:
@@ -94,11 +98,6 @@ class Sphere(RigidMotion):
     centre: tuple[float, float, float]
     radius: float
     colour: tuple[float, float, float]
-    yaw: float = 0.0
-    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_rate: float = 0.0
-    tilt: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    spin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def bound2(self) -> float:
@@ -123,11 +122,6 @@ class Cylinder(RigidMotion):
     radius: float
     half_height: float
     colour: tuple[float, float, float]
-    yaw: float = 0.0
-    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_rate: float = 0.0
-    tilt: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    spin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def bound2(self) -> float:
