@@ -23,7 +23,8 @@ from egoflow.lattice.simplex import reference_next_points
 from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, reference_widths, splat
 from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
-from egoflow.models.config import flow_reference_modules, load_model_config, pose_reference_modules
+from egoflow.models.config import load_model_config
+from egoflow.models.reference_layout import flow_reference_modules, pose_reference_modules
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -12,8 +12,9 @@ from base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean
-from egoflow.models.config import (flow_reference_modules, flow_reference_shapes, load_model_config,
-                                   pose_reference_shapes, reference_state_dict_shapes)
+from egoflow.models.config import load_model_config
+from egoflow.models.reference_layout import (flow_reference_modules, flow_reference_shapes, pose_reference_shapes,
+                                             reference_state_dict_shapes)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
