@@ -269,10 +269,17 @@ def test_exact_and_reference_agree_at_scale0():
             assert torch.equal(getattr(getattr(a[0], name), f), getattr(getattr(b[0], name), f))
 
 
-def test_scale0_el_minus_gr_is_differentiable():
+def test_lattice_is_a_constant_of_the_positions_by_default():
+    pc1 = street(N1, 70)[None].requires_grad_(True)
+    pyramid = build_lattice(pc1, street(N2, 71)[None], num_scales=2)
+    assert not any(getattr(getattr(s, c), f).requires_grad for s in pyramid.scales for c in ("pc1", "pc2")
+                   for f in ("el_minus_gr", "barycentric"))
+
+
+def test_scale0_el_minus_gr_is_differentiable_with_position_gradient():
     pc1 = street(N1, 70)[None].requires_grad_(True)
     pc2 = street(N2, 71)[None]
-    pyramid = build_lattice(pc1, pc2, num_scales=2)
+    pyramid = build_lattice(pc1, pc2, num_scales=2, position_gradient=True)
     assert pyramid[0].pc1.el_minus_gr.requires_grad
     assert not pyramid[0].pc1.barycentric.requires_grad and not pyramid[1].pc1.el_minus_gr.requires_grad
     w = torch.randn(N1, 4, generator=torch.Generator().manual_seed(0))

@@ -227,11 +227,23 @@ def test_gradients_reach_the_pose_network_through_the_moved_cloud():
     model = _tiny(iters_eval=2)
     out = model(*_clouds(1, 128, seed=8))
     head = model.pose_net.fc_out
-    # The non-rigid flow depends on the pose only through the moved coordinates (el_minus_gr).
+    # The non-rigid flow depends on the pose only through the moved coordinates the point MLPs read.
     (grad_nr,) = torch.autograd.grad((out.flow_nonrigid ** 2).sum(), head.weight, retain_graph=True)
     assert grad_nr.abs().sum() > 0
     (grad_t,) = torch.autograd.grad(out.translation.sum(), head.bias)
     assert grad_t[:3].abs().sum() > 0
+
+
+def test_lattice_gradient_adds_the_path_through_el_minus_gr():
+    model = _tiny(iters_eval=2)
+    clouds = _clouds(1, 128, seed=8)
+    grads = []
+    for lattice_gradient in (False, True):
+        out = model(*clouds, lattice_gradient=lattice_gradient)
+        (grad,) = torch.autograd.grad((out.flow_nonrigid ** 2).sum(), model.pose_net.fc_out.weight)
+        grads.append(grad)
+    # Same forward values either way; only the backward gains the lattice's position term.
+    assert grads[0].abs().sum() > 0 and not torch.allclose(grads[0], grads[1])
 
 
 def test_dropout_only_in_training():

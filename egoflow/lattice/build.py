@@ -244,15 +244,17 @@ def _correlation_tables(table: _VertexTable, h1: int, batch_size: int, spec: Sca
 
 
 def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,
-                  num_scales: Optional[int] = None) -> LatticePyramid:
+                  num_scales: Optional[int] = None, position_gradient: bool = False) -> LatticePyramid:
     """Every scale's lattice structures for a batch of cloud pairs, on the input's device.
 
     pc1, pc2: (B, N, d) / (B, M, d) float tensors, or lists of (N_b, d) tensors (sizes may
     differ); the batch is concatenated (see ``egoflow.lattice.types``). ``mode``: "exact"
     or "reference" (coarse scales, see DEFAULT_MODE). ``num_scales``: build only the first scales.
 
-    Everything is a constant except scale 0's ``el_minus_gr``, which keeps the autograd
-    graph of the input positions (the pose refinement differentiates through it).
+    Every structure is a constant of the input positions, as in the authors' code, which builds
+    lattices outside autograd. ``position_gradient``: scale 0's ``el_minus_gr`` keeps the autograd
+    graph of the positions instead (a path the reference does not have; in the pose refinement it
+    diverges, docs/DESIGN.md "Deliberate differences").
     """
     if mode not in MODES:
         raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")
@@ -268,6 +270,8 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
     batch_size = len(sizes1)
     dtype = torch.float64 if points1.dtype == torch.float64 else torch.float32
     points = torch.cat([points1, points2]).to(dtype)
+    if not position_gradient:
+        points = points.detach()
     _check_finite(points)
 
     f0 = spec_factor = specs[0].scale_factor

@@ -5,9 +5,9 @@ non-rigid residual flow from HPLFlowNet on the pose-compensated cloud.
 ``ΔT_i``, ``T_{i+1} = ΔT_i · T_i`` and the lattice is rebuilt on the moved cloud (only the scales the
 pose network needs, except after the last iteration, when HPLFlowNet needs them all). Total flow =
 ``d_nr + (T · pc1 - pc1)``, i.e. ``d_nr + (R - I) pc1 + t``. Gradients reach the pose network through
-the composition and through the moved coordinates: the lattice's integer structures and weights
-are constants, its scale-0 ``el_minus_gr`` (an input feature of every branch) keeps the graph of
-the positions (``build_lattice``'s contract).
+the composition and through the moved coordinates that the point MLPs read; the lattice of the moved
+cloud is a constant, as in the authors' code. ``lattice_gradient`` keeps the graph of the positions in
+scale 0's ``el_minus_gr`` too (an extra path, docs/DESIGN.md "Deliberate differences").
 """
 
 from __future__ import annotations
@@ -108,16 +108,20 @@ class EgoFlowNet(nn.Module):
         """K in the current mode (``iters_train`` while training, ``iters_eval`` otherwise)."""
         return self.config.iters_train if self.training else self.config.iters_eval
 
-    def build_lattice(self, pc1: Clouds, pc2: Clouds, num_scales: Optional[int] = None) -> LatticePyramid:
-        return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales)
+    def build_lattice(self, pc1: Clouds, pc2: Clouds, num_scales: Optional[int] = None, *,
+                      position_gradient: bool = False) -> LatticePyramid:
+        return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales,
+                             position_gradient=position_gradient)
 
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
-                pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False) -> EgoFlowOutput:
+                pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False,
+                lattice_gradient: bool = False) -> EgoFlowOutput:
         """``pyramid``: the lattice of the unmoved (pc1, pc2), if already built (at least the pose scales).
 
         ``detach_between_steps``: each step (and the final HPLFlowNet) sees the moved cloud as a constant, as
         iterative registration networks commonly train; the composed pose, and so the ego-motion part of the
-        flow, still carries every step's gradient."""
+        flow, still carries every step's gradient. ``lattice_gradient``: every lattice's scale-0
+        ``el_minus_gr`` keeps the graph of the positions (``build_lattice(position_gradient=True)``)."""
         _check_clouds(pc1, pc2)
         batch = _batch_size(pc1)
         flat2 = _flat(pc2)
@@ -125,7 +129,7 @@ class EgoFlowNet(nn.Module):
         k = self.iterations if iters is None else iters
         if self.pose_net is None or k == 0:
             if pyramid is None or len(pyramid) < len(self.scales):
-                pyramid = self.build_lattice(pc1, pc2)
+                pyramid = self.build_lattice(pc1, pc2, position_gradient=lattice_gradient)
             flow = self.flow_net(first, flat2, pyramid)
             eye = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
             out = _unflat(flow, pc1)
@@ -134,7 +138,7 @@ class EgoFlowNet(nn.Module):
 
         pose_scales = self.pose_net.num_scales
         if pyramid is None:
-            pyramid = self.build_lattice(pc1, pc2, pose_scales)
+            pyramid = self.build_lattice(pc1, pc2, pose_scales, position_gradient=lattice_gradient)
         # pc2 never moves: its branch of the Siamese pose network is computed once and reused as
         # long as the rebuilt lattice gives pc2 the same tables (checked, not assumed).
         pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
@@ -150,7 +154,8 @@ class EgoFlowNet(nn.Module):
             moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
             seen = _detach(moved) if detach_between_steps else moved
             last = i == k - 1
-            pyramid = self.build_lattice(seen, pc2, None if last else pose_scales)
+            pyramid = self.build_lattice(seen, pc2, None if last else pose_scales,
+                                         position_gradient=lattice_gradient)
             if not last and not _same_tables(pc2_tables, [s.pc2 for s in pyramid.scales[:pose_scales]]):
                 pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
                 feat2 = self.pose_net.encode(flat2, pc2_tables)
