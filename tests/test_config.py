@@ -104,8 +104,9 @@ def test_model_tables_are_validated_with_their_paths():
 def test_refinement_keys_have_their_defaults_and_are_validated():
     train = validate_run_config({})["train"]
     assert train["refine"] == {"supervise": "final", "step_weights": "uniform", "gamma": 0.8,
-                               "detach_between_steps": False, "random_iters": None}
-    assert train["pose_init"] == "zero"
+                               "detach_between_steps": False, "lattice_gradient": False, "random_iters": None}
+    assert train["pose_init"] == "zero" and train["divergence_factor"] == 10.0
+    assert _error({"train": {"divergence_factor": 1.0}}).startswith("train.divergence_factor:")
     ok = validate_run_config({"train": {"refine": {"random_iters": [2, 4], "supervise": "every_step",
                                                    "step_weights": "increasing", "gamma": 1.0}}})
     assert ok["train"]["refine"]["random_iters"] == [2, 4]

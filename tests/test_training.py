@@ -18,7 +18,8 @@ from egoflow.data import PairDataset, collate_pairs
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
 from egoflow.training.evaluate import evaluate
-from egoflow.training.module import EgoFlowModule, NonFiniteLossError, step_decay_factor
+from egoflow.training.module import DivergenceError, DivergenceGuard, EgoFlowModule, NonFiniteLossError, \
+    step_decay_factor
 
 runner = CliRunner()
 POINTS = 128
@@ -173,6 +174,38 @@ def test_non_finite_loss_stops_with_the_batch_named(pairs):
     batch = _batch(pairs)
     with pytest.raises(NonFiniteLossError, match=r"pairs \['0000000', '0000001'\]"):
         module.training_step(batch, 7)
+
+
+def test_divergence_guard_trips_on_a_runaway_loss_not_on_noise():
+    rng = np.random.default_rng(0)
+    noisy = DivergenceGuard(10.0)
+    # A falling loss with batch-to-batch noise of a factor of ~3 never trips.
+    assert all(noisy.update(float(0.5 * np.exp(-s / 100) * rng.uniform(0.5, 1.5)), s) is None for s in range(400))
+    runaway = DivergenceGuard(10.0)
+    losses_seen = [0.45] * 60 + [0.45 * 1.3 ** k for k in range(1, 40)]  # 0.44 -> 160 as in the divergent probes
+    reasons = [runaway.update(v, s) for s, v in enumerate(losses_seen)]
+    tripped = next(s for s, r in enumerate(reasons) if r)
+    assert 60 < tripped < 99 and "diverged at step" in reasons[tripped] and "--lr" in reasons[tripped]
+    assert DivergenceGuard(None).update(1e9, 0) is None
+
+
+def test_divergence_stops_training_with_the_terms_named(pairs):
+    module = EgoFlowModule(_config("full"))
+    module.divergence = DivergenceGuard(10.0, warmup=1)
+    batch = _batch(pairs)
+    module.training_step(batch, 0)  # the lowest running mean so far: this batch's loss
+    module.divergence.mean = module.divergence.lowest = 1e-6
+    with pytest.raises(DivergenceError, match="diverged at step 0.*rigid="):
+        module.training_step(batch, 1)
+
+
+def test_gradient_norms_of_both_networks_are_logged(pairs):
+    module = EgoFlowModule(_config("full"))
+    logged = {}
+    module.log = lambda name, value, **kw: logged.__setitem__(name, float(value))
+    module._losses(_batch(pairs))["total"].backward()
+    module.on_before_optimizer_step(None)
+    assert set(logged) == {"train/grad_norm_flow", "train/grad_norm_pose"} and min(logged.values()) > 0
 
 
 def _write_unlabelled(path, pairs=2, points=600):

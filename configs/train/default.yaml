@@ -18,12 +18,14 @@ train:
   seed: 0
   precision: 32-true      # Lightning's names: 32-true, 16-mixed, bf16-mixed, ...
   gradient_clip: null     # e.g. 10.0 to clip the gradient norm
+  divergence_factor: 10.0 # stop when the running mean of the loss exceeds this multiple of its lowest; null: never
   pose_init: zero         # zero: the pose regressor's last layer starts at zero (every step at ΔT = I); xavier
   refine:                 # how the K pose-refinement steps are trained
     supervise: final      # final: the rigid loss on the last step's pose; every_step: on every step's
     step_weights: uniform # every_step: uniform, or increasing (step i of K weighs gamma**(K-i))
     gamma: 0.8            # in (0, 1]
     detach_between_steps: false   # true: no gradient flows from one step's pose into the next step
+    lattice_gradient: false       # true: the lattice of the moved cloud keeps the graph of its positions
     random_iters: null    # [lo, hi]: draw K per training step from lo..hi (1 <= lo <= hi); null: iters_train
   val_every_epochs: 1
   log_every_steps: 10

@@ -56,6 +56,7 @@ class RefineConfig(StrictModel):
     step_weights: Literal["uniform", "increasing"] = "uniform"
     gamma: Fraction = 0.8                    # increasing: step i of K weighs gamma**(K - i)
     detach_between_steps: bool = False
+    lattice_gradient: bool = False            # the moved cloud's lattice keeps the graph of its positions
     random_iters: Optional[list[int]] = None  # [lo, hi]: K drawn per training step from lo..hi
 
     @model_validator(mode="after")
@@ -77,6 +78,7 @@ class TrainConfig(StrictModel):
     seed: int = 0
     precision: Precision = "32-true"
     gradient_clip: Optional[PositiveFloat] = None
+    divergence_factor: Optional[Annotated[float, Field(gt=1)]] = 10.0   # null: no divergence guard
     pose_init: Literal["zero", "xavier"] = "zero"
     refine: RefineConfig = RefineConfig()
     val_every_epochs: PositiveInt = 1

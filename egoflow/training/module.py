@@ -19,6 +19,39 @@ class NonFiniteLossError(EgoflowError, RuntimeError):
     """Raised instead of silently skipping a batch whose loss is NaN or infinite."""
 
 
+class DivergenceError(EgoflowError, RuntimeError):
+    """The training loss has run away from its best level: stopped rather than trained on to metre-scale errors."""
+
+
+class DivergenceGuard:
+    """A running mean (EMA) of the total loss, compared with its lowest value once ``warmup`` steps are seen.
+
+    A diverging run's loss grows by orders of magnitude within tens of steps (0.4 -> 160 in the probes of
+    docs/DESIGN.md), while batch-to-batch noise moves the running mean by far less than ``factor``.
+    """
+
+    def __init__(self, factor: Optional[float], warmup: int = 20, smoothing: float = 0.1):
+        self.factor, self.warmup, self.smoothing = factor, warmup, smoothing
+        self.mean: Optional[float] = None
+        self.lowest = math.inf
+        self.lowest_step = -1
+        self.seen = 0
+
+    def update(self, loss: float, step: int) -> Optional[str]:
+        """Feed one step's loss; returns why the run diverged, or None."""
+        self.mean = loss if self.mean is None else (1 - self.smoothing) * self.mean + self.smoothing * loss
+        self.seen += 1
+        if self.seen < self.warmup:
+            return None
+        if self.mean < self.lowest:
+            self.lowest, self.lowest_step = self.mean, step
+        if self.factor is not None and self.mean > self.factor * self.lowest:
+            return (f"the training loss diverged at step {step}: its running mean {self.mean:.4g} is over "
+                    f"{self.factor:g}x its lowest, {self.lowest:.4g} at step {self.lowest_step} (lower --lr, "
+                    f"set --gradient-clip, or raise train.divergence_factor)")
+        return None
+
+
 class EgoFlowModule(L.LightningModule):
     """Trains ``model`` (total-flow or decomposed) with the weights of ``mode`` (full, hybrid, self).
 
@@ -38,13 +71,15 @@ class EgoFlowModule(L.LightningModule):
                                              **train["loss_weights"]})
         self.decomposed = config["model"]["variant"] != "total"
         self.refine = train["refine"]
+        self.divergence = DivergenceGuard(train["divergence_factor"])
         if self.decomposed:
             init_pose_net(self.model.pose_net, train["pose_init"])
 
     # --- forward -------------------------------------------------------------------------------
     def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None):
         detach = self.training and bool(self.refine["detach_between_steps"])
-        return self.model(pc1, pc2, iters=iters, detach_between_steps=detach)
+        lattice_gradient = self.training and bool(self.refine["lattice_gradient"])
+        return self.model(pc1, pc2, iters=iters, detach_between_steps=detach, lattice_gradient=lattice_gradient)
 
     def training_iterations(self) -> Optional[int]:
         """K_t of this batch: the config's ``iters_train``, or a draw from ``refine.random_iters`` so the step
@@ -93,14 +128,30 @@ class EgoFlowModule(L.LightningModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         terms = self._losses(batch)
-        if not torch.isfinite(terms["total"]):
+        # Decided on the loss averaged over DDP ranks, so every rank stops at the same step.
+        total = float(self.trainer.strategy.reduce(terms["total"].detach(), reduce_op="mean")) \
+            if self._trainer is not None else float(terms["total"].detach())
+        if not math.isfinite(total):
             raise NonFiniteLossError(
                 f"non-finite loss at step {self.global_step}, batch {batch_idx} (pairs {batch['pair_id']}): "
                 + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items()))
+        diverged = self.divergence.update(total, self.global_step)
+        if diverged:
+            raise DivergenceError(diverged + " — " + ", ".join(f"{k}={v.item():.4g}" for k, v in terms.items()))
         bs = batch["pc1"].shape[0]
         for name, value in terms.items():
             self.log(f"train/loss_{name}", value, batch_size=bs, prog_bar=name == "total", sync_dist=True)
         return terms["total"]
+
+    def on_before_optimizer_step(self, optimizer) -> None:
+        # Before clipping: how large each network's raw gradient is (a diverging pose path shows here first).
+        parts = {"flow": self.model.flow_net, "pose": self.model.pose_net}
+        for name, part in parts.items():
+            if part is None:
+                continue
+            norms = [p.grad.detach().norm() for p in part.parameters() if p.grad is not None]
+            if norms:
+                self.log(f"train/grad_norm_{name}", torch.linalg.vector_norm(torch.stack(norms)), batch_size=1)
 
     # --- evaluation ----------------------------------------------------------------------------
     def _pair_metrics(self, batch: dict, out) -> list[dict[str, float]]:
