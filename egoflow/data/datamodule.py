@@ -43,7 +43,10 @@ class PairDataModule(L.LightningDataModule):
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", self.batch_size, shuffle=True)
 
-    def val_dataloader(self) -> DataLoader:
+    def val_dataloader(self) -> DataLoader | list:
+        # No validation files: an empty list, which Lightning skips (overfit_batches still asks for one).
+        if "val" not in self.datasets:
+            return []
         return self._loader("val", self.eval_batch_size, shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
