@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Table 4 again on FlyingThings3D-like scenes at the published protocol (issue 12 B), on the CPU.
+# Table 4 on FlyingThings3D-like scenes at the published protocol, on the CPU (docs/evidence/flyingthings_table4.md).
 # One fixed data set (`prep synthetic --scenes flyingthings`, 400 train / 100 test pairs, seed 11), the
 # configs/experiments/ft-*.yaml (full / hybrid / self x total / K=1 / K=5 / K=5 converging; K=5 at lr 1e-4 and
 # with Xavier pose init), equal budgets, training and testing at 512 points per cloud; second seeds of the rows
@@ -54,7 +54,7 @@ export -f score run sweep longer baselines; export out points
 {
   echo baselines
   for row in hybrid-k5-conv hybrid-k5 self-k5-conv self-k5; do echo "run ft-$row 0 && sweep ft-$row"; done
-  echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against ft-hybrid-k5's zero (issue 11 C)
+  echo "run ft-hybrid-k5-xavier 0"  # pose_init xavier against ft-hybrid-k5's zero
   echo "run ft-hybrid-k5-lr1e-4 0"  # the paper's lr against 1e-3
   for row in hybrid-k1 self-k1 hybrid-total self-total full-total full-k1 full-k5; do echo "run ft-$row 0"; done
   for row in hybrid-k5 self-k5; do echo "run ft-$row 1"; done  # second seeds of the claims' rows

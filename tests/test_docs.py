@@ -2,7 +2,12 @@
 
 A clone of the repository alone must carry its design docs: every ``docs/…`` path named in the source,
 configs, scripts, tests, README.md and docs/ itself exists, every cited DATA_SPEC.md section and DESIGN.md
-heading exists, and nothing points at the sibling ``shared`` folder the docs once lived in.
+heading exists, every relative link of README.md and docs/**/*.md reaches an existing file and heading, and
+nothing points at a ``shared`` folder outside the repository.
+
+README.md is the front door: at most 200 lines, the test command exactly as ``.ci/run`` runs it, one row of
+its command table for every ``egoflow`` command, and, like every page of docs/ and every config, no words
+from the project's history (issue numbers, work sessions, stops, lent machines).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SCANNED = ("README.md", "pyproject.toml", ".ci", "cli", "configs", "data_prep", "docs", "egoflow", "scripts", "tests")
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".sh", ".txt", ""}
-SKIPPED_DIRS = {"__pycache__", "golden", "evidence"}  # data and measured results, not references
+SKIPPED_DIRS = {"__pycache__", "golden"}  # golden data, not references (its README is checked by name below)
 THIS = Path(__file__).resolve()
 
 DOC_PATH = re.compile(r"(?<![\w/.-])docs/[\w./*-]*\w")  # "*" for a glob such as docs/evidence/iters_*.png
@@ -24,6 +29,12 @@ BARE_DOC = re.compile(r"(?<![\w/.])(?:DESIGN|DATA_SPEC|LATTICE_NOTES)\b")
 SPEC_SECTION = re.compile(r"DATA_SPEC\.md (§[A-D]\d*(?:[.,–-]\s*§?[A-D]?\d+)*(?:,\s*§[A-D]\d*)*)")
 DESIGN_SECTION = re.compile(r'DESIGN\.md ("[^"]+"(?:,\s*"[^"]+")*)')
 MD_LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+MD_TARGET = re.compile(r"\]\(([^)\s]*)\)")  # the whole target, "path#anchor", "#anchor" or "path"
+FENCE = re.compile(r"^(```|~~~)")
+INLINE_CODE = re.compile(r"`[^`\n]*`")
+HISTORY = re.compile(r"(?P<who>\S+\s+)?\bissues?\s+#?\d+|\b(?:this|that|previous|next|last|the) stop\b"
+                     r"|\blent\b|\bsessions?\b", re.IGNORECASE)
+GOLDEN_README = "tests/golden/README.md"
 
 
 def _files() -> list[Path]:
@@ -100,10 +111,118 @@ def test_cited_design_headings_exist():
     assert not unknown, "DESIGN.md headings that do not exist:\n" + "\n".join(unknown)
 
 
-@pytest.mark.parametrize("doc", sorted(p.relative_to(REPO).as_posix() for p in FILES if p.suffix == ".md"
-                                       and p.relative_to(REPO).parts[0] in ("docs", "README.md")))
+MARKDOWN_DOCS = sorted({p.relative_to(REPO).as_posix() for p in FILES if p.suffix == ".md"
+                         and p.relative_to(REPO).parts[0] in ("docs", "README.md")} | {GOLDEN_README})
+
+
+def _prose(path: Path) -> list[str]:
+    """The page's lines outside fenced code blocks, with inline code removed."""
+    lines, fenced = [], False
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if FENCE.match(line.strip()):
+            fenced = not fenced
+        elif not fenced:
+            lines.append(INLINE_CODE.sub("", line))
+    return lines
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces as hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    anchors, seen, fenced = set(), {}, False
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if FENCE.match(line.strip()):
+            fenced = not fenced
+        elif not fenced and re.match(r"#{1,6}\s", line):
+            slug = _slug(line.lstrip("#").strip().rstrip("#"))
+            anchors.add(slug if slug not in seen else f"{slug}-{seen[slug]}")
+            seen[slug] = seen.get(slug, 0) + 1
+    return anchors
+
+
+def _targets(path: Path) -> list[str]:
+    return [t for line in _prose(path) for t in MD_TARGET.findall(line)
+            if t and "://" not in t and not t.startswith("mailto:")]
+
+
+def test_the_link_check_sees_every_page():
+    assert {"README.md", "docs/DESIGN.md", "docs/guide/data.md", "docs/performance.md",
+            "docs/evidence/flyingthings_table4.md", GOLDEN_README} <= set(MARKDOWN_DOCS)
+
+
+@pytest.mark.parametrize("doc", MARKDOWN_DOCS)
 def test_relative_markdown_links_resolve(doc):
     path = REPO / doc
     targets = [t for t in MD_LINK.findall(path.read_text(encoding="utf-8")) if "://" not in t]
     broken = [t for t in targets if not (path.parent / t).exists()]
     assert not broken, f"{doc}: links to missing files: {broken}"
+
+
+@pytest.mark.parametrize("doc", MARKDOWN_DOCS)
+def test_markdown_anchors_resolve(doc):
+    """A link "page.md#heading" or "#heading" names a heading of that page (GitHub's anchors)."""
+    path = REPO / doc
+    broken = []
+    for target in _targets(path):
+        file, _, anchor = target.partition("#")
+        page = (path.parent / file) if file else path
+        if anchor and page.suffix == ".md" and page.is_file() and anchor not in _anchors(page):
+            broken.append(target)
+    assert not broken, f"{doc}: links to headings that do not exist: {broken}"
+
+
+def test_readme_is_a_front_door():
+    lines = (REPO / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 200, f"README.md has {len(lines)} lines: move detail into docs/ (at most 200)"
+
+
+def test_readme_shows_the_ci_test_command():
+    """.ci/run runs "the test command, exactly as README.md shows it": the README has it as a line of its own."""
+    run = (REPO / ".ci" / "run").read_text().splitlines()
+    marker = next(i for i, line in enumerate(run) if "exactly as README.md shows it" in line)
+    command = next(line.strip() for line in run[marker + 1:] if line.strip())
+    fenced, shown = False, []
+    for line in (REPO / "README.md").read_text(encoding="utf-8").splitlines():
+        if FENCE.match(line.strip()):
+            fenced = not fenced
+        elif fenced:
+            shown.append(line.strip())
+    assert command in shown, f"README.md does not show .ci/run's test command {command!r} on a line of its own"
+
+
+def _commands(group, prefix=()) -> list[str]:
+    names = []
+    for name, command in sorted(group.commands.items()):
+        if getattr(command, "hidden", False):
+            continue
+        if hasattr(command, "commands"):
+            names += _commands(command, prefix + (name,))
+        else:
+            names.append(" ".join(prefix + (name,)))
+    return names
+
+
+def test_readme_command_table_has_every_command():
+    typer = pytest.importorskip("typer")
+    from cli.app import app
+
+    names = _commands(typer.main.get_command(app))
+    assert {"fit", "prep check"} <= set(names)
+    rows = [line for line in (REPO / "README.md").read_text(encoding="utf-8").splitlines() if line.startswith("| `egoflow ")]
+    missing = [name for name in names if not any(row.startswith(f"| `egoflow {name}") and
+                                                 row[len(f"| `egoflow {name}"):][:1] in (" ", "`")
+                                                 for row in rows)]
+    assert not missing, f"README.md's command table lacks a row for: {missing}"
+
+
+def test_no_words_from_the_project_history():
+    """Pages state what the project is; an upstream citation such as "ucbdrive/hd3 issue #27" is allowed."""
+    pages = [REPO / d for d in MARKDOWN_DOCS] + sorted((REPO / "configs").rglob("*.yaml"))
+    found = [f"{_where(path, n)}: {m.group(0).strip()}"
+             for path in pages
+             for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+             for m in HISTORY.finditer(line) if not (m.group("who") and "/" in m.group("who"))]
+    assert not found, "words from the project's history (state the facts instead):\n" + "\n".join(found)

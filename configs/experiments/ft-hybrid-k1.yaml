@@ -1,6 +1,6 @@
-# Table 4 again on FlyingThings3D-like scenes (issue 12 B): mode "hybrid", variant decomposed, K = 1.
+# Table 4 on FlyingThings3D-like scenes (docs/evidence/flyingthings_table4.md): mode "hybrid", variant decomposed, K = 1.
 # Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
-# (the paper's 1e-4 learned little within a few hundred steps in the earlier ablation), seed 0; scripts/ablation_ft.sh runs them all.
+# (at the paper's 1e-4 these models learn little in a few hundred steps: the ft-*-k5-lr1e-4 rows), seed 0; scripts/ablation_ft.sh runs them all.
 train:
   mode: hybrid
   lr: 1.0e-3

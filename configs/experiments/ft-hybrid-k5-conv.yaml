@@ -1,6 +1,6 @@
-# Table 4 again on FlyingThings3D-like scenes (issue 12 B): mode "hybrid", variant decomposed, K = 5.
+# Table 4 on FlyingThings3D-like scenes (docs/evidence/flyingthings_table4.md): mode "hybrid", variant decomposed, K = 5.
 # Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
-# (the paper's 1e-4 learned little within a few hundred steps in the earlier ablation), seed 0; scripts/ablation_ft.sh runs them all.
+# (at the paper's 1e-4 these models learn little in a few hundred steps: the ft-*-k5-lr1e-4 rows), seed 0; scripts/ablation_ft.sh runs them all.
 train:
   mode: hybrid
   lr: 1.0e-3
@@ -9,7 +9,7 @@ train:
   batch_size: 4
   seed: 0
   val_every_epochs: 1000    # validate at the end only (`egoflow test` scores the run)
-  refine:                   # the converging setting (issue 12 A): every partial product supervised,
+  refine:                   # the converging setting: every partial product supervised,
     supervise: every_step   # later steps weighted more, the moved cloud a constant between steps,
     step_weights: increasing
     gamma: 0.8

@@ -1,6 +1,6 @@
-# The learning-rate check (issue 12 B): ft-self-k5 at the paper's lr 1e-4, everything else equal.
+# The learning-rate check: ft-self-k5 at the paper's lr 1e-4, everything else equal.
 # Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
-# (the paper's 1e-4 learned little within a few hundred steps in the earlier ablation), seed 0; scripts/ablation_ft.sh runs them all.
+# (at the paper's 1e-4 these models learn little in a few hundred steps: the ft-*-k5-lr1e-4 rows), seed 0; scripts/ablation_ft.sh runs them all.
 train:
   mode: self
   lr: 1.0e-4                # the paper's; ft-self-k5 uses 1e-3

@@ -1,4 +1,4 @@
-# Between tiny and w8 (issue 12 B): tiny's structure with twice its widths, and a pose regressor that
+# Between tiny and w8: tiny's structure with twice its widths, and a pose regressor that
 # can hold a 6-DoF motion (two 128-wide layers on the pooled descriptor instead of one of 32). For CPU
 # studies where tiny's flat training loss says it cannot learn the ego-motion in the budget.
 name: small
