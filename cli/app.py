@@ -13,6 +13,7 @@ from egoflow.errors import EgoflowError
 
 from cli.commands import (
     bench,
+    check_learning,
     demo,
     fit,
     import_checkpoint,
@@ -66,6 +67,8 @@ prep_app.command("synthetic", help="Render a synthetic scene set (HDF5 pairs, or
 prep_app.command("check", help="Validate an HDF5 pair file and summarise it.")(prep_check.main)
 
 app.command("fit", help="Train the decomposed-flow model (full / hybrid / self-supervised).")(fit.main)
+app.command("check-learning", help="Train on a few pairs and score them against zero motion: does it learn?")(
+    check_learning.main)
 app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
 app.command("predict", help="Scene flow, ego-motion and non-rigid flow for your own pair of clouds.")(predict.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)

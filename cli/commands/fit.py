@@ -37,6 +37,11 @@ def main(
     seed: Optional[int] = typer.Option(None, help="Seed of everything."),
     precision: Optional[str] = typer.Option(None, help="Lightning precision, e.g. 32-true, bf16-mixed."),
     gradient_clip: Optional[float] = typer.Option(None, help="Clip the gradient norm at this value."),
+    lattice_gradient: Optional[bool] = typer.Option(None, "--lattice-gradient/--no-lattice-gradient",
+                                                    help="Let the moved cloud's lattice keep the graph of its "
+                                                         "positions (not in the authors' code; default: no)."),
+    overfit_batches: Optional[int] = typer.Option(None, min=1, help="Train on these first batches only, "
+                                                  "unshuffled (Lightning's overfit_batches: a learning check)."),
     accelerator: str = typer.Option("auto", help="cpu, gpu, auto."),
     devices: str = typer.Option("auto", help="Number of devices or 'auto'."),
     strategy: str = typer.Option("auto", help="auto, ddp, ddp_spawn, ..."),
@@ -54,13 +59,16 @@ def main(
     from egoflow.training.config import resolve_run_config
     from egoflow.training.run import TrainerOptions, fit
 
+    refine = {"refine": {"lattice_gradient": lattice_gradient}} if lattice_gradient is not None else {}
     cfg = resolve_run_config(
         config,
         train={"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
-               "seed": seed, "precision": precision, "gradient_clip": gradient_clip},
+               "seed": seed, "precision": precision, "gradient_clip": gradient_clip, **refine},
         data={"num_points": points, "stride": stride, "num_workers": workers},
         model=model, model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval})
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
+    if overfit_batches is not None:
+        extra["overfit_batches"] = overfit_batches
     if max_minutes is not None:
         extra["max_time"] = timedelta(minutes=max_minutes)
     options = TrainerOptions(accelerator=accelerator, devices=_devices(devices), strategy=strategy,

@@ -1,0 +1,62 @@
+"""`egoflow check-learning`: can this configuration learn? Train on a few pairs, score them against zero motion."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from cli.choices import Mode, Variant, value
+from cli.common import console, fail
+from egoflow.metric_labels import METRIC_LABELS
+
+
+def main(
+    data: Path = typer.Option(..., "--data", exists=True, dir_okay=False, help="Pair file (schema-v1 HDF5) whose "
+                              "first pairs are trained on and scored."),
+    batches: int = typer.Option(2, "--batches", min=1, help="Batches to overfit (Lightning's overfit_batches)."),
+    config: Optional[str] = typer.Option(None, "--config", help="Experiment config merged over the defaults."),
+    model: str = typer.Option("tiny", help="Model preset or YAML path."),
+    mode: Mode = typer.Option(Mode.full, help="Supervision."),
+    variant: Optional[Variant] = typer.Option(None, help="total or decomposed (default: the model's)."),
+    iters: int = typer.Option(2, min=1, help="Refinement iterations K, training and scoring."),
+    steps: int = typer.Option(300, min=1, help="Optimiser steps."),
+    batch_size: int = typer.Option(4, min=1, help="Pairs per batch."),
+    points: int = typer.Option(512, min=1, help="Points per cloud, training and scoring."),
+    lr: float = typer.Option(1e-3, min=1e-12, help="Adam learning rate."),
+    seed: int = typer.Option(0, help="Seed of everything."),
+    threshold: float = typer.Option(0.5, min=1e-6, max=1.0,
+                                    help="Pass when the trained ROE and RLE (EPE3D for total flow) are at most "
+                                         "this share of zero motion's."),
+    accelerator: str = typer.Option("cpu", help="cpu, gpu, auto."),
+    out: Path = typer.Option(Path("runs/check-learning"), "--out", help="Run folder of the check's training."),
+) -> None:
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.learning_check import run_learning_check
+    from egoflow.training.run import TrainerOptions
+
+    cfg = resolve_run_config(
+        config, train={"mode": value(mode), "max_steps": steps, "epochs": 1_000_000, "batch_size": batch_size,
+                       "lr": lr, "seed": seed, "log_every_steps": 1},
+        data={"num_points": points}, model=model,
+        model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
+    console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {batch_size} from {data}, "
+                  f"mode={cfg['train']['mode']} model={cfg['model']['name']} K={iters}, {steps} steps -> {out}")
+    result = run_learning_check(cfg, data, out, batches, TrainerOptions(accelerator=accelerator, devices=1),
+                                threshold=threshold)
+    table = Table(title=f"learning check on the {result.pairs} training pairs")
+    for column in ("metric", "zero motion", "trained", "trained / zero", "checked"):
+        table.add_column(column, justify="left" if column == "metric" else "right")
+    for key in ("EPE3D", "ROE", "RLE"):
+        if key in result.trained:
+            table.add_row(escape(METRIC_LABELS[key]), f"{result.zero[key]:.4f}", f"{result.trained[key]:.4f}",
+                          f"{result.ratio(key):.2f}", f"<= {threshold:g}" if key in result.checked else "")
+    console.print(table)
+    console.print(f"training curve: {out / 'logs' / 'metrics.csv'}")
+    if not result.passed:
+        fail(f"learning check failed: {', '.join(result.checked)} not at most {threshold:g} of zero motion after "
+             f"{steps} steps")
+    console.print("[green]learning check passed[/]")

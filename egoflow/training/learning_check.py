@@ -1,0 +1,75 @@
+"""The learning check: train on a handful of pairs, then score those same pairs against zero motion.
+
+Lightning's ``overfit_batches`` convention: the first N batches of the training file, unshuffled, with
+no augmentation and no pose dropout, so the network sees one fixed problem. A network whose gradients
+arrive and do not diverge drives its errors on those pairs well below the zero-motion values; one with
+a broken or exploding gradient path does not. It proves the optimisation works, nothing about
+generalisation.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+from egoflow.baselines import zero_flow
+from egoflow.training.config import validate_run_config
+from egoflow.training.evaluate import evaluate
+from egoflow.training.run import TrainerOptions, eval_dataset, fit, load_module
+
+# The rigid errors must fall below this share of zero motion's (EPE3D too for a total-flow model).
+DEFAULT_THRESHOLD = 0.5
+
+
+@dataclass
+class LearningCheckResult:
+    pairs: int
+    zero: dict[str, float]          # zero motion's mean metrics on the training pairs
+    trained: dict[str, float]       # the trained network's
+    checked: tuple[str, ...]        # the metrics the verdict is on
+    threshold: float
+    checkpoint: Path
+
+    def ratio(self, metric: str) -> float:
+        return self.trained[metric] / self.zero[metric] if self.zero[metric] > 0 else float("inf")
+
+    @property
+    def passed(self) -> bool:
+        return all(self.ratio(m) <= self.threshold for m in self.checked)
+
+
+def learning_check_config(config: dict) -> dict:
+    """``config`` made into one fixed problem: no augmentation, no pose dropout, every pair, no workers."""
+    cfg = copy.deepcopy(config)
+    cfg["data"].update(augment=None, stride=1, num_workers=0, eval_num_points=cfg["data"]["num_points"])
+    if cfg["model"].get("pose") is not None:
+        cfg["model"]["pose"]["dropout"] = 0.0
+    return validate_run_config(cfg, "learning check")
+
+
+def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, trainer: TrainerOptions,
+                       threshold: float = DEFAULT_THRESHOLD) -> LearningCheckResult:
+    """Train ``config`` (see :func:`learning_check_config`) on the first ``batches`` batches of ``data``."""
+    cfg = learning_check_config(config)
+    options = TrainerOptions(accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
+                             num_nodes=trainer.num_nodes, extra={**trainer.extra, "overfit_batches": batches})
+    checkpoint = fit(cfg, [data], [], out_dir, options)
+    module = load_module(checkpoint)
+    pairs = batches * int(cfg["train"]["batch_size"])
+    dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
+                           seed=int(cfg["data"]["eval_seed"]), limit=pairs)
+
+    def network(pc1, pc2):
+        out = module(pc1, pc2)
+        return out.flow, out.pose if module.decomposed else None
+
+    def still(pc1, pc2):
+        out = zero_flow(pc1, pc2)
+        return out.flow, out.pose
+
+    trained = evaluate("trained", network, dataset, progress=False).means
+    zero = evaluate("zero motion", still, dataset, progress=False).means
+    rigid = tuple(m for m in ("ROE", "RLE") if m in trained and module.decomposed)
+    return LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
+                               threshold=threshold, checkpoint=checkpoint)

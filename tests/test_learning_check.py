@@ -1,0 +1,57 @@
+"""The learning check: a tiny model overfits two batches of FlyingThings3D-like pairs below half of zero motion."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.app import app
+from egoflow.training.config import resolve_run_config
+from egoflow.training.learning_check import learning_check_config, run_learning_check
+from egoflow.training.run import TrainerOptions
+
+runner = CliRunner()
+POINTS = 256
+
+
+@pytest.fixture(scope="module")
+def probe(tmp_path_factory):
+    out = tmp_path_factory.mktemp("probe")
+    result = runner.invoke(app, ["prep", "synthetic", str(out), "--scenes", "flyingthings", "--pairs", "6",
+                                 "--seed", "7", "--points", "8192"])
+    assert result.exit_code == 0, result.output
+    return out / "train.h5"
+
+
+def _config(steps: int, **train) -> dict:
+    return resolve_run_config(model="tiny", train={"mode": "full", "max_steps": steps, "epochs": 100_000,
+                                                   "batch_size": 2, "lr": 1e-3, "seed": 0, "log_every_steps": 1,
+                                                   **train},
+                              data={"num_points": POINTS}, model_overrides={"iters_train": 1, "iters_eval": 1})
+
+
+def test_the_check_config_is_one_fixed_problem():
+    cfg = learning_check_config(_config(10))
+    assert cfg["data"]["augment"] is None and cfg["model"]["pose"]["dropout"] == 0.0
+    assert cfg["data"]["stride"] == 1 and cfg["data"]["eval_num_points"] == POINTS
+
+
+@pytest.mark.slow
+def test_a_tiny_model_learns_the_ego_motion_of_two_batches(probe, tmp_path):
+    result = run_learning_check(_config(STEPS), probe, tmp_path / "run", batches=2,
+                                trainer=TrainerOptions(accelerator="cpu", devices=1,
+                                                       extra={"enable_progress_bar": False}))
+    assert result.pairs == 4 and result.checked == ("ROE", "RLE")
+    assert result.ratio("ROE") < 0.5 and result.ratio("RLE") < 0.5, (result.trained, result.zero)
+    assert result.passed
+
+
+def test_the_command_fails_when_nothing_was_learned(probe, tmp_path):
+    result = runner.invoke(app, ["check-learning", "--data", str(probe), "--batches", "1", "--batch-size", "2",
+                                 "--points", "64", "--iters", "1", "--steps", "1", "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1, result.output
+    assert "learning check failed: ROE, RLE not at most 0.5 of zero motion after 1 steps" in result.output
+    assert "zero motion" in result.output and (tmp_path / "r" / "logs" / "metrics.csv").exists()
+
+
+STEPS = 200
