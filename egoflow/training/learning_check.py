@@ -10,6 +10,7 @@ generalisation.
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,5 +72,10 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     trained = evaluate("trained", network, dataset, progress=False).means
     zero = evaluate("zero motion", still, dataset, progress=False).means
     rigid = tuple(m for m in ("ROE", "RLE") if m in trained and module.decomposed)
-    return LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
-                               threshold=threshold, checkpoint=checkpoint)
+    result = LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
+                                 threshold=threshold, checkpoint=checkpoint)
+    summary = {"pairs": result.pairs, "steps": int(cfg["train"]["max_steps"]), "threshold": threshold,
+               "checked": list(result.checked), "passed": result.passed, "zero_motion": zero, "trained": trained,
+               "ratio": {m: result.ratio(m) for m in ("EPE3D", "ROE", "RLE") if m in trained}}
+    (out_dir / "learning_check.json").write_text(json.dumps(summary, indent=2))
+    return result
