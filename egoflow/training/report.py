@@ -162,8 +162,7 @@ def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total", win
 
     curves: dict[str, list[tuple[str, list[tuple[int, float]]]]] = {}
     for log in sorted(root.glob("*/logs/metrics.csv")):
-        with open(log) as f:
-            points = [(int(r["step"]), float(r[term])) for r in csv.DictReader(f) if r.get(term)]
+        points = read_curve(log, term)
         if points:
             name = log.parents[1].name
             mode = next((m for m in TABLE4_MODES if f"{m}-" in name), "other")
@@ -180,6 +179,50 @@ def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total", win
         ax.grid(alpha=0.3)
         if curves.get(mode):
             ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def read_curve(log: Path, term: str) -> list[tuple[int, float]]:
+    """(step, value) of ``term`` in a Lightning CSV log, the rows that logged it."""
+    with open(log) as f:
+        return [(int(r["step"]), float(r[term])) for r in csv.DictReader(f) if r.get(term)]
+
+
+def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
+                        terms: tuple[str, ...] = ("train/loss_total", "train/grad_norm_pose"), window: int = 5) -> None:
+    """Runs named ``<setting>-<variant>`` side by side: one column per setting, one row per logged ``term``,
+    one curve per variant (running mean of ``window`` logged values, log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    settings: dict[str, dict[str, Path]] = {}
+    for log in sorted(root.glob("*/logs/metrics.csv")):
+        name = log.parents[1].name
+        variant = next((v for v in variants if name.endswith(f"-{v}")), None)
+        if variant is not None:
+            settings.setdefault(name[:-len(variant) - 1], {})[variant] = log
+    if not settings:
+        raise ValueError(f"{root}: no run named <setting>-{'|'.join(variants)} with logs/metrics.csv")
+    fig, axes = plt.subplots(len(terms), len(settings), figsize=(3.6 * len(settings), 3.0 * len(terms)),
+                             squeeze=False)
+    for column, (setting, logs) in enumerate(settings.items()):
+        for row, term in enumerate(terms):
+            ax = axes[row][column]
+            for variant in variants:
+                points = read_curve(logs[variant], term) if variant in logs else []
+                if points:
+                    ax.plot(*zip(*running_mean(points, window)), linewidth=1.1, label=variant)
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            ax.set_title(setting if row == 0 else "", fontsize=9)
+            ax.set_xlabel("optimiser step" if row == len(terms) - 1 else "")
+            ax.set_ylabel(term.split("/")[-1] if column == 0 else "")
+            if row == 0 and column == 0:
+                ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
