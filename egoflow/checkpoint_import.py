@@ -16,7 +16,7 @@ from typing import Mapping, Optional
 import torch
 from torch import Tensor, nn
 
-from egoflow.checkpoints import CheckpointError, load_checkpoint
+from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint
 from egoflow.models.widths import (ModelConfig, flow_reference_modules, pose_reference_modules,
                                    reference_state_dict_shapes)
 
@@ -190,6 +190,7 @@ def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
     payload = load_checkpoint(path, map_location=map_location)
     if "state_dict" not in payload or "egoflow_config" not in payload:
         raise CheckpointError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")
-    model = EgoFlowNet(load_model_config(payload["egoflow_config"]))
+    model = EgoFlowNet(load_model_config(payload["egoflow_config"], where=f"{path}: egoflow_config"))
+    check_weights_fit(model, payload["state_dict"], path, "the model its egoflow_config describes")
     model.load_state_dict(payload["state_dict"])
     return model

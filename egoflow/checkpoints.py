@@ -37,6 +37,13 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: b
     path = pretrained.resolve(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    with open(path, "rb") as file:
+        head = file.read(4)
+    # torch's own error for another kind of file is a bare KeyError or EOFError
+    if not head:
+        raise CheckpointError(f"{path}: not a readable torch checkpoint (an empty file)")
+    if not head.startswith((b"PK\x03\x04", b"\x80")):
+        raise CheckpointError(f"{path}: not a readable torch checkpoint (neither a zip archive nor a pickle)")
     try:
         payload = torch.load(path, map_location=map_location, weights_only=not trust)
     except _UNREADABLE as exc:
@@ -56,3 +63,15 @@ def _describe(path: Path, exc: BaseException, trust: bool) -> str:
                 f"{unsafe.group(1).rstrip('.')}), which could run code; if you trust its origin, pass "
                 f"--trust-checkpoint")
     return f"{path}: not a readable torch checkpoint ({type(exc).__name__}{': ' * bool(reason)}{reason[:160]})"
+
+
+def check_weights_fit(module: torch.nn.Module, state: dict, path: Path, what: str) -> None:
+    """Every tensor of ``state`` has its place in ``module`` and the shape there, and none is missing."""
+    own = module.state_dict()
+    problems = [f"missing {k}" for k in own if k not in state]
+    problems += [f"unexpected {k}" for k in state if k not in own]
+    problems += [f"{k}: {tuple(v.shape)} in the file, {tuple(own[k].shape)} in the model" for k, v in state.items()
+                 if k in own and isinstance(v, torch.Tensor) and v.shape != own[k].shape]
+    if problems:
+        raise CheckpointError(f"{path}: weights do not fit {what}: " + "; ".join(problems[:8])
+                              + (f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""))
