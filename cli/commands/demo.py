@@ -61,7 +61,7 @@ def main(
     _run(["prep", "check", str(data / "val.h5")])
     _run(["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
           "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
-          "--devices", "1", "--out", str(run)])
+          "--devices", "1", "--out", str(run), *flag])
     test = ["--data", str(data / "val.h5"), "--points", str(points)]
     rows = ["egoflow", "icp", "zero"]
     if shipped:

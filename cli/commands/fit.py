@@ -9,26 +9,71 @@ from typing import List, Optional
 import typer
 
 from cli.choices import Mode, Variant, value
-from cli.common import checkpoint_path, console
+from cli.common import checkpoint_path, console, output_folder, positive, preset
+
+# Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
+_OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_train": "--iters"}
 
 
 def _devices(value: str):
-    return int(value) if value.isdigit() else value
+    """``--devices``: a count, ``auto``, ``-1`` (every device) or a list of indices ``0,2``, as Lightning takes."""
+    text = value.strip()
+    if text.isdigit() and int(text) >= 1:
+        return int(text)
+    if text in ("auto", "-1"):
+        return text if text == "auto" else -1
+    if "," in text and all(part.strip().isdigit() for part in text.split(",") if part.strip()) and text != ",":
+        return text  # Lightning reads "0,2" as the device indices
+    raise typer.BadParameter(f"{value!r}: expected a number of devices >= 1, 'auto', -1 (all) or indices "
+                             "like 0,2", param_hint="'--devices'")
+
+
+def _check_trainer_flags(accelerator: str, strategy: str) -> None:
+    """The names Lightning knows, checked before any work (its Trainer would refuse them with a traceback)."""
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+    from lightning.pytorch.strategies import StrategyRegistry
+
+    accelerators = ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())]
+    if accelerator.lower() not in accelerators:
+        raise typer.BadParameter(f"{accelerator!r} is not one of {', '.join(accelerators)}",
+                                 param_hint="'--accelerator'")
+    strategies = ["auto", *StrategyRegistry.available_strategies()]
+    if strategy.lower() not in strategies:
+        raise typer.BadParameter(f"{strategy!r} is not one of {', '.join(strategies)}", param_hint="'--strategy'")
+
+
+def _check_options(sections: dict[str, dict]) -> None:
+    """Each option alone against the configuration schema, so a bad value names its option and exits 2
+    before any work (the same value from a --config file is that file's problem, exit 1)."""
+    from egoflow.config import ConfigError
+    from egoflow.training.config import validate_run_config
+
+    for section, values in sections.items():
+        for key, given in values.items():
+            if given is None:
+                continue
+            raw = {} if section == "model" else {section: {key: given}}
+            try:
+                validate_run_config(raw, "command line", {key: given} if section == "model" else None)
+            except ConfigError as err:
+                message = str(err).removeprefix(f"command line: {section}.{key}: ")
+                option = _OPTION_OF_KEY.get(key, "--" + key.replace("_", "-"))
+                raise typer.BadParameter(message, param_hint=f"'{option}'") from None
 
 
 def main(
     data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False, help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
     val: Optional[List[Path]] = typer.Option(None, "--val", exists=True, dir_okay=False, help="Validation pair file(s)."),
     mode: Optional[Mode] = typer.Option(None, help="Supervision (default from the config: hybrid)."),
-    config: Optional[str] = typer.Option(None, "--config", help="Experiment config merged over the defaults: a name "
+    config: Optional[str] = typer.Option(None, "--config", callback=preset("experiments"), help="Experiment config merged over the defaults: a name "
                                          "in configs/experiments (ablation-hybrid-decomposed-k5) or a YAML path."),
-    model: Optional[str] = typer.Option(None, help="Model preset (paper, w8, small, tiny) or YAML path."),
+    model: Optional[str] = typer.Option(None, callback=preset("model"), help="Model preset (paper, w8, small, tiny) or YAML path."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed."),
     iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),
     iters_eval: Optional[int] = typer.Option(None, help="K at validation / inference (default: the model's)."),
     epochs: Optional[int] = typer.Option(None, help="Epochs to train."),
     max_steps: Optional[int] = typer.Option(None, help="Stop after this many optimiser steps instead."),
-    max_minutes: Optional[float] = typer.Option(None, help="Stop after this much wall time (checkpoints are kept)."),
+    max_minutes: Optional[float] = typer.Option(None, callback=positive, help="Stop after this much wall time (checkpoints are kept)."),
     batch_size: Optional[int] = typer.Option(None, help="Pairs per batch."),
     points: Optional[int] = typer.Option(None, help="Points drawn per cloud."),
     stride: Optional[int] = typer.Option(None, help="Use every stride-th training pair."),
@@ -40,8 +85,12 @@ def main(
     accelerator: str = typer.Option("auto", help="cpu, gpu, auto."),
     devices: str = typer.Option("auto", help="Number of devices or 'auto'."),
     strategy: str = typer.Option("auto", help="auto, ddp, ddp_spawn, ..."),
-    num_nodes: int = typer.Option(1, help="Nodes for multi-node DDP."),
-    out: Path = typer.Option(Path("runs/fit"), "--out", help="Run folder."),
+    num_nodes: int = typer.Option(1, min=1, help="Nodes for multi-node DDP."),
+    out: Path = typer.Option(Path("runs/fit"), "--out", callback=output_folder,
+                             help="Run folder; one that holds another run needs --resume (to continue it) or "
+                                  "--overwrite."),
+    overwrite: bool = typer.Option(False, "--overwrite",
+                                   help="Replace the run in --out (kept until this run saves its first checkpoint)."),
     resume: Optional[Path] = typer.Option(None, exists=True, dir_okay=False,
                                           help="Resume the whole trainer state from this checkpoint."),
     init: Optional[str] = typer.Option(None, callback=checkpoint_path, metavar="CHECKPOINT",
@@ -49,17 +98,22 @@ def main(
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in --resume / --init (only for "
                                                "files you trust: unpickling can run code)."),
-    limit_val_batches: Optional[int] = typer.Option(None, help="Validate on at most this many batches."),
+    limit_val_batches: Optional[int] = typer.Option(None, min=0, help="Validate on at most this many batches."),
 ) -> None:
     from egoflow.training.config import resolve_run_config
     from egoflow.training.run import TrainerOptions, fit
 
-    cfg = resolve_run_config(
-        config,
-        train={"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
-               "seed": seed, "precision": precision, "gradient_clip": gradient_clip},
-        data={"num_points": points, "stride": stride, "num_workers": workers},
-        model=model, model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval})
+    if resume is not None and overwrite:
+        raise typer.BadParameter("--resume continues the run in --out, --overwrite replaces it: give one",
+                                 param_hint="'--overwrite'")
+    train_options = {"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
+                     "seed": seed, "precision": precision, "gradient_clip": gradient_clip}
+    data_options = {"num_points": points, "stride": stride, "num_workers": workers}
+    model_options = {"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval}
+    _check_options({"train": train_options, "data": data_options, "model": model_options})
+    _check_trainer_flags(accelerator, strategy)
+    cfg = resolve_run_config(config, train=train_options, data=data_options, model=model,
+                             model_overrides=model_options)
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
     if max_minutes is not None:
         extra["max_time"] = timedelta(minutes=max_minutes)
@@ -67,5 +121,6 @@ def main(
                              num_nodes=num_nodes, extra=extra)
     console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
                   f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
-    best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint)
+    best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
+               overwrite=overwrite)
     console.print(f"best checkpoint: {best}")

@@ -25,6 +25,8 @@ from data_prep.store.schema import (
 def open_hdf5(path: str | os.PathLike) -> h5py.File:
     """Open any HDF5 file read-only; one-line `DataFormatError` if it is missing or not HDF5."""
     path = Path(path)
+    if path.is_dir():
+        raise DataFormatError(path, "is a folder, not an HDF5 file")
     if not path.is_file():
         raise DataFormatError(path, "no such file")
     try:
@@ -80,6 +82,11 @@ class PairStore:
 
     def __contains__(self, pair_id: str) -> bool:
         return pair_id in self._id_set
+
+    def has_flow(self, pair_id: str) -> bool:
+        """Whether the pair is labelled (stores ``flow``), without reading its arrays."""
+        group = self._handle()[PAIRS_GROUP].get(pair_id)
+        return isinstance(group, h5py.Group) and "flow" in group
 
     def __getitem__(self, key: str | int) -> PairRecord:
         pair_id = self.ids[key] if isinstance(key, (int, np.integer)) else key

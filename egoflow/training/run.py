@@ -2,20 +2,31 @@
 
 from __future__ import annotations
 
+import csv
+import os
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import lightning as L
+import torch
 import yaml
+from lightning.pytorch.loggers import CSVLogger
+from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+from lightning.pytorch.loggers.logger import rank_zero_experiment
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from egoflow.checkpoints import CheckpointError, load_checkpoint
+from data_prep.errors import DataFormatError
+from data_prep.io._files import write_atomic
+from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
-from egoflow.data.dataset import SamplingConfig
+from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
+from egoflow.errors import EgoflowError
 from egoflow.training.config import stored_run_config
 from egoflow.training.module import EgoFlowModule
+from egoflow.training.run_folder import RunFolder
 
 
 @dataclass
@@ -44,13 +55,22 @@ def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
 
 
 def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
-        resume: Optional[Path] = None, init: Optional[Path] = None, trust_checkpoint: bool = False) -> Path:
+        resume: Optional[Path] = None, init: Optional[Path] = None, trust_checkpoint: bool = False,
+        overwrite: bool = False) -> Path:
     """Train; returns the path of the best checkpoint (the last one without validation data).
 
-    ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary objects (see :func:`load_checkpoint`)."""
+    Everything that can be checked is checked before ``out_dir`` is touched: the folder itself (a run
+    there is replaced only with ``overwrite``, continued only with ``resume``; see
+    :mod:`egoflow.training.run_folder`), the data, ``init`` / ``resume`` and the Trainer flags. A run
+    that trains no step is an error. ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary
+    objects (see :func:`load_checkpoint`)."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     t = config["train"]
+    # DDP starts the other ranks by running this command again: only the first process owns the folder
+    folder = RunFolder(out_dir, resume=resume, overwrite=overwrite) if _launching_process() else None
+    if folder is not None:
+        folder.check()
     L.seed_everything(int(t["seed"]), workers=True, verbose=False)
 
     train_sampling, eval_sampling = sampling_configs(config)
@@ -58,17 +78,22 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     datamodule = PairDataModule(train=train, val=val, train_sampling=train_sampling, eval_sampling=eval_sampling,
                                 batch_size=int(t["batch_size"]), eval_batch_size=eval_bs,
                                 num_workers=int(config["data"]["num_workers"]))
+    datamodule.setup("fit")  # opens every file now, so a bad one is named before anything is written
     module = EgoFlowModule(config)
+    if module.weights.supervised:
+        refuse_unlabelled(datamodule.datasets["train"], t["mode"])
+    start_step = 0
     if init is not None:
         load_weights(module, init, trust=trust_checkpoint)
     if resume is not None:  # refused here, before the run folder is touched (Lightning then reads it again)
-        load_checkpoint(resume, trust=trust_checkpoint)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+        start_step = check_resumable(module, load_checkpoint(resume, trust=trust_checkpoint), resume,
+                                     int(t["max_steps"]))
 
     checkpoints = out_dir / "checkpoints"
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
-    best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor="val/EPE3D",
+    # unlabelled validation pairs log the self-supervised losses only (EgoFlowModule.validation_step)
+    monitor = "val/EPE3D" if val and any_labelled(datamodule.datasets["val"]) else "val/loss_total"
+    best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor=monitor,
                            mode="min", save_last=True, save_top_k=1) if val else \
         ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1, every_n_epochs=1,
                         save_last=True)  # the newest epoch and last.ckpt after every epoch: --resume has a point
@@ -78,21 +103,97 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
         extra.update(limit_val_batches=0, num_sanity_val_steps=0)
     if extra.get("enable_progress_bar", True):
         callbacks.append(RichProgressBar())
-    pl_trainer = L.Trainer(
-        accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
-        num_nodes=trainer.num_nodes, precision=t["precision"], max_epochs=int(t["epochs"]),
+    pl_trainer = _trainer(
+        trainer, precision=t["precision"], max_epochs=int(t["epochs"]),
         max_steps=int(t["max_steps"]), gradient_clip_val=t["gradient_clip"],
         check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
         logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir,
         plugins=[_SafeCheckpointIO(trust_checkpoint)], **extra)
-    pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
-    return Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
+    refuse_no_batches(datamodule.datasets["train"], train, int(config["data"]["stride"]), int(t["batch_size"]),
+                      pl_trainer.world_size)
+
+    with folder if folder is not None else nullcontext():
+        if folder is not None:
+            write_atomic(out_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False).encode())
+        pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
+        if pl_trainer.global_step <= start_step:
+            raise TrainingError(f"{out_dir}: no training step ran (stopped at step {pl_trainer.global_step}"
+                                + (f", --max-minutes {extra['max_time'].total_seconds() / 60:g} ran out"
+                                   if "max_time" in extra else "") + "); nothing was saved")
+        path = Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
+        if not path.is_file():
+            raise TrainingError(f"{out_dir}: training ended without saving a checkpoint ({path} is missing)")
+    return path
+
+
+class TrainingError(EgoflowError, RuntimeError):
+    """A run that ended without anything to show for it (no step trained, no checkpoint saved)."""
+
+
+def _launching_process() -> bool:
+    """True in the process the user started (not in a DDP rank Lightning or a launcher started)."""
+    from lightning.fabric.utilities.rank_zero import _get_rank
+
+    return (_get_rank() or 0) == 0 and os.environ.get("NODE_RANK", "0") == "0"
+
+
+def _trainer(options: TrainerOptions, **kwargs) -> L.Trainer:
+    """The Trainer of ``options``; a flag Lightning refuses (an unknown strategy, more devices than the
+    machine has, a GPU that is not there) is one line naming the flags."""
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    try:
+        return L.Trainer(accelerator=options.accelerator, devices=options.devices, strategy=options.strategy,
+                         num_nodes=options.num_nodes, **kwargs)
+    except (MisconfigurationException, ValueError) as exc:  # Lightning's two kinds for a refused flag
+        flags = f"--accelerator {options.accelerator} --devices {options.devices} --strategy {options.strategy}"
+        raise TrainingError(f"{flags}: {' '.join(str(exc).split())}") from None
+
+
+def refuse_unlabelled(dataset: PairDataset, mode: str) -> None:
+    """A supervised mode needs flow in every training pair: name the first file whose pairs lack it."""
+    missing: dict[int, list[str]] = {}
+    for store_i, pair_id in dataset.index:
+        if not dataset.stores[store_i].has_flow(pair_id):
+            missing.setdefault(store_i, []).append(pair_id)
+    for store_i, ids in missing.items():
+        shown = ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
+        raise UnlabelledDataError(f"{dataset.stores[store_i].path}: mode {mode!r} needs ground-truth flow, but "
+                                  f"{len(ids)} pair(s) have none ({shown}): train unlabelled data with --mode self")
+
+
+def any_labelled(dataset: PairDataset) -> bool:
+    return any(dataset.stores[store_i].has_flow(pair_id) for store_i, pair_id in dataset.index)
+
+
+def refuse_no_batches(dataset: PairDataset, paths: Sequence[Path], stride: int, batch_size: int,
+                      world_size: int) -> None:
+    """Training drops an incomplete last batch: a set smaller than one batch (per device) trains nothing."""
+    per_device = -(-len(dataset) // world_size)  # the distributed sampler pads every rank to this
+    if per_device >= batch_size:
+        return
+    pairs = sum(len(store) for store in dataset.stores)
+    kept = f"{len(dataset)} with --stride {stride}" if stride > 1 else f"{len(dataset)}"
+    devices = f" on each of {world_size} devices" if world_size > 1 else ""
+    raise DataFormatError(", ".join(map(str, paths)), f"{pairs} pair(s), {kept} to train on: fewer than one "
+                          f"batch of {batch_size}{devices}, so no training batch (lower --stride or --batch-size)")
+
+
+def check_resumable(module: EgoFlowModule, ckpt: dict, path: Path, max_steps: int) -> int:
+    """Refuse a ``--resume`` checkpoint Lightning could not continue with this model; its step."""
+    if "state_dict" not in ckpt or "loops" not in ckpt:
+        raise CheckpointError(f"{path}: not a checkpoint of `egoflow fit` (no trainer state to resume; "
+                              "--init loads weights only)")
+    check_weights_fit(module, ckpt["state_dict"], path, "the model of this run (--model / --config)")
+    step = int(ckpt.get("global_step", 0))
+    if max_steps != -1 and step >= max_steps:
+        raise CheckpointError(f"{path}: already at step {step}, so --max-steps {max_steps} leaves nothing to "
+                              "train (raise --max-steps)")
+    return step
 
 
 def _loggers(out_dir: Path) -> list:
-    from lightning.pytorch.loggers import CSVLogger
-
-    loggers = [CSVLogger(out_dir, name="logs", version="")]
+    loggers = [_ContinuedCSVLogger(out_dir, name="logs", version="")]
     try:
         from lightning.pytorch.loggers import TensorBoardLogger
 
@@ -101,6 +202,27 @@ def _loggers(out_dir: Path) -> list:
     except ImportError:
         pass
     return loggers
+
+
+class _ContinuedWriter(ExperimentWriter):
+    """Lightning's writer deletes an existing metrics.csv; a resumed run continues it instead (RunFolder
+    has made sure that a metrics.csv in the run folder is this run's)."""
+
+    def _check_log_dir_exists(self) -> None:
+        if os.path.isfile(self.metrics_file_path):
+            with open(self.metrics_file_path, newline="") as file:
+                # the columns already there, so that appended rows keep them
+                self.metrics_keys = sorted(next(csv.reader(file), []))
+
+
+class _ContinuedCSVLogger(CSVLogger):
+    @property
+    @rank_zero_experiment
+    def experiment(self) -> ExperimentWriter:
+        if self._experiment is None:
+            self._fs.makedirs(self.root_dir, exist_ok=True)
+            self._experiment = _ContinuedWriter(log_dir=self.log_dir)
+        return self._experiment
 
 
 class _SafeCheckpointIO(TorchCheckpointIO):
@@ -122,11 +244,8 @@ def load_weights(module: EgoFlowModule, path: Path, trust: bool = False) -> None
     state = ckpt["state_dict"]
     if not any(k.startswith("model.") for k in state):
         state = {f"model.{k}": v for k, v in state.items()}
-    result = module.load_state_dict(state, strict=False)
-    problems = [f"missing {k}" for k in result.missing_keys] + [f"unexpected {k}" for k in result.unexpected_keys]
-    if problems:
-        raise CheckpointError(f"{path}: weights do not fit this model: " + "; ".join(problems[:8])
-                         + (f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""))
+    check_weights_fit(module, state, path, "this model")
+    module.load_state_dict(state)
 
 
 def load_module(path: Path, map_location: str = "cpu", trust: bool = False) -> EgoFlowModule:
@@ -136,6 +255,9 @@ def load_module(path: Path, map_location: str = "cpu", trust: bool = False) -> E
     if config is None:
         raise CheckpointError(f"{path}: not an egoflow training checkpoint (no config in hyper_parameters)")
     module = EgoFlowModule(stored_run_config(config, f"{path}: stored config"))
+    if not isinstance(ckpt.get("state_dict"), dict):
+        raise CheckpointError(f"{path}: not an egoflow training checkpoint (no state_dict)")
+    check_weights_fit(module, ckpt["state_dict"], path, "the model its stored config describes")
     module.load_state_dict(ckpt["state_dict"])
     return module.eval().to(map_location)
 

@@ -1,0 +1,129 @@
+"""The run folder `egoflow fit` writes into, changed only by a run that gets somewhere.
+
+A folder holds a run when it has any of :data:`RUN_ENTRIES`. ``fit`` refuses such a folder unless it
+resumes the run the folder holds (``--resume OUT/checkpoints/...``) or replaces it (``--overwrite``).
+While training, :class:`RunFolder` keeps what was there:
+
+* ``--overwrite``: the old run's entries are moved into ``OUT/.replaced-run-PID/``;
+* ``--resume``: ``config.yaml``, ``logs/`` and ``tensorboard/`` are copied there (the checkpoints are
+  Lightning's to continue).
+
+A run that fails (an error, Ctrl-C, no training step) before it saved a checkpoint leaves the folder as
+it was: its own entries are removed and the kept ones put back; a folder it created is removed. Once
+it saved a checkpoint it is a run of its own that ``--resume`` can continue, so it is kept and the
+replaced run is gone. A run killed outright leaves the replaced run in ``OUT/.replaced-run-PID/``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Optional
+
+from egoflow.errors import EgoflowError
+
+RUN_ENTRIES = ("config.yaml", "checkpoints", "logs", "tensorboard")
+# what --resume continues in place (Lightning appends to the CSV log, so it is copied, not moved)
+_COPIED_ON_RESUME = ("config.yaml", "logs", "tensorboard")
+
+
+class RunFolderError(EgoflowError, ValueError):
+    """``--out`` cannot take this run: it is a file, or it holds another run."""
+
+
+def held_entries(path: Path) -> list[str]:
+    """The entries of a run that ``path`` holds (none: no run there)."""
+    return [name for name in RUN_ENTRIES if (path / name).exists()]
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return folder.resolve() in path.resolve().parents
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+class RunFolder:
+    """``with RunFolder(out, resume, overwrite): train`` (after :meth:`check`, before any work)."""
+
+    def __init__(self, path: Path, resume: Optional[Path] = None, overwrite: bool = False):
+        self.path, self.resume, self.overwrite = Path(path), resume, overwrite
+        self.kept = self.path / f".replaced-run-{os.getpid()}"
+        self._made: Optional[Path] = None   # the outermost folder this run created
+        self._held: list[str] = []
+        self._before: dict[str, tuple[int, int]] = {}
+
+    def check(self) -> None:
+        """Refuse, before anything is read or written, an ``--out`` this run must not write into."""
+        out = self.path
+        for folder in (out, *out.parents):
+            if folder.exists() and not folder.is_dir():
+                raise RunFolderError(f"{folder}: exists and is not a folder (--out takes a run folder)")
+        held = held_entries(out) if out.is_dir() else []
+        if not held or self.overwrite:
+            return
+        if self.resume is None:
+            raise RunFolderError(f"{out}: holds another run ({', '.join(held)}); continue it with --resume "
+                                 f"{out / 'checkpoints' / 'last.ckpt'}, replace it with --overwrite, or choose "
+                                 "another --out")
+        if not _inside(self.resume, out):
+            raise RunFolderError(f"{out}: holds another run than the one {self.resume} belongs to; resume into "
+                                 "an empty --out, or replace that run with --overwrite")
+
+    def _checkpoints(self) -> dict[str, tuple[int, int]]:
+        folder = self.path / "checkpoints"
+        if not folder.is_dir():
+            return {}
+        return {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.iterdir() if p.is_file()}
+
+    def __enter__(self) -> RunFolder:
+        missing = [f for f in (self.path, *self.path.parents) if not f.exists()]
+        self._made = missing[-1] if missing else None
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._held = held_entries(self.path)
+        if self._held and self.overwrite:
+            self.kept.mkdir()
+            for name in self._held:
+                os.replace(self.path / name, self.kept / name)
+        elif self._held:  # resuming in place
+            self.kept.mkdir()
+            for name in _COPIED_ON_RESUME:
+                source = self.path / name
+                if source.is_dir():
+                    shutil.copytree(source, self.kept / name, symlinks=True)
+                elif source.exists():
+                    shutil.copy2(source, self.kept / name)
+        self._before = self._checkpoints()
+        return self
+
+    def saved_a_checkpoint(self) -> bool:
+        return self._checkpoints() != self._before and bool(self._checkpoints())
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and not self.saved_a_checkpoint():
+            self._put_back()
+        elif self.kept.exists():
+            shutil.rmtree(self.kept)
+
+    def _put_back(self) -> None:
+        resumed = self._held and not self.overwrite
+        for name in _COPIED_ON_RESUME if resumed else RUN_ENTRIES:
+            _remove(self.path / name)
+        if self.kept.exists():
+            for entry in self.kept.iterdir():
+                os.replace(entry, self.path / entry.name)
+            self.kept.rmdir()
+        if self._made is not None:
+            # only folders this run made, and only if nothing else appeared in them meanwhile
+            for folder in (self.path, *self.path.parents):
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
+                if folder == self._made:
+                    break
