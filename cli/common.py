@@ -68,3 +68,66 @@ def parse_points(text: str) -> Optional[int]:
     if not text.strip().isdigit() or int(text) < 1:
         raise typer.BadParameter(f"{text!r}: expected a positive number of points or 'all'")
     return int(text)
+
+
+def _refuse_file_ancestor(path: Path) -> None:
+    for folder in path.parents:
+        if folder.exists() and not folder.is_dir():
+            raise typer.BadParameter(f"{path}: {folder} is a file, not a folder")
+
+
+def output_folder(value: Optional[Path]) -> Optional[Path]:
+    """An ``--out`` folder: it may not exist yet, but it (and every folder above it) is no file."""
+    if value is not None:
+        if value.exists() and not value.is_dir():
+            raise typer.BadParameter(f"{value}: is a file, not a folder")
+        _refuse_file_ancestor(value)
+    return value
+
+
+def output_file(value: Optional[Path]) -> Optional[Path]:
+    """An ``--out`` file: it may not exist yet, but it is no folder and its folders are no files."""
+    if value is not None:
+        if value.is_dir():
+            raise typer.BadParameter(f"{value}: is a folder, not a file")
+        _refuse_file_ancestor(value)
+    return value
+
+
+def torch_device(value: str) -> str:
+    """``--device``: a torch device this machine has (cpu, cuda, cuda:1, mps), refused before any work."""
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise typer.BadParameter(f"{value!r}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise typer.BadParameter(f"{value!r}: this machine has no CUDA device")
+        if device.index is not None and device.index >= count:
+            raise typer.BadParameter(f"{value!r}: this machine has {count} CUDA device(s), cuda:0..cuda:{count - 1}")
+    elif device.type == "mps" and not torch.backends.mps.is_available():
+        raise typer.BadParameter(f"{value!r}: this machine has no MPS device")
+    elif device.type not in ("cpu", "cuda", "mps"):
+        raise typer.BadParameter(f"{value!r}: egoflow runs on cpu, cuda or mps")
+    return value
+
+
+def preset(kind: str):
+    """A callback for an option naming a preset of ``configs/<kind>/`` or a YAML file: an unknown name
+    or a missing file is refused before any work (the file's content is checked when it is read)."""
+    def check(value: Optional[str]) -> Optional[str]:
+        if value is None:
+            return None
+        from egoflow.config import preset_names, preset_source
+
+        if preset_source(kind, value) == value:  # a path
+            if not Path(value).is_file():
+                raise typer.BadParameter(f"{value}: no such file")
+        elif value not in preset_names(kind):
+            raise typer.BadParameter(f"unknown {kind} preset {value!r} (known: {', '.join(preset_names(kind))}; "
+                                     "or give a .yaml path)")
+        return value
+    return check

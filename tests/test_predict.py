@@ -217,7 +217,7 @@ def test_predict_refuses_an_unreadable_checkpoint_and_an_unknown_output(checkpoi
     bad = _predict(tmp_path / "junk.ckpt", tmp_path / "pc.npy", tmp_path / "pc.npy", "--out", tmp_path / "o.npz")
     assert bad.exit_code == 1 and "junk.ckpt" in bad.output and "Traceback" not in bad.output
     other = _predict(checkpoint, tmp_path / "pc.npy", tmp_path / "pc.npy", "--out", tmp_path / "o.txt")
-    assert other.exit_code == 1 and ".npz, .ply or .h5" in other.output
+    assert other.exit_code == 2 and ".npz, .ply or .h5" in other.output  # an option error: exit 2
 
 
 def test_import_egoflow_stays_light():

@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from cli.choices import Frame
-from cli.common import checkpoint_path, console, fail, parse_points
+from cli.common import checkpoint_path, console, fail, output_file, parse_points, torch_device
 
 OUTPUTS = (".npz", ".ply", ".h5")
 
@@ -19,10 +19,10 @@ def main(
     checkpoint: str = typer.Argument(..., callback=checkpoint_path, metavar="CKPT",
                                      help="Checkpoint of `egoflow fit` or `egoflow import-checkpoint`, or "
                                           "pretrained:NAME."),
-    pc1: Optional[Path] = typer.Argument(None, help="First cloud: .npy (N×3, or N×≥3: x, y, z first), .ply, .pcd, "
+    pc1: Optional[Path] = typer.Argument(None, exists=True, dir_okay=False, help="First cloud: .npy (N×3, or N×≥3: x, y, z first), .ply, .pcd, "
                                                     "or KITTI Velodyne .bin."),
-    pc2: Optional[Path] = typer.Argument(None, help="Second cloud, any of the same formats."),
-    out: Path = typer.Option(..., "--out", help="Output file: .npz, .ply (PC1 with the flow per vertex) or .h5 "
+    pc2: Optional[Path] = typer.Argument(None, exists=True, dir_okay=False, help="Second cloud, any of the same formats."),
+    out: Path = typer.Option(..., "--out", callback=output_file, help="Output file: .npz, .ply (PC1 with the flow per vertex) or .h5 "
                                                 "(as `egoflow test --save-predictions`)."),
     data: Optional[Path] = typer.Option(None, "--data", exists=True, dir_okay=False,
                                         help="Instead of PC1 PC2: every pair of this schema-v1 pair file "
@@ -35,30 +35,35 @@ def main(
                                     "does (all of a cloud with fewer)."),
     iters: Optional[int] = typer.Option(None, min=0, help="Pose refinement steps K (default: the model's)."),
     seed: int = typer.Option(0, help="Seed of the --points draw."),
-    device: str = typer.Option("cpu", help="Torch device, e.g. cpu or cuda."),
+    device: str = typer.Option("cpu", callback=torch_device, help="Torch device, e.g. cpu or cuda."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
     if out.suffix.lower() not in OUTPUTS:
-        fail(f"--out {out}: choose a .npz, .ply or .h5 file")
+        fail(f"--out {out}: choose a .npz, .ply or .h5 file", code=2)
     if data is None and (pc1 is None or pc2 is None):
-        fail("give PC1 and PC2, or --data FILE.h5")
+        fail("give PC1 and PC2, or --data FILE.h5", code=2)
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
-        fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out")
+        fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
+             code=2)
 
     from egoflow.api import load_model
 
-    model = load_model(checkpoint, device=device, trust=trust_checkpoint)
     if data is not None:
-        _predict_pair_file(model, data, out, points, iters, seed)
+        from egoflow.training.run import eval_dataset
+
+        dataset = eval_dataset([data], None, seed=seed)  # the file is checked before the model is loaded
+        _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint), dataset, data, out,
+                           points, iters, seed)
         return
     from data_prep.io.point_files import read_point_file
     from data_prep.store import rotation_angle_and_translation
     from egoflow.api import as_points
 
-    clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]
+    clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]  # before the model loads
+    model = load_model(checkpoint, device=device, trust=trust_checkpoint)
     result = model.predict(*clouds, iters=iters, frame=frame, points=points, seed=seed)
     write_prediction(out, clouds[0][result.indices], result, name=f"{model.source} {pc1.name} -> {pc2.name}",
                      pair_id=pc1.stem)
@@ -71,11 +76,8 @@ def main(
                   + f"; frame {frame}", soft_wrap=True, highlight=False)
 
 
-def _predict_pair_file(model, data: Path, out: Path, points, iters, seed: int) -> None:
+def _predict_pair_file(model, dataset, data: Path, out: Path, points, iters, seed: int) -> None:
     from egoflow.training.evaluate import write_prediction_pairs
-    from egoflow.training.run import eval_dataset
-
-    dataset = eval_dataset([data], None, seed=seed)
 
     def pairs():
         for sample in dataset:

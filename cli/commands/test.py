@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Baseline, value
-from cli.common import checkpoint_path, console, fail, parse_points
+from cli.common import checkpoint_path, console, fail, output_folder, parse_points, torch_device
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.training.config import DataConfig
 
@@ -41,9 +41,9 @@ def main(
                                     f"({PUBLISHED_POINTS}: the published protocol); 'all': every point "
                                     f"(not the published protocol)."),
     seed: int = typer.Option(0, help="Seed of the evaluation sampling (a rerun scores the same points)."),
-    device: str = typer.Option("cpu", help="Torch device."),
+    device: str = typer.Option("cpu", callback=torch_device, help="Torch device."),
     limit: Optional[int] = typer.Option(None, min=1, help="Only the first N pairs."),
-    out: Path = typer.Option(Path("runs/test"), "--out", help="Folder for metrics.json, per_pair.csv, pictures."),
+    out: Path = typer.Option(Path("runs/test"), "--out", callback=output_folder, help="Folder for metrics.json, per_pair.csv, pictures."),
     save_predictions: bool = typer.Option(False, "--save-predictions",
                                           help="Also write predictions.h5 (predicted flow and pose per pair)."),
     refinement_check: bool = typer.Option(False, "--refinement-check",
@@ -57,7 +57,7 @@ def main(
     from egoflow.training.testing import TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
-        fail("give either a CHECKPOINT or --baseline icp|zero")
+        fail("give either a CHECKPOINT or --baseline icp|zero", code=2)
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check)

@@ -126,19 +126,27 @@ def write_prediction_pairs(name: str, pairs: Iterable[tuple[str, np.ndarray, np.
 
 
 def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] = None) -> None:
-    """``metrics.json`` (means, timing, provenance) and ``per_pair.csv`` in ``out_dir``."""
+    """``metrics.json`` (means, timing, provenance) and ``per_pair.csv`` in ``out_dir``, each written
+    atomically: a failed or interrupted write leaves the earlier file, never half of one."""
+    import io
+
+    from data_prep.io._files import write_atomic
+
     out_dir.mkdir(parents=True, exist_ok=True)
     payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
                "seconds_per_pair": result.seconds_per_pair, **(extra or {})}
     if result.steps:
         payload["refinement_steps"] = result.steps
-    (out_dir / "metrics.json").write_text(json.dumps(payload, indent=2))
-    np.save(out_dir / "point_errors.npy", result.point_errors.astype(np.float32))  # for later histograms
+    write_atomic(out_dir / "metrics.json", json.dumps(payload, indent=2).encode())
+    errors = io.BytesIO()
+    np.save(errors, result.point_errors.astype(np.float32))  # for later histograms
+    write_atomic(out_dir / "point_errors.npy", errors.getvalue())
     keys = ["pair_id"] + [k for k in METRIC_ORDER if k in result.per_pair[0]] + ["seconds"]
-    with open(out_dir / "per_pair.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(result.per_pair)
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=keys, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(result.per_pair)
+    write_atomic(out_dir / "per_pair.csv", table.getvalue().encode())
 
 
 def plot_error_histogram(results: list[EvaluationResult], path: Path, bins: int = 50) -> None:

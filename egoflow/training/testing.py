@@ -10,6 +10,7 @@ from typing import Optional, Sequence
 
 import torch
 
+from data_prep.io._files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.training.evaluate import (EvaluationResult, evaluate, plot_error_histogram, plot_qualitative,
                                        write_predictions, write_result)
@@ -97,5 +98,5 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     if opts.refinement_check and baseline is None and module.decomposed:
         check = refinement_check(_one_step_of_module(module), itertools.islice(dataset, opts.check_pairs),
                                  device=opts.device)
-        (opts.out / "refinement_check.json").write_text(json.dumps({**source, **protocol, **check}, indent=2))
+        write_atomic(opts.out / "refinement_check.json", json.dumps({**source, **protocol, **check}, indent=2).encode())
     return results
