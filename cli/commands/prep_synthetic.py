@@ -19,6 +19,7 @@ from cli.choices import RawFormat, Scenes, Size
 from cli.common import command_line, console, err_console, fail
 from data_prep.errors import DataFormatError
 from data_prep.store import rotation_angle_and_translation
+from data_prep.synthetic.pairs import empty_splits, too_few_pairs
 from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
 
 
@@ -41,6 +42,8 @@ def main(
     overwrite: bool = typer.Option(False, help="Replace existing output instead of resuming / refusing."),
 ) -> None:
     """Render synthetic scenes: HDF5 pairs by default, or a raw FlyingThings3D / KITTI tree."""
+    if raw is None and empty_splits(pairs or DEFAULT_PAIRS, val_fraction):
+        raise typer.BadParameter(too_few_pairs(pairs or DEFAULT_PAIRS, val_fraction), param_hint="'--pairs'")
     started = time.perf_counter()
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                         console=err_console, transient=True)

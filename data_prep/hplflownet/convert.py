@@ -242,6 +242,8 @@ def convert_hplflownet(
     if Path(options.out).exists() and not Path(options.out).is_dir():
         raise DataFormatError(options.out, "exists and is not a folder (--out takes a folder)")
     plans = plan_splits(options)
+    out = Path(options.out)
+    made = [folder for folder in (out, *out.parents) if not folder.exists()]  # innermost first
     reports, created = [], []
     try:
         for plan in plans:
@@ -262,5 +264,8 @@ def convert_hplflownet(
         for path in created:
             path.unlink(missing_ok=True)
             partial_path(path).unlink(missing_ok=True)
+        for folder in made:  # the folders this run made, if left empty: no trace of the failed run
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
         raise
     return reports

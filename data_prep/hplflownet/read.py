@@ -113,6 +113,8 @@ def read_cloud_into(path: Path, buffers: CloudBuffers) -> np.ndarray:
                 return load_cloud(path)
             cloud = buffers.cloud(shape[0])
             read = f.readinto(memoryview(cloud.reshape(-1)).cast("B"))
+    except DataFormatError:  # a ValueError too, but it already says what is wrong with the file
+        raise
     except (OSError, ValueError, EOFError) as err:
         raise DataFormatError(path, f"not a readable .npy array ({err})") from None
     if read != cloud.nbytes:

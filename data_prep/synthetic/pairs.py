@@ -134,23 +134,38 @@ def split_sizes(pairs: int, val_fraction: float) -> dict[str, int]:
     return {"train": pairs - val, "val": val}
 
 
+def empty_splits(pairs: int, val_fraction: float) -> list[str]:
+    """The splits ``pairs`` leave without a pair (val may be empty only when ``val_fraction`` is 0)."""
+    sizes = split_sizes(pairs, val_fraction)
+    return [split for split, n in sizes.items() if n == 0 and not (split == "val" and val_fraction == 0)]
+
+
+def too_few_pairs(pairs: int, val_fraction: float) -> str:
+    files = " and ".join(f"{split}.h5" for split in empty_splits(pairs, val_fraction))
+    return (f"{pairs} pair(s) with --val-fraction {val_fraction:g} leave {files} without a pair (give more "
+            "pairs, or --val-fraction 0 for train.h5 alone)")
+
+
 def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str = "street", val_fraction: float = 0.2,
                           points: int | None = None, max_depth: float = 35.0, size: str | Intrinsics | tuple = "small",
                           overwrite: bool = False, created_by: str = GENERATOR,
                           progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
     """Write ``out_dir/train.h5`` and ``out_dir/val.h5`` (dataset "synthetic"); returns their paths.
 
-    ``points`` defaults to the scene kind's. ``progress(split, done, total)`` is called after every
-    pair, skipped ones included."""
+    ``val_fraction=0`` writes train.h5 alone; any other split that would get no pair is refused (a
+    file with no pairs is one every reader refuses). ``points`` defaults to the scene kind's.
+    ``progress(split, done, total)`` is called after every pair, skipped ones included."""
     defaults = pair_defaults(scenes)
     intr = resolve_intrinsics(size, defaults.small, PAIRS_FULL)
     points = defaults.points if points is None else points
     sizes = split_sizes(pairs, val_fraction)
+    if empty_splits(pairs, val_fraction):
+        raise DataFormatError(out_dir, too_few_pairs(pairs, val_fraction))
     settings = {"generator": defaults.generator, "seed": int(seed), "pairs": int(sizes["train"] + sizes["val"]),
                 "points": int(points), "max_depth": float(max_depth),
                 "intrinsics": f"{intr.width}x{intr.height} f={intr.focal:g} cx={intr.cx:g} cy={intr.cy:g}"}
     paths = []
-    for split in SPLITS:
+    for split in (split for split in SPLITS if sizes[split]):
         path = Path(out_dir) / f"{split}.h5"
         with PairWriter(path, dataset="synthetic", split=split, created_by=created_by, overwrite=overwrite,
                         **settings) as writer:
