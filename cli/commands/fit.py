@@ -123,4 +123,4 @@ def main(
                   f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
     best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
                overwrite=overwrite)
-    console.print(f"best checkpoint: {best}")
+    console.print(f"best checkpoint: {best}", soft_wrap=True, highlight=False)  # a path on one line

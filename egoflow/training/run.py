@@ -93,10 +93,12 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
     # unlabelled validation pairs log the self-supervised losses only (EgoFlowModule.validation_step)
     monitor = "val/EPE3D" if val and any_labelled(datamodule.datasets["val"]) else "val/loss_total"
+    # RunFolder leaves only this run's files in checkpoints/, so a name there is overwritten, never versioned
+    # (last-v1.ckpt beside last.ckpt, as Lightning does when it resumes a run folder that was moved or copied)
     best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor=monitor,
-                           mode="min", save_last=True, save_top_k=1) if val else \
+                           mode="min", save_last=True, save_top_k=1, enable_version_counter=False) if val else \
         ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1, every_n_epochs=1,
-                        save_last=True)  # the newest epoch and last.ckpt after every epoch: --resume has a point
+                        save_last=True, enable_version_counter=False)  # after every epoch: --resume has a point
     callbacks.append(best)
     extra = dict(trainer.extra)
     if not val:  # nothing to validate on: Lightning must not ask the datamodule for a val loader

@@ -1,0 +1,421 @@
+"""Bad input as a new user gives it: one line naming the option or the file and the problem, exit 2 for an
+option refused before any work, exit 1 for bad data, configuration or checkpoints found while working, no
+traceback, and nothing written or changed that the command was not asked to replace."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+
+import lightning.pytorch  # noqa: F401  (its log handler binds the stderr of its import: this process's, not
+import numpy as np         # that of one CliRunner call, closed by the next, which would log a "Traceback")
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from cli.app import app
+from data_prep.store import PairRecord, PairWriter
+from egoflow.checkpoints import load_checkpoint
+
+runner = CliRunner()
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+FIT = ["fit", "--model", "tiny", "--mode", "full", "--points", "64", "--batch-size", "2", "--workers", "0",
+       "--stride", "1", "--iters", "1", "--accelerator", "cpu", "--devices", "1"]
+PROJ = np.array([[100.0, 0, 50, 0], [0, 100.0, 30, 0], [0, 0, 1, 0]])
+
+
+def _error_line(result) -> str:
+    """The one error line of a refused command (click's ``Error:`` for options, ours ``error:``)."""
+    assert "Traceback" not in result.output, result.output
+    errors = [line for line in result.output.splitlines() if line.lower().startswith("error:")]
+    assert len(errors) == 1, result.output
+    return errors[0]
+
+
+def _snapshot(folder) -> dict:
+    """Every entry under ``folder``: a file's bytes and mtime, a folder's presence."""
+    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns) if p.is_file() else "dir"
+            for p in sorted(folder.rglob("*"))}
+
+
+def _write(path, pairs=4, points=600, *, labelled=True, depth_shift=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:
+        for i in range(pairs):
+            pc1 = rng.uniform([-5, -2, 1], [5, 2, 30], size=(points, 3)).astype(np.float32)
+            pc1[:, 2] += depth_shift
+            motion = np.float32([0.2, 0.0, -0.4])
+            writer.write(PairRecord(pair_id=f"{i:07d}", pc1=pc1, flow=np.broadcast_to(motion, pc1.shape).copy()
+                                    if labelled else None, pc2=None if labelled else pc1 + motion,
+                                    source=f"pair {i}", proj=PROJ, image_size=(60, 100)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def pairs(tmp_path_factory):
+    return _write(tmp_path_factory.mktemp("data") / "train.h5")
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory, pairs):
+    """A real run of two steps (one epoch): config.yaml, logs/metrics.csv, checkpoints/{epoch-*, last}.ckpt."""
+    run = tmp_path_factory.mktemp("runs") / "run"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "2", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    return run
+
+
+@pytest.fixture
+def run_copy(trained_run, tmp_path):
+    copy = tmp_path / "existing"
+    shutil.copytree(trained_run, copy)
+    return copy
+
+
+# --- options: exit 2, nothing written ----------------------------------------------------------------
+
+@pytest.mark.parametrize("args, option", [
+    (["--points", "0"], "--points"), (["--lr", "-1"], "--lr"), (["--batch-size", "0"], "--batch-size"),
+    (["--max-steps", "0"], "--max-steps"), (["--iters", "0"], "--iters"), (["--workers", "-1"], "--workers"),
+    (["--precision", "7"], "--precision"), (["--max-minutes", "-1"], "--max-minutes"),
+    (["--accelerator", "bogus"], "--accelerator"), (["--strategy", "bogus"], "--strategy"),
+    (["--devices", "0"], "--devices"), (["--config", "no-such-experiment"], "--config"),
+    (["--model", "no-such-model"], "--model"), (["--model", "missing.yaml"], "--model"),
+    (["--num-nodes", "0"], "--num-nodes"),
+])
+def test_fit_option_errors_exit_2_naming_the_option(pairs, tmp_path, args, option):
+    out = tmp_path / "run"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--out", str(out)] + args)
+    assert result.exit_code == 2, result.output
+    assert f"Invalid value for '{option}'" in _error_line(result)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["file", "below a file"])
+def test_fit_out_that_is_a_file_exits_2(pairs, tmp_path, where):
+    (tmp_path / "notes.txt").write_text("keep me")
+    out = tmp_path / "notes.txt" if where == "file" else tmp_path / "notes.txt" / "run"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--out", str(out)])
+    assert result.exit_code == 2 and "'--out'" in _error_line(result) and "is a file" in result.output
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+def test_fit_resume_and_overwrite_together_exit_2(pairs, run_copy):
+    before = _snapshot(run_copy)
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--out", str(run_copy), "--overwrite",
+                                       "--resume", str(run_copy / "checkpoints" / "last.ckpt")])
+    assert result.exit_code == 2 and "--resume" in _error_line(result)
+    assert _snapshot(run_copy) == before
+
+
+# --- fit: bad data named, exit 1, no half-made run folder ---------------------------------------------
+
+def _bad_data(kind: str, tmp_path):
+    path = tmp_path / f"{kind}.h5"
+    if kind == "text":
+        path.write_text("not HDF5\n")
+    elif kind == "truncated":
+        good = _write(tmp_path / "good.h5")
+        path.write_bytes(good.read_bytes()[:20000])
+    elif kind == "foreign":
+        import h5py
+
+        with h5py.File(path, "w") as f:
+            f.attrs["schema"] = "something.else"
+    elif kind == "unlabelled":
+        _write(path, labelled=False)
+    return path
+
+
+@pytest.mark.parametrize("kind, words", [
+    ("text", "not a readable HDF5 file"), ("truncated", "not a readable HDF5 file"),
+    ("foreign", "not an egoflow pair file"),
+    ("unlabelled", "mode 'full' needs ground-truth flow, but 4 pair(s) have none"),
+])
+def test_bad_training_data_is_named_before_the_run_folder_is_made(tmp_path, kind, words):
+    data, out = _bad_data(kind, tmp_path), tmp_path / "runs" / "new"
+    result = runner.invoke(app, FIT + ["--data", str(data), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    line = _error_line(result)
+    assert line.startswith(f"error: {data}: ") and words in line
+    assert not (tmp_path / "runs").exists()
+    assert "best checkpoint" not in result.output
+
+
+def test_fewer_pairs_than_a_batch_exits_1_and_writes_nothing(tmp_path):
+    data, out = _write(tmp_path / "two.h5", pairs=2), tmp_path / "run"
+    result = runner.invoke(app, FIT + ["--data", str(data), "--stride", "4", "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    line = _error_line(result)
+    assert str(data) in line and "1 with --stride 4 to train on" in line and "no training batch" in line
+    assert not out.exists() and "best checkpoint" not in result.output
+
+
+def test_a_run_that_trains_no_step_exits_1_and_leaves_no_folder(pairs, tmp_path, monkeypatch):
+    """Whatever stops Lightning before its first step (a time budget, no batches), fit does not report
+    a checkpoint that does not exist."""
+    import lightning
+
+    monkeypatch.setattr(lightning.Trainer, "fit", lambda self, *args, **kwargs: None)
+    out = tmp_path / "run"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--out", str(out), "--max-minutes", "0.001"])
+    assert result.exit_code == 1, result.output
+    assert "no training step ran" in _error_line(result) and "--max-minutes 0.001" in result.output
+    assert "best checkpoint" not in result.output and not out.exists()
+
+
+# --- fit: an existing run is never lost ---------------------------------------------------------------
+
+@pytest.mark.parametrize("case", ["no flag", "overwrite, bad data", "resume, another model",
+                                  "resume, nothing left to train", "overwrite, fails while training",
+                                  "resume, fails while training", "resume, checkpoint of another run"])
+def test_existing_run_unchanged_after_a_failed_fit(pairs, run_copy, tmp_path, trained_run, case):
+    last = run_copy / "checkpoints" / "last.ckpt"
+    far = _write(tmp_path / "far.h5", depth_shift=100.0)  # no point nearer than 35 m: fails at the first batch
+    args, words = {
+        "no flag": (["--data", str(pairs)], "holds another run"),
+        "overwrite, bad data": (["--data", str(_bad_data("text", tmp_path)), "--model", "small", "--overwrite"],
+                                "not a readable HDF5 file"),
+        "resume, another model": (["--data", str(pairs), "--model", "small", "--resume", str(last)],
+                                  "weights do not fit the model of this run"),
+        "resume, nothing left to train": (["--data", str(pairs), "--max-steps", "2", "--resume", str(last)],
+                                          "already at step 2"),
+        "overwrite, fails while training": (["--data", str(far), "--overwrite"], "no point nearer than 35"),
+        "resume, fails while training": (["--data", str(far), "--max-steps", "4", "--resume", str(last)],
+                                         "no point nearer than 35"),
+        "resume, checkpoint of another run": (["--data", str(pairs), "--max-steps", "4", "--resume",
+                                               str(trained_run / "checkpoints" / "last.ckpt")],
+                                              "holds another run than the one"),
+    }[case]
+    before = _snapshot(run_copy)
+    result = runner.invoke(app, FIT + ["--out", str(run_copy)] + args)
+    assert result.exit_code == 1, result.output
+    assert words in _error_line(result)
+    assert _snapshot(run_copy) == before  # bytes, mtimes and entries: config.yaml, logs/metrics.csv, checkpoints
+
+
+def test_overwrite_replaces_the_whole_run(pairs, run_copy):
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "1", "--out", str(run_copy),
+                                       "--overwrite"])
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in (run_copy / "checkpoints").iterdir())
+    assert names == ["epoch-epoch=000-step=000001.ckpt", "last.ckpt"]  # no last-v1.ckpt beside an old last.ckpt
+    assert load_checkpoint(run_copy / "checkpoints" / "last.ckpt")["global_step"] == 1
+    assert sorted(p.name for p in run_copy.iterdir()) == ["checkpoints", "config.yaml", "logs"]  # nothing kept aside
+
+
+def test_resume_continues_the_metrics_log(pairs, run_copy):
+    log = run_copy / "logs" / "metrics.csv"
+    with open(log, newline="") as f:
+        old_rows = [{k: v for k, v in row.items() if v} for row in csv.DictReader(f)]
+    assert old_rows
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "4", "--out", str(run_copy),
+                                       "--resume", str(run_copy / "checkpoints" / "last.ckpt")])
+    assert result.exit_code == 0, result.output
+    with open(log, newline="") as f:
+        rows = [{k: v for k, v in row.items() if v} for row in csv.DictReader(f)]
+    assert rows[:len(old_rows)] == old_rows and len(rows) > len(old_rows)
+    assert load_checkpoint(run_copy / "checkpoints" / "last.ckpt")["global_step"] == 4
+    assert not [p.name for p in (run_copy / "checkpoints").iterdir() if "-v" in p.name]  # no last-v1.ckpt
+
+
+def test_unlabelled_validation_monitors_the_self_supervised_loss(pairs, tmp_path):
+    val, out = _write(tmp_path / "unlabelled.h5", pairs=2, labelled=False, seed=3), tmp_path / "run"
+    result = runner.invoke(app, FIT + ["--mode", "self", "--data", str(pairs), "--val", str(val), "--max-steps", "2",
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    best = result.output.split("best checkpoint:")[1].split()[0]
+    assert best.endswith(".ckpt") and "best-epoch=000" in best and (out / "checkpoints" / best.split("/")[-1]).is_file()
+    callbacks = load_checkpoint(out / "checkpoints" / "last.ckpt")["callbacks"]
+    assert [state["monitor"] for name, state in callbacks.items() if name.startswith("ModelCheckpoint")] == \
+        ["val/loss_total"]
+
+
+# --- checkpoints ----------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def mismatched_checkpoint(tmp_path_factory, tiny_checkpoint):
+    """A checkpoint whose weights are not those of the model its stored config describes."""
+    path = tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "mismatched.ckpt")
+    payload = torch.load(path, weights_only=True)
+    name = next(iter(payload["state_dict"]))
+    payload["state_dict"][name] = torch.zeros(3, 1, 7)
+    torch.save(payload, path)
+    return path
+
+
+def test_a_checkpoint_whose_weights_do_not_fit_its_config_is_one_line(mismatched_checkpoint, pairs, tmp_path):
+    np.save(tmp_path / "pc.npy", np.random.default_rng(0).uniform(1, 10, (300, 3)).astype(np.float32))
+    for args in (["test", str(mismatched_checkpoint), "--data", str(pairs), "--out", str(tmp_path / "t")],
+                 ["predict", str(mismatched_checkpoint), str(tmp_path / "pc.npy"), str(tmp_path / "pc.npy"),
+                  "--out", str(tmp_path / "p.npz")]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, result.output
+        line = _error_line(result)
+        assert str(mismatched_checkpoint) in line and "weights do not fit the model its stored config" in line
+    assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists()
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"just text\n", "neither a zip archive nor a pickle"), (b"", "an empty file"),
+    ("truncated", "not a readable torch checkpoint"),
+])
+def test_a_checkpoint_that_is_not_one_is_named(tiny_checkpoint, pairs, tmp_path, content, words):
+    path = tmp_path / "model.ckpt"
+    if content == "truncated":
+        whole = tiny_checkpoint(tmp_path / "whole.ckpt").read_bytes()
+        path.write_bytes(whole[:len(whole) // 2])
+    else:
+        path.write_bytes(content)
+    result = runner.invoke(app, ["test", str(path), "--data", str(pairs), "--out", str(tmp_path / "t")])
+    assert result.exit_code == 1 and words in _error_line(result) and str(path) in result.output
+    assert not (tmp_path / "t").exists()
+
+
+def test_fit_init_from_a_model_of_another_width_is_one_line(pairs, tmp_path):
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.module import EgoFlowModule
+
+    small = tmp_path / "small.ckpt"
+    torch.save({"state_dict": EgoFlowModule(resolve_run_config(model="small")).state_dict()}, small)
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--init", str(small), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "weights do not fit this model" in _error_line(result)
+    assert "in the file" in result.output and not (tmp_path / "r").exists()
+
+
+def test_fit_resume_from_a_weights_only_checkpoint_is_refused(pairs, tiny_checkpoint, tmp_path):
+    weights = tiny_checkpoint(tmp_path / "weights.ckpt")
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--resume", str(weights), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "no trainer state to resume" in _error_line(result)
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without a GPU")
+def test_fit_on_a_gpu_the_machine_lacks_is_one_line(pairs, tmp_path):
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--accelerator", "gpu", "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "--accelerator gpu" in _error_line(result)
+    assert not (tmp_path / "r").exists()
+
+
+# --- test and predict ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory, tiny_checkpoint):
+    return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.ckpt")
+
+
+@pytest.fixture
+def clouds(tmp_path):
+    rng = np.random.default_rng(0)
+    pc1 = rng.uniform([-5, -2, 1], [5, 2, 30], (300, 3)).astype(np.float32)
+    np.save(tmp_path / "pc1.npy", pc1)
+    np.save(tmp_path / "pc2.npy", pc1 + np.float32([0.1, 0, 0.3]))
+    (tmp_path / "notes.txt").write_text("keep me")
+    (tmp_path / "folder.npz").mkdir()
+    return tmp_path / "pc1.npy", tmp_path / "pc2.npy"
+
+
+@pytest.mark.parametrize("command, args, option", [
+    ("test", ["--device", "bogus"], "--device"), ("test", ["--out", "{tmp}/notes.txt"], "--out"),
+    ("test", ["--out", "{tmp}/notes.txt/t"], "--out"), ("test", ["--points", "0"], "--points"),
+    ("test", ["--limit", "0"], "--limit"), ("test", ["--iters", "0"], "--iters"),
+    ("predict", ["--device", "bogus"], "--device"), ("predict", ["--out", "{tmp}/folder.npz"], "--out"),
+    ("predict", ["--out", "{tmp}/notes.txt/p.npz"], "--out"),
+])
+def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_path, monkeypatch, command, args,
+                                               option):
+    import egoflow.api
+
+    def no_model(*a, **k):
+        raise AssertionError("the model was loaded")
+
+    monkeypatch.setattr(egoflow.api, "load_model", no_model)
+    base = ["test", str(checkpoint), "--data", str(pairs), "--out", str(tmp_path / "t")] if command == "test" else \
+        ["predict", str(checkpoint), *map(str, clouds), "--out", str(tmp_path / "p.npz")]
+    result = runner.invoke(app, base + [a.format(tmp=tmp_path) for a in args])
+    assert result.exit_code == 2, result.output
+    assert f"Invalid value for '{option}'" in _error_line(result)
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+    assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists()
+
+
+def test_test_without_checkpoint_or_baseline_exits_2(pairs, tmp_path):
+    result = runner.invoke(app, ["test", "--data", str(pairs), "--out", str(tmp_path / "t")])
+    assert result.exit_code == 2 and "--baseline" in _error_line(result)
+
+
+@pytest.mark.parametrize("which, code, words", [
+    ("missing", 2, "does not exist"), ("folder", 2, "is a directory"), ("text", 1, "not a readable .npy array"),
+])
+def test_predict_checks_its_clouds_before_loading_the_model(checkpoint, clouds, tmp_path, monkeypatch, which, code,
+                                                            words):
+    import egoflow.api
+
+    def no_model(*a, **k):
+        raise AssertionError("the model was loaded")
+
+    monkeypatch.setattr(egoflow.api, "load_model", no_model)
+    bad = tmp_path / "bad.npy"
+    if which == "folder":
+        bad.mkdir()
+    elif which == "text":
+        bad.write_text("x y z\n")
+    result = runner.invoke(app, ["predict", str(checkpoint), str(clouds[0]), str(bad), "--out",
+                                 str(tmp_path / "p.npz")])
+    assert result.exit_code == code, result.output
+    assert words in _error_line(result) and "bad.npy" in result.output
+    assert not (tmp_path / "p.npz").exists()
+
+
+def test_predict_on_a_bad_pair_file_does_not_load_the_model(checkpoint, tmp_path, monkeypatch):
+    import egoflow.api
+
+    monkeypatch.setattr(egoflow.api, "load_model", lambda *a, **k: pytest.fail("the model was loaded"))
+    data = _bad_data("truncated", tmp_path)
+    result = runner.invoke(app, ["predict", str(checkpoint), "--data", str(data), "--out", str(tmp_path / "p.h5")])
+    assert result.exit_code == 1 and str(data) in _error_line(result)
+    assert not (tmp_path / "p.h5").exists()
+
+
+# --- prep ----------------------------------------------------------------------------------------------
+
+def test_prep_check_of_a_folder_says_it_is_a_folder(tmp_path):
+    result = runner.invoke(app, ["prep", "check", str(tmp_path)])
+    assert result.exit_code == 1 and _error_line(result) == f"error: {tmp_path}: is a folder, not an HDF5 file"
+
+
+def test_hplflownet_float64_cloud_names_the_dtype_and_leaves_no_folder(tmp_path):
+    cloud = np.random.default_rng(0).uniform(-10, -1, (100, 3))
+    for split in ("train", "val"):
+        folder = tmp_path / "root" / split / "0000000"
+        folder.mkdir(parents=True)
+        np.save(folder / "pc1.npy", cloud.astype(np.float32))
+        np.save(folder / "pc2.npy", cloud if split == "train" else cloud.astype(np.float32))
+    out = tmp_path / "out" / "ft3d"
+    result = runner.invoke(app, ["prep", "hplflownet", str(tmp_path / "root"), "--dataset", "flyingthings3d",
+                                 "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    bad = tmp_path / "root" / "train" / "0000000" / "pc2.npy"
+    assert _error_line(result) == f"error: {bad}: dtype float64, expected float32"
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("args, empty", [(["--pairs", "1"], "val.h5"),
+                                         (["--pairs", "2", "--val-fraction", "0.9"], "train.h5")])
+def test_prep_synthetic_refuses_a_split_without_pairs(tmp_path, args, empty):
+    out = tmp_path / "synth"
+    result = runner.invoke(app, ["prep", "synthetic", str(out), "--points", "300"] + args)
+    assert result.exit_code == 2
+    line = _error_line(result)
+    assert "Invalid value for '--pairs'" in line and f"leave {empty} without a pair" in line
+    assert not out.exists()
+
+
+def test_prep_synthetic_without_a_val_share_writes_train_only(tmp_path):
+    out = tmp_path / "synth"
+    result = runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "1", "--points", "300",
+                                 "--val-fraction", "0"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["train.h5"]
+    assert runner.invoke(app, ["prep", "check", str(out / "train.h5")]).exit_code == 0
