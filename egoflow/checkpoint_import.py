@@ -25,11 +25,19 @@ POSE_PREFIX = "pose_net."
 
 
 class CheckpointImportError(CheckpointError):
-    """A checkpoint that does not fit the model; the message lists every offending key."""
+    """A checkpoint that does not fit the model; the message counts the offending keys of each kind and
+    names the first ones (a checkpoint of another architecture has hundreds), the attributes hold all."""
+
+    SHOWN = 8
 
     def __init__(self, source: str, missing: list[str], unexpected: list[str], misshaped: list[str]):
         self.missing, self.unexpected, self.misshaped = missing, unexpected, misshaped
-        parts = [f"{len(keys)} {what}: {', '.join(keys)}" for what, keys in
+
+        def named(keys: list[str]) -> str:
+            rest = len(keys) - self.SHOWN
+            return ", ".join(keys[:self.SHOWN]) + (f" and {rest} more" if rest > 0 else "")
+
+        parts = [f"{len(keys)} {what}: {named(keys)}" for what, keys in
                  (("missing", missing), ("unexpected", unexpected), ("mis-shaped", misshaped)) if keys]
         super().__init__(f"{source}: state_dict does not fit the model; " + "; ".join(parts))
 
@@ -121,6 +129,9 @@ def load_reference_model(model: nn.Module, sd: Mapping[str, Tensor], source: str
 def read_reference_checkpoint(path: Path, *, trusted: bool = False) -> dict[str, Tensor]:
     """The ``state_dict`` of a reference ``.pth.tar`` (a dict with ``state_dict``, or a bare state dict)."""
     payload = load_checkpoint(path, trust=trusted)
+    if "egoflow_config" in payload or "config" in (payload.get("hyper_parameters") or {}):
+        raise CheckpointError(f"{path}: already an egoflow checkpoint (of `egoflow fit` or `egoflow "
+                              "import-checkpoint`): give it to test, predict or fit --init as it is")
     sd = payload.get("state_dict", payload)
     if not isinstance(sd, dict) or not sd or not all(isinstance(v, Tensor) for v in sd.values()):
         raise CheckpointError(f"{path}: expected a dict with a 'state_dict' of tensors (the reference's layout)")

@@ -321,7 +321,7 @@ def clouds(tmp_path):
     ("test", ["--out", "{tmp}/notes.txt/t"], "--out"), ("test", ["--points", "0"], "--points"),
     ("test", ["--limit", "0"], "--limit"), ("test", ["--iters", "0"], "--iters"),
     ("predict", ["--device", "bogus"], "--device"), ("predict", ["--out", "{tmp}/folder.npz"], "--out"),
-    ("predict", ["--out", "{tmp}/notes.txt/p.npz"], "--out"),
+    ("predict", ["--out", "{tmp}/notes.txt/p.npz"], "--out"), ("predict", ["--points", "2"], "--points"),
 ])
 def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_path, monkeypatch, command, args,
                                                option):
@@ -419,3 +419,27 @@ def test_prep_synthetic_without_a_val_share_writes_train_only(tmp_path):
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == ["train.h5"]
     assert runner.invoke(app, ["prep", "check", str(out / "train.h5")]).exit_code == 0
+
+
+# --- the other commands' outputs -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, option", [
+    (["demo", "--out", "{tmp}/notes.txt"], "--out"),
+    (["bench", "lattice", "--json", "{tmp}/notes.txt/rows.json"], "--json"),
+    (["bench", "lattice", "--device", "bogus"], "--device"),
+    (["import-checkpoint", "{tmp}/notes.txt", "{tmp}/notes.txt/out.ckpt"], "output"),
+    (["import-checkpoint", "{tmp}/notes.txt", "{tmp}/out.ckpt", "--model", "no-such-model"], "--model"),
+])
+def test_outputs_below_a_file_and_unknown_names_exit_2_before_any_work(tmp_path, args, option):
+    (tmp_path / "notes.txt").write_text("keep me")
+    result = runner.invoke(app, [a.format(tmp=tmp_path) for a in args])
+    assert result.exit_code == 2 and f"Invalid value for '{option}'" in _error_line(result)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+def test_import_checkpoint_of_an_egoflow_checkpoint_says_so(checkpoint, tmp_path):
+    out = tmp_path / "again.ckpt"
+    result = runner.invoke(app, ["import-checkpoint", str(checkpoint), str(out), "--model", "tiny"])
+    assert result.exit_code == 1 and "already an egoflow checkpoint" in _error_line(result)
+    assert not out.exists()

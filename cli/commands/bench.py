@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from cli.common import console
+from cli.common import console, output_file, torch_device
 from egoflow.bench.registry import ALIASES, BENCHMARKS, resolve, run_benchmarks
 
 BenchName = Enum("BenchName", [(n, n) for n in [*BENCHMARKS, *ALIASES, "all"]], type=str)
@@ -17,10 +17,10 @@ BenchName = Enum("BenchName", [(n, n) for n in [*BENCHMARKS, *ALIASES, "all"]], 
 
 def main(
     name: BenchName = typer.Argument("all", help="Benchmark to run (model = models)."),
-    device: str = typer.Option("cpu", help="Torch device, e.g. cpu or cuda."),
+    device: str = typer.Option("cpu", callback=torch_device, help="Torch device, e.g. cpu or cuda."),
     repeats: int = typer.Option(10, min=1, help="Timed repetitions after warm-up (the median is reported)."),
     quick: bool = typer.Option(False, help="Smaller inputs, for a smoke run."),
-    json_out: Optional[Path] = typer.Option(None, "--json", dir_okay=False, help="Also write the rows to this JSON file."),
+    json_out: Optional[Path] = typer.Option(None, "--json", dir_okay=False, callback=output_file, help="Also write the rows to this JSON file."),
 ) -> None:
     from egoflow.bench.report import print_rows
 
@@ -29,4 +29,6 @@ def main(
         print_rows(f"egoflow bench {result.name} ({device})", result.rows, console, machine=result.machine)
         results[result.name] = result.to_json()
     if json_out is not None:
-        json_out.write_text(json.dumps(results, indent=2))
+        from data_prep.io._files import write_atomic
+
+        write_atomic(json_out, json.dumps(results, indent=2).encode())

@@ -15,7 +15,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.common import console, fail
+from cli.common import console, fail, output_folder
 
 def _run(args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
@@ -40,7 +40,7 @@ ROWS = {
 
 
 def main(
-    out: Path = typer.Option(Path("runs/demo"), "--out", help="Folder for the data, the run and the reports."),
+    out: Path = typer.Option(Path("runs/demo"), "--out", callback=output_folder, help="Folder for the data, the run and the reports."),
     minutes: float = typer.Option(1.5, min=0.05, help="Training time budget of the demo's own run."),
     pairs: int = typer.Option(40, min=12, help="FlyingThings3D-like pairs to render (20 % held out)."),
     points: int = typer.Option(512, min=64, help="Points per cloud in training and testing."),

@@ -8,16 +8,16 @@ from typing import Optional
 import typer
 
 from cli.choices import Variant, value
-from cli.common import console
+from cli.common import console, output_file, preset
 
 
 def main(
     source: Path = typer.Argument(..., exists=True, dir_okay=False,
                                   help="Reference checkpoint (.pth.tar, a dict with 'state_dict'; keys with or "
                                        "without the DataParallel 'module.' prefix)."),
-    output: Path = typer.Argument(..., dir_okay=False,
+    output: Path = typer.Argument(..., dir_okay=False, callback=output_file,
                                   help="Where to write our checkpoint (state_dict + egoflow_config)."),
-    model: str = typer.Option("paper", help="Model preset (paper, w8, small, tiny) or a model YAML path: the widths."),
+    model: str = typer.Option("paper", callback=preset("model"), help="Model preset (paper, w8, small, tiny) or a model YAML path: the widths."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed (with "
                                                          "pose_net.*); default: what the checkpoint holds."),
     iters_train: Optional[int] = typer.Option(None, min=1, help="Pose iterations K for training (default: preset)."),

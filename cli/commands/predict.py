@@ -49,8 +49,11 @@ def main(
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
 
-    from egoflow.api import load_model
+    from egoflow.api import MIN_POINTS, load_model
 
+    if points is not None and points < MIN_POINTS:
+        raise typer.BadParameter(f"{points}: the model needs at least {MIN_POINTS} points per cloud",
+                                 param_hint="'--points'")
     if data is not None:
         from egoflow.training.run import eval_dataset
 
