@@ -401,6 +401,23 @@ def test_hplflownet_float64_cloud_names_the_dtype_and_leaves_no_folder(tmp_path)
     assert not (tmp_path / "out").exists()
 
 
+def test_hplflownet_overwrite_on_bad_input_keeps_the_earlier_output(tmp_path):
+    cloud = np.random.default_rng(0).uniform(-10, -1, (100, 3)).astype(np.float32)
+    for split in ("train", "val"):
+        folder = tmp_path / "root" / split / "0000000"
+        folder.mkdir(parents=True)
+        np.save(folder / "pc1.npy", cloud)
+        np.save(folder / "pc2.npy", cloud)
+    out = tmp_path / "out"
+    args = ["prep", "hplflownet", str(tmp_path / "root"), "--dataset", "flyingthings3d", "--out", str(out)]
+    assert runner.invoke(app, args).exit_code == 0
+    before = _snapshot(out)
+    np.save(tmp_path / "root" / "val" / "0000000" / "pc2.npy", cloud.astype(np.float64))
+    result = runner.invoke(app, args + ["--overwrite"])
+    assert result.exit_code == 1 and "dtype float64" in _error_line(result)
+    assert _snapshot(out) == before
+
+
 @pytest.mark.parametrize("args, empty", [(["--pairs", "1"], "val.h5"),
                                          (["--pairs", "2", "--val-fraction", "0.9"], "train.h5")])
 def test_prep_synthetic_refuses_a_split_without_pairs(tmp_path, args, empty):

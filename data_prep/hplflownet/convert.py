@@ -12,6 +12,7 @@ anything is written.
 
 from __future__ import annotations
 
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -238,12 +239,21 @@ def convert_hplflownet(
 ) -> list[SplitReport]:
     """Convert every split; ``on_start(report, pairs_to_read)`` and ``on_pair(report)`` drive a
     progress display. Bad input raises DataFormatError (unless ``skip_bad``) after removing every
-    file this run started afresh."""
+    file this run started afresh and putting back the files ``overwrite`` was to replace."""
     if Path(options.out).exists() and not Path(options.out).is_dir():
         raise DataFormatError(options.out, "exists and is not a folder (--out takes a folder)")
     plans = plan_splits(options)
     out = Path(options.out)
     made = [folder for folder in (out, *out.parents) if not folder.exists()]  # innermost first
+    # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
+    # in a later split cannot leave the earlier output half replaced
+    replaced = {}
+    if options.overwrite:
+        for plan in plans:
+            path = output_path(options.out, plan.split)
+            if plan.found and path.exists():
+                replaced[path] = path.with_name(f".{path.name}.replaced")
+                os.replace(path, replaced[path])
     reports, created = [], []
     try:
         for plan in plans:
@@ -260,12 +270,18 @@ def convert_hplflownet(
             _convert_split(plan, options, created_by, report, on_start, on_pair)
             report.seconds = time.perf_counter() - started
             reports.append(report)
-    except DataFormatError:
-        for path in created:
-            path.unlink(missing_ok=True)
-            partial_path(path).unlink(missing_ok=True)
+    except BaseException as exc:
+        if isinstance(exc, DataFormatError):
+            for path in created:
+                path.unlink(missing_ok=True)
+                partial_path(path).unlink(missing_ok=True)
+        for path, kept in replaced.items():  # an interrupted run, too, leaves the earlier output in place
+            if kept.exists():
+                os.replace(kept, path)
         for folder in made:  # the folders this run made, if left empty: no trace of the failed run
             if folder.is_dir() and not any(folder.iterdir()):
                 folder.rmdir()
         raise
+    for kept in replaced.values():
+        kept.unlink(missing_ok=True)
     return reports

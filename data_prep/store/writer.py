@@ -13,7 +13,8 @@ Life of a file ``train.h5``:
   ``/incomplete``, and treats the finished pairs as done: ``pair_id in writer`` is True for
   them and ``write`` skips them. The file attributes (dataset, split, extra options) must match
   the earlier run's, so a rerun with other settings cannot mix data; it needs ``overwrite=True``,
-  which discards both files and starts afresh.
+  which starts a fresh temporary file; the finished file is replaced only when the new one is
+  complete.
 
 A process killed hard (SIGKILL, power loss) may leave an HDF5 file that no longer opens; the
 rerun then says so and asks for ``overwrite``.
@@ -64,12 +65,12 @@ class PairWriter:
         attrs = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "dataset": dataset, "split": split,
                  "frame": FRAME, **file_attrs}
         if overwrite:
-            self.path.unlink(missing_ok=True)
+            # the finished file stays until close() renames the new one over it: a failed run loses nothing
             self.partial.unlink(missing_ok=True)
         elif self.path.exists() and self.partial.exists():
             raise DataFormatError(self.path, f"both it and {self.partial.name} exist; keep one, or overwrite")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        reopening_final = self.path.exists()
+        reopening_final = self.path.exists() and not overwrite
         if reopening_final:
             os.replace(self.path, self.partial)
         try:
