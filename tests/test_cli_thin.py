@@ -170,8 +170,10 @@ def test_every_user_facing_error_is_an_egoflow_error():
     from egoflow.lattice.packing import LatticeRangeError
     from egoflow.layers.reference_keys import ReferenceStateDictError
     from egoflow.training.module import NonFiniteLossError
+    from egoflow.training.run import TrainingError
+    from egoflow.training.run_folder import RunFolderError
 
     for error in (DataFormatError, CheckpointImportError, CheckpointError, ConfigError, UnlabelledDataError,
-                  LatticeRangeError, ReferenceStateDictError, NonFiniteLossError):
+                  LatticeRangeError, ReferenceStateDictError, NonFiniteLossError, TrainingError, RunFolderError):
         assert issubclass(error, EgoflowError), error
     assert issubclass(DataFormatError, ValueError) and issubclass(NonFiniteLossError, RuntimeError)  # as before

@@ -16,13 +16,14 @@ _OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_t
 
 
 def _devices(value: str):
-    """``--devices``: a count, ``auto``, ``-1`` (every device) or a list of indices ``0,2``, as Lightning takes."""
+    """``--devices``: a count, ``auto``, ``-1`` (every device) or device indices ``0,2``, as Lightning takes them."""
     text = value.strip()
+    indices = [part.strip() for part in text.split(",") if part.strip()]
     if text.isdigit() and int(text) >= 1:
         return int(text)
-    if text in ("auto", "-1"):
-        return text if text == "auto" else -1
-    if "," in text and all(part.strip().isdigit() for part in text.split(",") if part.strip()) and text != ",":
+    if text == "-1":
+        return -1
+    if text == "auto" or ("," in text and indices and all(part.isdigit() for part in indices)):
         return text  # Lightning reads "0,2" as the device indices
     raise typer.BadParameter(f"{value!r}: expected a number of devices >= 1, 'auto', -1 (all) or indices "
                              "like 0,2", param_hint="'--devices'")
@@ -34,7 +35,7 @@ def _check_trainer_flags(accelerator: str, strategy: str) -> None:
     from lightning.pytorch.strategies import StrategyRegistry
 
     accelerators = ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())]
-    if accelerator.lower() not in accelerators:
+    if accelerator not in accelerators:
         raise typer.BadParameter(f"{accelerator!r} is not one of {', '.join(accelerators)}",
                                  param_hint="'--accelerator'")
     strategies = ["auto", *StrategyRegistry.available_strategies()]
@@ -83,7 +84,7 @@ def main(
     precision: Optional[str] = typer.Option(None, help="Lightning precision, e.g. 32-true, bf16-mixed."),
     gradient_clip: Optional[float] = typer.Option(None, help="Clip the gradient norm at this value."),
     accelerator: str = typer.Option("auto", help="cpu, gpu, auto."),
-    devices: str = typer.Option("auto", help="Number of devices or 'auto'."),
+    devices: str = typer.Option("auto", help="Number of devices, 'auto', -1 (all) or device indices (0,2)."),
     strategy: str = typer.Option("auto", help="auto, ddp, ddp_spawn, ..."),
     num_nodes: int = typer.Option(1, min=1, help="Nodes for multi-node DDP."),
     out: Path = typer.Option(Path("runs/fit"), "--out", callback=output_folder,
