@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Mode, Variant, value
-from cli.common import console, fail
+from cli.common import console, fail, output_folder, preset
 from egoflow.metric_labels import METRIC_LABELS
 
 
@@ -18,8 +18,9 @@ def main(
     data: Path = typer.Option(..., "--data", exists=True, dir_okay=False, help="Pair file (schema-v1 HDF5) whose "
                               "first pairs are trained on and scored."),
     batches: int = typer.Option(2, "--batches", min=1, help="Batches to overfit (Lightning's overfit_batches)."),
-    config: Optional[str] = typer.Option(None, "--config", help="Experiment config merged over the defaults."),
-    model: str = typer.Option("tiny", help="Model preset or YAML path."),
+    config: Optional[str] = typer.Option(None, "--config", callback=preset("experiments"),
+                                         help="Experiment config merged over the defaults."),
+    model: str = typer.Option("tiny", callback=preset("model"), help="Model preset or YAML path."),
     mode: Mode = typer.Option(Mode.full, help="Supervision."),
     variant: Optional[Variant] = typer.Option(None, help="total or decomposed (default: the model's)."),
     iters: int = typer.Option(2, min=1, help="Refinement iterations K, training and scoring."),
@@ -32,7 +33,9 @@ def main(
                                     help="Pass when the trained ROE and RLE (EPE3D for total flow) are at most "
                                          "this share of zero motion's."),
     accelerator: str = typer.Option("cpu", help="cpu, gpu, auto."),
-    out: Path = typer.Option(Path("runs/check-learning"), "--out", help="Run folder of the check's training."),
+    out: Path = typer.Option(Path("runs/check-learning"), "--out", callback=output_folder,
+                             help="Run folder of the check's training."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier run in --out."),
 ) -> None:
     from egoflow.training.config import resolve_run_config
     from egoflow.training.learning_check import run_learning_check
@@ -46,7 +49,7 @@ def main(
     console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {batch_size} from {data}, "
                   f"mode={cfg['train']['mode']} model={cfg['model']['name']} K={iters}, {steps} steps -> {out}")
     result = run_learning_check(cfg, data, out, batches, TrainerOptions(accelerator=accelerator, devices=1),
-                                threshold=threshold)
+                                threshold=threshold, overwrite=overwrite)
     table = Table(title=f"learning check on the {result.pairs} training pairs")
     for column in ("metric", "zero motion", "trained", "trained / zero", "checked"):
         table.add_column(column, justify="left" if column == "metric" else "right")

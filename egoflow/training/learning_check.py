@@ -50,12 +50,13 @@ def learning_check_config(config: dict) -> dict:
 
 
 def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, trainer: TrainerOptions,
-                       threshold: float = DEFAULT_THRESHOLD) -> LearningCheckResult:
-    """Train ``config`` (see :func:`learning_check_config`) on the first ``batches`` batches of ``data``."""
+                       threshold: float = DEFAULT_THRESHOLD, overwrite: bool = False) -> LearningCheckResult:
+    """Train ``config`` (see :func:`learning_check_config`) on the first ``batches`` batches of ``data``
+    into the run folder ``out_dir`` (a run there is replaced only with ``overwrite``, as in ``fit``)."""
     cfg = learning_check_config(config)
     options = TrainerOptions(accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
                              num_nodes=trainer.num_nodes, extra={**trainer.extra, "overfit_batches": batches})
-    checkpoint = fit(cfg, [data], [], out_dir, options)
+    checkpoint = fit(cfg, [data], [], out_dir, options, overwrite=overwrite)
     module = load_module(checkpoint)
     pairs = batches * int(cfg["train"]["batch_size"])
     dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
