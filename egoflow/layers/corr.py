@@ -8,8 +8,9 @@ import torch
 from torch import Tensor, nn
 
 from egoflow.lattice.types import LatticeScale
+from egoflow.layers import fast_ops
 from egoflow.layers.bcl import TapStack
-from egoflow.layers.ops import gather_rows, splat
+from egoflow.layers.ops import gather_rows, reference_ops_enabled, splat
 from egoflow.layers.reference_keys import load_reference
 
 
@@ -63,6 +64,11 @@ class CorrBCL(nn.Module):
         if prev is not None:
             splatted = splat(prev, scale.pc1.barycentric, scale.pc1.offsets, feat1.shape[0])
             table1 = torch.cat([splatted, feat1], dim=1)
+        if self.chunk_size is None and not reference_ops_enabled():
+            patch = self.patch
+            y = fast_ops.correlation_patch(table1, feat2, scale.corr_pc1, scale.corr_pc2, patch.tap_weight,
+                                           patch.tap_bias)
+            return self.displacement.forward_gathered(patch.finish(y))
         pc1_parts, pc2_parts = [scale.corr_pc1], [scale.corr_pc2]
         if self.chunk_size is not None:
             pc1_parts, pc2_parts = scale.corr_pc1.split(self.chunk_size), scale.corr_pc2.split(self.chunk_size)

@@ -1,0 +1,124 @@
+"""The fast kernels of the lattice ops: the same values as the plain ones of ``egoflow.layers.ops``,
+computed as cached sparse products (``egoflow.layers.sparse``) with dense matmuls around them.
+
+Two changes of order, both exact in real arithmetic:
+
+* splat and slice are one CSR product each (the splat's density normalisation folded into the entries);
+* a lattice convolution with few channels multiplies first and gathers after: ``Z = table @ [W_0 ... W_T]``
+  on the source rows, then ``out[h] = sum_t Z[nb[h, t], t]``, one CSR product. It gathers ``C_out``
+  instead of ``C_in`` floats per (vertex, tap) and its backward is another product, not a scatter.
+  In the correlation, pc2's half is multiplied once per pc2 vertex instead of once per
+  (pc1 vertex, displacement) that reaches it, 15x fewer multiply-adds at radius 1.
+
+Wide layers (``by_tap``) keep their per-tap matmuls over present neighbours only (those skip the
+multiplies of absent taps, the bulk of the work there), with a gather whose backward is a CSR product.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from torch import Tensor
+
+from egoflow.layers.sparse import SparseOperator, cached, point_operators, tap_operator
+
+
+def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: int, normalize: bool,
+          eps: float) -> Tensor:
+    dtype = torch.promote_types(features.dtype, barycentric.dtype)
+    plain, normalised = point_operators(barycentric, offsets, num_vertices, dtype, eps)
+    return (normalised if normalize else plain).t(features.to(dtype))
+
+
+def slice_features(table: Tensor, barycentric: Tensor, offsets: Tensor) -> Tensor:
+    dtype = torch.promote_types(table.dtype, barycentric.dtype)
+    plain, _ = point_operators(barycentric, offsets, table.shape[0], dtype, _SLICE_EPS)
+    return plain @ table.to(dtype)
+
+
+# The slice matrix does not depend on eps; one value shared with splat's default keeps one cache entry.
+_SLICE_EPS = 1e-5
+
+
+def tap_weights(weight: Tensor) -> Tensor:
+    """``(T, C, C_out)`` -> ``(C, T·C_out)``: every tap's matrix side by side, column ``t·C_out + o``."""
+    taps, channels, out_channels = weight.shape
+    return weight.permute(1, 0, 2).reshape(channels, taps * out_channels)
+
+
+def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor], *,
+                        owner: Optional[Tensor] = None) -> Tensor:
+    """``out[h] = bias + sum_t table[nb[h, t]] @ W_t`` as ``M @ (table @ [W_0 ... W_T])``.
+
+    ``owner``: the tensor the matrix is cached on when ``neighbors`` is a fresh view of it."""
+    taps, _, out_channels = weight.shape
+    dtype = torch.promote_types(table.dtype, weight.dtype)
+    per_tap = (table.to(dtype) @ tap_weights(weight.to(dtype))).reshape(table.shape[0] * taps, out_channels)
+    out = tap_operator(neighbors, table.shape[0], dtype, owner=owner) @ per_tap
+    return out if bias is None else out + bias
+
+
+def _selection(index: Tensor, num_sources: int, dtype: torch.dtype) -> SparseOperator:
+    """The ``(n, num_sources)`` matrix picking row ``index[i]`` for row i (every index present)."""
+    def build() -> SparseOperator:
+        rows = torch.arange(index.numel(), device=index.device)
+        ones = torch.ones(index.numel(), dtype=dtype, device=index.device)
+        return SparseOperator.from_rows(rows, index, ones, (index.numel(), num_sources))
+    return cached(index, ("select", num_sources, dtype), build)
+
+
+class _Gather(torch.autograd.Function):
+    """``table.index_select(0, index)`` whose backward sums rows by a cached CSR product."""
+
+    @staticmethod
+    def forward(ctx, table: Tensor, index: Tensor, op: SparseOperator) -> Tensor:
+        ctx.op = op
+        return table.index_select(0, index)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        return ctx.op.transpose @ grad.contiguous(), None, None
+
+
+def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
+    """The plain ``by_tap`` kernel (one matmul per tap over present neighbours) with a product backward."""
+    num_vertices = neighbors.shape[0]
+    dtype = torch.promote_types(table.dtype, weight.dtype)
+    present = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))
+    taps_rows, source, counts = present
+    rows = taps_rows
+    op = _selection(source, table.shape[0], table.dtype)
+    gathered = _Gather.apply(table, source, op)
+    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)
+    if bias is not None:
+        out.add_(bias)
+    for tap_rows, tap_rows_gathered, tap_weight, count in zip(
+            rows.split(counts), gathered.split(counts), weight.unbind(0), counts):
+        if count == num_vertices:
+            out.addmm_(tap_rows_gathered, tap_weight)
+        elif count > 0:
+            out.index_add_(0, tap_rows, tap_rows_gathered @ tap_weight)
+    return out
+
+
+def _present_by_tap(neighbors: Tensor) -> tuple[Tensor, Tensor, list[int]]:
+    """Rows of every present (tap, vertex) pair tap-major, their source rows, and the count per tap."""
+    taps, rows = (neighbors >= 0).T.nonzero(as_tuple=True)
+    source = neighbors[rows, taps]
+    return rows, source, torch.bincount(taps, minlength=neighbors.shape[1]).tolist()
+
+
+def correlation_patch(table1: Tensor, feat2: Tensor, pc1_index: Tensor, pc2_index: Tensor, weight: Tensor,
+                      bias: Tensor) -> Tensor:
+    """The patch contraction of CorrBCL before its activations: ``(n, T_disp, width)``.
+
+    ``y[h, i] = bias + sum_j T1[pc1[h, j]] @ W_j[:C1] + sum_j feat2[pc2[h, i, j]] @ W_j[C1:]``, both sums as
+    a multiply-first convolution (``pc2_index`` viewed as an ``(n·T_disp, T_patch)`` neighbour table).
+    """
+    n, displacement_taps, _ = pc2_index.shape
+    own = table1.shape[1]
+    first = blur_multiply_first(table1, pc1_index, weight[:, :own], bias)
+    second = blur_multiply_first(feat2, pc2_index.reshape(n * displacement_taps, -1), weight[:, own:], None,
+                                 owner=pc2_index)
+    return second.reshape(n, displacement_taps, -1) + first[:, None]

@@ -1,0 +1,223 @@
+"""Constant sparse matrices applied to dense tables, with the transpose as their backward.
+
+Every lattice op is a linear map whose structure is fixed by the lattice: splat and slice mix
+``d+1`` rows per point, a lattice convolution (after its per-tap multiply) sums one row per present
+neighbour. As a CSR matrix the forward is one sparse-dense product, and the backward is a product
+with the transposed matrix, another CSR built once: no scatter (``index_add``) anywhere, which on
+the CPU was 3-10x slower than the product for the same rows. The matrices are built once per
+lattice table and cached on the table tensor, so every layer on that lattice, and the forward and
+the backward, reuse them. Plain PyTorch (CSR products run on the CPU and on CUDA).
+"""
+
+from __future__ import annotations
+
+import warnings
+import weakref
+from typing import Callable, Optional, Union
+
+import numpy as np
+import torch
+from torch import Tensor
+
+_CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
+
+
+def _csr(crow: Tensor, col: Tensor, values: Tensor, shape: tuple[int, int]) -> Tensor:
+    with warnings.catch_warnings():  # "CSR support is in beta": we rely only on csr @ dense
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.sparse_csr_tensor(crow, col, values, size=shape, check_invariants=False)
+
+
+def _row_pointers(counts: Tensor) -> Tensor:
+    return torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
+
+
+def _stable_order(keys: Tensor, bound: int) -> Tensor:
+    """Permutation sorting int64 ``keys`` (all in [0, bound)) stably."""
+    n = keys.numel()
+    if keys.device.type == "cpu" and bound * max(n, 1) < 2**63:
+        # key·n + position is unique, so an unstable sort of it is the stable sort of the keys;
+        # numpy's int64 sort is far faster than torch's stable sort on the CPU.
+        composite = np.sort(keys.numpy() * n + np.arange(n, dtype=np.int64))
+        return torch.from_numpy(composite % n)
+    return torch.sort(keys, stable=True).indices
+
+
+def _fixed_width(cols: Tensor, values: Tensor, num_cols: int) -> Tensor:
+    """CSR of an ``(n, k)`` table of columns and entries, k per row (absent entries: value 0)."""
+    n, k = cols.shape
+    crow = torch.arange(0, n * k + 1, k, device=cols.device) if k else cols.new_zeros(n + 1)
+    return _csr(crow, cols.reshape(-1), values.reshape(-1), (n, num_cols))
+
+
+class SparseOperator:
+    """A constant matrix ``M`` (CSR): ``M @ x`` and ``M.t(x)`` (= ``M^T @ x``), each differentiable with
+    the other as its backward. ``transpose``: ``M^T`` as CSR, or how to build it on first use (an
+    evaluation of ``M @ x`` never needs it)."""
+
+    def __init__(self, matrix: Tensor, transpose: Union[Tensor, Callable[[], Tensor]]):
+        self.matrix = matrix
+        self.shape = tuple(matrix.shape)
+        self._transpose = transpose
+
+    @classmethod
+    def from_rows(cls, rows: Tensor, cols: Tensor, values: Tensor, shape: tuple[int, int],
+                  order: Optional[Tensor] = None) -> SparseOperator:
+        """Entries in row-major order (``rows`` sorted); the transpose by a stable sort of the columns."""
+        counts = torch.bincount(rows, minlength=shape[0]) if rows.numel() else rows.new_zeros(shape[0])
+        matrix = _csr(_row_pointers(counts), cols, values, shape)
+
+        def transpose() -> Tensor:
+            by_col = _stable_order(cols, shape[1]) if order is None else order
+            col_counts = torch.bincount(cols, minlength=shape[1]) if cols.numel() else cols.new_zeros(shape[1])
+            return _csr(_row_pointers(col_counts), rows[by_col], values[by_col], (shape[1], shape[0]))
+        return cls(matrix, transpose)
+
+    @property
+    def transpose(self) -> Tensor:
+        if callable(self._transpose):
+            self._transpose = self._transpose()
+        return self._transpose
+
+    def __matmul__(self, x: Tensor) -> Tensor:
+        return _Product.apply(x, self, False)
+
+    def t(self, x: Tensor) -> Tensor:
+        """``M^T @ x``."""
+        return _Product.apply(x, self, True)
+
+
+class _Product(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x: Tensor, op: SparseOperator, transposed: bool) -> Tensor:
+        ctx.op, ctx.transposed = op, transposed
+        return (op.transpose if transposed else op.matrix) @ x.contiguous()
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        if not ctx.needs_input_grad[0]:
+            return None, None, None
+        op = ctx.op
+        return (op.matrix if ctx.transposed else op.transpose) @ grad.contiguous(), None, None
+
+
+def cached(owner: Tensor, key: tuple, build: Callable[[], SparseOperator],
+           depends_on: Optional[Tensor] = None) -> SparseOperator:
+    """``build()`` once per ``owner`` tensor (and ``key``), rebuilt if ``owner`` or ``depends_on`` changed.
+
+    Stored on the tensor object itself, so an operator lives exactly as long as its lattice table.
+    A table changed in place (its ``_version`` moves) or another ``depends_on`` tensor gets a new one.
+    """
+    store = owner.__dict__.setdefault(_CACHE_ATTRIBUTE, {})
+    stamp = (owner._version,) if depends_on is None else (owner._version, depends_on._version)
+    entry = store.get(key)
+    if entry is not None:
+        op, saved_stamp, ref = entry
+        if saved_stamp == stamp and (ref is None or ref() is depends_on):
+            return op
+    op = build()
+    store[key] = (op, stamp, None if depends_on is None else weakref.ref(depends_on))
+    return op
+
+
+def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
+                 owner: Optional[Tensor] = None) -> SparseOperator:
+    """``(n, T)`` neighbour table -> the ``(n, num_sources·T)`` matrix with ``(M @ Z)[h] = sum_t Z[nb[h,t]·T + t]``.
+
+    ``Z`` is a table already multiplied by each tap's weight (``(num_sources·T, C)``, row ``s·T + t``),
+    so ``M @ Z`` is the lattice convolution. T entries per row, absent neighbours (-1) as zeros: no
+    masking to build it. A lattice's own neighbourhood is symmetric (``nb[h, t] = s`` exactly when
+    ``nb[s, -t] = h``, -t the opposite offset), so its transpose is the same table with the taps
+    reversed, one entry per row, without a sort; other tables (the correlation's) are sorted.
+    """
+    def build() -> SparseOperator:
+        n, taps = neighbors.shape
+        present = neighbors >= 0
+        tap = torch.arange(taps, device=neighbors.device)
+        cols = neighbors.clamp_min(0) * taps + tap
+        values = present.to(dtype)
+        matrix = _fixed_width(cols, values, num_sources * taps)
+        opposite = _opposite_taps(neighbors) if n == num_sources else None
+        if opposite is not None:
+            reversed_table = neighbors[:, opposite].reshape(-1, 1)
+            transpose = _fixed_width(reversed_table.clamp_min(0), (reversed_table >= 0).to(dtype), n)
+            return SparseOperator(matrix, transpose)
+
+        def sorted_transpose() -> Tensor:  # only a backward needs it
+            kept = present.reshape(-1).nonzero().squeeze(1)
+            kept_cols = cols.reshape(-1).take(kept)
+            order = kept.take(_stable_order(kept_cols, num_sources * taps))
+            col_counts = torch.bincount(kept_cols, minlength=num_sources * taps)
+            return _csr(_row_pointers(col_counts), torch.div(order, taps, rounding_mode="floor"),
+                        values.reshape(-1).take(order), (num_sources * taps, n))
+        return SparseOperator(matrix, sorted_transpose)
+    owner = neighbors if owner is None else owner
+    return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype), build)
+
+
+_KNOWN_OPPOSITES: dict[int, list[int]] = {}  # by tap count: every lattice table of a run shares one order
+
+
+def _opposite_taps(neighbors: Tensor) -> Optional[list[int]]:
+    """For a symmetric neighbour table, tap t's opposite tap (``nb[nb[h, t], opposite[t]] == h``), else None.
+
+    The permutation last found for this many taps is tried first; otherwise it is read off one
+    present entry per tap. Either way it is checked on every entry (one gather), so a table that is
+    not symmetric, or only nearly, gets None and the sorted transpose.
+    """
+    taps = neighbors.shape[1]
+    known = _KNOWN_OPPOSITES.get(taps)
+    if known is not None and _is_opposite(neighbors, known):
+        return known
+    found = _read_opposite(neighbors)
+    if found is not None and _is_opposite(neighbors, found):
+        _KNOWN_OPPOSITES[taps] = found
+        return found
+    return None
+
+
+def _read_opposite(neighbors: Tensor) -> Optional[list[int]]:
+    n, taps = neighbors.shape
+    present = neighbors >= 0
+    if n == 0:
+        return None
+    first = present.to(torch.int8).argmax(0)  # a row where tap t is present (0 if none is)
+    target = neighbors[first, torch.arange(taps, device=neighbors.device)]
+    opposite = []
+    for t in range(taps):
+        if target[t] < 0:  # tap absent everywhere: it has no entries to mirror
+            opposite.append(t)
+            continue
+        matches = (neighbors[target[t]] == first[t]).nonzero()
+        if matches.numel() != 1:
+            return None
+        opposite.append(int(matches[0, 0]))
+    return opposite
+
+
+def _is_opposite(neighbors: Tensor, opposite: list[int]) -> bool:
+    n, taps = neighbors.shape
+    present = neighbors >= 0
+    back = neighbors.clamp_min(0).take(neighbors.clamp_min(0) * taps + torch.tensor(opposite, device=neighbors.device))
+    rows = torch.arange(n, device=neighbors.device).unsqueeze(1)
+    # Every entry maps back, and opposite is an involution: then nb[s, opposite[t]] = h also implies
+    # nb[h, t] = s, so the reversed table lists each column of the matrix exactly.
+    return bool(((back == rows) | ~present).all()) and all(opposite[o] == t for t, o in enumerate(opposite))
+
+
+def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dtype: torch.dtype,
+                    eps: float) -> tuple[SparseOperator, SparseOperator]:
+    """The ``(P, H)`` slice matrix ``L[p, offsets[p, k]] = barycentric[p, k]`` of a cloud, and the same
+    matrix with each entry divided by its vertex's ``(sum of weights + eps)``: the density-normalised
+    splat is that one transposed (``.t(features)``), the plain splat ``L.t(features)``."""
+    def build() -> tuple[SparseOperator, SparseOperator]:
+        points, corners = offsets.shape
+        weights = barycentric.detach().to(dtype).reshape(-1)
+        rows = torch.arange(points, device=offsets.device).repeat_interleave(corners)
+        cols = offsets.reshape(-1)
+        order = _stable_order(cols, num_vertices)  # both matrices' transposes: built by the splat anyway
+        density = torch.zeros(num_vertices, dtype=dtype, device=offsets.device).index_add_(0, cols, weights)
+        normalised = weights / (density + eps)[cols]
+        return (SparseOperator.from_rows(rows, cols, weights, (points, num_vertices), order),
+                SparseOperator.from_rows(rows, cols, normalised, (points, num_vertices), order))
+    return cached(offsets, ("points", num_vertices, dtype, eps), build, depends_on=barycentric)
