@@ -13,6 +13,7 @@ BENCHMARKS = {
     "lattice": "egoflow.bench.lattice",
     "bcl": "egoflow.bench.bcl",
     "models": "egoflow.bench.models",
+    "train": "egoflow.bench.train",
     "store": "egoflow.bench.store",
     "data": "egoflow.bench.data",
     "prep_flyingthings": "egoflow.bench.prep_flyingthings",

@@ -1,0 +1,149 @@
+"""`egoflow bench train`: one optimiser step (forward, both losses' passes, backward, Adam) of the
+training module, fast lattice ops against the plain reference ops measured in the same run.
+
+Rows (issue 19): tiny 4 x 512 hybrid K = 5, small 4 x 2048 hybrid K = 5, paper widths 1 x 8192 full
+K = 1; ``quick`` runs tiny 2 x 128 hybrid K = 2 only (a smoke run). Input: FlyingThings3D-like
+synthetic pairs (``egoflow prep synthetic --scenes flyingthings``, seed 7), sampled as training
+samples (``PairDataset``), float32, training mode (dropout on, the same masks for both paths).
+The baseline is the same step under :func:`egoflow.layers.ops.use_reference_ops`: the plain kernels.
+
+Both implementations run in one fresh process, alternating step by step, so a change of the
+machine's load hits both alike; the medians of the timed steps are compared. The matmul share is
+the self time of the matrix products (dense ``mm`` / ``addmm`` / ``bmm`` and, on the fast path, the
+CSR products, which are ``addmm`` too) in ``torch.profiler`` over one more step. Peak memory is
+measured for each path in its own fresh process, on its first step (what a new run pays).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import torch
+
+from egoflow.bench.memory import PeakMemory, in_fresh_process
+from egoflow.bench.report import BenchRow
+from egoflow.bench.timing import median_time
+
+SEED = 7  # the pairs of `egoflow prep synthetic --scenes flyingthings --seed 7`
+CASES = (  # (preset, batch, points, mode, K)
+    ("tiny", 4, 512, "hybrid", 5),
+    ("small", 4, 2048, "hybrid", 5),
+    ("paper", 1, 8192, "full", 1),
+)
+QUICK_CASES = (("tiny", 2, 128, "hybrid", 2),)
+MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm", "aten::baddbmm", "aten::matmul",
+              "aten::_sparse_csr_mm", "aten::_sparse_mm"}
+IMPLEMENTATIONS = ("fast", "reference")
+
+
+def training_batch(batch: int, points: int, device: str) -> dict:
+    """``batch`` FlyingThings3D-like pairs, ``points`` points each, as the training loader gives them."""
+    from data_prep.synthetic.pairs import write_synthetic_pairs
+    from egoflow.data import PairDataset, collate_pairs
+    from egoflow.data.dataset import SamplingConfig
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_synthetic_pairs(Path(tmp), pairs=batch, seed=SEED, scenes="flyingthings", val_fraction=0.0)
+        dataset = PairDataset([Path(tmp) / "train.h5"], SamplingConfig(num_points=points), train=False)
+        samples = collate_pairs([dataset[i] for i in range(batch)])
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in samples.items()}
+
+
+def training_step(case: tuple, device: str, batch_data: dict):
+    """A training module of the case and its step (seeded per call, so dropout draws the same masks)."""
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.module import EgoFlowModule
+
+    preset, batch, _, mode, k = case
+    torch.manual_seed(0)
+    config = resolve_run_config(model=preset, train={"mode": mode, "batch_size": batch, "seed": 0},
+                                model_overrides={"iters_train": k, "iters_eval": k})
+    module = EgoFlowModule(config).to(device)
+    module.train()
+    optimizer = torch.optim.Adam(module.parameters(), lr=1e-4)
+    calls = [0]
+
+    def step() -> float:
+        torch.manual_seed(calls[0])
+        calls[0] += 1
+        optimizer.zero_grad(set_to_none=True)
+        total = module._losses(batch_data)["total"]
+        total.backward()
+        optimizer.step()
+        return float(total.detach())
+    return step
+
+
+def _in_mode(implementation: str, step):
+    from egoflow.layers.ops import use_reference_ops
+
+    def run():
+        with use_reference_ops(implementation == "reference"):
+            return step()
+    return run
+
+
+def matmul_share(step, device: str) -> float:
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / max(total, 1e-9)
+
+
+def _compare(case: tuple, device: str, repeats: int) -> dict:
+    """In this (fresh) process: both paths alternating, median step of each, losses, matmul shares."""
+    data = training_batch(case[1], case[2], device)
+    steps = {name: _in_mode(name, training_step(case, device, data)) for name in IMPLEMENTATIONS}
+    losses = {name: step() for name, step in steps.items()}  # the warm-up steps: same seed, same batch
+    walls = {name: [] for name in IMPLEMENTATIONS}
+    cpus = {name: [] for name in IMPLEMENTATIONS}
+    for _ in range(max(repeats, 1)):
+        for name, step in steps.items():
+            timing = median_time(step, 1, device, warmup=False)
+            walls[name].append(timing.wall_s)
+            cpus[name].append(timing.cpu_s)
+    shares = {name: matmul_share(step, device) for name, step in steps.items()}
+    median = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
+    return {"wall": {n: median(v) for n, v in walls.items()}, "cpu": {n: median(v) for n, v in cpus.items()},
+            "loss": losses, "matmul": shares}
+
+
+def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
+    data = training_batch(case[1], case[2], device)
+    step = _in_mode(implementation, training_step(case, device, data))
+    with PeakMemory(device) as memory:
+        step()
+    return memory.above_start_mib
+
+
+def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
+    threads = f"{torch.get_num_threads()} threads" if device == "cpu" else device
+    # A step takes seconds to a minute on 2 cores, and each repeat runs both paths.
+    reps = min(repeats, 3) if device == "cpu" else repeats
+    rows = []
+    for case in QUICK_CASES if quick else CASES:
+        preset, batch, points, mode, k = case
+        case_reps = 1 if preset == "paper" and device == "cpu" else reps
+        result = in_fresh_process(_compare, case, device, case_reps, device=device)
+        peaks = {name: in_fresh_process(_first_step_peak, case, device, name, device=device)
+                 for name in IMPLEMENTATIONS}
+        wall, cpu, loss, share = result["wall"], result["cpu"], result["loss"], result["matmul"]
+        what = f"train step {preset} {batch}x{points} {mode} K={k} ({threads})"
+        drift = abs(loss["fast"] - loss["reference"]) / max(abs(loss["reference"]), 1e-12)
+        rows.append(BenchRow(
+            what, wall["fast"], "s", wall["reference"], "reference ops, same run",
+            notes=(f"CPU time {cpu['fast']:.3g} s vs {cpu['reference']:.3g} s "
+                   f"({cpu['reference'] / max(cpu['fast'], 1e-12):.2f}x); matmul {share['fast']:.0%} of the step "
+                   f"(reference {share['reference']:.0%}); loss rel. diff {drift:.1e}; median of {case_reps}"),
+            extra={"cpu_s": cpu, "matmul_share": share, "loss": loss}))
+        rows.append(BenchRow(f"  peak memory, first step", peaks["fast"], "MiB", peaks["reference"],
+                             "reference ops, same run",
+                             notes="above the start, fresh process per path" if device == "cpu"
+                             else "max CUDA memory allocated above the start"))
+    return rows
