@@ -1,0 +1,228 @@
+"""The fast lattice ops (cached sparse products) against the plain reference kernels: values, gradients,
+gradcheck, the transposes they build, their cache, the switch, and a few training steps with each."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch.autograd import gradcheck
+
+from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
+from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur, slice_features, splat
+from egoflow.layers import sparse
+from egoflow.layers.ops import reference_ops_enabled, use_reference_ops
+from test_bcl import random_cloud, random_scale, random_table
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+TAPS = 15
+
+
+def both(fn, *inputs):
+    """``fn``'s output and the gradients of a fixed random projection of it, fast then reference."""
+    results = []
+    for reference in (False, True):
+        leaves = [x.detach().clone().requires_grad_() for x in inputs]
+        with use_reference_ops(reference):
+            out = fn(*leaves)
+        probe = torch.randn(out.shape, generator=torch.Generator().manual_seed(1), dtype=out.dtype).to(out.device)
+        grads = torch.autograd.grad((out * probe).sum(), leaves)
+        results.append((out.detach(), grads))
+    return results
+
+
+def assert_same(results, rtol=1e-10, atol=1e-12):
+    (fast, fast_grads), (ref, ref_grads) = results
+    torch.testing.assert_close(fast, ref, rtol=rtol, atol=atol)
+    for a, b in zip(fast_grads, ref_grads):
+        torch.testing.assert_close(a, b, rtol=rtol, atol=atol)
+
+
+def lattice_cloud(device: str, points: int = 60, seed: int = 0):
+    """A real lattice (symmetric neighbourhoods) of two small random clouds, float64."""
+    gen = torch.Generator().manual_seed(seed)
+    pc1 = (torch.rand(2, points, 3, generator=gen, dtype=torch.float64) * 4).to(device)
+    pc2 = pc1 + 0.1 * torch.randn(2, points, 3, generator=gen, dtype=torch.float64).to(device)
+    table = ScaleTable((ScaleSpec(2.0, 1, 1, 1), ScaleSpec(1.0, 1, 1, 1)))
+    return build_lattice(pc1, pc2, table)
+
+
+# ---------------------------------------------------------------- values and gradients, fast = reference
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_splat_and_slice_match_the_reference(device, normalize):
+    gen = torch.Generator().manual_seed(0)
+    cloud = random_cloud(30, 12, gen, device)
+    features = torch.randn(30, 5, generator=gen, dtype=torch.float64).to(device)
+    table = torch.randn(12, 5, generator=gen, dtype=torch.float64).to(device)
+    assert_same(both(lambda f: splat(f, cloud.barycentric, cloud.offsets, 12, normalize=normalize), features))
+    assert_same(both(lambda t: slice_features(t, cloud.barycentric, cloud.offsets), table))
+
+
+@pytest.mark.parametrize("method", ["auto", "by_tap", "multiply_first"])
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_blur_matches_the_reference(device, method, symmetric):
+    gen = torch.Generator().manual_seed(1)
+    if symmetric:  # a real lattice: the transpose is the table with its taps reversed
+        neighbors = lattice_cloud(device)[0].pc1.blur_neighbors
+    else:          # random tables: the transpose is sorted
+        neighbors = random_table(25, TAPS, 25, gen).to(device)
+    rows = neighbors.shape[0]
+    for channels, out_channels in ((3, 4), (70, 64)):  # narrow (multiply first) and wide (by_tap) layers
+        table = torch.randn(rows, channels, generator=gen, dtype=torch.float64).to(device)
+        weight = torch.randn(TAPS, channels, out_channels, generator=gen, dtype=torch.float64).to(device)
+        bias = torch.randn(out_channels, generator=gen, dtype=torch.float64).to(device)
+        assert_same(both(lambda t, w, b: blur(t, neighbors, w, b, method=method), table, weight, bias))
+
+
+def test_blur_between_two_tables_of_different_sizes(device):
+    gen = torch.Generator().manual_seed(2)
+    neighbors = random_table(9, TAPS, 20, gen, identity_first=False).to(device)  # 9 outputs read 20 sources
+    table = torch.randn(20, 3, generator=gen, dtype=torch.float64).to(device)
+    weight = torch.randn(TAPS, 3, 2, generator=gen, dtype=torch.float64).to(device)
+    assert_same(both(lambda t, w: blur(t, neighbors, w, method="multiply_first"), table, weight))
+
+
+@pytest.mark.parametrize("prev", [0, 2])
+def test_layers_match_the_reference(device, prev):
+    gen = torch.Generator().manual_seed(3)
+    torch.manual_seed(3)
+    scale = random_scale(8, 6, 7, gen, device)
+    down = DownBCL(3, [4, 2]).double().to(device)
+    up = UpBCL(3, [4, 2]).double().to(device)
+    corr = CorrBCL(3, prev, [2, 2], [3, 2]).double().to(device)
+    features = torch.randn(8, 3, generator=gen, dtype=torch.float64).to(device)
+    table = torch.randn(6, 3, generator=gen, dtype=torch.float64).to(device)
+    feat2 = torch.randn(7, 3, generator=gen, dtype=torch.float64).to(device)
+    assert_same(both(lambda f: down(f, scale.pc1), features))
+    assert_same(both(lambda t: up(t, scale.pc1), table))
+    previous = torch.randn(8, prev, generator=gen, dtype=torch.float64).to(device) if prev else None
+    if previous is None:
+        assert_same(both(lambda a, b: corr(a, b, scale), table, feat2))
+    else:
+        assert_same(both(lambda a, b, p: corr(a, b, scale, p), table, feat2, previous))
+
+
+def test_layers_on_a_real_lattice_match_the_reference(device):
+    pyramid = lattice_cloud(device, points=80, seed=4)
+    torch.manual_seed(4)
+    scale = pyramid[1]
+    corr = CorrBCL(5, 0, [4], [3]).double().to(device)
+    feat1 = torch.randn(scale.pc1.num_vertices, 5, dtype=torch.float64).to(device)
+    feat2 = torch.randn(scale.pc2.num_vertices, 5, dtype=torch.float64).to(device)
+    assert_same(both(lambda a, b: corr(a, b, scale), feat1, feat2))
+    down = DownBCL(5, [6]).double().to(device)
+    points = torch.randn(pyramid[0].pc1.num_points, 5, dtype=torch.float64).to(device)
+    assert_same(both(lambda f: down(f, pyramid[0].pc1), points))
+
+
+# ---------------------------------------------------------------- gradcheck of the fast path itself
+
+def test_gradcheck_fast_ops(device):
+    gen = torch.Generator().manual_seed(5)
+    cloud = random_cloud(6, 4, gen, device)  # barycentric weights are constants here: the fast path
+    neighbors = lattice_cloud(device, points=6)[0].pc1.blur_neighbors
+    n = neighbors.shape[0]
+    features = torch.randn(6, 2, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    table = torch.randn(4, 2, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    lattice_table = torch.randn(n, 2, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    weight = torch.randn(TAPS, 2, 3, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    bias = torch.randn(3, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    assert not reference_ops_enabled()
+    assert gradcheck(lambda f: splat(f, cloud.barycentric, cloud.offsets, 4), (features,))
+    assert gradcheck(lambda t: slice_features(t, cloud.barycentric, cloud.offsets), (table,))
+    for method in ("multiply_first", "by_tap"):
+        assert gradcheck(lambda t, w, b: blur(t, neighbors, w, b, method=method), (lattice_table, weight, bias))
+        assert gradcheck(lambda t, w, b: blur(t, cloud.blur_neighbors, w, b, method=method), (table, weight, bias))
+    scale = random_scale(6, 4, 5, gen, device)
+    corr = CorrBCL(2, 0, [2], [2]).double().to(device)
+    feat2 = torch.randn(5, 2, generator=gen, dtype=torch.float64).to(device).requires_grad_()
+    assert gradcheck(lambda a, b: corr(a, b, scale), (table, feat2))
+
+
+# ---------------------------------------------------------------- the matrices and their cache
+
+def dense_taps(neighbors: torch.Tensor, sources: int) -> torch.Tensor:
+    n, taps = neighbors.shape
+    dense = torch.zeros(n, sources * taps, dtype=torch.float64)
+    for h in range(n):
+        for t in range(taps):
+            if neighbors[h, t] >= 0:
+                dense[h, neighbors[h, t] * taps + t] = 1
+    return dense
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_tap_matrix_and_its_transpose_are_exact(symmetric):
+    if symmetric:
+        neighbors = lattice_cloud("cpu", points=20)[0].pc2.blur_neighbors
+        assert sparse._opposite_taps(neighbors) is not None  # the lattice's tables are symmetric
+    else:
+        neighbors = random_table(11, TAPS, 11, torch.Generator().manual_seed(6))
+        assert sparse._opposite_taps(neighbors) is None
+    n = neighbors.shape[0]
+    op = sparse.tap_operator(neighbors, n, torch.float64)
+    expected = dense_taps(neighbors, n)
+    torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)
+    torch.testing.assert_close(op.transpose.to_dense(), expected.T, rtol=0, atol=0)
+
+
+def test_a_table_changed_in_place_gets_new_matrices():
+    gen = torch.Generator().manual_seed(7)
+    neighbors = random_table(10, TAPS, 10, gen)
+    table = torch.randn(10, 2, generator=gen, dtype=torch.float64)
+    weight = torch.randn(TAPS, 2, 2, generator=gen, dtype=torch.float64)
+    blur(table, neighbors, weight, method="multiply_first")
+    first = sparse.tap_operator(neighbors, 10, torch.float64)
+    assert sparse.tap_operator(neighbors, 10, torch.float64) is first  # built once, reused
+    neighbors[:, 1:] = -1  # only the vertex itself is left
+    torch.testing.assert_close(blur(table, neighbors, weight, method="multiply_first"), table @ weight[0])
+    assert sparse.tap_operator(neighbors, 10, torch.float64) is not first
+
+
+def test_the_switch_selects_the_plain_kernels(monkeypatch):
+    gen = torch.Generator().manual_seed(8)
+    cloud = random_cloud(10, 5, gen, "cpu")
+    features = torch.randn(10, 2, generator=gen, dtype=torch.float64)
+    with use_reference_ops():
+        assert reference_ops_enabled()
+        splat(features, cloud.barycentric, cloud.offsets, 5)
+        assert not hasattr(cloud.offsets, sparse._CACHE_ATTRIBUTE)  # no sparse matrix was built
+        with use_reference_ops(False):
+            splat(features, cloud.barycentric, cloud.offsets, 5)
+            assert hasattr(cloud.offsets, sparse._CACHE_ATTRIBUTE)
+    assert not reference_ops_enabled()
+
+
+# ---------------------------------------------------------------- training: the same losses with both paths
+
+def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, tmp_path):
+    from egoflow.data import PairDataset, collate_pairs
+    from egoflow.data.dataset import SamplingConfig
+    from egoflow.training.config import resolve_run_config
+    from egoflow.training.module import EgoFlowModule
+
+    path = write_pairs(tmp_path / "pairs.h5", pairs=2, points=300)
+    dataset = PairDataset([path], SamplingConfig(num_points=96), train=False)
+    batch = collate_pairs([dataset[0], dataset[1]])
+    config = resolve_run_config(model="tiny", train={"mode": "hybrid", "batch_size": 2, "seed": 0},
+                                model_overrides={"iters_train": 2, "iters_eval": 2})
+    histories = []
+    for reference in (False, True):
+        torch.manual_seed(0)
+        module = EgoFlowModule(config)
+        module.train()
+        optimizer = torch.optim.Adam(module.parameters(), lr=1e-3)
+        losses = []
+        with use_reference_ops(reference):
+            for step in range(5):
+                torch.manual_seed(100 + step)  # the same dropout masks on both paths
+                optimizer.zero_grad()
+                total = module._losses(batch)["total"]
+                total.backward()
+                optimizer.step()
+                losses.append(total.item())
+        histories.append(losses)
+    fast, plain = (np.array(h) for h in histories)
+    assert np.all(np.isfinite(fast)) and fast[0] != fast[-1]  # it trained
+    np.testing.assert_allclose(fast, plain, rtol=1e-3)
