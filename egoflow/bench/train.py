@@ -17,6 +17,7 @@ measured for each path in its own fresh process, on its first step (what a new r
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 
 import torch
@@ -32,6 +33,9 @@ CASES = (  # (preset, batch, points, mode, K)
     ("paper", 1, 8192, "full", 1),
 )
 QUICK_CASES = (("tiny", 2, 128, "hybrid", 2),)
+EVAL_CHECKPOINT = "pretrained:ft-hybrid-tiny"
+EVAL_PAIRS, EVAL_POINTS = 10, 8192   # `egoflow test` defaults: 8192 points per cloud
+QUICK_EVAL = (2, 1024)
 MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm", "aten::baddbmm", "aten::matmul",
               "aten::_sparse_csr_mm", "aten::_sparse_mm"}
 IMPLEMENTATIONS = ("fast", "reference")
@@ -122,6 +126,36 @@ def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
     return memory.above_start_mib
 
 
+def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
+    """`egoflow test` of the shipped tiny checkpoint on the same pairs, both paths alternating: s/pair."""
+    from data_prep.synthetic.pairs import write_synthetic_pairs
+    from egoflow.api import resolve_checkpoint
+    from egoflow.layers.ops import use_reference_ops
+    from egoflow.training.testing import TestOptions, run_tests
+
+    checkpoint = resolve_checkpoint(EVAL_CHECKPOINT)
+    reported = {name: [] for name in IMPLEMENTATIONS}  # the s/pair `egoflow test` itself reports
+    command = {name: [] for name in IMPLEMENTATIONS}   # the whole call, per pair
+    epe = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        write_synthetic_pairs(Path(tmp) / "data", pairs=pairs, seed=SEED, scenes="flyingthings", val_fraction=0.0)
+        for repeat in range(max(repeats, 1) + 1):  # the first round warms up
+            for name in IMPLEMENTATIONS:
+                opts = TestOptions(data=[Path(tmp) / "data" / "train.h5"], out=Path(tmp) / name, points=points,
+                                   device=device, renders=0)
+                with use_reference_ops(name == "reference"):
+                    start = time.perf_counter()
+                    result = run_tests(opts, checkpoint)[0]
+                    elapsed = time.perf_counter() - start
+                epe[name] = float(result.means["EPE3D"])
+                if repeat:
+                    reported[name].append(result.seconds_per_pair)
+                    command[name].append(elapsed / pairs)
+    median = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
+    return {"s_per_pair": {n: median(v) for n, v in reported.items()},
+            "command_s_per_pair": {n: median(v) for n, v in command.items()}, "epe": epe}
+
+
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
     threads = f"{torch.get_num_threads()} threads" if device == "cpu" else device
     # A step takes seconds to a minute on 2 cores, and each repeat runs both paths.
@@ -146,4 +180,12 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                              "reference ops, same run",
                              notes="above the start, fresh process per path" if device == "cpu"
                              else "max CUDA memory allocated above the start"))
+    pairs, points = QUICK_EVAL if quick else (EVAL_PAIRS, EVAL_POINTS)
+    evaluation = in_fresh_process(_evaluation, device, pairs, points, min(reps, 2), device=device)
+    per_pair, command, epe = evaluation["s_per_pair"], evaluation["command_s_per_pair"], evaluation["epe"]
+    rows.append(BenchRow(f"egoflow test {EVAL_CHECKPOINT}, {pairs} pairs x {points} points ({threads})",
+                         per_pair["fast"], "s/pair", per_pair["reference"], "reference ops, same run",
+                         notes=f"as egoflow test reports it; the whole call {command['fast']:.3g} vs "
+                               f"{command['reference']:.3g} s/pair; EPE3D {epe['fast']:.5f} (reference "
+                               f"{epe['reference']:.5f})"))
     return rows
