@@ -43,6 +43,22 @@ def _stable_order(keys: Tensor, bound: int) -> Tensor:
     return torch.sort(keys, stable=True).indices
 
 
+def _present_by_column(cols: Tensor, present: Tensor, bound: int) -> tuple[Tensor, Tensor]:
+    """Flat positions of the present entries in stable column order, and their columns (all < ``bound``)."""
+    if cols.device.type == "cpu":
+        # numpy's masking, fancy indexing and int64 sort are ~2x faster than torch's here, single-threaded.
+        flat, mask = cols.numpy().reshape(-1), present.numpy().reshape(-1)
+        kept = np.flatnonzero(mask)
+        n = kept.size
+        if bound * max(n, 1) < 2**63:
+            composite = np.sort(flat[kept] * n + np.arange(n, dtype=np.int64))
+            return torch.from_numpy(kept[composite % n]), torch.from_numpy(composite // n)
+    kept = present.reshape(-1).nonzero().squeeze(1)
+    column = cols.reshape(-1).take(kept)
+    order = torch.sort(column, stable=True)
+    return kept.take(order.indices), order.values
+
+
 def _fixed_width(cols: Tensor, values: Tensor, num_cols: int) -> Tensor:
     """CSR of an ``(n, k)`` table of columns and entries, k per row (absent entries: value 0)."""
     n, k = cols.shape
@@ -133,23 +149,24 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
     def build() -> SparseOperator:
         n, taps = neighbors.shape
         present = neighbors >= 0
-        tap = torch.arange(taps, device=neighbors.device)
-        cols = neighbors.clamp_min(0) * taps + tap
+        clamped = neighbors.clamp_min(0)
+        # In place: these tables are large and memory-bound, every fresh temporary costs a pass.
+        cols = clamped.mul(taps).add_(torch.arange(taps, device=neighbors.device))
         values = present.to(dtype)
         matrix = _fixed_width(cols, values, num_sources * taps)
-        opposite = _opposite_taps(neighbors) if n == num_sources else None
+        opposite = _opposite_taps(neighbors, clamped, present) if n == num_sources else None
         if opposite is not None:
-            reversed_table = neighbors[:, opposite].reshape(-1, 1)
-            transpose = _fixed_width(reversed_table.clamp_min(0), (reversed_table >= 0).to(dtype), n)
+            index = torch.tensor(opposite, device=neighbors.device)
+            transpose = _fixed_width(clamped.index_select(1, index).reshape(-1, 1),
+                                     values.index_select(1, index).reshape(-1, 1), n)
             return SparseOperator(matrix, transpose)
 
         def sorted_transpose() -> Tensor:  # only a backward needs it
-            kept = present.reshape(-1).nonzero().squeeze(1)
-            kept_cols = cols.reshape(-1).take(kept)
-            order = kept.take(_stable_order(kept_cols, num_sources * taps))
-            col_counts = torch.bincount(kept_cols, minlength=num_sources * taps)
-            return _csr(_row_pointers(col_counts), torch.div(order, taps, rounding_mode="floor"),
-                        values.reshape(-1).take(order), (num_sources * taps, n))
+            position, column = _present_by_column(cols, present, num_sources * taps)
+            col_counts = torch.bincount(column, minlength=num_sources * taps)
+            ones = torch.ones(position.numel(), dtype=dtype, device=position.device)
+            return _csr(_row_pointers(col_counts), torch.div(position, taps, rounding_mode="floor"), ones,
+                        (num_sources * taps, n))
         return SparseOperator(matrix, sorted_transpose)
     owner = neighbors if owner is None else owner
     return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype), build)
@@ -158,7 +175,8 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
 _KNOWN_OPPOSITES: dict[int, list[int]] = {}  # by tap count: every lattice table of a run shares one order
 
 
-def _opposite_taps(neighbors: Tensor) -> Optional[list[int]]:
+def _opposite_taps(neighbors: Tensor, clamped: Optional[Tensor] = None,
+                   present: Optional[Tensor] = None) -> Optional[list[int]]:
     """For a symmetric neighbour table, tap t's opposite tap (``nb[nb[h, t], opposite[t]] == h``), else None.
 
     The permutation last found for this many taps is tried first; otherwise it is read off one
@@ -166,11 +184,13 @@ def _opposite_taps(neighbors: Tensor) -> Optional[list[int]]:
     not symmetric, or only nearly, gets None and the sorted transpose.
     """
     taps = neighbors.shape[1]
+    present = neighbors >= 0 if present is None else present
+    clamped = neighbors.clamp_min(0) if clamped is None else clamped
     known = _KNOWN_OPPOSITES.get(taps)
-    if known is not None and _is_opposite(neighbors, known):
+    if known is not None and _is_opposite(clamped, present, known):
         return known
     found = _read_opposite(neighbors)
-    if found is not None and _is_opposite(neighbors, found):
+    if found is not None and _is_opposite(clamped, present, found):
         _KNOWN_OPPOSITES[taps] = found
         return found
     return None
@@ -195,14 +215,17 @@ def _read_opposite(neighbors: Tensor) -> Optional[list[int]]:
     return opposite
 
 
-def _is_opposite(neighbors: Tensor, opposite: list[int]) -> bool:
-    n, taps = neighbors.shape
-    present = neighbors >= 0
-    back = neighbors.clamp_min(0).take(neighbors.clamp_min(0) * taps + torch.tensor(opposite, device=neighbors.device))
-    rows = torch.arange(n, device=neighbors.device).unsqueeze(1)
+def _is_opposite(clamped: Tensor, present: Tensor, opposite: list[int]) -> bool:
+    """``clamped``: the table with absent entries (``~present``) at 0."""
+    if any(opposite[o] != t for t, o in enumerate(opposite)):
+        return False
+    n, taps = clamped.shape
+    index = clamped.mul(taps).add_(torch.tensor(opposite, device=clamped.device))
+    back = clamped.take(index)
     # Every entry maps back, and opposite is an involution: then nb[s, opposite[t]] = h also implies
     # nb[h, t] = s, so the reversed table lists each column of the matrix exactly.
-    return bool(((back == rows) | ~present).all()) and all(opposite[o] == t for t, o in enumerate(opposite))
+    maps_back = back.eq_(torch.arange(n, device=clamped.device).unsqueeze(1)).logical_or_(~present)
+    return bool(maps_back.all())
 
 
 def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dtype: torch.dtype,
