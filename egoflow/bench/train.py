@@ -109,7 +109,9 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
     cpus = {name: [] for name in IMPLEMENTATIONS}
     for _ in range(max(repeats, 1)):
         for name, step in steps.items():
-            timing = median_time(step, 1, device, warmup=False)
+            # The loss of the last timed step: after a few Adam steps on each path (the first step's
+            # loss is the same forward, whose small differences float32 rounds away).
+            timing = median_time(lambda: losses.__setitem__(name, step()), 1, device, warmup=False)
             walls[name].append(timing.wall_s)
             cpus[name].append(timing.cpu_s)
     shares = {name: matmul_share(step, device) for name, step in steps.items()}
@@ -174,7 +176,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
             what, wall["fast"], "s", wall["reference"], "reference ops, same run",
             notes=(f"CPU time {cpu['fast']:.3g} s vs {cpu['reference']:.3g} s "
                    f"({cpu['reference'] / max(cpu['fast'], 1e-12):.2f}x); matmul {share['fast']:.0%} of the step "
-                   f"(reference {share['reference']:.0%}); loss rel. diff {drift:.1e}; median of {case_reps}"),
+                   f"(reference {share['reference']:.0%}); loss after {case_reps + 1} steps rel. diff {drift:.1e}; "
+                   f"median of {case_reps}"),
             extra={"cpu_s": cpu, "matmul_share": share, "loss": loss}))
         rows.append(BenchRow(f"  peak memory, first step", peaks["fast"], "MiB", peaks["reference"],
                              "reference ops, same run",
