@@ -194,6 +194,20 @@ def test_the_switch_selects_the_plain_kernels(monkeypatch):
     assert not reference_ops_enabled()
 
 
+def test_a_model_under_inference_mode_gives_the_reference_flow():
+    from egoflow.models import build_model
+
+    torch.manual_seed(9)
+    model = build_model("tiny").eval()
+    pc1 = torch.rand(2, 64, 3) * 4
+    pc2 = pc1 + 0.05
+    flows = []
+    for reference in (False, True):
+        with torch.inference_mode(), use_reference_ops(reference):  # inference tensors: no version counter
+            flows.append(model(pc1, pc2).flow)
+    torch.testing.assert_close(flows[0], flows[1], rtol=1e-5, atol=1e-6)
+
+
 # ---------------------------------------------------------------- training: the same losses with both paths
 
 def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, tmp_path):

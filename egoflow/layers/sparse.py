@@ -125,7 +125,7 @@ def cached(owner: Tensor, key: tuple, build: Callable[[], SparseOperator],
     A table changed in place (its ``_version`` moves) or another ``depends_on`` tensor gets a new one.
     """
     store = owner.__dict__.setdefault(_CACHE_ATTRIBUTE, {})
-    stamp = (owner._version,) if depends_on is None else (owner._version, depends_on._version)
+    stamp = (_version(owner),) if depends_on is None else (_version(owner), _version(depends_on))
     entry = store.get(key)
     if entry is not None:
         op, saved_stamp, ref = entry
@@ -134,6 +134,12 @@ def cached(owner: Tensor, key: tuple, build: Callable[[], SparseOperator],
     op = build()
     store[key] = (op, stamp, None if depends_on is None else weakref.ref(depends_on))
     return op
+
+
+def _version(tensor: Tensor) -> int:
+    # Inference tensors (made under torch.inference_mode) have no version counter; they cannot be
+    # changed in place outside inference mode, and the lattice code never changes its tables.
+    return -1 if tensor.is_inference() else tensor._version
 
 
 def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
