@@ -179,7 +179,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                    f"(reference {share['reference']:.0%}); loss after {case_reps + 1} steps rel. diff {drift:.1e}; "
                    f"median of {case_reps}"),
             extra={"cpu_s": cpu, "matmul_share": share, "loss": loss}))
-        rows.append(BenchRow(f"  peak memory, first step", peaks["fast"], "MiB", peaks["reference"],
+        rows.append(BenchRow("  peak memory, first step", peaks["fast"], "MiB", peaks["reference"],
                              "reference ops, same run",
                              notes="above the start, fresh process per path" if device == "cpu"
                              else "max CUDA memory allocated above the start"))

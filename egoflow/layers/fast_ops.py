@@ -85,9 +85,7 @@ def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional
     """The plain ``by_tap`` kernel (one matmul per tap over present neighbours) with a product backward."""
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
-    present = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))
-    taps_rows, source, counts = present
-    rows = taps_rows
+    rows, source, counts = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))
     op = _selection(source, table.shape[0], table.dtype)
     gathered = _Gather.apply(table, source, op)
     out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import warnings
 import weakref
-from typing import Callable, Optional, Union
+from typing import Callable, Optional, TypeVar, Union
 
 import numpy as np
 import torch
 from torch import Tensor
 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
+T = TypeVar("T")
 
 
 def _csr(crow: Tensor, col: Tensor, values: Tensor, shape: tuple[int, int]) -> Tensor:
@@ -117,8 +118,7 @@ class _Product(torch.autograd.Function):
         return (op.matrix if ctx.transposed else op.transpose) @ grad.contiguous(), None, None
 
 
-def cached(owner: Tensor, key: tuple, build: Callable[[], SparseOperator],
-           depends_on: Optional[Tensor] = None) -> SparseOperator:
+def cached(owner: Tensor, key: tuple, build: Callable[[], T], depends_on: Optional[Tensor] = None) -> T:
     """``build()`` once per ``owner`` tensor (and ``key``), rebuilt if ``owner`` or ``depends_on`` changed.
 
     Stored on the tensor object itself, so an operator lives exactly as long as its lattice table.
