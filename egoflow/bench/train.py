@@ -131,11 +131,9 @@ def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
 def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     """`egoflow test` of the shipped tiny checkpoint on the same pairs, both paths alternating: s/pair."""
     from data_prep.synthetic.pairs import write_synthetic_pairs
-    from egoflow.api import resolve_checkpoint
     from egoflow.layers.ops import use_reference_ops
-    from egoflow.training.testing import TestOptions, run_tests
+    from egoflow.training.evaluation_run import TestOptions, run_tests
 
-    checkpoint = resolve_checkpoint(EVAL_CHECKPOINT)
     reported = {name: [] for name in IMPLEMENTATIONS}  # the s/pair `egoflow test` itself reports
     command = {name: [] for name in IMPLEMENTATIONS}   # the whole call, per pair
     epe = {}
@@ -147,7 +145,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
                                    device=device, renders=0)
                 with use_reference_ops(name == "reference"):
                     start = time.perf_counter()
-                    result = run_tests(opts, checkpoint)[0]
+                    result = run_tests(opts, EVAL_CHECKPOINT)[0]  # load_checkpoint resolves pretrained:NAME
                     elapsed = time.perf_counter() - start
                 epe[name] = float(result.means["EPE3D"])
                 if repeat:
