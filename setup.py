@@ -1,6 +1,6 @@
 """Packages: those discovered, plus the repository's top-level configs/ folder installed as egoflow/configs.
 
-The presets are package data that base.presets.configs_root finds in the installed egoflow package, so the wheel
+The presets are package data that egoflow_base.presets.configs_root finds in the installed egoflow package, so the wheel
 installs no top-level ``configs`` package. pyproject.toml holds everything else.
 """
 
@@ -11,7 +11,7 @@ from setuptools import find_packages, setup
 CONFIG_KINDS = sorted(p.name for p in Path(__file__).parent.joinpath("configs").iterdir() if p.is_dir())
 
 setup(
-    packages=find_packages(include=["base*", "egoflow*", "cli*", "data_prep*"])
+    packages=find_packages(include=["egoflow_base*", "egoflow*", "cli*", "data_prep*"])
     + ["egoflow.configs", *(f"egoflow.configs.{kind}" for kind in CONFIG_KINDS)],
     package_dir={"egoflow.configs": "configs"},
 )

@@ -7,7 +7,7 @@ from typing import Optional
 import typer
 from typer.core import TyperGroup
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from cli.common import fail
 from egoflow import __version__
 

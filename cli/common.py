@@ -122,7 +122,7 @@ def preset(kind: str):
     def check(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
-        from base.presets import preset_names, preset_source
+        from egoflow_base.presets import preset_names, preset_source
 
         if preset_source(kind, value) == value:  # a path
             if not Path(value).is_file():

@@ -19,7 +19,7 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from data_prep.camera import CV_TO_HPL, flip_matrix
 
 # p_hpl = A @ p_frame; each A is a rotation (det +1), so Aᵀ maps back.

@@ -18,7 +18,7 @@ from typing import Any
 
 import torch
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from egoflow import pretrained
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a

@@ -12,7 +12,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from cli.app import app
 from cli.choices import Mode, Variant
 from cli.commands.test import parse_iters
@@ -165,7 +165,7 @@ def test_every_user_facing_error_is_an_egoflow_error():
     from data_prep.errors import DataFormatError
     from egoflow.checkpoint_import import CheckpointImportError
     from egoflow.checkpoints import CheckpointError
-    from base.errors import ConfigError
+    from egoflow_base.errors import ConfigError
     from egoflow.data.dataset import UnlabelledDataError
     from egoflow.lattice.packing import LatticeRangeError
     from egoflow.layers.reference_keys import ReferenceStateDictError

@@ -11,9 +11,9 @@ import torch
 import yaml
 from typer.testing import CliRunner
 
-from base.errors import ConfigError, EgoflowError
-from base.presets import configs_root, load_preset, preset_names
-from base.schema import closest_key
+from egoflow_base.errors import ConfigError, EgoflowError
+from egoflow_base.presets import configs_root, load_preset, preset_names
+from egoflow_base.schema import closest_key
 from egoflow.lattice.build import MODES as LATTICE_MODES
 from egoflow.models.config import ModelTable, load_model_config
 from egoflow.training.config import (AugmentSchema, LossWeightOverrides, RunConfig, resolve_run_config,

@@ -1,6 +1,6 @@
 """The package import graph: no two modules import each other, however indirectly, and data_prep needs no egoflow.
 
-Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of base/, egoflow/,
+Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of egoflow_base/, egoflow/,
 cli/ and data_prep/ counts, at the top of a module or inside a function, and under ``if TYPE_CHECKING`` too
 (a circle a type checker must untangle is still a circle). ``from package import name`` is an edge to the
 submodule ``package.name`` where one exists, else to the package.
@@ -12,7 +12,7 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("base", "egoflow", "cli", "data_prep")
+PACKAGES = ("egoflow_base", "egoflow", "cli", "data_prep")
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:
@@ -107,7 +107,7 @@ def _circle(graph: dict[str, set[str]], component: set[str]) -> list[str]:
 
 def test_the_graph_is_read():
     graph = import_graph()
-    assert "base.errors" in graph["data_prep.errors"]
+    assert "egoflow_base.errors" in graph["data_prep.errors"]
     assert "egoflow.checkpoints" in graph["egoflow.training.run"]
     assert "cli.common" in graph["cli.commands.predict"]
 
@@ -124,7 +124,7 @@ def test_no_import_circles():
 
 def test_data_prep_and_base_import_no_egoflow():
     graph = import_graph()
-    for layer, forbidden in (("data_prep", ("egoflow", "cli")), ("base", ("egoflow", "cli", "data_prep"))):
+    for layer, forbidden in (("data_prep", ("egoflow", "cli")), ("egoflow_base", ("egoflow", "cli", "data_prep"))):
         edges = sorted(f"{a} -> {b}" for a, targets in graph.items() if a.split(".")[0] == layer
                        for b in targets if b.split(".")[0] in forbidden)
         assert not edges, f"{layer} imports {', '.join(forbidden)}:\n" + "\n".join(edges)

@@ -7,8 +7,8 @@ import shutil
 import pytest
 import torch
 
-from base.errors import ConfigError
-from base.presets import configs_root, load_preset, preset_names
+from egoflow_base.errors import ConfigError
+from egoflow_base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean

@@ -46,7 +46,7 @@ def _check_trainer_flags(accelerator: str, strategy: str) -> None:
 def _check_options(sections: dict[str, dict]) -> None:
     """Each option alone against the configuration schema, so a bad value names its option and exits 2
     before any work (the same value from a --config file is that file's problem, exit 1)."""
-    from base.errors import ConfigError
+    from egoflow_base.errors import ConfigError
     from egoflow.training.config import validate_run_config
 
     for section, values in sections.items():

@@ -15,8 +15,8 @@ from typing import Optional
 
 from pydantic import PositiveFloat, field_validator
 
-from base.presets import load_preset, preset_source
-from base.schema import StrictModel, validate
+from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.schema import StrictModel, validate
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path

@@ -20,7 +20,7 @@ from typing import Optional, Sequence
 import torch
 from torch.utils.data import Dataset
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.store import PairStore
 from egoflow.data.augment import AugmentConfig, augment

@@ -14,8 +14,8 @@ from typing import Annotated, Any, Literal, Optional
 
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
-from base.presets import load_preset, preset_source
-from base.schema import StrictModel, problem, validate
+from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.schema import StrictModel, problem, validate
 
 LATTICE_DIM = 3
 ELEVATED = LATTICE_DIM + 1       # el_minus_gr channels fed to every DownBCL / UpBCL

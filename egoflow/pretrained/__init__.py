@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 
 PREFIX = "pretrained:"
 

@@ -17,9 +17,9 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_serializer, \
     model_validator
 
-from base.errors import ConfigError
-from base.presets import load_preset, preset_source
-from base.schema import StrictModel, problem, validate
+from egoflow_base.errors import ConfigError
+from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.schema import StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 

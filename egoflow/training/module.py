@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
 

@@ -17,7 +17,7 @@ from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.loggers.logger import rank_zero_experiment
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.io._files import write_atomic
 from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint

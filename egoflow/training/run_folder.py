@@ -21,7 +21,7 @@ import shutil
 from pathlib import Path
 from typing import Optional
 
-from base.errors import EgoflowError
+from egoflow_base.errors import EgoflowError
 
 RUN_ENTRIES = ("config.yaml", "checkpoints", "logs", "tensorboard")
 # what --resume continues in place (Lightning appends to the CSV log, so it is copied, not moved)

@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from base.errors import ConfigError
+from egoflow_base.errors import ConfigError
 
 
 def configs_root() -> Traversable:

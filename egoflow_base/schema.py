@@ -1,4 +1,4 @@
-"""Strict typed configuration models: what a preset or a user's YAML (base.presets) is validated as.
+"""Strict typed configuration models: what a preset or a user's YAML (egoflow_base.presets) is validated as.
 
 Every typed section derives from :class:`StrictModel`: an unknown or misspelt key is an error that names
 its full path and the closest valid key, and every validation problem becomes a one-line
@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from base.errors import ConfigError
+from egoflow_base.errors import ConfigError
 
 
 class StrictModel(BaseModel):
