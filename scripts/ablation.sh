@@ -16,9 +16,12 @@ fi
 run() {  # one experiment: fit, then test on the held-out split
   name=$1
   [ -f "$out/$name/test/metrics.json" ] && return 0
-  resume=(); [ -f "$out/$name/checkpoints/last.ckpt" ] && resume=(--resume "$out/$name/checkpoints/last.ckpt")
-  OMP_NUM_THREADS=1 egoflow fit --config "configs/experiments/$name.yaml" --data "$out/data/train.h5" \
-      --accelerator cpu --devices 1 --out "$out/$name" "${resume[@]}" >> "$out/$name.log" 2>&1
+  if [ ! -f "$out/$name/trained" ]; then  # a finished fit is not resumed again (fit refuses a run with no step left)
+    resume=(); [ -f "$out/$name/checkpoints/last.ckpt" ] && resume=(--resume "$out/$name/checkpoints/last.ckpt")
+    OMP_NUM_THREADS=1 egoflow fit --config "configs/experiments/$name.yaml" --data "$out/data/train.h5" \
+        --accelerator cpu --devices 1 --out "$out/$name" "${resume[@]}" >> "$out/$name.log" 2>&1
+    touch "$out/$name/trained"
+  fi
   OMP_NUM_THREADS=1 egoflow test "$out/$name/checkpoints/last.ckpt" --data "$out/data/val.h5" --points 2048 \
       --out "$out/$name/test" >> "$out/$name.log" 2>&1
 }

@@ -21,9 +21,12 @@ score() {  # DIR: test DIR's last checkpoint on the held-out split at the traini
 run() {  # NAME [SEED]: fit, then score
   name=$1; seed=${2:-0}; dir=$out/$name$([ "$seed" = 0 ] || echo "-seed$seed")
   [ -f "$dir/test/metrics.json" ] && return 0
-  resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
-  OMP_NUM_THREADS=1 egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" \
-      --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1
+  if [ ! -f "$dir/trained" ]; then  # a finished fit is not resumed again (fit refuses a run with no step left)
+    resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
+    OMP_NUM_THREADS=1 egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" \
+        --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1
+    touch "$dir/trained"
+  fi
   score "$dir"
 }
 sweep() {  # NAME: the inference-iterations table of a K=5 model
@@ -37,9 +40,12 @@ longer() {  # NAME STEPS: NAME's seed-0 run continued to STEPS steps (a budget c
   name=$1; steps=$2; dir=$out/$name-${steps}steps
   [ -f "$dir/test/metrics.json" ] && return 0
   [ -f "$out/$name/checkpoints/last.ckpt" ] || return 0
-  from=$out/$name/checkpoints/last.ckpt; [ -f "$dir/checkpoints/last.ckpt" ] && from=$dir/checkpoints/last.ckpt
-  OMP_NUM_THREADS=1 egoflow fit --config "$name" --max-steps "$steps" --data "$out/data/train.h5" \
-      --accelerator cpu --devices 1 --out "$dir" --resume "$from" >> "$dir.log" 2>&1
+  if [ ! -f "$dir/trained" ]; then
+    from=$out/$name/checkpoints/last.ckpt; [ -f "$dir/checkpoints/last.ckpt" ] && from=$dir/checkpoints/last.ckpt
+    OMP_NUM_THREADS=1 egoflow fit --config "$name" --max-steps "$steps" --data "$out/data/train.h5" \
+        --accelerator cpu --devices 1 --out "$dir" --resume "$from" >> "$dir.log" 2>&1
+    touch "$dir/trained"
+  fi
   score "$dir"
 }
 baselines() {
