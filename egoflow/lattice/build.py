@@ -256,8 +256,8 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
 
     Every structure is a constant of the input positions, as in the authors' code, which builds
     lattices outside autograd. ``position_gradient``: scale 0's ``el_minus_gr`` keeps the autograd
-    graph of the positions instead (a path the reference does not have; in the pose refinement it
-    diverges, docs/DESIGN.md "Deliberate differences").
+    graph of the positions instead (a path the reference does not have; K = 5 refinement training
+    trails or diverges with it, docs/evidence/gradient_path.md).
     """
     if mode not in MODES:
         raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")

@@ -14,6 +14,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from data_prep.io._files import write_atomic
 from egoflow.baselines import zero_flow
 from egoflow.training.config import validate_run_config
 from egoflow.training.evaluate import evaluate
@@ -78,5 +79,5 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     summary = {"pairs": result.pairs, "steps": int(cfg["train"]["max_steps"]), "threshold": threshold,
                "checked": list(result.checked), "passed": result.passed, "zero_motion": zero, "trained": trained,
                "ratio": {m: result.ratio(m) for m in ("EPE3D", "ROE", "RLE") if m in trained}}
-    (out_dir / "learning_check.json").write_text(json.dumps(summary, indent=2))
+    write_atomic(out_dir / "learning_check.json", json.dumps(summary, indent=2).encode())
     return result

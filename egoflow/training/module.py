@@ -26,8 +26,8 @@ class DivergenceError(EgoflowError, RuntimeError):
 class DivergenceGuard:
     """A running mean (EMA) of the total loss, compared with its lowest value once ``warmup`` steps are seen.
 
-    A diverging run's loss grows by orders of magnitude within tens of steps (0.4 -> 160 in the probes of
-    docs/DESIGN.md), while batch-to-batch noise moves the running mean by far less than ``factor``.
+    A diverging run's loss grows by orders of magnitude within tens of steps (docs/evidence/gradient_path.md),
+    while batch-to-batch noise moves the running mean by far less than ``factor``.
     """
 
     def __init__(self, factor: Optional[float], warmup: int = 20, smoothing: float = 0.1):
