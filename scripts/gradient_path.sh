@@ -20,7 +20,7 @@ check() {  # MODE K SEED PATH: one learning check, its summary in $out/MODE-kK-s
       --iters "$2" --seed "$3" --steps "$steps" --out "$dir" > "$dir.log" 2>&1 || [ -f "$dir/learning_check.json" ]
 }
 export -f check; export out steps
-for run in "hybrid 5 0" "self 5 0" "full 2 1" "hybrid 1 0" "hybrid 5 1" "full 2 2" "self 1 0" "self 5 1"; do
+for run in "hybrid 5 0" "self 5 0" "full 2 1" "hybrid 1 0" "hybrid 5 1" "self 5 1" "full 2 2" "self 1 0"; do
   for path in constant lattice_gradient; do echo "check $run $path"; done
 done | xargs -P "$jobs" -I{} bash -c '{}'
 python - "$out" <<'PY'

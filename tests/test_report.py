@@ -68,3 +68,27 @@ def test_running_mean_averages_consecutive_logs_at_the_window_end():
     assert report.running_mean(points, 2) == [(10, 2.0), (20, 4.0), (30, 6.0)]
     assert report.running_mean(points, 1) == points
     assert report.running_mean(points[:1], 3) == points[:1]  # too short to average: as logged
+
+
+def _log(folder, rows):
+    (folder / "logs").mkdir(parents=True)
+    with open(folder / "logs" / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["step", "train/loss_total", "train/grad_norm_pose"])
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_variant_curves_pair_runs_by_setting_and_refuse_a_root_without_them(tmp_path):
+    import pytest
+
+    for setting in ("full-k2-s0", "hybrid-k5-s0", "self-k5-s0"):
+        for variant, scale in (("constant", 1.0), ("lattice_gradient", 2.0)):
+            _log(tmp_path / f"{setting}-{variant}", [{"step": s, "train/loss_total": scale / (s + 1),
+                                                      "train/grad_norm_pose": scale} for s in range(20)])
+    assert [p for p, _ in report.read_curve(tmp_path / "self-k5-s0-constant" / "logs" / "metrics.csv",
+                                            "train/loss_total")] == list(range(20))
+    path = tmp_path / "curves.png"
+    report.plot_variant_curves(tmp_path, path, ("constant", "lattice_gradient"), per_row=2)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no run named <setting>-a\\|b"):
+        report.plot_variant_curves(tmp_path, tmp_path / "none.png", ("a", "b"))

@@ -191,9 +191,11 @@ def read_curve(log: Path, term: str) -> list[tuple[int, float]]:
 
 
 def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
-                        terms: tuple[str, ...] = ("train/loss_total", "train/grad_norm_pose"), window: int = 5) -> None:
-    """Runs named ``<setting>-<variant>`` side by side: one column per setting, one row per logged ``term``,
-    one curve per variant (running mean of ``window`` logged values, log scale)."""
+                        terms: tuple[str, ...] = ("train/loss_total", "train/grad_norm_pose"), window: int = 5,
+                        per_row: int = 5) -> None:
+    """Runs named ``<setting>-<variant>`` side by side: one column per setting (``per_row`` settings to a
+    row of panels), one row per logged ``term``, one curve per variant (running mean of ``window`` logged
+    values, log scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -207,10 +209,17 @@ def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
             settings.setdefault(name[:-len(variant) - 1], {})[variant] = log
     if not settings:
         raise ValueError(f"{root}: no run named <setting>-{'|'.join(variants)} with logs/metrics.csv")
-    fig, axes = plt.subplots(len(terms), len(settings), figsize=(3.6 * len(settings), 3.0 * len(terms)),
+    columns = min(per_row, len(settings))
+    blocks = -(-len(settings) // columns)
+    fig, axes = plt.subplots(len(terms) * blocks, columns, figsize=(3.6 * columns, 3.0 * len(terms) * blocks),
                              squeeze=False)
-    for column, (setting, logs) in enumerate(settings.items()):
-        for row, term in enumerate(terms):
+    for index in range(len(settings), blocks * columns):  # the empty places of the last row of panels
+        for term_row in range(len(terms)):
+            axes[(blocks - 1) * len(terms) + term_row][index % columns].set_visible(False)
+    for index, (setting, logs) in enumerate(settings.items()):
+        block, column = divmod(index, columns)
+        for term_row, term in enumerate(terms):
+            row = block * len(terms) + term_row
             ax = axes[row][column]
             for variant in variants:
                 points = read_curve(logs[variant], term) if variant in logs else []
@@ -218,10 +227,10 @@ def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
                     ax.plot(*zip(*running_mean(points, window)), linewidth=1.1, label=variant)
             ax.set_yscale("log")
             ax.grid(alpha=0.3)
-            ax.set_title(setting if row == 0 else "", fontsize=9)
-            ax.set_xlabel("optimiser step" if row == len(terms) - 1 else "")
+            ax.set_title(setting if term_row == 0 else "", fontsize=9)
+            ax.set_xlabel("optimiser step" if term_row == len(terms) - 1 else "")
             ax.set_ylabel(term.split("/")[-1] if column == 0 else "")
-            if row == 0 and column == 0:
+            if index == 0 and term_row == 0:
                 ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
