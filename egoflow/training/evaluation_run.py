@@ -35,7 +35,7 @@ class TestOptions:
     trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoints)
 
 
-def _predictor_of_module(module, iters: Optional[int]):
+def module_predictor(module, iters: Optional[int]):
     decomposed = module.decomposed
 
     def predict(pc1, pc2):
@@ -50,7 +50,7 @@ def _one_step_of_module(module):
     return lambda pc1, pc2: module(pc1, pc2, iters=1).iteration_poses[0]
 
 
-def _baseline_predictor(name: str):
+def baseline_predictor(name: str):
     fn = {"icp": icp_flow, "zero": zero_flow}[name]
 
     def predict(pc1, pc2):
@@ -65,7 +65,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=opts.seed, limit=opts.limit)
     runs = []  # (name, predictor, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, _baseline_predictor(baseline), opts.out, None))
+        runs.append((baseline, baseline_predictor(baseline), opts.out, None))
         source = {"baseline": baseline}
     else:
         module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
@@ -73,7 +73,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         for k in iters:
             name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name, _predictor_of_module(module, k), sub, k if k is not None else default_k))
+            runs.append((name, module_predictor(module, k), sub, k if k is not None else default_k))
         source = {"checkpoint": str(checkpoint), "model": module.config["model"]["name"],
                   "variant": module.config["model"]["variant"]}
     # The protocol travels with the numbers: a rerun with these settings scores the same points.

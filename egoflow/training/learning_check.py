@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from data_prep.io._files import write_atomic
-from egoflow.baselines import zero_flow
 from egoflow.training.config import validate_run_config
 from egoflow.training.evaluate import evaluate
+from egoflow.training.evaluation_run import baseline_predictor, module_predictor
 from egoflow.training.run import TrainerOptions, eval_dataset, fit, load_module
 
 # The rigid errors must fall below this share of zero motion's (EPE3D too for a total-flow model).
@@ -62,17 +62,8 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     pairs = batches * int(cfg["train"]["batch_size"])
     dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
                            seed=int(cfg["data"]["eval_seed"]), limit=pairs)
-
-    def network(pc1, pc2):
-        out = module(pc1, pc2)
-        return out.flow, out.pose if module.decomposed else None
-
-    def still(pc1, pc2):
-        out = zero_flow(pc1, pc2)
-        return out.flow, out.pose
-
-    trained = evaluate("trained", network, dataset, progress=False).means
-    zero = evaluate("zero motion", still, dataset, progress=False).means
+    trained = evaluate("trained", module_predictor(module, None), dataset, progress=False).means
+    zero = evaluate("zero motion", baseline_predictor("zero"), dataset, progress=False).means
     rigid = tuple(m for m in ("ROE", "RLE") if m in trained and module.decomposed)
     result = LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
                                  threshold=threshold, checkpoint=checkpoint)
