@@ -132,3 +132,17 @@ def preset(kind: str):
                                      "or give a .yaml path)")
         return value
     return check
+
+
+def check_trainer_flags(accelerator: str, strategy: str) -> None:
+    """The names Lightning knows, checked before any work (its Trainer would refuse them with a traceback)."""
+    from lightning.pytorch.accelerators import AcceleratorRegistry
+    from lightning.pytorch.strategies import StrategyRegistry
+
+    accelerators = ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())]
+    if accelerator not in accelerators:
+        raise typer.BadParameter(f"{accelerator!r} is not one of {', '.join(accelerators)}",
+                                 param_hint="'--accelerator'")
+    strategies = ["auto", *StrategyRegistry.available_strategies()]
+    if strategy.lower() not in strategies:
+        raise typer.BadParameter(f"{strategy!r} is not one of {', '.join(strategies)}", param_hint="'--strategy'")

@@ -55,3 +55,10 @@ def test_the_command_fails_when_nothing_was_learned(probe, tmp_path):
 
 
 STEPS = 200
+
+
+def test_a_bogus_accelerator_is_refused_before_any_work(probe, tmp_path):
+    result = runner.invoke(app, ["check-learning", "--data", str(probe), "--accelerator", "bogus",
+                                 "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "'bogus' is not one of" in result.output
+    assert not (tmp_path / "r").exists()

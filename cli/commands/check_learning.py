@@ -10,7 +10,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Mode, Variant, value
-from cli.common import console, fail, output_folder, preset
+from cli.common import check_trainer_flags, console, fail, output_folder, preset
 from egoflow.metric_labels import METRIC_LABELS
 
 
@@ -41,6 +41,7 @@ def main(
     from egoflow.training.learning_check import run_learning_check
     from egoflow.training.run import TrainerOptions
 
+    check_trainer_flags(accelerator, "auto")
     cfg = resolve_run_config(
         config, train={"mode": value(mode), "max_steps": steps, "epochs": 1_000_000, "batch_size": batch_size,
                        "lr": lr, "seed": seed, "log_every_steps": 1},

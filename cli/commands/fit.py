@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from cli.choices import Mode, Variant, value
-from cli.common import checkpoint_path, console, output_folder, positive, preset
+from cli.common import check_trainer_flags, checkpoint_path, console, output_folder, positive, preset
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
 _OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_train": "--iters"}
@@ -27,20 +27,6 @@ def _devices(value: str):
         return text  # Lightning reads "0,2" as the device indices
     raise typer.BadParameter(f"{value!r}: expected a number of devices >= 1, 'auto', -1 (all) or indices "
                              "like 0,2", param_hint="'--devices'")
-
-
-def _check_trainer_flags(accelerator: str, strategy: str) -> None:
-    """The names Lightning knows, checked before any work (its Trainer would refuse them with a traceback)."""
-    from lightning.pytorch.accelerators import AcceleratorRegistry
-    from lightning.pytorch.strategies import StrategyRegistry
-
-    accelerators = ["auto", "gpu", *sorted(AcceleratorRegistry.available_accelerators())]
-    if accelerator not in accelerators:
-        raise typer.BadParameter(f"{accelerator!r} is not one of {', '.join(accelerators)}",
-                                 param_hint="'--accelerator'")
-    strategies = ["auto", *StrategyRegistry.available_strategies()]
-    if strategy.lower() not in strategies:
-        raise typer.BadParameter(f"{strategy!r} is not one of {', '.join(strategies)}", param_hint="'--strategy'")
 
 
 def _check_options(sections: dict[str, dict]) -> None:
@@ -119,7 +105,7 @@ def main(
     data_options = {"num_points": points, "stride": stride, "num_workers": workers}
     model_options = {"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval}
     _check_options({"train": train_options, "data": data_options, "model": model_options})
-    _check_trainer_flags(accelerator, strategy)
+    check_trainer_flags(accelerator, strategy)
     cfg = resolve_run_config(config, train=train_options, data=data_options, model=model,
                              model_overrides=model_options)
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
