@@ -7,6 +7,7 @@ or a ``.yaml`` / ``.yml`` suffix is a path, anything else a preset name.
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -74,3 +75,14 @@ def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
         known = ", ".join(preset_names(kind)) or "none"
         raise ConfigError(f"unknown {kind} preset {name!r} (known: {known}; or give a .yaml path)")
     return _parse(resource.read_text(), preset_source(kind, name))
+
+
+def deep_merge(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` merged in, recursively for nested mappings; neither is modified."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out

@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal, Optional
 
 from pydantic import Field, PositiveFloat, PositiveInt, model_validator
 
-from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.presets import deep_merge, load_preset, preset_source
 from egoflow_base.schema import StrictModel, problem, validate
 
 LATTICE_DIM = 3
@@ -205,7 +205,8 @@ def load_model_config(name_or_path: str | dict, *, where: str | None = None, roo
                       **overrides: Any) -> ModelConfig:
     """A validated model config from a preset name (``paper``, ``w8``, ``small``, ``tiny``), a YAML path or a dict.
 
-    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``). Validation errors
+    ``overrides`` replace top-level keys (e.g. ``variant="total"``, ``iters_eval=1``) and merge into nested
+    sections key by key (``pose={"dropout": 0.0}`` changes the pose dropout alone). Validation errors
     name ``where`` (default: the preset's file) and paths prefixed by ``root`` (``model`` in a run config).
     """
     if isinstance(name_or_path, dict):
@@ -213,5 +214,5 @@ def load_model_config(name_or_path: str | dict, *, where: str | None = None, roo
     else:
         raw, label = load_preset("model", name_or_path), preset_source("model", name_or_path)
         name = Path(str(name_or_path)).stem
-    raw = {"name": name} | raw | {k: v for k, v in overrides.items() if v is not None}
+    raw = deep_merge({"name": name} | raw, {k: v for k, v in overrides.items() if v is not None})
     return validate(ModelTable, raw, label if where is None else where, root).widths()

@@ -18,7 +18,7 @@ from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Pos
     model_validator
 
 from egoflow_base.errors import ConfigError
-from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.presets import deep_merge, load_preset, preset_source
 from egoflow_base.schema import StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
@@ -125,17 +125,6 @@ class RunConfig(StrictModel):
     data: DataConfig = DataConfig()
     # A model preset name or YAML path, {preset: NAME, <top-level overrides>}, or a full width table.
     model: Any = "paper"
-
-
-def deep_merge(base: dict, override: dict) -> dict:
-    """``base`` with ``override`` merged in, recursively for nested mappings; neither is modified."""
-    out = copy.deepcopy(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = deep_merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
 
 
 def _resolve_model(source: Any, overrides: dict, where: str) -> dict[str, Any]:
