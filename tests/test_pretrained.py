@@ -38,6 +38,9 @@ def _run_dir(tmp_path):
                run / "checkpoints" / "last.ckpt")
     (run / "test" / "metrics.json").write_text(json.dumps({"metrics": {"EPE3D": 0.5, "ROE": 1.0}, "points": 64,
                                                            "seed": 0, "iters": 2}))
+    (run / "test-8192").mkdir()
+    (run / "test-8192" / "metrics.json").write_text(json.dumps({"metrics": {"EPE3D": 0.25}, "points": 8192,
+                                                                "seed": 0, "iters": 2}))
     return run, module
 
 
@@ -53,11 +56,25 @@ def test_ship_resolve_and_list(tmp_path, shelf):
         torch.testing.assert_close(ckpt["state_dict"][key], value)
     card = pretrained.get("toy").card
     assert card["metrics"]["EPE3D"] == 0.5 and card["trained_on"] == "40 toy pairs" and card["mode"] == "hybrid"
+    assert card["evaluations"] == [{"protocol": {"points": 64, "seed": 0, "iters": 2, "sampling": None},
+                                    "metrics": {"EPE3D": 0.5, "ROE": 1.0}}] and card["baselines"] == {}
 
     listed = runner.invoke(app, ["pretrained", "--names"])
     assert listed.exit_code == 0 and listed.output.split() == ["toy"]
     table = runner.invoke(app, ["pretrained"])
     assert table.exit_code == 0 and "toy" in table.output and "0.5000" in table.output
+
+
+def test_card_holds_every_protocol_its_baselines_and_budget(tmp_path, shelf):
+    run, _ = _run_dir(tmp_path)
+    icp = tmp_path / "icp.json"
+    icp.write_text(json.dumps({"metrics": {"EPE3D": 0.4}, "points": 8192, "seed": 0, "iters": None}))
+    card = ship(run, "toy", "ft-hybrid-k5", "a", "b", tests=("test-8192", "test"), baselines={"icp": [icp]},
+                wall_minutes=99.96).card
+    assert card["protocol"]["points"] == 8192 and card["metrics"] == {"EPE3D": 0.25}  # the first is the headline
+    assert [e["protocol"]["points"] for e in card["evaluations"]] == [8192, 64]
+    assert card["baselines"]["icp"][0]["metrics"]["EPE3D"] == 0.4 and card["training"]["wall_minutes"] == 100.0
+    assert json.loads((shelf / "toy.json").read_text()) == card
 
 
 def test_unknown_names_are_one_line_errors(shelf):

@@ -17,11 +17,12 @@ def main(names_only: bool = typer.Option(False, "--names", help="Only the names,
             typer.echo(name)
         return
     table = Table(title="shipped models (use as pretrained:NAME wherever a checkpoint is asked for)")
-    for column in ("name", "model", "trained on", "evaluated on", *METRIC_LABELS.values()):
+    for column in ("name", "model", "trained on", "evaluated on", "points", *METRIC_LABELS.values()):
         table.add_column(column, overflow="fold")
     for name in pretrained.names():
         card = pretrained.get(name).card
         m = card.get("metrics", {})
+        points = card.get("protocol", {}).get("points")
         table.add_row(name, card.get("model", "?"), card.get("trained_on", "?"), card.get("evaluated_on", "?"),
-                      *[f"{m[k]:.4f}" if k in m else "-" for k in METRIC_LABELS])
+                      "all" if points is None else str(points), *[f"{m[k]:.4f}" if k in m else "-" for k in METRIC_LABELS])
     console.print(table)

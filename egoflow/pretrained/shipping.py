@@ -4,32 +4,51 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Mapping, Optional, Sequence
 
 import torch
 
 from egoflow import pretrained
 from egoflow.checkpoints import load_checkpoint
 
+PROTOCOL_KEYS = ("points", "seed", "iters", "sampling")
+
+
+def _evaluation(metrics_file: Path) -> dict:
+    scored = json.loads(Path(metrics_file).read_text())
+    return {"protocol": {k: scored.get(k) for k in PROTOCOL_KEYS}, "metrics": scored["metrics"]}
+
 
 def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_on: str,
-         folder: Path | None = None) -> pretrained.ShippedModel:
-    """Package ``run_dir`` (an ``egoflow fit`` folder with ``test/metrics.json``) as shipped model ``name``:
-    the last checkpoint's weights and resolved config only (no optimiser state), and its card."""
+         folder: Path | None = None, *, tests: Sequence[str] = ("test",),
+         baselines: Optional[Mapping[str, Sequence[Path]]] = None,
+         wall_minutes: Optional[float] = None) -> pretrained.ShippedModel:
+    """Package ``run_dir`` (an ``egoflow fit`` folder) as shipped model ``name``: the last checkpoint's
+    weights and resolved config only (no optimiser state), and its card.
+
+    ``tests``: subfolders of ``run_dir`` holding an ``egoflow test`` ``metrics.json`` each, one per
+    protocol; the first is the card's headline ``metrics`` / ``protocol``, all of them its
+    ``evaluations``. ``baselines``: e.g. ``{"icp": [metrics.json, ...]}`` scored on the same pairs, one
+    file per protocol. ``wall_minutes``: the training run's wall time, for the card's budget."""
     folder = Path(folder) if folder is not None else pretrained._folder()
     ckpt = load_checkpoint(run_dir / "checkpoints" / "last.ckpt")
-    metrics = json.loads((run_dir / "test" / "metrics.json").read_text())
+    evaluations = [_evaluation(run_dir / test / "metrics.json") for test in tests]
     config = ckpt["hyper_parameters"]["config"]
     slim = {"state_dict": ckpt["state_dict"], "hyper_parameters": {"config": config},
             "global_step": ckpt.get("global_step")}
     target = folder / f"{name}.ckpt"
     torch.save(slim, target)
+    training = {"steps": ckpt.get("global_step"), "lr": config["train"]["lr"],
+                "batch_size": config["train"]["batch_size"], "points": config["data"]["num_points"],
+                "seed": config["train"]["seed"], "refine": config["train"]["refine"]}
+    if wall_minutes is not None:
+        training["wall_minutes"] = round(float(wall_minutes), 1)
     card = {"name": name, "config_name": config_name,
             "model": f"{config['model']['name']} {config['model']['variant']}, K={config['model']['iters_eval']}",
             "mode": config["train"]["mode"], "trained_on": trained_on, "evaluated_on": evaluated_on,
-            "training": {"steps": ckpt.get("global_step"), "lr": config["train"]["lr"],
-                         "batch_size": config["train"]["batch_size"], "points": config["data"]["num_points"],
-                         "seed": config["train"]["seed"], "refine": config["train"]["refine"]},
-            "protocol": {k: metrics.get(k) for k in ("points", "seed", "iters", "sampling")},
-            "metrics": metrics["metrics"], "size_bytes": target.stat().st_size}
+            "training": training, "protocol": evaluations[0]["protocol"], "metrics": evaluations[0]["metrics"],
+            "evaluations": evaluations,
+            "baselines": {label: [_evaluation(f) for f in files] for label, files in (baselines or {}).items()},
+            "size_bytes": target.stat().st_size}
     target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     return pretrained.ShippedModel(name, target, card)
