@@ -107,9 +107,13 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
                                "--points", "64"])
     assert demo.exit_code == 0, demo.output
     assert "egoflow demo:" in demo.output
+    from cli.commands.demo import DEFAULT_MODEL
     from egoflow import pretrained
 
-    rows = ("egoflow", "icp", "zero") + (("shipped",) if "ft-hybrid-tiny" in pretrained.names() else ())
+    shipped = DEFAULT_MODEL in pretrained.names()
+    # the demo's own run fine-tunes the shipped model when there is one
+    assert (f"--init pretrained:{DEFAULT_MODEL}" in demo.output) == shipped
+    rows = ("egoflow", "icp", "zero") + (("shipped",) if shipped else ())
     for method in rows:  # every row evaluated, and said plainly what it is
         assert "EPE3D" in json.loads((tmp_path / f"demo/test/{method}/metrics.json").read_text())["metrics"]
         assert f"{method}: " in demo.output

@@ -1,8 +1,10 @@
 """`egoflow demo`: the whole pipeline on fresh synthetic data, as the real commands a user would type.
 
 FlyingThings3D-like pairs of a seed no shipped model saw -> `prep check` -> a short `fit --mode hybrid`
-of the shipped model's own configuration -> `test` of the shipped model, of that short run, of ICP and
-of zero flow on the same held-out pairs at the same protocol.
+of the shipped model's own configuration, fine-tuning the shipped weights on the new scenes (`--init`;
+from scratch when no model ships: minutes of CPU training from scratch do not beat zero flow) -> `test`
+of the shipped model, of that short run, of ICP and of zero flow on the same held-out pairs at the same
+protocol.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ DEFAULT_MODEL = "ft-hybrid-tiny"  # the shipped model the demo compares with, wh
 DATA_SEED = 2027                 # scenes of another seed than any shipped model's training data (11)
 ROWS = {
     "shipped": "the model shipped in the package (pretrained:{name}), trained on other scenes",
-    "egoflow": "this demo's own {minutes:g}-minute training run of the same configuration",
+    "egoflow": "this demo's own {minutes:g}-minute run of the same configuration, {start}",
     "icp": "point-to-point ICP (small_gicp): a rigid motion for the whole cloud",
     "zero": "no motion at all: the floor every method must beat",
 }
@@ -59,9 +61,10 @@ def main(
     _run(ctx, ["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),
           "--seed", str(DATA_SEED + seed), *flag])
     _run(ctx, ["prep", "check", str(data / "val.h5")])
+    init = ["--init", f"pretrained:{model}"] if shipped else []
     _run(ctx, ["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
           "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
-          "--devices", "1", "--out", str(run), *flag])
+          "--devices", "1", *init, "--out", str(run), *flag])
     test = ["--data", str(data / "val.h5"), "--points", str(points)]
     rows = ["egoflow", "icp", "zero"]
     if shipped:
@@ -84,5 +87,6 @@ def main(
         table.add_row(row, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])
     console.print(table)
     for row in rows:
-        console.print(f"  [bold]{row}[/]: " + ROWS[row].format(name=model, minutes=minutes))
+        start = "fine-tuning the shipped model on this data's training pairs" if shipped else "from scratch"
+        console.print(f"  [bold]{row}[/]: " + ROWS[row].format(name=model, minutes=minutes, start=start))
     console.print(f"pictures: {reports}/*/epe3d_histogram.png and render_*.png; run folder: {run}")
