@@ -92,3 +92,22 @@ def test_variant_curves_pair_runs_by_setting_and_refuse_a_root_without_them(tmp_
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no run named <setting>-a\\|b"):
         report.plot_variant_curves(tmp_path, tmp_path / "none.png", ("a", "b"))
+
+
+def test_run_curves_draw_training_and_validation_terms_with_baselines(tmp_path):
+    import pytest
+
+    for name, scale in (("a", 1.0), ("b", 2.0)):
+        folder = tmp_path / name
+        (folder / "logs").mkdir(parents=True)
+        with open(folder / "logs" / "metrics.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["step", "train/loss_total", "val/EPE3D"])
+            writer.writeheader()
+            writer.writerows({"step": s, "train/loss_total": scale / (s + 1)} for s in range(30))
+            writer.writerows({"step": s, "val/EPE3D": scale / s} for s in (10, 20, 30))
+    path = tmp_path / "curves.png"
+    report.plot_run_curves({"a": tmp_path / "a", "b": tmp_path / "b"}, path, ("train/loss_total", "val/EPE3D"),
+                           baselines={"ICP": {"EPE3D": 0.1}})
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no training log: .*nope"):
+        report.plot_run_curves({"x": tmp_path / "nope"}, tmp_path / "x.png")

@@ -237,6 +237,48 @@ def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
     plt.close(fig)
 
 
+def plot_run_curves(runs: dict[str, Path], path: Path, terms: tuple[str, ...] = (
+        "train/loss_total", "train/loss_rigid", "val/EPE3D", "val/ROE", "val/RLE"),
+        baselines: dict[str, dict[str, float]] | None = None, window: int = 10) -> None:
+    """Whole runs side by side: one panel per logged ``term`` (training terms as running means of
+    ``window`` logs, validation terms as logged), one curve per run (label -> run folder), and each
+    baseline's value of a validation metric as a horizontal line (label -> metrics, e.g. ICP's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    logs = {label: Path(folder) / "logs" / "metrics.csv" for label, folder in runs.items()}
+    missing = [str(log) for log in logs.values() if not log.is_file()]
+    if missing:
+        raise ValueError(f"no training log: {', '.join(missing)}")
+    fig, axes = plt.subplots(1, len(terms), figsize=(3.6 * len(terms), 3.4), squeeze=False)
+    for ax, term in zip(axes[0], terms):
+        for label, log in logs.items():
+            points = read_curve(log, term)
+            if points and term.startswith("train/"):
+                points = running_mean(points, window)
+            if points:
+                ax.plot(*zip(*points), linewidth=1.1, label=label, marker="o" if term.startswith("val/") else None,
+                        markersize=3)
+        metric = term.split("/")[-1]
+        for (label, metrics), style in zip((baselines or {}).items(), (":", "-.", "--")):
+            if term.startswith("val/") and metric in metrics:
+                ax.axhline(metrics[metric], color="grey", linestyle=style, linewidth=1, label=label)
+        ax.set_title(metric, fontsize=9)
+        ax.set_xlabel("optimiser step")
+        ax.grid(alpha=0.3)
+        if term.startswith("train/"):
+            ax.set_yscale("log")
+    axes[0][0].legend(fontsize=7)
+    handles, labels = axes[0][-1].get_legend_handles_labels()
+    if labels:
+        axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(root: Path) -> None:
     from egoflow.training.refinement import plot_residual_vs_step
 
