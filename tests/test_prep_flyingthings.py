@@ -457,6 +457,21 @@ def test_existing_output_needs_overwrite(tree, tmp_path):
     assert run_cli(root, tmp_path, "--split", "val", "--overwrite").exit_code == 0
 
 
+def test_overwrite_with_bad_input_in_a_later_split_keeps_every_earlier_file(tree, tmp_path):
+    root, _ = tree
+    copy = tmp_path / "tree"
+    shutil.copytree(root, copy)
+    out = tmp_path / "out"
+    assert run_cli(copy, out).exit_code == 0
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir()}
+    assert set(before) == {"train.h5", "val.h5"}
+    val_disparity = sorted((copy / "subset/val/disparity/left").glob("*.pfm"))[0]
+    _truncate(val_disparity)
+    result = run_cli(copy, out, "--overwrite")  # train converts again, then val fails
+    assert result.exit_code == 1 and f"{val_disparity}: truncated" in " ".join(result.output.split())
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir()} == before
+
+
 @pytest.mark.parametrize("workers", [0, 2])
 def test_skip_bad_lists_the_pair_and_writes_the_rest(tree, tmp_path, workers):
     """With workers the DataFormatError is raised in a worker process and crosses to the main one."""

@@ -7,6 +7,7 @@ Torch-free (the preset is validated by egoflow's torch-free config loader), so `
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
@@ -75,7 +76,9 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
                          ) -> Iterator[SplitResult]:
     """Convert each split in turn, yielding its report (and the pose check of ``check_pairs`` random pairs).
 
-    Every output is checked before the first pair is read, so a refused run leaves nothing behind.
+    Every output is checked before the first pair is read, so a refused run leaves nothing behind; bad
+    input in any split removes the splits this run wrote and, with ``overwrite``, puts back the files it
+    was to replace (set aside until every split is written).
     ``progress(split)``: a context around one split's conversion that gives its :data:`Hooks`.
     """
     from data_prep.flyingthings.check_poses import check_poses
@@ -92,14 +95,36 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
         if path.exists() and not settings.overwrite:
             raise DataFormatError(path, "output file exists; pass --overwrite to replace it")
     unused = read_unused_files(unused_files)
-    for split in splits:
-        plan = plan_split(subset_root, camera_data, unused, split, pairing=settings.pairing,
-                          require_pose=settings.require_pose, shard=settings.shard, limit=limit)
-        shards = shard_files(out, split) if settings.shard is None else []
-        with (progress(split) if progress else nullcontext((None, None))) as (on_start, on_pair):
-            report = convert_split(plan, out, settings, created_by=created_by, shards=shards,
-                                   on_start=on_start, on_pair=on_pair)
-        poses = check_poses(report.path, plan.index, settings.pairing, pairs=check_pairs,
-                            baseline=settings.camera.baseline) if check_pairs else None
-        yield SplitResult(report, poses)
+    # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
+    # in a later split cannot leave a new train.h5 beside the old val.h5
+    replaced = {}
+    if settings.overwrite:
+        for split in splits:
+            path = output_path(out, split, settings.shard)
+            if path.exists():
+                replaced[path] = path.with_name(f".{path.name}.replaced")
+                os.replace(path, replaced[path])
+    written = []
+    try:
+        for split in splits:
+            plan = plan_split(subset_root, camera_data, unused, split, pairing=settings.pairing,
+                              require_pose=settings.require_pose, shard=settings.shard, limit=limit)
+            shards = shard_files(out, split) if settings.shard is None else []
+            with (progress(split) if progress else nullcontext((None, None))) as (on_start, on_pair):
+                report = convert_split(plan, out, settings, created_by=created_by, shards=shards,
+                                       on_start=on_start, on_pair=on_pair)
+            written.append(report.path)
+            poses = check_poses(report.path, plan.index, settings.pairing, pairs=check_pairs,
+                                baseline=settings.camera.baseline) if check_pairs else None
+            yield SplitResult(report, poses)
+    except BaseException as exc:
+        if isinstance(exc, DataFormatError):  # bad input: none of this run's splits stays
+            for path in written:
+                path.unlink(missing_ok=True)
+        for path, kept in replaced.items():  # an interrupted run, too, gets the earlier output back
+            if kept.exists():
+                os.replace(kept, path)
+        raise
+    for kept in replaced.values():
+        kept.unlink(missing_ok=True)
 
