@@ -220,6 +220,35 @@ def test_resume_continues_the_metrics_log(pairs, run_copy):
     assert not [p.name for p in (run_copy / "checkpoints").iterdir() if "-v" in p.name]  # no last-v1.ckpt
 
 
+@pytest.mark.parametrize("at_step, saved", [(0, False), (3, True)])
+def test_ctrl_c_in_fit_exits_130_and_names_the_checkpoint_to_resume(pairs, tmp_path, monkeypatch, at_step, saved):
+    import signal
+
+    from egoflow.training.module import EgoFlowModule
+
+    original = EgoFlowModule.training_step
+
+    def interrupted(self, batch, batch_idx):
+        if self.global_step == at_step:
+            raise KeyboardInterrupt
+        return original(self, batch, batch_idx)
+
+    monkeypatch.setattr(EgoFlowModule, "training_step", interrupted)
+    handler = signal.getsignal(signal.SIGINT)
+    out = tmp_path / "run"
+    try:
+        result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "6", "--out", str(out)])
+    finally:
+        signal.signal(signal.SIGINT, handler)  # Lightning ignores further Ctrl-Cs while it shuts down
+    assert result.exit_code == 130, result.output
+    line = " ".join(_error_line(result).split())
+    if saved:  # an epoch is 2 steps: its checkpoint continues the run
+        assert line.endswith(f"--resume {out / 'checkpoints' / 'last.ckpt'}"), line
+        assert load_checkpoint(out / "checkpoints" / "last.ckpt")["global_step"] == 2
+    else:
+        assert "nothing was saved" in line and not out.exists()
+
+
 def test_unlabelled_validation_monitors_the_self_supervised_loss(pairs, tmp_path):
     val, out = _write(tmp_path / "unlabelled.h5", pairs=2, labelled=False, seed=3), tmp_path / "run"
     result = runner.invoke(app, FIT + ["--mode", "self", "--data", str(pairs), "--val", str(val), "--max-steps", "2",

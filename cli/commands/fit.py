@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from cli.choices import Mode, Variant, value
-from cli.common import check_trainer_flags, checkpoint_path, console, output_folder, positive, preset
+from cli.common import check_trainer_flags, checkpoint_path, console, fail, output_folder, positive, preset
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
 _OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_train": "--iters"}
@@ -117,6 +117,11 @@ def main(
                              num_nodes=num_nodes, extra=extra)
     console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
                   f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
-    best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
-               overwrite=overwrite)
+    try:
+        best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
+                   overwrite=overwrite)
+    except KeyboardInterrupt:
+        last = out / "checkpoints" / "last.ckpt"
+        fail(f"interrupted; continue from the last epoch's checkpoint with --resume {last}" if last.is_file()
+             else "interrupted before the first checkpoint: nothing was saved", code=130)
     console.print(f"best checkpoint: {best}", soft_wrap=True, highlight=False)  # a path on one line

@@ -117,7 +117,12 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     with folder if folder is not None else nullcontext():
         if folder is not None:
             write_atomic(out_dir / "config.yaml", yaml.safe_dump(config, sort_keys=False).encode())
-        pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
+        try:
+            pl_trainer.fit(module, datamodule=datamodule, ckpt_path=str(resume) if resume else None)
+        except SystemExit:
+            if pl_trainer.interrupted:  # Lightning ends a Ctrl-C with sys.exit(1) after its own shutdown
+                raise KeyboardInterrupt from None
+            raise
         if pl_trainer.global_step <= start_step:
             raise TrainingError(f"{out_dir}: no training step ran (stopped at step {pl_trainer.global_step}"
                                 + (f", --max-minutes {extra['max_time'].total_seconds() / 60:g} ran out"
