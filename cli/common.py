@@ -97,22 +97,12 @@ def output_file(value: Optional[Path]) -> Optional[Path]:
 
 def torch_device(value: str) -> str:
     """``--device``: a torch device this machine has (cpu, cuda, cuda:1, mps), refused before any work."""
-    import torch
+    from egoflow.devices import DeviceError, check_device
 
     try:
-        device = torch.device(value)
-    except (RuntimeError, ValueError):
-        raise typer.BadParameter(f"{value!r}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
-    if device.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise typer.BadParameter(f"{value!r}: this machine has no CUDA device")
-        if device.index is not None and device.index >= count:
-            raise typer.BadParameter(f"{value!r}: this machine has {count} CUDA device(s), cuda:0..cuda:{count - 1}")
-    elif device.type == "mps" and not torch.backends.mps.is_available():
-        raise typer.BadParameter(f"{value!r}: this machine has no MPS device")
-    elif device.type not in ("cpu", "cuda", "mps"):
-        raise typer.BadParameter(f"{value!r}: egoflow runs on cpu, cuda or mps")
+        check_device(value)
+    except DeviceError as err:
+        raise typer.BadParameter(str(err)) from None
     return value
 
 

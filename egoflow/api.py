@@ -73,7 +73,10 @@ def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool)
 def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False) -> EgoFlowModel:
     """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
     package, resolved by :func:`egoflow.checkpoints.load_checkpoint`); ``trust=True`` allows checkpoints
-    that need arbitrary unpickling."""
+    that need arbitrary unpickling. A ``device`` this machine does not have is a one-line DeviceError."""
+    from egoflow.devices import check_device
+
+    check_device(device)
     network, default_iters = _load_network(checkpoint, device, trust)
     return EgoFlowModel(network, default_iters, device, source=str(checkpoint))
 

@@ -232,3 +232,14 @@ def test_the_frame_choices_of_the_cli_are_the_apis():
     from egoflow.api import FRAMES
 
     assert tuple(f.value for f in Frame) == tuple(FRAMES)
+
+
+@pytest.mark.parametrize("device, words", [("bogus", "not a torch device"), ("cuda:7", "CUDA device"),
+                                           ("meta", "egoflow runs on cpu, cuda or mps")])
+def test_load_model_refuses_a_device_this_machine_lacks_before_reading_the_checkpoint(tmp_path, device, words):
+    from egoflow.devices import DeviceError
+
+    if device == "cuda:7" and torch.cuda.device_count() > 7:
+        pytest.skip("this machine has a cuda:7")
+    with pytest.raises(DeviceError, match=f"'{device}': .*{words}"):
+        load_model(tmp_path / "never-read.ckpt", device=device)
