@@ -52,6 +52,15 @@ def write_atomic(path: PathLike, data: bytes) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def save_figure(fig, path: PathLike, dpi: int) -> None:
+    """A matplotlib figure as a PNG, written whole or not at all (rendered in memory, then :func:`write_atomic`)."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    write_atomic(path, buffer.getvalue())
+
+
 def check_shape(path: PathLike, shape: tuple[int, ...], expected_shape: tuple[int, int] | None) -> None:
     """Raise unless the image is ``expected_shape`` = (H, W) (None accepts any size)."""
     if expected_shape is not None and tuple(shape[:2]) != tuple(expected_shape):

@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from data_prep.io._files import save_figure  # noqa: E402
 from data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
 from data_prep.synthetic.render import shade  # noqa: E402
 
@@ -52,7 +53,7 @@ def scene_figure(out: Path, seed: int = 0, index: int = 0) -> Path:
         row[2].legend(loc="upper right", markerscale=12)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    save_figure(fig, out, dpi=110)
     plt.close(fig)
     return out
 

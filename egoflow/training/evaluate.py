@@ -20,6 +20,7 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import Tensor
 
+from data_prep.io._files import save_figure, write_atomic
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.data.dataset import UnlabelledDataError
@@ -100,7 +101,6 @@ def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] 
     atomically: a failed or interrupted write leaves the earlier file, never half of one."""
     import io
 
-    from data_prep.io._files import write_atomic
 
     out_dir.mkdir(parents=True, exist_ok=True)
     payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
@@ -138,7 +138,7 @@ def plot_error_histogram(results: list[EvaluationResult], path: Path, bins: int 
     ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -165,5 +165,5 @@ def plot_qualitative(pc1: Tensor, flow_pred: Tensor, flow_gt: Tensor, path: Path
     ax.legend(markerscale=10, fontsize=8, loc="upper right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)

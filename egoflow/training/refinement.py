@@ -19,6 +19,7 @@ from typing import Iterable, Sequence
 import torch
 from torch import Tensor
 
+from data_prep.io._files import save_figure
 from egoflow import geometry, metrics
 from egoflow.losses import partial_products
 
@@ -82,7 +83,7 @@ def plot_residual_vs_step(tables: dict[str, list[dict]], path: Path) -> None:
     axes[1].legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 

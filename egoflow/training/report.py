@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from data_prep.io._files import save_figure, write_atomic
 from egoflow.training.evaluate import METRIC_ORDER, EvaluationResult, plot_error_histogram
 
 
@@ -180,7 +181,7 @@ def plot_loss_curves(root: Path, path: Path, term: str = "train/loss_total", win
         if curves.get(mode):
             ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -233,7 +234,7 @@ def plot_variant_curves(root: Path, path: Path, variants: tuple[str, ...],
             if index == 0 and term_row == 0:
                 ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -275,7 +276,7 @@ def plot_run_curves(runs: dict[str, Path], path: Path, terms: tuple[str, ...] = 
     if labels:
         axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -286,18 +287,18 @@ def main(root: Path) -> None:
     if not results:
         raise SystemExit(f"{root}: no metrics.json found")
     table = markdown_table(results)
-    (root / "table.md").write_text(table)
+    write_atomic(root / "table.md", table.encode())
     plot_error_histogram(results, root / "epe3d_histograms.png")
     plot_loss_curves(root, root / "loss_curves.png")
     print(table)
     for name, text in (("table4.md", table4_grid(results)), ("seeds.md", seeds_table(results))):
         if text:
-            (root / name).write_text(text)
+            write_atomic(root / name, text.encode())
             print(text)
     sweeps = iteration_sweeps(root)
     if sweeps:
         text = "".join(f"\n{sweep_table(sweeps, m)}" for m in ("EPE3D", "RLE", "ROE"))
-        (root / "iters_table.md").write_text(text)
+        write_atomic(root / "iters_table.md", text.encode())
         print(text)
         longest = {name: runs[max(runs)]["refinement_steps"] for name, runs in sweeps.items()
                    if "refinement_steps" in runs[max(runs)]}
@@ -305,7 +306,7 @@ def main(root: Path) -> None:
             plot_residual_vs_step(longest, root / "residual_vs_step.png")
     checks = refinement_checks(root)
     if checks:
-        (root / "refinement_check.md").write_text(checks)
+        write_atomic(root / "refinement_check.md", checks.encode())
         print(checks)
 
 
