@@ -259,3 +259,16 @@ def test_fit_refuses_a_misspelt_experiment_key_in_one_line(tmp_path, write_pairs
     assert result.exit_code != 0
     assert "exp.yaml: data.num_point: unknown key (did you mean data.num_points?)" in result.output
     assert not (tmp_path / "run").exists()
+
+
+def test_a_model_override_merges_into_its_section_key_by_key(tmp_path):
+    import yaml
+
+    path = tmp_path / "exp.yaml"
+    path.write_text(yaml.safe_dump({"model": {"preset": "tiny", "iters_train": 5, "pose": {"dropout": 0.0}}}))
+    model = resolve_run_config(path)["model"]
+    tiny = resolve_run_config(model="tiny")["model"]
+    assert model["pose"]["dropout"] == 0.0 and tiny["pose"]["dropout"] == 0.5
+    assert {k: v for k, v in model["pose"].items() if k != "dropout"} == \
+        {k: v for k, v in tiny["pose"].items() if k != "dropout"}  # the rest of the section is tiny's
+    assert model["iters_train"] == 5 and model["flow"] == tiny["flow"]
