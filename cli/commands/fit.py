@@ -122,6 +122,6 @@ def main(
                    overwrite=overwrite)
     except KeyboardInterrupt:
         last = out / "checkpoints" / "last.ckpt"
-        fail(f"interrupted; continue from the last epoch's checkpoint with --resume {last}" if last.is_file()
+        fail(f"interrupted; continue from the run's last checkpoint with --resume {last}" if last.is_file()
              else "interrupted before the first checkpoint: nothing was saved", code=130)
     console.print(f"best checkpoint: {best}", soft_wrap=True, highlight=False)  # a path on one line
