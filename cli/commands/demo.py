@@ -32,6 +32,7 @@ def _run(ctx: typer.Context, args: list[str]) -> None:
 
 DEFAULT_MODEL = "ft-hybrid-tiny"  # the shipped model the demo compares with, when it ships
 DATA_SEED = 2027                 # scenes of another seed than any shipped model's training data (11)
+FINE_TUNE_LR = 1e-4              # the paper's rate, near the end of the shipped run's decayed schedule
 ROWS = {
     "shipped": "the model shipped in the package (pretrained:{name}), trained on other scenes",
     "egoflow": "this demo's own {minutes:g}-minute run of the same configuration, {start}",
@@ -61,7 +62,7 @@ def main(
     _run(ctx, ["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),
           "--seed", str(DATA_SEED + seed), *flag])
     _run(ctx, ["prep", "check", str(data / "val.h5")])
-    init = ["--init", f"pretrained:{model}"] if shipped else []
+    init = ["--init", f"pretrained:{model}", "--lr", str(FINE_TUNE_LR)] if shipped else []
     _run(ctx, ["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
           "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
           "--devices", "1", *init, "--out", str(run), *flag])
@@ -87,6 +88,7 @@ def main(
         table.add_row(row, *[f"{means[m]:.4f}" if m in means else "-" for m in METRIC_LABELS])
     console.print(table)
     for row in rows:
-        start = "fine-tuning the shipped model on this data's training pairs" if shipped else "from scratch"
+        start = (f"fine-tuning the shipped model on this data's training pairs at lr {FINE_TUNE_LR:g}" if shipped
+                 else "from scratch")
         console.print(f"  [bold]{row}[/]: " + ROWS[row].format(name=model, minutes=minutes, start=start))
     console.print(f"pictures: {reports}/*/epe3d_histogram.png and render_*.png; run folder: {run}")
