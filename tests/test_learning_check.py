@@ -8,6 +8,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from egoflow.training.config import resolve_run_config
 from egoflow.training.learning_check import learning_check_config, run_learning_check
+from egoflow.training.module import step_decay_factor
 from egoflow.training.run import TrainerOptions
 
 runner = CliRunner()
@@ -31,9 +32,14 @@ def _config(steps: int, **train) -> dict:
 
 
 def test_the_check_config_is_one_fixed_problem():
-    cfg = learning_check_config(_config(10))
+    config = _config(10)
+    config["train"]["lr_decay"] = {"start_epoch": 2, "every_epochs": 1, "factor": 0.5}  # epoch = 2 steps here
+    cfg = learning_check_config(config)
     assert cfg["data"]["augment"] is None and cfg["model"]["pose"]["dropout"] == 0.0
     assert cfg["data"]["stride"] == 1 and cfg["data"]["eval_num_points"] == POINTS
+    decay = cfg["train"]["lr_decay"]
+    assert all(step_decay_factor(epoch, decay["start_epoch"], decay["every_epochs"], decay["factor"]) == 1.0
+               for epoch in range(200))  # the rate stays the configured one
 
 
 @pytest.mark.slow

@@ -42,9 +42,11 @@ class LearningCheckResult:
 
 
 def learning_check_config(config: dict) -> dict:
-    """``config`` made into one fixed problem: no augmentation, no pose dropout, every pair, no workers."""
+    """``config`` made into one fixed problem: no augmentation, no pose dropout, every pair, no workers, and a
+    constant learning rate (an epoch here is ``batches`` steps, so an epoch-based decay would end it early)."""
     cfg = copy.deepcopy(config)
     cfg["data"].update(augment=None, stride=1, num_workers=0, eval_num_points=cfg["data"]["num_points"])
+    cfg["train"]["lr_decay"] = {"start_epoch": 0, "every_epochs": 1, "factor": 1.0}  # x1: constant
     if cfg["model"].get("pose") is not None:
         cfg["model"]["pose"]["dropout"] = 0.0
     return validate_run_config(cfg, "learning check")
