@@ -249,6 +249,16 @@ def test_ctrl_c_in_fit_exits_130_and_names_the_checkpoint_to_resume(pairs, tmp_p
         assert "nothing was saved" in line and not out.exists()
 
 
+def test_a_run_stopped_between_validations_keeps_its_last_steps(pairs, tmp_path):
+    out = tmp_path / "run"  # 2 steps an epoch, validated after each: step 3 is past the last validation
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--val", str(pairs), "--max-steps", "3",
+                                       "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert load_checkpoint(out / "checkpoints" / "last.ckpt")["global_step"] == 3
+    best = [p for p in (out / "checkpoints").iterdir() if p.name.startswith("best-")]
+    assert len(best) == 1 and load_checkpoint(best[0])["global_step"] == 2  # the best is a validated one
+
+
 def test_unlabelled_validation_monitors_the_self_supervised_loss(pairs, tmp_path):
     val, out = _write(tmp_path / "unlabelled.h5", pairs=2, labelled=False, seed=3), tmp_path / "run"
     result = runner.invoke(app, FIT + ["--mode", "self", "--data", str(pairs), "--val", str(val), "--max-steps", "2",

@@ -127,10 +127,21 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
             raise TrainingError(f"{out_dir}: no training step ran (stopped at step {pl_trainer.global_step}"
                                 + (f", --max-minutes {extra['max_time'].total_seconds() / 60:g} ran out"
                                    if "max_time" in extra else "") + "); nothing was saved")
-        path = Path(best.best_model_path or best.last_model_path or checkpoints / "last.ckpt")
+        last = checkpoints / "last.ckpt"
+        if pl_trainer.global_step > _saved_step(last):
+            # stopped between two validations (--max-minutes, --max-steps): the last steps are kept as well
+            pl_trainer.save_checkpoint(last)
+        path = Path(best.best_model_path or best.last_model_path or last)
         if not path.is_file():
             raise TrainingError(f"{out_dir}: training ended without saving a checkpoint ({path} is missing)")
     return path
+
+
+def _saved_step(path: Path) -> int:
+    """The optimiser step a checkpoint of this run was saved at (-1 if there is none)."""
+    if not path.is_file():
+        return -1
+    return int(torch.load(path, map_location="cpu", weights_only=True, mmap=True).get("global_step", -1))
 
 
 class TrainingError(EgoflowError, RuntimeError):
