@@ -24,15 +24,18 @@ fit() {  # RUN: train (or go on training) one row
   [ -f "$dir/trained" ] && return 0
   resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
   egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" --val "$out/data/val.h5" \
-      --max-minutes "$minutes" --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1
+      --max-minutes "$minutes" --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1 \
+      || return 1  # (xargs' shells do not inherit set -e)
   touch "$dir/trained"
 }
 score() {  # RUN: both protocols and the K_i sweep of the last checkpoint
   dir=$out/$1; ckpt=$dir/checkpoints/last.ckpt; val=$out/data/val.h5
-  [ -f "$dir/test-8192/metrics.json" ] || egoflow test "$ckpt" --data "$val" --out "$dir/test-8192" >> "$dir.log" 2>&1
-  [ -f "$dir/test/metrics.json" ] || egoflow test "$ckpt" --data "$val" --points 512 --refinement-check \
-      --out "$dir/test" >> "$dir.log" 2>&1
-  [[ $1 == *total* ]] && return 0  # no refinement steps to sweep
+  check=(--refinement-check); [[ $1 == *total* ]] && check=()  # total flow: no refinement steps
+  [ -f "$dir/test-8192/metrics.json" ] || egoflow test "$ckpt" --data "$val" --out "$dir/test-8192" \
+      >> "$dir.log" 2>&1 || return 1
+  [ -f "$dir/test/metrics.json" ] || egoflow test "$ckpt" --data "$val" --points 512 "${check[@]}" \
+      --out "$dir/test" >> "$dir.log" 2>&1 || return 1
+  [[ $1 == *total* ]] && return 0
   [ -f "$dir/iters/epe3d_histogram.png" ] || egoflow test "$ckpt" --data "$val" --points 512 --iters 1,5,10,20,30 \
       --out "$dir/iters" >> "$dir.log" 2>&1
 }
