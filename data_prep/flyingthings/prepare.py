@@ -7,7 +7,6 @@ Torch-free (the preset is validated by egoflow's torch-free config loader), so `
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from egoflow_base.schema import StrictModel, validate
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path
+from data_prep.store.set_aside import SetAside
 
 # (on_start(report, pairs_to_compute), on_pair(report)): what convert_split calls while it works
 Hooks = tuple[Callable, Callable]
@@ -97,13 +97,7 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
     unused = read_unused_files(unused_files)
     # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
     # in a later split cannot leave a new train.h5 beside the old val.h5
-    replaced = {}
-    if settings.overwrite:
-        for split in splits:
-            path = output_path(out, split, settings.shard)
-            if path.exists():
-                replaced[path] = path.with_name(f".{path.name}.replaced")
-                os.replace(path, replaced[path])
+    replaced = SetAside(output_path(out, split, settings.shard) for split in splits if settings.overwrite)
     written = []
     try:
         for split in splits:
@@ -121,10 +115,7 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
         if isinstance(exc, DataFormatError):  # bad input: none of this run's splits stays
             for path in written:
                 path.unlink(missing_ok=True)
-        for path, kept in replaced.items():  # an interrupted run, too, gets the earlier output back
-            if kept.exists():
-                os.replace(kept, path)
+        replaced.put_back()  # an interrupted run, too, gets the earlier output back
         raise
-    for kept in replaced.values():
-        kept.unlink(missing_ok=True)
+    replaced.discard()
 

@@ -12,7 +12,6 @@ anything is written.
 
 from __future__ import annotations
 
-import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -30,6 +29,7 @@ from data_prep.kitti.layout import find_calib_dir
 from data_prep.kitti.scenes import KEPT_SCENES
 from data_prep.kitti.selection import select_scenes
 from data_prep.store import PairRecord, PairWriter, parse_compression, partial_path
+from data_prep.store.set_aside import SetAside
 
 SOURCE_FORMAT = "hplflownet"
 # FlyingThings3D's processed clouds come from the subset's 960x540 frames and camera (docs/DATA_SPEC.md §A3).
@@ -247,13 +247,8 @@ def convert_hplflownet(
     made = [folder for folder in (out, *out.parents) if not folder.exists()]  # innermost first
     # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
     # in a later split cannot leave the earlier output half replaced
-    replaced = {}
-    if options.overwrite:
-        for plan in plans:
-            path = output_path(options.out, plan.split)
-            if plan.found and path.exists():
-                replaced[path] = path.with_name(f".{path.name}.replaced")
-                os.replace(path, replaced[path])
+    replaced = SetAside(output_path(options.out, plan.split) for plan in plans if plan.found
+                        and options.overwrite)
     reports, created = [], []
     try:
         for plan in plans:
@@ -275,13 +270,10 @@ def convert_hplflownet(
             for path in created:
                 path.unlink(missing_ok=True)
                 partial_path(path).unlink(missing_ok=True)
-        for path, kept in replaced.items():  # an interrupted run, too, leaves the earlier output in place
-            if kept.exists():
-                os.replace(kept, path)
+        replaced.put_back()  # an interrupted run, too, leaves the earlier output in place
         for folder in made:  # the folders this run made, if left empty: no trace of the failed run
             if folder.is_dir() and not any(folder.iterdir()):
                 folder.rmdir()
         raise
-    for kept in replaced.values():
-        kept.unlink(missing_ok=True)
+    replaced.discard()
     return reports
