@@ -77,6 +77,15 @@ def test_card_holds_every_protocol_its_baselines_and_budget(tmp_path, shelf):
     assert json.loads((shelf / "toy.json").read_text()) == card
 
 
+def test_card_budget_defaults_to_the_checkpoints_training_timer(tmp_path, shelf):
+    run, _ = _run_dir(tmp_path)
+    assert "wall_minutes" not in ship(run, "toy", "ft-hybrid-k5", "a", "b").card["training"]  # no timer kept
+    ckpt = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
+    ckpt["callbacks"] = {"Timer": {"time_elapsed": {"train": 6786.0, "validate": 26.0}}}
+    torch.save(ckpt, run / "checkpoints" / "last.ckpt")
+    assert ship(run, "toy", "ft-hybrid-k5", "a", "b").card["training"]["wall_minutes"] == 113.1
+
+
 def test_unknown_names_are_one_line_errors(shelf):
     with pytest.raises(pretrained.PretrainedError, match="pretrained:nope: no such shipped model"):
         pretrained.resolve("pretrained:nope")

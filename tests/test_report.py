@@ -111,3 +111,17 @@ def test_run_curves_draw_training_and_validation_terms_with_baselines(tmp_path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no training log: .*nope"):
         report.plot_run_curves({"x": tmp_path / "nope"}, tmp_path / "x.png")
+
+
+def test_collect_reads_the_named_evaluation_and_its_baselines(tmp_path):
+    _evaluation(tmp_path / "cpu-self-total" / "test", 0.9)
+    _evaluation(tmp_path / "cpu-self-total" / "test-8192", 0.8)
+    _evaluation(tmp_path / "icp", 0.42)
+    _evaluation(tmp_path / "icp-8192", 0.40)
+    at_8192 = {r.name: r.means["EPE3D"] for r in report.collect(tmp_path, "test-8192")}
+    assert at_8192 == {"cpu-self-total": 0.8, "icp": 0.40}
+    lines = report.table4_grid(report.collect(tmp_path, "test-8192")).splitlines()
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
+    assert rows["self"][0] == "0.800" and rows["icp (baseline)"][0] == "0.400"
+    at_512 = {r.name: r.means["EPE3D"] for r in report.collect(tmp_path)}
+    assert at_512["cpu-self-total"] == 0.9 and at_512["icp"] == 0.42

@@ -19,6 +19,12 @@ def _evaluation(metrics_file: Path) -> dict:
     return {"protocol": {k: scored.get(k) for k in PROTOCOL_KEYS}, "metrics": scored["metrics"]}
 
 
+def _timer_minutes(ckpt: dict) -> Optional[float]:
+    timer = ckpt.get("callbacks", {}).get("Timer")
+    seconds = timer.get("time_elapsed", {}).get("train") if isinstance(timer, dict) else None
+    return None if seconds is None else seconds / 60
+
+
 def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_on: str,
          folder: Path | None = None, *, tests: Sequence[str] = ("test",),
          baselines: Optional[Mapping[str, Sequence[Path]]] = None,
@@ -29,7 +35,8 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     ``tests``: subfolders of ``run_dir`` holding an ``egoflow test`` ``metrics.json`` each, one per
     protocol; the first is the card's headline ``metrics`` / ``protocol``, all of them its
     ``evaluations``. ``baselines``: e.g. ``{"icp": [metrics.json, ...]}`` scored on the same pairs, one
-    file per protocol. ``wall_minutes``: the training run's wall time, for the card's budget."""
+    file per protocol. ``wall_minutes``: the training run's wall time, for the card's budget; by default the
+    training time that Lightning's timer (``fit --max-minutes``) kept in the checkpoint, across resumes."""
     folder = Path(folder) if folder is not None else pretrained._folder()
     ckpt = load_checkpoint(run_dir / "checkpoints" / "last.ckpt")
     evaluations = [_evaluation(run_dir / test / "metrics.json") for test in tests]
@@ -41,6 +48,8 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     training = {"steps": ckpt.get("global_step"), "lr": config["train"]["lr"],
                 "batch_size": config["train"]["batch_size"], "points": config["data"]["num_points"],
                 "seed": config["train"]["seed"], "refine": config["train"]["refine"]}
+    if wall_minutes is None:
+        wall_minutes = _timer_minutes(ckpt)
     if wall_minutes is not None:
         training["wall_minutes"] = round(float(wall_minutes), 1)
     card = {"name": name, "config_name": config_name,

@@ -33,10 +33,16 @@ def _load(folder: Path, name: str) -> EvaluationResult | None:
     return EvaluationResult(name, payload["metrics"], rows, errors, payload.get("seconds_per_pair", 0.0))
 
 
-def collect(root: Path) -> list[EvaluationResult]:
+def collect(root: Path, evaluation: str = "test") -> list[EvaluationResult]:
+    """Every run of ``root`` scored in its ``evaluation`` folder (``egoflow test --out RUN/EVALUATION``), and
+    every baseline folder ``root/NAME-SUFFIX`` where ``evaluation`` is ``test-SUFFIX`` (e.g. ``icp-8192`` for
+    ``test-8192``; ``root/NAME`` for ``test``), named NAME."""
+    suffix = evaluation[len("test"):] if evaluation.startswith("test") else None
     results = []
     for folder in sorted(p for p in root.iterdir() if p.is_dir()):
-        result = _load(folder / "test", folder.name) or _load(folder, folder.name)
+        result = _load(folder / evaluation, folder.name)
+        if result is None and suffix is not None and folder.name.endswith(suffix) and folder.name != suffix:
+            result = _load(folder, folder.name[:len(folder.name) - len(suffix)] if suffix else folder.name)
         if result is not None:
             results.append(result)
     return results
@@ -51,8 +57,9 @@ def markdown_table(results: list[EvaluationResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# An ablation run's name: mode, Table 4 column and seed (no suffix = seed 0), e.g. ft-hybrid-k5-conv-seed1.
-ROW_NAME = re.compile(r"^(?:ft-)?(?P<mode>full|hybrid|self)-(?P<column>total|k1|k5|k5-conv)(?:-seed(?P<seed>\d+))?$")
+# An ablation run's name: mode, Table 4 column and seed (no suffix = seed 0), e.g. ft-hybrid-k5-conv-seed1
+# or cpu-self-total.
+ROW_NAME = re.compile(r"^(?:ft-|cpu-)?(?P<mode>full|hybrid|self)-(?P<column>total|k1|k5|k5-conv)(?:-seed(?P<seed>\d+))?$")
 TABLE4_MODES = ("full", "hybrid", "self")
 TABLE4_COLUMNS = {"total": "total flow", "k1": "decomposed K=1", "k5": "decomposed K=5",
                   "k5-conv": "decomposed K=5, converging"}
@@ -280,18 +287,21 @@ def plot_run_curves(runs: dict[str, Path], path: Path, terms: tuple[str, ...] = 
     plt.close(fig)
 
 
-def main(root: Path) -> None:
+def main(root: Path, evaluation: str = "test") -> None:
+    """The tables and figures of a study folder; ``evaluation``: which of each run's evaluation folders the
+    tables read (``test-8192``: tables named ``table_test-8192.md`` etc., beside those of ``test``)."""
     from egoflow.training.refinement import plot_residual_vs_step
 
-    results = collect(root)
+    results = collect(root, evaluation)
     if not results:
-        raise SystemExit(f"{root}: no metrics.json found")
+        raise SystemExit(f"{root}: no metrics.json found in RUN/{evaluation}")
+    tag = "" if evaluation == "test" else f"_{evaluation}"
     table = markdown_table(results)
-    write_atomic(root / "table.md", table.encode())
-    plot_error_histogram(results, root / "epe3d_histograms.png")
+    write_atomic(root / f"table{tag}.md", table.encode())
+    plot_error_histogram(results, root / f"epe3d_histograms{tag}.png")
     plot_loss_curves(root, root / "loss_curves.png")
     print(table)
-    for name, text in (("table4.md", table4_grid(results)), ("seeds.md", seeds_table(results))):
+    for name, text in ((f"table4{tag}.md", table4_grid(results)), (f"seeds{tag}.md", seeds_table(results))):
         if text:
             write_atomic(root / name, text.encode())
             print(text)
@@ -311,4 +321,6 @@ def main(root: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    if len(sys.argv) not in (2, 3):
+        raise SystemExit("usage: python -m egoflow.training.report STUDY_FOLDER [EVALUATION_FOLDER=test]")
+    main(Path(sys.argv[1]), *sys.argv[2:])
