@@ -1,0 +1,95 @@
+"""Per-axis ego-motion errors on held-out pairs: which components of the relative pose a model learned.
+
+RLE and ROE are norms over the three axes; this splits them. For each axis of the translation (m) and of the
+Euler angles (sxyz, degrees) it reports the model's mean absolute error, zero motion's (the ground truth's
+mean absolute value), their ratio, and the correlation of prediction and ground truth over the pairs.
+``python -m egoflow.training.pose_axes CHECKPOINT DATA.h5 [--points 512] [--pairs 100]`` prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+import torch
+
+from egoflow import geometry
+
+PosePredictor = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (pc1, pc2) -> (4, 4) pose
+
+
+@dataclass(frozen=True)
+class AxisError:
+    component: str       # "t x", ..., "euler z"
+    unit: str
+    error: float         # mean |predicted - true|
+    zero_motion: float   # mean |true|
+    correlation: float   # over the pairs; nan when either side is constant
+
+    @property
+    def ratio(self) -> float:
+        return self.error / self.zero_motion if self.zero_motion > 0 else math.nan
+
+
+def euler_degrees(rotation: np.ndarray) -> np.ndarray:
+    return geometry.matrix_to_euler(torch.from_numpy(np.asarray(rotation, dtype=np.float64))[None])[0].numpy() \
+        * 180 / math.pi
+
+
+def axis_errors(predict: PosePredictor, samples: Iterable[dict]) -> list[AxisError]:
+    """Errors per axis of ``predict`` over the samples with a ground-truth pose (``PairDataset`` items)."""
+    predicted, truth = [], []
+    for sample in samples:
+        if not bool(sample["has_pose"]):
+            continue
+        pose = np.asarray(predict(sample["pc1"].numpy(), sample["pc2"].numpy()), dtype=np.float64)
+        gt = sample["pose"].numpy().astype(np.float64)
+        predicted.append(np.concatenate([pose[:3, 3], euler_degrees(pose[:3, :3])]))
+        truth.append(np.concatenate([gt[:3, 3], euler_degrees(gt[:3, :3])]))
+    if not predicted:
+        raise ValueError("no pair with a ground-truth pose")
+    predicted, truth = np.stack(predicted), np.stack(truth)
+    rows = []
+    for column in range(6):
+        p, g = predicted[:, column], truth[:, column]
+        constant = p.std() == 0 or g.std() == 0
+        rows.append(AxisError(f"{'t' if column < 3 else 'euler'} {'xyz'[column % 3]}", "m" if column < 3 else "°",
+                              float(np.abs(p - g).mean()), float(np.abs(g).mean()),
+                              math.nan if constant else float(np.corrcoef(p, g)[0, 1])))
+    return rows
+
+
+def markdown(rows: list[AxisError]) -> str:
+    lines = ["| component | model mean abs err | zero motion | ratio | correlation |", "|---|---|---|---|---|"]
+    lines += [f"| {r.component} [{r.unit}] | {r.error:.3f} | {r.zero_motion:.3f} | {r.ratio:.2f} | {r.correlation:.2f} |"
+              for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    import egoflow
+    from egoflow.data.dataset import PairDataset, SamplingConfig
+
+    parser = argparse.ArgumentParser(prog="python -m egoflow.training.pose_axes", description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", help="a checkpoint path or pretrained:NAME")
+    parser.add_argument("data", help="a schema-v1 pair file with poses")
+    parser.add_argument("--points", type=int, default=512, help="points per cloud, drawn as `egoflow test` draws them")
+    parser.add_argument("--pairs", type=int, default=100, help="the first N pairs of DATA")
+    args = parser.parse_args(argv)
+
+    model = egoflow.load_model(args.checkpoint)
+    pairs = PairDataset([args.data], SamplingConfig(num_points=args.points), train=False)
+    samples = (pairs[i] for i in range(min(args.pairs, len(pairs))))
+    try:
+        rows = axis_errors(lambda pc1, pc2: model.predict(pc1, pc2).pose, samples)
+    except ValueError as error:
+        raise SystemExit(f"{args.data}: {error}") from None
+    print(f"{args.checkpoint} on {min(args.pairs, len(pairs))} pairs of {args.data}, {args.points} points")
+    print(markdown(rows), end="")
+
+
+if __name__ == "__main__":
+    main()
