@@ -123,5 +123,9 @@ def test_collect_reads_the_named_evaluation_and_its_baselines(tmp_path):
     lines = report.table4_grid(report.collect(tmp_path, "test-8192")).splitlines()
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
     assert rows["self"][0] == "0.800" and rows["icp (baseline)"][0] == "0.400"
+    (tmp_path / "cpu-self-total" / "test" / "metrics.json").write_text(json.dumps({"metrics": {"EPE3D": 0.9}}))
+    roe = report.table4_grid(report.collect(tmp_path), "ROE").splitlines()
+    self_row = next(line for line in roe if line.startswith("| self |"))
+    assert [c.strip() for c in self_row.split("|")[2:-1]] == ["–", "not run", "not run"]  # total flow: no pose
     at_512 = {r.name: r.means["EPE3D"] for r in report.collect(tmp_path)}
     assert at_512["cpu-self-total"] == 0.9 and at_512["icp"] == 0.42

@@ -94,12 +94,15 @@ def seeds_table(results: list[EvaluationResult], metrics: tuple[str, ...] = ("EP
 
 def table4_grid(results: list[EvaluationResult], metric: str = "EPE3D") -> str:
     """Table 4's layout: supervision mode x (total, K=1, K=5, K=5 converging), the mean of ``metric`` over
-    the seeds that ran (their count in brackets when more than one); "not run" where none did."""
+    the seeds that ran (their count in brackets when more than one); "not run" where none did, "–" where the
+    runs have no such metric (ROE and RLE of total flow)."""
     cells: dict[tuple[str, str], list[float]] = {}
     for r in results:
         match = ROW_NAME.match(r.name)
-        if match and metric in r.means:
-            cells.setdefault((match["mode"], match["column"]), []).append(r.means[metric])
+        if match:  # a run without the metric (ROE / RLE of total flow) is a cell with no value: "–"
+            values = cells.setdefault((match["mode"], match["column"]), [])
+            if metric in r.means:
+                values.append(r.means[metric])
     if not cells:
         return ""
     # Table 4's nine cells always; the converging setting's column where it ran
@@ -110,7 +113,7 @@ def table4_grid(results: list[EvaluationResult], metric: str = "EPE3D") -> str:
         row = []
         for c in columns:
             values = cells.get((mode, c))
-            row.append("not run" if not values else
+            row.append("not run" if values is None else "–" if not values else
                        f"{np.mean(values):.3f}" + (f" ({len(values)} seeds)" if len(values) > 1 else ""))
         lines.append(f"| {mode} | " + " | ".join(row) + " |")
     baselines = {r.name: r.means[metric] for r in results if r.name in ("icp", "zero") and metric in r.means}
