@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # The CPU recipe's study (docs/evidence/cpu_recipe.md): configs/experiments/cpu-{hybrid,self}-k5.yaml trained
 # on the fixed FlyingThings3D-like study set (prep synthetic --scenes flyingthings --pairs 500 --seed 11:
-# 400 train / 100 held-out pairs), each 3600 steps capped at 120 minutes of training time on one core, validated every 4
-# epochs; scored on the held-out pairs at the published protocol (8192 points) and at the training count
-# (512), with the K_i sweep 1/5/10/20/30; ICP and zero flow at both protocols.
+# 400 train / 100 held-out pairs), each 3600 steps capped at 120 minutes of training time on one core,
+# validated every 4 epochs; scored on the held-out pairs at the published protocol (8192 points) and at the
+# training count (512), with the K_i sweep 1/5/10/20/30; ICP and zero flow at both protocols.
 # Resumable: a step that is done is skipped, an interrupted fit goes on from its last checkpoint.
 # The pilots the recipe was chosen from: scripts/cpu_recipe.sh OUT --pilots (configs/experiments/cpu-pilot-*.yaml,
 # 22 minutes each, two at a time, not scored: their validation curves are the comparison).
 # Table 4's other rows at the recipe: RUN = cpu-{hybrid,self}-{total,k1}, and cpu-{hybrid,self}-k5-seed1.
-# Usage: scripts/cpu_recipe.sh [OUT=runs/cpu] [--pilots [PILOT ...] | RUN ...]   RUN: a config name, optionally with -seedN
+# Usage: scripts/cpu_recipe.sh [OUT=runs/cpu] [--pilots [PILOT ...] | RUN ...]
+#   RUN: a config name, optionally with -seedN; PILOT: a pilot's config name (default: the first four).
 set -euo pipefail
 out=${1:-runs/cpu}; shift || true
 runs=("$@"); [ ${#runs[@]} -gt 0 ] || runs=(cpu-hybrid-k5 cpu-self-k5)
