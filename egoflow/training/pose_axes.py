@@ -35,8 +35,8 @@ class AxisError:
 
 
 def euler_degrees(rotation: np.ndarray) -> np.ndarray:
-    return geometry.matrix_to_euler(torch.from_numpy(np.asarray(rotation, dtype=np.float64))[None])[0].numpy() \
-        * 180 / math.pi
+    matrix = torch.from_numpy(np.asarray(rotation, dtype=np.float64))[None]
+    return np.degrees(geometry.matrix_to_euler(matrix)[0].numpy())
 
 
 def axis_errors(predict: PosePredictor, samples: Iterable[dict]) -> list[AxisError]:
@@ -64,8 +64,8 @@ def axis_errors(predict: PosePredictor, samples: Iterable[dict]) -> list[AxisErr
 
 def markdown(rows: list[AxisError]) -> str:
     lines = ["| component | model mean abs err | zero motion | ratio | correlation |", "|---|---|---|---|---|"]
-    lines += [f"| {r.component} [{r.unit}] | {r.error:.3f} | {r.zero_motion:.3f} | {r.ratio:.2f} | {r.correlation:.2f} |"
-              for r in rows]
+    lines += [f"| {r.component} [{r.unit}] | {r.error:.3f} | {r.zero_motion:.3f} | {r.ratio:.2f} "
+              f"| {r.correlation:.2f} |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -82,12 +82,12 @@ def main(argv: list[str] | None = None) -> None:
 
     model = egoflow.load_model(args.checkpoint)
     pairs = PairDataset([args.data], SamplingConfig(num_points=args.points), train=False)
-    samples = (pairs[i] for i in range(min(args.pairs, len(pairs))))
+    count = min(args.pairs, len(pairs))
     try:
-        rows = axis_errors(lambda pc1, pc2: model.predict(pc1, pc2).pose, samples)
+        rows = axis_errors(lambda pc1, pc2: model.predict(pc1, pc2).pose, (pairs[i] for i in range(count)))
     except ValueError as error:
         raise SystemExit(f"{args.data}: {error}") from None
-    print(f"{args.checkpoint} on {min(args.pairs, len(pairs))} pairs of {args.data}, {args.points} points")
+    print(f"{args.checkpoint} on {count} pairs of {args.data}, {args.points} points")
     print(markdown(rows), end="")
 
 

@@ -42,7 +42,7 @@ def collect(root: Path, evaluation: str = "test") -> list[EvaluationResult]:
     for folder in sorted(p for p in root.iterdir() if p.is_dir()):
         result = _load(folder / evaluation, folder.name)
         if result is None and suffix is not None and folder.name.endswith(suffix) and folder.name != suffix:
-            result = _load(folder, folder.name[:len(folder.name) - len(suffix)] if suffix else folder.name)
+            result = _load(folder, folder.name.removesuffix(suffix))
         if result is not None:
             results.append(result)
     return results
