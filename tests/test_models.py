@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -11,7 +12,7 @@ from egoflow_base.errors import ConfigError
 from egoflow_base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
 from egoflow.models import EgoFlowNet, build_model
-from egoflow.models.posenet import vertex_mean
+from egoflow.models.posenet import vertex_mean, vertex_moments
 from egoflow.models.config import load_model_config
 from egoflow.models.reference_layout import (flow_reference_modules, flow_reference_shapes, pose_reference_shapes,
                                              reference_state_dict_shapes)
@@ -284,3 +285,44 @@ def test_vertex_mean_matches_a_per_sample_loop():
     batch = torch.sort(torch.randint(0, 3, (50,), generator=gen)).values
     expected = torch.stack([feats[batch == b].mean(0) for b in range(3)])
     torch.testing.assert_close(vertex_mean(feats, batch, 3), expected)
+
+
+def test_vertex_moments_match_a_per_sample_loop_and_ignore_scene_scale():
+    gen = torch.Generator().manual_seed(1)
+    feats = torch.randn(60, 5, generator=gen)
+    batch = torch.sort(torch.randint(0, 3, (60,), generator=gen)).values
+    keys = torch.randint(-40, 40, (60, 3), generator=gen)
+    cloud = SimpleNamespace(vertex_batch=batch, keys=torch.cat([keys, -keys.sum(1, keepdim=True)], 1))
+    expected = []
+    for b in range(3):
+        f, p = feats[batch == b], keys[batch == b].float()
+        p = p - p.mean(0)
+        p = p / p.square().sum(1).mean().sqrt()
+        expected.append(torch.cat([f.mean(0), (f[:, :, None] * p[:, None, :]).mean(0).flatten()]))
+    pooled = vertex_moments(feats, cloud, 3)
+    torch.testing.assert_close(pooled, torch.stack(expected))
+    # The same scene, shifted and twice as large: the same descriptor.
+    moved = SimpleNamespace(vertex_batch=batch, keys=cloud.keys * 2 + torch.tensor([6, -2, 4, -8]))
+    torch.testing.assert_close(vertex_moments(feats, moved, 3), pooled)
+
+
+def test_moment_pooling_tells_apart_what_the_mean_cannot():
+    # Features +1 on the left half of the scene and -1 on the right, and the mirror image: equal means.
+    keys = torch.tensor([[x, 0, 0, -x] for x in (-2, -1, 1, 2)])
+    cloud = SimpleNamespace(vertex_batch=torch.zeros(4, dtype=torch.long), keys=keys)
+    left = torch.tensor([[1.0], [1.0], [-1.0], [-1.0]])
+    assert torch.equal(vertex_mean(left, cloud.vertex_batch, 1), vertex_mean(-left, cloud.vertex_batch, 1))
+    assert vertex_moments(left, cloud, 1)[0, 1] < 0 < vertex_moments(-left, cloud, 1)[0, 1]
+
+
+def test_moment_pooling_model_runs_and_widens_only_the_first_regressor_layer():
+    mean_model = _tiny()
+    model = _tiny(pose={"pooling": "moments"})
+    first = model.pose_net.fc[0].weight
+    assert first.shape[1] == 4 * mean_model.pose_net.fc[0].weight.shape[1]
+    assert model.config.to_dict()["pose"]["pooling"] == "moments"
+    pc1, pc2 = _clouds(2, 64)
+    out = model(pc1, pc2)
+    assert out.flow.shape == pc1.shape and torch.isfinite(out.pose).all()
+    with pytest.raises(ConfigError, match="pooling"):
+        build_model("tiny", pose={"pooling": "max"})

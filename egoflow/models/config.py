@@ -20,6 +20,7 @@ from egoflow_base.schema import StrictModel, problem, validate
 LATTICE_DIM = 3
 ELEVATED = LATTICE_DIM + 1       # el_minus_gr channels fed to every DownBCL / UpBCL
 POSE_OUTPUTS = 6                 # translation (3) + Euler sxyz (3)
+POOLING_MOMENTS = LATTICE_DIM    # first moments per channel of "moments" pooling: one per coordinate
 
 Variant = Literal["total", "decomposed"]
 
@@ -71,6 +72,7 @@ class PoseNetWidths:
     scales: tuple[ScaleRow, ...]          # DownBCL per scale; a CorrBCL at the last one
     fc: tuple[int, ...]                   # hidden fully-connected widths (ReLU + dropout after each)
     dropout: float
+    pooling: str = "mean"                 # "mean" (the paper) or "moments" (egoflow.models.posenet)
 
     def down_in(self, s: int) -> int:
         prev = self.point_mlp[-1] if s == 0 else self.scales[s - 1].down[-1]
@@ -78,8 +80,9 @@ class PoseNetWidths:
 
     @property
     def pooled(self) -> int:
-        """Pooled descriptor: both branches' last DownBCL and the correlation."""
-        return 2 * self.scales[-1].down[-1] + self.scales[-1].corr.out[-1]
+        """Pooled descriptor: both branches' last DownBCL and the correlation (x 4 with first moments)."""
+        channels = 2 * self.scales[-1].down[-1] + self.scales[-1].corr.out[-1]
+        return channels * (1 + POOLING_MOMENTS) if self.pooling == "moments" else channels
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,7 @@ class PoseTable(StrictModel):
     scales: Annotated[list[ScaleTableRow], Field(min_length=1)]
     fc: Widths
     dropout: Annotated[float, Field(ge=0, lt=1)] = 0.5
+    pooling: Literal["mean", "moments"] = "mean"
 
     @model_validator(mode="after")
     def _check(self) -> "PoseTable":
@@ -170,7 +174,7 @@ class PoseTable(StrictModel):
 
     def widths(self) -> PoseNetWidths:
         return PoseNetWidths(tuple(self.point_mlp), tuple(r.widths() for r in self.scales), tuple(self.fc),
-                             float(self.dropout))
+                             float(self.dropout), self.pooling)
 
 
 class ModelTable(StrictModel):

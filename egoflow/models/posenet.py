@@ -1,5 +1,10 @@
 """The relative pose regressor (Tishchenko et al. 2020, §3.1): Siamese lattice branches, one
-correlation, global average pooling over lattice vertices, fully connected layers -> (t, Euler sxyz)."""
+correlation, global average pooling over lattice vertices, fully connected layers -> (t, Euler sxyz).
+
+``pooling: moments`` (an option, not the paper's) adds each channel's first moments over the vertex
+positions to its mean: a global mean cannot tell where in the scene a feature is, so a roll (whose
+displacements cancel out) or a sideways translation against a yaw are only told apart by position.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +24,22 @@ def vertex_mean(features: Tensor, vertex_batch: Tensor, batch_size: int) -> Tens
     sums = features.new_zeros((batch_size, features.shape[1])).index_add(0, vertex_batch, features)
     counts = torch.bincount(vertex_batch, minlength=batch_size).clamp_min(1).to(features.dtype)
     return sums / counts[:, None]
+
+
+def vertex_moments(features: Tensor, cloud: CloudLattice, batch_size: int) -> Tensor:
+    """Mean of ``(H, C)`` vertex features and of their products with the vertex positions -> ``(B, C·(1+d))``.
+
+    Positions are the lattice keys' first d coordinates (a linear image of the 3D positions), centred on
+    each sample's mean and divided by its RMS distance, so the moments do not depend on the scene's scale.
+    """
+    batch = cloud.vertex_batch
+    d = cloud.keys.shape[1] - 1
+    position = cloud.keys[:, :d].to(features.dtype)
+    centred = position - vertex_mean(position, batch, batch_size)[batch]
+    spread = vertex_mean(centred.square().sum(1, keepdim=True), batch, batch_size).sqrt().clamp_min(1e-6)
+    unit = centred / spread[batch]
+    moments = (features.unsqueeze(2) * unit.unsqueeze(1)).flatten(1)  # (H, C·d), channel-major
+    return torch.cat([vertex_mean(features, batch, batch_size), vertex_mean(moments, batch, batch_size)], 1)
 
 
 class PoseNet(nn.Module):
@@ -59,9 +80,13 @@ class PoseNet(nn.Module):
         last = scales[-1]
         corr = self.corr[str(self.num_scales - 1)](feat1, feat2, last)
         batch = pyramid.batch_size
-        pooled = torch.cat([vertex_mean(feat1, last.pc1.vertex_batch, batch),
-                            vertex_mean(feat2, last.pc2.vertex_batch, batch),
-                            vertex_mean(corr, last.pc1.vertex_batch, batch)], dim=1)
+        if self.widths.pooling == "moments":
+            pooled = torch.cat([vertex_moments(feat1, last.pc1, batch), vertex_moments(feat2, last.pc2, batch),
+                                vertex_moments(corr, last.pc1, batch)], dim=1)
+        else:
+            pooled = torch.cat([vertex_mean(feat1, last.pc1.vertex_batch, batch),
+                                vertex_mean(feat2, last.pc2.vertex_batch, batch),
+                                vertex_mean(corr, last.pc1.vertex_batch, batch)], dim=1)
         x = pooled
         for layer in self.fc:
             x = self.dropout(torch.relu(layer(x)))
