@@ -384,3 +384,33 @@ def test_packing_simplices_matches_packing_their_vertices():
     lo, hi = keys[:, :3].amin(dim=(0, 2)), keys[:, :3].amax(dim=(0, 2))
     assert torch.equal(packer.pack(keys, group, coord_dim=1), KeyPacker(lo.tolist(), hi.tolist(), 3, 2).pack(
         keys, group, coord_dim=1)), "for_simplices must find the exact key ranges"
+
+
+def test_pack_shifted_misses_exactly_the_queries_outside_the_range():
+    packer = KeyPacker([-5, -5, -5], [5, 5, 5], margin=2, num_groups=2)
+    gen = torch.Generator().manual_seed(5)
+    coords = torch.randint(-12, 13, (400, 3), generator=gen)  # many beyond [-7, 7], the range with margin
+    keys = torch.cat([coords, -coords.sum(1, keepdim=True)], 1)
+    group = torch.randint(0, 2, (400,), generator=gen)
+    offsets = neighbor_offsets(2)
+    queries = packer.pack_shifted(keys, group, offsets, missing=-1)
+    shifted = keys.unsqueeze(0) + offsets.unsqueeze(1)                  # (T, K, 4)
+    inside = ((shifted[..., :3] >= -7) & (shifted[..., :3] <= 7)).all(-1)
+    assert torch.equal(queries == -1, ~inside)
+    assert torch.equal(queries[inside], packer.pack(shifted, group.expand_as(inside))[inside])
+
+
+def test_a_kept_cloud_joins_each_rebuilt_one():
+    from egoflow.lattice.build import build_cloud_lattice, join_lattices
+    pc2 = [street(150, 40), street(90, 41)]
+    kept = build_cloud_lattice(pc2, SMALL)
+    for shift in (0.0, 0.8, 40.0):  # overlapping, partly outside pc2's range, far from it
+        pc1 = [street(120, 42) + shift, street(80, 43) - shift]
+        pyramid = join_lattices(build_cloud_lattice(pc1, SMALL), kept)
+        check_pyramid(pyramid, pc1, pc2, SMALL)
+    few = build_cloud_lattice(pc1, SMALL, num_scales=2)
+    assert len(join_lattices(few, kept)) == 2
+    with pytest.raises(ValueError, match="samples"):
+        join_lattices(build_cloud_lattice(pc1[:1], SMALL), kept)
+    with pytest.raises(ValueError, match="scale tables"):
+        join_lattices(build_cloud_lattice(pc1, PAPER_SCALES), kept)

@@ -1,18 +1,18 @@
 """Build the whole lattice pyramid of a batch of cloud pairs on the input's device.
 
-Both clouds of every sample are hashed together, one sort per scale: the packed
-key's top digit is the group ``cloud·B + sample`` (pc1 groups first), so each
-group keeps its own table while pc1's correlation queries find pc2's keys by
-shifting the group digit. Vertices are numbered in order of first occurrence
-(scanning points, then the d+1 vertices of each point), the reference's hash
-order; as groups are laid out in that same order, the ids of pc1 come first,
-sample by sample, then those of pc2, which is the concatenated batch layout of
-``egoflow.lattice.types``.
+Each cloud is hashed on its own, one sort per scale: the packed key's top digit is
+the sample, so each sample keeps its own table within the batch. Vertices are
+numbered in order of first occurrence (scanning points, then the d+1 vertices of
+each point), the reference's hash order, samples in batch order: the concatenated
+batch layout of ``egoflow.lattice.types``. pc1's correlation queries are then looked
+up in pc2's table (:func:`join_lattices`), so a cloud that does not move (pc2 over
+the K refinement steps) is hashed once and joined to each rebuilt pc1.
 """
 
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -98,11 +98,10 @@ class _VertexTable:
         self.first_entry = first.take(self.id_to_slot)
         self._search_keys = torch.cat([self.sorted_keys, torch.tensor([_MISS_KEY], device=device)])
 
-    def number(self, pc1_vertices: int) -> None:
-        """Slot -> vertex index within its cloud (pc2's ids restart at 0), -1 for slot U."""
+    def number(self) -> None:
+        """Slot -> vertex id, -1 for slot U."""
         slot_to_id = torch.empty(self.num + 1, dtype=torch.int64, device=self.sorted_keys.device)
         slot_to_id[self.id_to_slot] = torch.arange(self.num, device=slot_to_id.device)
-        slot_to_id[:-1] -= pc1_vertices * (slot_to_id[:-1] >= pc1_vertices)
         slot_to_id[-1] = -1
         self.slot_to_local = slot_to_id
 
@@ -174,73 +173,136 @@ def _neighbor_slots(table: _VertexTable, radius: int, d: int, packer: KeyPacker,
     return result
 
 
-def _by_id(table: _VertexTable, slots: Tensor, count: int) -> Tensor:
-    """A tap-major (T, >= count) slot table of sorted slots [0, count) -> (count, T) local ids in id order."""
+def _by_id(table: _VertexTable, slots: Tensor, count: int, values: Optional[_VertexTable] = None) -> Tensor:
+    """A tap-major (T, >= count) table of ``values``' slots (default: ``table``'s) for ``table``'s sorted
+    slots [0, count) -> (count, T) vertex ids of ``values``, rows in ``table``'s id order."""
     # gather with an expanded index picks the same columns as index_select(1, ...), 3-8x faster on the CPU.
     columns = slots.gather(1, table.id_to_slot[:count].expand(slots.shape[0], -1))
-    return table.slot_to_local.take(columns).t().contiguous()
+    return (values or table).slot_to_local.take(columns).t().contiguous()
 
 
-def _cloud(weights, offsets, el_minus_gr, blur, keys, point_batch, vertex_batch, counts) -> CloudLattice:
-    return CloudLattice(
-        barycentric=weights, offsets=offsets, el_minus_gr=el_minus_gr, blur_neighbors=blur,
-        keys=keys, point_batch=point_batch, vertex_batch=vertex_batch, vertex_counts=counts,
-    )
+@dataclass
+class CloudPyramid:
+    """One cloud of a batch at each scale built, with the hash tables that :func:`join_lattices` needs."""
+
+    clouds: list[CloudLattice]
+    tables: list[_VertexTable]
+    packers: list[KeyPacker]
+    specs: tuple[ScaleSpec, ...]
+    batch_size: int
+
+    def __len__(self) -> int:
+        return len(self.clouds)
 
 
-def _build_scale(elevated: Tensor, point_group: Tensor, num_pc1_points: int, batch_size: int,
-                 spec: ScaleSpec) -> tuple[LatticeScale, Tensor, Tensor, int]:
-    """One scale for both clouds of the batch; also returns the vertex keys and groups and pc1's vertex count."""
+def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec
+                 ) -> tuple[CloudLattice, _VertexTable, KeyPacker]:
+    """One scale of one cloud of the batch: its lattice, hash table and key packer."""
     d1 = elevated.shape[1]
     d = d1 - 1
     _check_resolution(elevated, spec)
     simplex = enclosing_simplex(elevated)
-    packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, d * spec.max_offset_steps, 2 * batch_size)
-    packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_group)  # [vertex k, point p]
+    packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, d * spec.max_offset_steps, batch_size)
+    packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_batch)  # [vertex k, point p]
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
-    table = _VertexTable(packed.t().reshape(-1), packer.group_stride * 2 * batch_size)
+    table = _VertexTable(packed.t().reshape(-1), packer.group_stride * batch_size)
+    table.number()
 
     first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
     vertex_keys = simplex.vertex_keys_of(first_point, table.first_entry % d1)
-    vertex_group = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
-    group_counts = torch.bincount(vertex_group, minlength=2 * batch_size)
-    h1 = sum(group_counts[:batch_size].tolist())  # host sync: table sizes
-    table.number(h1)
-    pc1_ids, pc2_ids = slice(0, h1), slice(h1, table.num)  # pc1's groups sort first, so slots split the same way
-
-    point_vertex = table.slot_to_local.take(table.entry_slot).view(-1, d1)
-    blur = _by_id(table, _neighbor_slots(table, spec.blur_radius, d, packer, table.num), table.num)
-
-    p1 = num_pc1_points
-    pc1 = _cloud(
-        simplex.barycentric[:p1], point_vertex[:p1], simplex.el_minus_gr[:p1], blur[pc1_ids],
-        vertex_keys[pc1_ids], point_group[:p1], vertex_group[pc1_ids], group_counts[:batch_size],
+    vertex_batch = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
+    cloud = CloudLattice(
+        barycentric=simplex.barycentric, offsets=table.slot_to_local.take(table.entry_slot).view(-1, d1),
+        el_minus_gr=simplex.el_minus_gr,
+        blur_neighbors=_by_id(table, _neighbor_slots(table, spec.blur_radius, d, packer, table.num), table.num),
+        keys=vertex_keys, point_batch=point_batch, vertex_batch=vertex_batch,
+        vertex_counts=torch.bincount(vertex_batch, minlength=batch_size),
     )
-    pc2 = _cloud(
-        simplex.barycentric[p1:], point_vertex[p1:], simplex.el_minus_gr[p1:], blur[pc2_ids],
-        vertex_keys[pc2_ids], point_group[p1:] - batch_size, vertex_group[pc2_ids] - batch_size,
-        group_counts[batch_size:],
-    )
-    scale = LatticeScale(spec.scale_factor, pc1, pc2)
-    if spec.has_correlation:
-        scale.corr_pc1, scale.corr_pc2 = _correlation_tables(table, h1, batch_size, spec, d, packer, pc1.blur_neighbors)
-    return scale, vertex_keys, vertex_group, h1
+    return cloud, table, packer
 
 
-def _correlation_tables(table: _VertexTable, h1: int, batch_size: int, spec: ScaleSpec, d: int,
-                        packer: KeyPacker, pc1_blur: Tensor) -> tuple[Tensor, Tensor]:
-    """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices."""
+def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,
+                        num_scales: Optional[int] = None, position_gradient: bool = False,
+                        dtype: Optional[torch.dtype] = None, name: str = "cloud") -> CloudPyramid:
+    """One cloud of a batch at every scale (or the first ``num_scales``), for :func:`join_lattices`.
+
+    ``cloud``: (B, N, d) or a list of (N_b, d); ``dtype``: the lattice's float type (default float64 for
+    float64 input, float32 otherwise). ``mode`` and ``position_gradient``: as in :func:`build_lattice`.
+    """
+    if mode not in MODES:
+        raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")
+    specs = scales.specs if num_scales is None else scales.specs[:num_scales]
+    if not specs:
+        raise ValueError(f"num_scales must be >= 1, got {num_scales}")
+    points, batch, sizes = _flatten(cloud, name)
+    dtype = dtype or (torch.float64 if points.dtype == torch.float64 else torch.float32)
+    points = points.to(dtype)
+    if not position_gradient:
+        points = points.detach()
+    _check_finite(points)
+
+    spec_factor = specs[0].scale_factor
+    scaled = points * spec_factor if dtype == torch.float64 else (points.double() * _f32(spec_factor)).float()
+    elevated = elevate(scaled)
+    clouds, tables, packers = [], [], []
+    for s, spec in enumerate(specs):
+        lattice, table, packer = _build_scale(elevated, batch, len(sizes), spec)
+        clouds.append(lattice)
+        tables.append(table)
+        packers.append(packer)
+        if s + 1 < len(specs):
+            f_next = specs[s + 1].scale_factor
+            if mode == "exact":
+                elevated = exact_next_elevated(lattice.keys, spec_factor, f_next, dtype)
+            else:
+                elevated = elevate(reference_next_points(lattice.keys, spec_factor, f_next, dtype))
+            spec_factor = f_next
+            batch = lattice.vertex_batch
+    return CloudPyramid(clouds, tables, packers, tuple(specs), len(sizes))
+
+
+def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int] = None) -> LatticePyramid:
+    """The pyramid of (pc1, pc2): both clouds' lattices and, where a scale has one, its correlation tables.
+
+    Both must come from the same scale table on the same device, with the same batch size; the pyramid has
+    the scales both have (or the first ``num_scales``).
+    """
+    count = min(len(pc1), len(pc2)) if num_scales is None else num_scales
+    if count < 1 or count > min(len(pc1), len(pc2)):
+        raise ValueError(f"cannot join {count} scales of clouds built with {len(pc1)} and {len(pc2)}")
+    if pc1.specs[:count] != pc2.specs[:count]:
+        raise ValueError("pc1 and pc2 were built with different scale tables")
+    if pc1.batch_size != pc2.batch_size:
+        raise ValueError(f"pc1 has {pc1.batch_size} samples but pc2 has {pc2.batch_size}")
+    if pc1.clouds[0].keys.device != pc2.clouds[0].keys.device:
+        raise ValueError("pc1 and pc2 must be on the same device")
+    out = []
+    for s, spec in enumerate(pc1.specs[:count]):
+        scale = LatticeScale(spec.scale_factor, pc1.clouds[s], pc2.clouds[s])
+        if spec.has_correlation:
+            scale.corr_pc1, scale.corr_pc2 = _correlation_tables(pc1, pc2, s)
+        out.append(scale)
+    return LatticePyramid(scales=out, batch_size=pc1.batch_size)
+
+
+def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
+    """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices at scale s."""
+    spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
+    d = cloud1.keys.shape[1] - 1
+    h1 = cloud1.num_vertices
     if spec.corr_patch_radius == spec.blur_radius:
-        corr_pc1 = pc1_blur  # the same offsets in the same cloud: the blur table (shared, read-only)
+        corr_pc1 = cloud1.blur_neighbors  # the same offsets in the same cloud: the blur table (shared, read-only)
     else:
-        corr_pc1 = _by_id(table, _neighbor_slots(table, spec.corr_patch_radius, d, packer, h1), h1)
+        corr_pc1 = _by_id(table1, _neighbor_slots(table1, spec.corr_patch_radius, d, pc1.packers[s], h1), h1)
     distinct, which, num_displacement, num_patch = _pair_sums(
         spec.corr_displacement_radius, spec.corr_patch_radius, d)
-    # Many (displacement, patch) pairs sum to the same offset: search each distinct sum once.
-    # pc1's keys are its sorted slots; moving the group digit by B lands in pc2's table.
-    shift = batch_size * packer.group_stride + packer.pack_offsets(distinct)
-    slots = table.find(shift.unsqueeze(1) + table.sorted_keys[:h1].unsqueeze(0))  # (D, H1), rows sorted
-    per_sum = _by_id(table, slots, h1)
+    # Many (displacement, patch) pairs sum to the same offset: search each distinct sum once. pc1's
+    # vertices in its sorted-slot order stay sorted in pc2's packing (both order keys alike), so each
+    # row of queries is sorted, apart from the keys outside pc2's range, which miss.
+    by_slot = table1.slot_to_local[:h1]
+    packed = pc2.packers[s].pack_shifted(cloud1.keys.index_select(0, by_slot), cloud1.vertex_batch.take(by_slot),
+                                         distinct, _MISS_KEY)  # (D, H1)
+    per_sum = _by_id(table1, table2.find(packed), h1, values=table2)
     corr_pc2 = per_sum.gather(1, which.to(per_sum.device).expand(per_sum.shape[0], -1))
     corr_pc2 = corr_pc2.view(-1, num_displacement, num_patch)
     return corr_pc1, corr_pc2
@@ -253,6 +315,7 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
     pc1, pc2: (B, N, d) / (B, M, d) float tensors, or lists of (N_b, d) tensors (sizes may
     differ); the batch is concatenated (see ``egoflow.lattice.types``). ``mode``: "exact"
     or "reference" (coarse scales, see DEFAULT_MODE). ``num_scales``: build only the first scales.
+    Both clouds take pc1's float type (float64 if pc1 is float64, else float32).
 
     Every structure is a constant of the input positions, as in the authors' code, which builds
     lattices outside autograd. ``position_gradient``: scale 0's ``el_minus_gr`` keeps the autograd
@@ -261,39 +324,16 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
     """
     if mode not in MODES:
         raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")
-    specs = scales.specs if num_scales is None else scales.specs[:num_scales]
-    if not specs:
-        raise ValueError(f"num_scales must be >= 1, got {num_scales}")
-    points1, batch1, sizes1 = _flatten(pc1, "pc1")
-    points2, batch2, sizes2 = _flatten(pc2, "pc2")
+    points1, _, sizes1 = _flatten(pc1, "pc1")
+    points2, _, sizes2 = _flatten(pc2, "pc2")
     if len(sizes1) != len(sizes2):
         raise ValueError(f"pc1 has {len(sizes1)} samples but pc2 has {len(sizes2)}")
     if points1.shape[1] != points2.shape[1] or points1.device != points2.device:
         raise ValueError("pc1 and pc2 must have the same number of coordinates and the same device")
-    batch_size = len(sizes1)
     dtype = torch.float64 if points1.dtype == torch.float64 else torch.float32
-    points = torch.cat([points1, points2]).to(dtype)
-    if not position_gradient:
-        points = points.detach()
-    _check_finite(points)
-
-    f0 = spec_factor = specs[0].scale_factor
-    scaled = points * f0 if dtype == torch.float64 else (points.double() * _f32(f0)).float()
-    elevated = elevate(scaled)
-    group = torch.cat([batch1, batch2 + batch_size])
-    num_pc1 = points1.shape[0]
-    out = []
-    for s, spec in enumerate(specs):
-        scale, vertex_keys, group, num_pc1 = _build_scale(elevated, group, num_pc1, batch_size, spec)
-        out.append(scale)
-        if s + 1 < len(specs):
-            f_next = specs[s + 1].scale_factor
-            if mode == "exact":
-                elevated = exact_next_elevated(vertex_keys, spec_factor, f_next, dtype)
-            else:
-                elevated = elevate(reference_next_points(vertex_keys, spec_factor, f_next, dtype))
-            spec_factor = f_next
-    return LatticePyramid(scales=out, batch_size=batch_size)
+    options = dict(mode=mode, num_scales=num_scales, position_gradient=position_gradient, dtype=dtype)
+    return join_lattices(build_cloud_lattice(pc1, scales, name="pc1", **options),
+                         build_cloud_lattice(pc2, scales, name="pc2", **options))
 
 
 def _f32(value: float) -> float:

@@ -2,7 +2,7 @@
 
 Lattice coordinates sum to 0, so the first d of the d+1 determine a key. Each is
 stored as a digit ``k_i - lo_i + margin`` in radix ``hi_i - lo_i + 2·margin + 1``;
-the group (cloud·B + sample) is the top digit. Because any offset with
+the group (the sample of the batch) is the top digit. Because any offset with
 ``|o_i| <= margin`` keeps every digit inside its radix, ``pack(k + o) = pack(k) +
 pack_offset(o)`` exactly and a query never leaks into another key or group.
 """
@@ -38,6 +38,7 @@ class KeyPacker:
                 f"times the scale factor is too large (or non-finite) for int64 keys"
             )
         self.margin = margin
+        self._radix = torch.tensor(radix, dtype=torch.int64, device=device)
         self._base = torch.tensor([l - margin for l in lo], dtype=torch.int64, device=device)
         self._strides = torch.tensor(strides, dtype=torch.int64, device=device)
 
@@ -66,6 +67,28 @@ class KeyPacker:
         for k in range(1, d1):  # over the d+1 vertices, not the points
             packed[k] = packed[k - 1] + step_all - d1 * strides.take(coord_of_rank[d1 - k])
         return packed
+
+    def pack_shifted(self, keys: Tensor, group: Tensor, offsets: Tensor, missing: int) -> Tensor:
+        """(K, d+1) keys of any range and (T, d+1) offsets -> (T, K) packed keys + offsets, ``missing``
+        where a digit of key + offset falls outside its radix.
+
+        For keys another cloud's packer was fitted to: such a query is outside this packer's range, so
+        it is in no table packed with it, and packing it anyway would alias another key. Packing is
+        linear in the digits, so a valid query is the key's packed value plus the offset's.
+        """
+        d = self._strides.numel()
+        offsets = offsets[:, :d].to(keys.device)
+        digits = keys[:, :d] - self._base                                            # (K, d)
+        packed = (digits * self._strides).sum(-1) + group * self.group_stride
+        queries = (offsets * self._strides).sum(-1).unsqueeze(1) + packed.unsqueeze(0)  # (T, K)
+        # Only keys near the range's edge can leave it: check their queries digit by digit.
+        near_edge = ((digits + offsets.amin(0) < 0) | (digits + offsets.amax(0) >= self._radix)).any(-1)
+        edge = near_edge.nonzero().squeeze(1)
+        if edge.numel():
+            shifted = digits[edge].unsqueeze(0) + offsets.unsqueeze(1)                # (T, E, d)
+            outside = ((shifted < 0) | (shifted >= self._radix)).any(-1)
+            queries[:, edge] = queries[:, edge].masked_fill(outside, missing)
+        return queries
 
     def pack_offsets(self, offsets: Tensor) -> Tensor:
         """(T, d+1) lattice offsets with ``|o_i| <= margin`` -> (T,) int64 to add to packed keys."""

@@ -20,6 +20,7 @@ from torch import Tensor, nn
 
 from egoflow import geometry
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
+from egoflow.lattice.build import CloudPyramid, build_cloud_lattice, join_lattices
 from egoflow.lattice.types import LatticePyramid
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
@@ -113,6 +114,12 @@ class EgoFlowNet(nn.Module):
         return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales,
                              position_gradient=position_gradient)
 
+    def build_cloud(self, cloud: Clouds, num_scales: Optional[int] = None, *, position_gradient: bool = False,
+                    dtype: Optional[torch.dtype] = None) -> CloudPyramid:
+        """One cloud's lattice at this model's scales, to join with the other's (``egoflow.lattice.build``)."""
+        return build_cloud_lattice(cloud, self.scales, mode=self.config.lattice_mode, num_scales=num_scales,
+                                   position_gradient=position_gradient, dtype=dtype)
+
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
                 pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False,
                 lattice_gradient: bool = False) -> EgoFlowOutput:
@@ -137,12 +144,14 @@ class EgoFlowNet(nn.Module):
                                  lattice_sizes=[_sizes(pyramid)])
 
         pose_scales = self.pose_net.num_scales
+        # pc2 never moves: it is hashed once, at every scale, and joined to each rebuilt lattice of pc1; its
+        # branch of the Siamese pose network is computed once too.
+        dtype = torch.float64 if first.dtype == torch.float64 else torch.float32
+        lattice2 = self.build_cloud(pc2, position_gradient=lattice_gradient, dtype=dtype)
         if pyramid is None:
-            pyramid = self.build_lattice(pc1, pc2, pose_scales, position_gradient=lattice_gradient)
-        # pc2 never moves: its branch of the Siamese pose network is computed once and reused as
-        # long as the rebuilt lattice gives pc2 the same tables (checked, not assumed).
-        pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
-        feat2 = self.pose_net.encode(flat2, pc2_tables)
+            lattice1 = self.build_cloud(pc1, pose_scales, position_gradient=lattice_gradient, dtype=dtype)
+            pyramid = join_lattices(lattice1, lattice2, pose_scales)
+        feat2 = self.pose_net.encode(flat2, [s.pc2 for s in pyramid.scales[:pose_scales]])
         pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
         moved = pc1
         seen = pc1  # what the networks see: ``moved``, or a constant copy of it
@@ -154,11 +163,9 @@ class EgoFlowNet(nn.Module):
             moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
             seen = _detach(moved) if detach_between_steps else moved
             last = i == k - 1
-            pyramid = self.build_lattice(seen, pc2, None if last else pose_scales,
-                                         position_gradient=lattice_gradient)
-            if not last and not _same_tables(pc2_tables, [s.pc2 for s in pyramid.scales[:pose_scales]]):
-                pc2_tables = [s.pc2 for s in pyramid.scales[:pose_scales]]
-                feat2 = self.pose_net.encode(flat2, pc2_tables)
+            lattice1 = self.build_cloud(seen, None if last else pose_scales, position_gradient=lattice_gradient,
+                                        dtype=dtype)
+            pyramid = join_lattices(lattice1, lattice2)
             steps.append(step)
             eulers.append(euler)
             translations.append(translation)
@@ -169,11 +176,6 @@ class EgoFlowNet(nn.Module):
             flow=_unflat(nonrigid + (moved_flat - first), pc1), flow_nonrigid=_unflat(nonrigid, pc1), pose=pose,
             euler=geometry.matrix_to_euler(geometry.rotation_of(pose)), translation=geometry.translation_of(pose),
             iteration_poses=steps, iteration_euler=eulers, iteration_translation=translations, lattice_sizes=sizes)
-
-
-def _same_tables(a: list, b: list) -> bool:
-    return all(torch.equal(x.keys, y.keys) and torch.equal(x.offsets, y.offsets)
-               and torch.equal(x.blur_neighbors, y.blur_neighbors) for x, y in zip(a, b))
 
 
 def _sizes(pyramid: LatticePyramid) -> list[tuple[int, int]]:
