@@ -27,8 +27,9 @@ def shelf(tmp_path, monkeypatch):
     return folder
 
 
-def _run_dir(tmp_path):
-    config = resolve_run_config(model="tiny", train={"mode": "hybrid"}, data={"num_points": 64})
+def _run_dir(tmp_path, **model_overrides):
+    config = resolve_run_config(model="tiny", train={"mode": "hybrid"}, data={"num_points": 64},
+                                model_overrides=model_overrides or None)
     module = EgoFlowModule(config)
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
@@ -84,6 +85,13 @@ def test_card_budget_defaults_to_the_checkpoints_training_timer(tmp_path, shelf)
     ckpt["callbacks"] = {"Timer": {"time_elapsed": {"train": 6786.0, "validate": 26.0}}}
     torch.save(ckpt, run / "checkpoints" / "last.ckpt")
     assert ship(run, "toy", "ft-hybrid-k5", "a", "b").card["training"]["wall_minutes"] == 113.1
+
+
+def test_card_names_a_pose_descriptor_other_than_the_papers(tmp_path, shelf):
+    assert ship(_run_dir(tmp_path)[0], "toy", "ft-hybrid-k5", "a", "b").card["model"] == "tiny decomposed, K=2"
+    run, _ = _run_dir(tmp_path / "moments", pose={"pooling": "moments"})
+    card = ship(run, "toy2", "cpu-hybrid-k5-moments", "a", "b").card
+    assert card["model"] == "tiny decomposed, K=2, pose descriptor pooling moments"
 
 
 def test_unknown_names_are_one_line_errors(shelf):

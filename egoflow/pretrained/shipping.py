@@ -52,8 +52,12 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
         wall_minutes = _timer_minutes(ckpt)
     if wall_minutes is not None:
         training["wall_minutes"] = round(float(wall_minutes), 1)
-    card = {"name": name, "config_name": config_name,
-            "model": f"{config['model']['name']} {config['model']['variant']}, K={config['model']['iters_eval']}",
+    model = config["model"]
+    description = f"{model['name']} {model['variant']}, K={model['iters_eval']}"
+    pooling = (model.get("pose") or {}).get("pooling", "mean")
+    if pooling != "mean":  # an option, not the paper's network: say so on the card
+        description += f", pose descriptor pooling {pooling}"
+    card = {"name": name, "config_name": config_name, "model": description,
             "mode": config["train"]["mode"], "trained_on": trained_on, "evaluated_on": evaluated_on,
             "training": training, "protocol": evaluations[0]["protocol"], "metrics": evaluations[0]["metrics"],
             "evaluations": evaluations,
