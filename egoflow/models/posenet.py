@@ -81,12 +81,12 @@ class PoseNet(nn.Module):
         corr = self.corr[str(self.num_scales - 1)](feat1, feat2, last)
         batch = pyramid.batch_size
         if self.widths.pooling == "moments":
-            pooled = torch.cat([vertex_moments(feat1, last.pc1, batch), vertex_moments(feat2, last.pc2, batch),
-                                vertex_moments(corr, last.pc1, batch)], dim=1)
+            pool = vertex_moments
         else:
-            pooled = torch.cat([vertex_mean(feat1, last.pc1.vertex_batch, batch),
-                                vertex_mean(feat2, last.pc2.vertex_batch, batch),
-                                vertex_mean(corr, last.pc1.vertex_batch, batch)], dim=1)
+            def pool(features: Tensor, cloud: CloudLattice, batch_size: int) -> Tensor:
+                return vertex_mean(features, cloud.vertex_batch, batch_size)
+        pooled = torch.cat([pool(feat1, last.pc1, batch), pool(feat2, last.pc2, batch), pool(corr, last.pc1, batch)],
+                           dim=1)
         x = pooled
         for layer in self.fc:
             x = self.dropout(torch.relu(layer(x)))
