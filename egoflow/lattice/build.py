@@ -97,13 +97,10 @@ class _VertexTable:
         self.id_to_slot = slot_at_entry[slot_at_entry >= 0]
         self.first_entry = first.take(self.id_to_slot)
         self._search_keys = torch.cat([self.sorted_keys, torch.tensor([_MISS_KEY], device=device)])
-
-    def number(self) -> None:
-        """Slot -> vertex id, -1 for slot U."""
-        slot_to_id = torch.empty(self.num + 1, dtype=torch.int64, device=self.sorted_keys.device)
-        slot_to_id[self.id_to_slot] = torch.arange(self.num, device=slot_to_id.device)
-        slot_to_id[-1] = -1
-        self.slot_to_local = slot_to_id
+        # Slot -> vertex id, -1 for slot U.
+        self.slot_to_id = torch.empty(self.num + 1, dtype=torch.int64, device=device)
+        self.slot_to_id[self.id_to_slot] = torch.arange(self.num, device=device)
+        self.slot_to_id[-1] = -1
 
     def find(self, queries: Tensor) -> Tensor:
         """Slot of each packed query, U where the key is not in the lattice.
@@ -114,6 +111,11 @@ class _VertexTable:
         """
         slot = sorted_search(self._search_keys, queries)
         return slot.masked_fill_(self._search_keys.take(slot) != queries, self.num)
+
+
+def lattice_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The float type a lattice is built in for points of ``dtype``: float64 stays, anything else is float32."""
+    return torch.float64 if dtype == torch.float64 else torch.float32
 
 
 def _sort_values(values: Tensor) -> Tensor:
@@ -178,7 +180,7 @@ def _by_id(table: _VertexTable, slots: Tensor, count: int, values: Optional[_Ver
     slots [0, count) -> (count, T) vertex ids of ``values``, rows in ``table``'s id order."""
     # gather with an expanded index picks the same columns as index_select(1, ...), 3-8x faster on the CPU.
     columns = slots.gather(1, table.id_to_slot[:count].expand(slots.shape[0], -1))
-    return (values or table).slot_to_local.take(columns).t().contiguous()
+    return (values or table).slot_to_id.take(columns).t().contiguous()
 
 
 @dataclass
@@ -206,13 +208,12 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
     packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_batch)  # [vertex k, point p]
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
     table = _VertexTable(packed.t().reshape(-1), packer.group_stride * batch_size)
-    table.number()
 
     first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
     vertex_keys = simplex.vertex_keys_of(first_point, table.first_entry % d1)
     vertex_batch = torch.div(table.sorted_keys[table.id_to_slot], packer.group_stride, rounding_mode="floor")
     cloud = CloudLattice(
-        barycentric=simplex.barycentric, offsets=table.slot_to_local.take(table.entry_slot).view(-1, d1),
+        barycentric=simplex.barycentric, offsets=table.slot_to_id.take(table.entry_slot).view(-1, d1),
         el_minus_gr=simplex.el_minus_gr,
         blur_neighbors=_by_id(table, _neighbor_slots(table, spec.blur_radius, d, packer, table.num), table.num),
         keys=vertex_keys, point_batch=point_batch, vertex_batch=vertex_batch,
@@ -235,7 +236,7 @@ def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode
     if not specs:
         raise ValueError(f"num_scales must be >= 1, got {num_scales}")
     points, batch, sizes = _flatten(cloud, name)
-    dtype = dtype or (torch.float64 if points.dtype == torch.float64 else torch.float32)
+    dtype = dtype or lattice_dtype(points.dtype)
     points = points.to(dtype)
     if not position_gradient:
         points = points.detach()
@@ -274,8 +275,9 @@ def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int
         raise ValueError("pc1 and pc2 were built with different scale tables")
     if pc1.batch_size != pc2.batch_size:
         raise ValueError(f"pc1 has {pc1.batch_size} samples but pc2 has {pc2.batch_size}")
-    if pc1.clouds[0].keys.device != pc2.clouds[0].keys.device:
-        raise ValueError("pc1 and pc2 must be on the same device")
+    keys1, keys2 = pc1.clouds[0].keys, pc2.clouds[0].keys
+    if keys1.shape[1] != keys2.shape[1] or keys1.device != keys2.device:
+        raise ValueError("pc1 and pc2 must have the same number of coordinates and the same device")
     out = []
     for s, spec in enumerate(pc1.specs[:count]):
         scale = LatticeScale(spec.scale_factor, pc1.clouds[s], pc2.clouds[s])
@@ -299,7 +301,7 @@ def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[T
     # Many (displacement, patch) pairs sum to the same offset: search each distinct sum once. pc1's
     # vertices in its sorted-slot order stay sorted in pc2's packing (both order keys alike), so each
     # row of queries is sorted, apart from the keys outside pc2's range, which miss.
-    by_slot = table1.slot_to_local[:h1]
+    by_slot = table1.slot_to_id[:h1]
     packed = pc2.packers[s].pack_shifted(cloud1.keys.index_select(0, by_slot), cloud1.vertex_batch.take(by_slot),
                                          distinct, _MISS_KEY)  # (D, H1)
     per_sum = _by_id(table1, table2.find(packed), h1, values=table2)
@@ -322,18 +324,10 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
     graph of the positions instead (a path the reference does not have; K = 5 refinement training
     trails or diverges with it, docs/evidence/gradient_path.md).
     """
-    if mode not in MODES:
-        raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")
-    points1, _, sizes1 = _flatten(pc1, "pc1")
-    points2, _, sizes2 = _flatten(pc2, "pc2")
-    if len(sizes1) != len(sizes2):
-        raise ValueError(f"pc1 has {len(sizes1)} samples but pc2 has {len(sizes2)}")
-    if points1.shape[1] != points2.shape[1] or points1.device != points2.device:
-        raise ValueError("pc1 and pc2 must have the same number of coordinates and the same device")
-    dtype = torch.float64 if points1.dtype == torch.float64 else torch.float32
-    options = dict(mode=mode, num_scales=num_scales, position_gradient=position_gradient, dtype=dtype)
-    return join_lattices(build_cloud_lattice(pc1, scales, name="pc1", **options),
-                         build_cloud_lattice(pc2, scales, name="pc2", **options))
+    options = dict(mode=mode, num_scales=num_scales, position_gradient=position_gradient)
+    lattice1 = build_cloud_lattice(pc1, scales, name="pc1", **options)
+    lattice2 = build_cloud_lattice(pc2, scales, name="pc2", dtype=lattice1.clouds[0].barycentric.dtype, **options)
+    return join_lattices(lattice1, lattice2)
 
 
 def _f32(value: float) -> float:

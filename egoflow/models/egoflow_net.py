@@ -20,7 +20,7 @@ from torch import Tensor, nn
 
 from egoflow import geometry
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
-from egoflow.lattice.build import CloudPyramid, build_cloud_lattice, join_lattices
+from egoflow.lattice.build import CloudPyramid, build_cloud_lattice, join_lattices, lattice_dtype
 from egoflow.lattice.types import LatticePyramid
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
@@ -146,12 +146,12 @@ class EgoFlowNet(nn.Module):
         pose_scales = self.pose_net.num_scales
         # pc2 never moves: it is hashed once, at every scale, and joined to each rebuilt lattice of pc1; its
         # branch of the Siamese pose network is computed once too.
-        dtype = torch.float64 if first.dtype == torch.float64 else torch.float32
+        dtype = lattice_dtype(first.dtype)
         lattice2 = self.build_cloud(pc2, position_gradient=lattice_gradient, dtype=dtype)
         if pyramid is None:
             lattice1 = self.build_cloud(pc1, pose_scales, position_gradient=lattice_gradient, dtype=dtype)
             pyramid = join_lattices(lattice1, lattice2, pose_scales)
-        feat2 = self.pose_net.encode(flat2, [s.pc2 for s in pyramid.scales[:pose_scales]])
+        feat2 = self.pose_net.encode(flat2, lattice2.clouds[:pose_scales])
         pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
         moved = pc1
         seen = pc1  # what the networks see: ``moved``, or a constant copy of it
