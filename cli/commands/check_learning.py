@@ -61,6 +61,7 @@ def main(
     console.print(table)
     console.print(f"training curve: {out / 'logs' / 'metrics.csv'}")
     if not result.passed:
-        fail(f"learning check failed: {', '.join(result.checked)} not at most {threshold:g} of zero motion after "
+        missed = [m for m in result.checked if result.ratio(m) > result.threshold]
+        fail(f"learning check failed: {', '.join(missed)} not at most {threshold:g} of zero motion after "
              f"{steps} steps")
     console.print("[green]learning check passed[/]")
