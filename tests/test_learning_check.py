@@ -7,7 +7,7 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from egoflow.training.config import resolve_run_config
-from egoflow.training.learning_check import learning_check_config, run_learning_check
+from egoflow.training.learning_check import check_run_config, learning_check_config, run_learning_check
 from egoflow.training.module import step_decay_factor
 from egoflow.training.run import TrainerOptions
 
@@ -50,6 +50,20 @@ def test_a_tiny_model_learns_the_ego_motion_of_two_batches(probe, tmp_path):
     assert result.pairs == 4 and result.checked == ("ROE", "RLE")
     assert result.ratio("ROE") < 0.5 and result.ratio("RLE") < 0.5, (result.trained, result.zero)
     assert result.passed
+
+
+def test_the_check_trains_the_experiment_it_is_given():
+    recipe = check_run_config("cpu-hybrid-k5-moments")  # the config's model section survives the check's defaults
+    assert recipe["model"]["pose"]["pooling"] == "moments" and recipe["model"]["name"] == "tiny"
+    assert recipe["model"]["iters_train"] == 5 and recipe["train"]["mode"] == "hybrid"
+    assert recipe["train"]["max_steps"] == 300
+    given = check_run_config("cpu-hybrid-k5-moments", steps=7, train={"mode": "full", "lr": 2e-4, "batch_size": None},
+                             model_overrides={"iters_train": 1, "iters_eval": 1})
+    assert given["train"]["mode"] == "full" and given["train"]["lr"] == 2e-4 and given["train"]["max_steps"] == 7
+    assert given["model"]["iters_train"] == 1 and given["model"]["pose"]["pooling"] == "moments"
+    bare = check_run_config()  # no config: the check's own defaults, not the training defaults' paper model
+    assert bare["model"]["name"] == "tiny" and bare["model"]["iters_train"] == 2 and bare["train"]["mode"] == "full"
+    assert bare["train"]["lr"] == 1e-3 and bare["data"]["num_points"] == 512
 
 
 def test_the_command_fails_when_nothing_was_learned(probe, tmp_path):

@@ -19,16 +19,21 @@ def main(
                               "first pairs are trained on and scored."),
     batches: int = typer.Option(2, "--batches", min=1, help="Batches to overfit (Lightning's overfit_batches)."),
     config: Optional[str] = typer.Option(None, "--config", callback=preset("experiments"),
-                                         help="Experiment config merged over the defaults."),
-    model: str = typer.Option("tiny", callback=preset("model"), help="Model preset or YAML path."),
-    mode: Mode = typer.Option(Mode.full, help="Supervision."),
+                                         help="Experiment config to check (its model, mode, K, rate, batch and "
+                                              "points, unless given below)."),
+    model: Optional[str] = typer.Option(None, callback=preset("model"),
+                                        help="Model preset or YAML path (default: the config's, else tiny)."),
+    mode: Optional[Mode] = typer.Option(None, help="Supervision (default: the config's, else full)."),
     variant: Optional[Variant] = typer.Option(None, help="total or decomposed (default: the model's)."),
-    iters: int = typer.Option(2, min=1, help="Refinement iterations K, training and scoring."),
-    steps: int = typer.Option(300, min=1, help="Optimiser steps."),
-    batch_size: int = typer.Option(4, min=1, help="Pairs per batch."),
-    points: int = typer.Option(512, min=1, help="Points per cloud, training and scoring."),
-    lr: float = typer.Option(1e-3, min=1e-12, help="Adam learning rate."),
-    seed: int = typer.Option(0, help="Seed of everything."),
+    iters: Optional[int] = typer.Option(None, min=1, help="Refinement iterations K, training and scoring "
+                                                          "(default: the config's, else 2)."),
+    steps: Optional[int] = typer.Option(None, min=1, help="Optimiser steps (default: 300)."),
+    batch_size: Optional[int] = typer.Option(None, min=1, help="Pairs per batch (default: the config's, else 4)."),
+    points: Optional[int] = typer.Option(None, min=1, help="Points per cloud, training and scoring (default: the "
+                                                           "config's, else 512)."),
+    lr: Optional[float] = typer.Option(None, min=1e-12, help="Adam learning rate (default: the config's, else "
+                                                             "1e-3)."),
+    seed: Optional[int] = typer.Option(None, help="Seed of everything (default: the config's, else 0)."),
     threshold: float = typer.Option(0.5, min=1e-6, max=1.0,
                                     help="Pass when the trained ROE and RLE (EPE3D for total flow) are at most "
                                          "this share of zero motion's."),
@@ -37,18 +42,18 @@ def main(
                              help="Run folder of the check's training."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier run in --out."),
 ) -> None:
-    from egoflow.training.config import resolve_run_config
-    from egoflow.training.learning_check import run_learning_check
+    from egoflow.training.learning_check import DEFAULT_STEPS, check_run_config, run_learning_check
     from egoflow.training.run import TrainerOptions
 
     check_trainer_flags(accelerator, "auto")
-    cfg = resolve_run_config(
-        config, train={"mode": value(mode), "max_steps": steps, "epochs": 1_000_000, "batch_size": batch_size,
-                       "lr": lr, "seed": seed, "log_every_steps": 1},
+    steps = steps or DEFAULT_STEPS
+    cfg = check_run_config(
+        config, steps=steps, train={"mode": value(mode), "batch_size": batch_size, "lr": lr, "seed": seed},
         data={"num_points": points}, model=model,
         model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
-    console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {batch_size} from {data}, "
-                  f"mode={cfg['train']['mode']} model={cfg['model']['name']} K={iters}, {steps} steps -> {out}")
+    console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {cfg['train']['batch_size']} from "
+                  f"{data}, mode={cfg['train']['mode']} model={cfg['model']['name']} "
+                  f"K={cfg['model']['iters_train']}, {steps} steps -> {out}")
     result = run_learning_check(cfg, data, out, batches, TrainerOptions(accelerator=accelerator, devices=1),
                                 threshold=threshold, overwrite=overwrite)
     table = Table(title=f"learning check on the {result.pairs} training pairs")

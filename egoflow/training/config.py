@@ -157,8 +157,9 @@ def validate_run_config(raw: dict, where: str = "config", model_overrides: Optio
 
 def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optional[dict] = None,
                        data: Optional[dict] = None, model: Optional[str] = None,
-                       model_overrides: Optional[dict] = None) -> dict[str, Any]:
-    """The defaults, then ``config_file`` (an experiment name or a YAML path), then the options (None = unset).
+                       model_overrides: Optional[dict] = None, base: Optional[dict] = None) -> dict[str, Any]:
+    """The defaults, then ``base`` (a command's own defaults), then ``config_file`` (an experiment name or a
+    YAML path), then the options (None = unset).
 
     The model section is resolved into the full width table, so the result alone rebuilds the network.
     """
@@ -167,10 +168,10 @@ def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optio
     if model is not None:
         options["model"] = model
     has_options = bool(options) or bool(clean(model_overrides))
-    raw: dict = {}
+    raw: dict = copy.deepcopy(base or {})
     where = "command line"
     if config_file is not None:
-        raw = load_preset("experiments", config_file)
+        raw = deep_merge(raw, load_preset("experiments", config_file))
         # A bad value may come from either, so a message names both sources when both are given.
         where = preset_source("experiments", config_file) + (" + command line" if has_options else "")
     return validate_run_config(deep_merge(raw, options), where, model_overrides)

@@ -13,15 +13,32 @@ import copy
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 from data_prep.io._files import write_atomic
-from egoflow.training.config import validate_run_config
+from egoflow.training.config import resolve_run_config, validate_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.evaluation_run import baseline_predictor, module_predictor
 from egoflow.training.run import TrainerOptions, eval_dataset, fit, load_module
 
 # The rigid errors must fall below this share of zero motion's (EPE3D too for a total-flow model).
 DEFAULT_THRESHOLD = 0.5
+DEFAULT_STEPS = 300
+# The check's own settings where neither an experiment config nor an option gives one: a model small enough
+# to overfit a few pairs in minutes on a CPU core.
+CHECK_DEFAULTS = {"train": {"mode": "full", "batch_size": 4, "lr": 1e-3, "seed": 0},
+                  "data": {"num_points": 512},
+                  "model": {"preset": "tiny", "iters_train": 2, "iters_eval": 2}}
+
+
+def check_run_config(config_file: Optional[str | Path] = None, *, steps: int = DEFAULT_STEPS,
+                     train: Optional[dict] = None, data: Optional[dict] = None, model: Optional[str] = None,
+                     model_overrides: Optional[dict] = None) -> dict:
+    """The configuration a check trains: :data:`CHECK_DEFAULTS`, then ``config_file``, then the options given
+    (None = unset), for ``steps`` optimiser steps. So ``--config X`` checks X's model, pooling and rate."""
+    options = {**(train or {}), "max_steps": steps, "epochs": 1_000_000, "log_every_steps": 1}
+    return resolve_run_config(config_file, base=CHECK_DEFAULTS, train=options, data=data, model=model,
+                              model_overrides=model_overrides)
 
 
 @dataclass
