@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from cli.app import app
@@ -52,7 +53,7 @@ def test_a_tiny_model_learns_the_ego_motion_of_two_batches(probe, tmp_path):
     assert result.passed
 
 
-def test_the_check_trains_the_experiment_it_is_given():
+def test_the_check_trains_the_experiment_it_is_given(tmp_path):
     recipe = check_run_config("cpu-hybrid-k5-moments")  # the config's model section survives the check's defaults
     assert recipe["model"]["pose"]["pooling"] == "moments" and recipe["model"]["name"] == "tiny"
     assert recipe["model"]["iters_train"] == 5 and recipe["train"]["mode"] == "hybrid"
@@ -61,6 +62,9 @@ def test_the_check_trains_the_experiment_it_is_given():
                              model_overrides={"iters_train": 1, "iters_eval": 1})
     assert given["train"]["mode"] == "full" and given["train"]["lr"] == 2e-4 and given["train"]["max_steps"] == 7
     assert given["model"]["iters_train"] == 1 and given["model"]["pose"]["pooling"] == "moments"
+    table = tmp_path / "table.yaml"  # a config whose model is a full width table keeps it whole
+    table.write_text(yaml.safe_dump({"model": resolve_run_config(model="tiny")["model"]}))
+    assert check_run_config(table)["model"]["iters_train"] == resolve_run_config(model="tiny")["model"]["iters_train"]
     bare = check_run_config()  # no config: the check's own defaults, not the training defaults' paper model
     assert bare["model"]["name"] == "tiny" and bare["model"]["iters_train"] == 2 and bare["train"]["mode"] == "full"
     assert bare["train"]["lr"] == 1e-3 and bare["data"]["num_points"] == 512

@@ -171,7 +171,11 @@ def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optio
     raw: dict = copy.deepcopy(base or {})
     where = "command line"
     if config_file is not None:
-        raw = deep_merge(raw, load_preset("experiments", config_file))
+        loaded = load_preset("experiments", config_file)
+        given = loaded.get("model")
+        if given is not None and not (isinstance(given, dict) and "preset" in given):
+            raw.pop("model", None)  # a preset name, a path or a full width table replaces base's model whole
+        raw = deep_merge(raw, loaded)
         # A bad value may come from either, so a message names both sources when both are given.
         where = preset_source("experiments", config_file) + (" + command line" if has_options else "")
     return validate_run_config(deep_merge(raw, options), where, model_overrides)
