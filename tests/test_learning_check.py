@@ -63,8 +63,9 @@ def test_the_check_trains_the_experiment_it_is_given(tmp_path):
     assert given["train"]["mode"] == "full" and given["train"]["lr"] == 2e-4 and given["train"]["max_steps"] == 7
     assert given["model"]["iters_train"] == 1 and given["model"]["pose"]["pooling"] == "moments"
     table = tmp_path / "table.yaml"  # a config whose model is a full width table keeps it whole
-    table.write_text(yaml.safe_dump({"model": resolve_run_config(model="tiny")["model"]}))
-    assert check_run_config(table)["model"]["iters_train"] == resolve_run_config(model="tiny")["model"]["iters_train"]
+    widths = resolve_run_config(model="tiny")["model"]
+    table.write_text(yaml.safe_dump({"model": widths}))
+    assert check_run_config(table)["model"] == widths
     bare = check_run_config()  # no config: the check's own defaults, not the training defaults' paper model
     assert bare["model"]["name"] == "tiny" and bare["model"]["iters_train"] == 2 and bare["train"]["mode"] == "full"
     assert bare["train"]["lr"] == 1e-3 and bare["data"]["num_points"] == 512

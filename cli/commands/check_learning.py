@@ -66,7 +66,6 @@ def main(
     console.print(table)
     console.print(f"training curve: {out / 'logs' / 'metrics.csv'}")
     if not result.passed:
-        missed = [m for m in result.checked if result.ratio(m) > result.threshold]
-        fail(f"learning check failed: {', '.join(missed)} not at most {threshold:g} of zero motion after "
+        fail(f"learning check failed: {', '.join(result.missed)} not at most {threshold:g} of zero motion after "
              f"{steps} steps")
     console.print("[green]learning check passed[/]")

@@ -54,8 +54,13 @@ class LearningCheckResult:
         return self.trained[metric] / self.zero[metric] if self.zero[metric] > 0 else float("inf")
 
     @property
+    def missed(self) -> tuple[str, ...]:
+        """The checked metrics above the threshold."""
+        return tuple(m for m in self.checked if self.ratio(m) > self.threshold)
+
+    @property
     def passed(self) -> bool:
-        return all(self.ratio(m) <= self.threshold for m in self.checked)
+        return not self.missed
 
 
 def learning_check_config(config: dict) -> dict:
