@@ -65,7 +65,7 @@ def test_splat_and_slice_match_the_reference(device, normalize):
 @pytest.mark.parametrize("symmetric", [True, False])
 def test_blur_matches_the_reference(device, method, symmetric):
     gen = torch.Generator().manual_seed(1)
-    if symmetric:  # a real lattice: the transpose is the table with its taps reversed
+    if symmetric:  # a real lattice: the transpose is one scatter
         neighbors = lattice_cloud(device)[0].pc1.blur_neighbors
     else:          # random tables: the transpose is sorted
         neighbors = random_table(25, TAPS, 25, gen).to(device)
@@ -154,17 +154,24 @@ def dense_taps(neighbors: torch.Tensor, sources: int) -> torch.Tensor:
     return dense
 
 
-@pytest.mark.parametrize("symmetric", [True, False])
-def test_tap_matrix_and_its_transpose_are_exact(symmetric):
-    if symmetric:
+@pytest.mark.parametrize("kind", ["blur", "correlation", "random"])
+def test_tap_matrix_and_its_transpose_are_exact(kind):
+    group = 1
+    if kind == "blur":
         neighbors = lattice_cloud("cpu", points=20)[0].pc2.blur_neighbors
-        assert sparse._opposite_taps(neighbors) is not None  # the lattice's tables are symmetric
-    else:
+        sources = neighbors.shape[0]
+    elif kind == "correlation":  # (pc1 vertex, displacement) rows reading pc2's vertices
+        scale = lattice_cloud("cpu", points=20)[0]
+        group, sources = scale.corr_pc2.shape[1], scale.pc2.num_vertices
+        neighbors = scale.corr_pc2.reshape(-1, scale.corr_pc2.shape[2])
+    else:  # a source is the same tap of several rows
         neighbors = random_table(11, TAPS, 11, torch.Generator().manual_seed(6))
-        assert sparse._opposite_taps(neighbors) is None
-    n = neighbors.shape[0]
-    op = sparse.tap_operator(neighbors, n, torch.float64)
-    expected = dense_taps(neighbors, n)
+        sources = 11
+    # A lattice's tables get their transpose by a scatter; the random one's breaks the bound: a sort.
+    bounded = sparse._bounded_transpose(neighbors, sources, group, torch.float64)
+    assert (bounded is not None) == (kind != "random")
+    op = sparse.tap_operator(neighbors, sources, torch.float64, group=group)
+    expected = dense_taps(neighbors, sources)
     torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)
     torch.testing.assert_close(op.transpose.to_dense(), expected.T, rtol=0, atol=0)
 

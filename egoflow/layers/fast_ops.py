@@ -48,14 +48,15 @@ def tap_weights(weight: Tensor) -> Tensor:
 
 
 def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor], *,
-                        owner: Optional[Tensor] = None) -> Tensor:
+                        owner: Optional[Tensor] = None, group: int = 1) -> Tensor:
     """``out[h] = bias + sum_t table[nb[h, t]] @ W_t`` as ``M @ (table @ [W_0 ... W_T])``.
 
-    ``owner``: the tensor the matrix is cached on when ``neighbors`` is a fresh view of it."""
+    ``owner``: the tensor the matrix is cached on when ``neighbors`` is a fresh view of it; ``group``:
+    as in :func:`egoflow.layers.sparse.tap_operator`."""
     taps, _, out_channels = weight.shape
     dtype = torch.promote_types(table.dtype, weight.dtype)
     per_tap = (table.to(dtype) @ tap_weights(weight.to(dtype))).reshape(table.shape[0] * taps, out_channels)
-    out = tap_operator(neighbors, table.shape[0], dtype, owner=owner) @ per_tap
+    out = tap_operator(neighbors, table.shape[0], dtype, owner=owner, group=group) @ per_tap
     return out if bias is None else out + bias
 
 
@@ -112,11 +113,13 @@ def correlation_patch(table1: Tensor, feat2: Tensor, pc1_index: Tensor, pc2_inde
     """The patch contraction of CorrBCL before its activations: ``(n, T_disp, width)``.
 
     ``y[h, i] = bias + sum_j T1[pc1[h, j]] @ W_j[:C1] + sum_j feat2[pc2[h, i, j]] @ W_j[C1:]``, both sums as
-    a multiply-first convolution (``pc2_index`` viewed as an ``(n·T_disp, T_patch)`` neighbour table).
+    a multiply-first convolution (``pc2_index`` viewed as an ``(n·T_disp, T_patch)`` neighbour table,
+    whose rows come in groups of T_disp: a pc2 vertex is patch tap j of at most one pc1 vertex per
+    displacement).
     """
     n, displacement_taps, _ = pc2_index.shape
     own = table1.shape[1]
     first = blur_multiply_first(table1, pc1_index, weight[:, :own], bias)
     second = blur_multiply_first(feat2, pc2_index.reshape(n * displacement_taps, -1), weight[:, own:], None,
-                                 owner=pc2_index)
+                                 owner=pc2_index, group=displacement_taps)
     return second.reshape(n, displacement_taps, -1) + first[:, None]

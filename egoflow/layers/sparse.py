@@ -143,95 +143,65 @@ def _version(tensor: Tensor) -> int:
 
 
 def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
-                 owner: Optional[Tensor] = None) -> SparseOperator:
+                 owner: Optional[Tensor] = None, group: int = 1) -> SparseOperator:
     """``(n, T)`` neighbour table -> the ``(n, num_sources·T)`` matrix with ``(M @ Z)[h] = sum_t Z[nb[h,t]·T + t]``.
 
     ``Z`` is a table already multiplied by each tap's weight (``(num_sources·T, C)``, row ``s·T + t``),
     so ``M @ Z`` is the lattice convolution. T entries per row, absent neighbours (-1) as zeros: no
-    masking to build it. A lattice's own neighbourhood is symmetric (``nb[h, t] = s`` exactly when
-    ``nb[s, -t] = h``, -t the opposite offset), so its transpose is the same table with the taps
-    reversed, one entry per row, without a sort; other tables (the correlation's) are sorted.
+    masking to build it.
+
+    The transpose has a row per (source, tap). A lattice table finds each neighbour by its key, so
+    source ``s`` is tap ``t`` of at most one vertex: a row with at most one entry. ``group``: rows come
+    in groups of that many (the correlation's pc1 vertex by displacement) and a (source, tap) is
+    reached at most once per position in the group: rows of at most ``group`` entries. Such a
+    transpose is a fixed-width table filled by one scatter, without a sort; a table that breaks the
+    bound (random test tables) gets its transpose from a stable sort of the columns instead.
     """
     def build() -> SparseOperator:
-        n, taps = neighbors.shape
+        taps = neighbors.shape[1]
         present = neighbors >= 0
-        clamped = neighbors.clamp_min(0)
         # In place: these tables are large and memory-bound, every fresh temporary costs a pass.
-        cols = clamped.mul(taps).add_(torch.arange(taps, device=neighbors.device))
-        values = present.to(dtype)
-        matrix = _fixed_width(cols, values, num_sources * taps)
-        opposite = _opposite_taps(neighbors, clamped, present) if n == num_sources else None
-        if opposite is not None:
-            index = torch.tensor(opposite, device=neighbors.device)
-            transpose = _fixed_width(clamped.index_select(1, index).reshape(-1, 1),
-                                     values.index_select(1, index).reshape(-1, 1), n)
-            return SparseOperator(matrix, transpose)
+        cols = neighbors.clamp_min(0).mul_(taps).add_(torch.arange(taps, device=neighbors.device))
+        # Through uint8: torch's bool -> float conversion is not vectorised on the CPU (~20x slower).
+        matrix = _fixed_width(cols, present.view(torch.uint8).to(dtype), num_sources * taps)
 
-        def sorted_transpose() -> Tensor:  # only a backward needs it
+        def transpose() -> Tensor:  # only a backward needs it
+            bounded = _bounded_transpose(neighbors, num_sources, group, dtype)
+            if bounded is not None:
+                return bounded
             position, column = _present_by_column(cols, present, num_sources * taps)
             col_counts = torch.bincount(column, minlength=num_sources * taps)
             ones = torch.ones(position.numel(), dtype=dtype, device=position.device)
             return _csr(_row_pointers(col_counts), torch.div(position, taps, rounding_mode="floor"), ones,
-                        (num_sources * taps, n))
-        return SparseOperator(matrix, sorted_transpose)
+                        (num_sources * taps, neighbors.shape[0]))
+        return SparseOperator(matrix, transpose)
     owner = neighbors if owner is None else owner
-    return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype), build)
+    return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype, group), build)
 
 
-_KNOWN_OPPOSITES: dict[int, list[int]] = {}  # by tap count: every lattice table of a run shares one order
+def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, dtype: torch.dtype) -> Optional[Tensor]:
+    """The transpose of :func:`tap_operator`'s matrix as a fixed-width table of ``group`` entries per
+    row, if no (source, tap) is reached twice by rows of one position in their group; else None.
 
-
-def _opposite_taps(neighbors: Tensor, clamped: Optional[Tensor] = None,
-                   present: Optional[Tensor] = None) -> Optional[list[int]]:
-    """For a symmetric neighbour table, tap t's opposite tap (``nb[nb[h, t], opposite[t]] == h``), else None.
-
-    The permutation last found for this many taps is tried first; otherwise it is read off one
-    present entry per tap. Either way it is checked on every entry (one gather), so a table that is
-    not symmetric, or only nearly, gets None and the sorted transpose.
+    Entry (row r, tap t) of source s goes to slot ``(s·T + t)·group + r % group`` of that table, shifted
+    by ``T·group`` so that the absent entries (s = -1) land in slots of their own, dropped after. One
+    scatter of the rows, one scatter-add of ones that counts the hits: a count above 1 breaks the bound.
     """
-    taps = neighbors.shape[1]
-    present = neighbors >= 0 if present is None else present
-    clamped = neighbors.clamp_min(0) if clamped is None else clamped
-    known = _KNOWN_OPPOSITES.get(taps)
-    if known is not None and _is_opposite(clamped, present, known):
-        return known
-    found = _read_opposite(neighbors)
-    if found is not None and _is_opposite(clamped, present, found):
-        _KNOWN_OPPOSITES[taps] = found
-        return found
-    return None
-
-
-def _read_opposite(neighbors: Tensor) -> Optional[list[int]]:
     n, taps = neighbors.shape
-    present = neighbors >= 0
-    if n == 0:
+    if n % group:
         return None
-    first = present.to(torch.int8).argmax(0)  # a row where tap t is present (0 if none is)
-    target = neighbors[first, torch.arange(taps, device=neighbors.device)]
-    opposite = []
-    for t in range(taps):
-        if target[t] < 0:  # tap absent everywhere: it has no entries to mirror
-            opposite.append(t)
-            continue
-        matches = (neighbors[target[t]] == first[t]).nonzero()
-        if matches.numel() != 1:
-            return None
-        opposite.append(int(matches[0, 0]))
-    return opposite
-
-
-def _is_opposite(clamped: Tensor, present: Tensor, opposite: list[int]) -> bool:
-    """``clamped``: the table with absent entries (``~present``) at 0."""
-    if any(opposite[o] != t for t, o in enumerate(opposite)):
-        return False
-    n, taps = clamped.shape
-    index = clamped.mul(taps).add_(torch.tensor(opposite, device=clamped.device))
-    back = clamped.take(index)
-    # Every entry maps back, and opposite is an involution: then nb[s, opposite[t]] = h also implies
-    # nb[h, t] = s, so the reversed table lists each column of the matrix exactly.
-    maps_back = back.eq_(torch.arange(n, device=clamped.device).unsqueeze(1)).logical_or_(~present)
-    return bool(maps_back.all())
+    device = neighbors.device
+    width = taps * group
+    within = (torch.arange(taps, device=device) * group + torch.arange(group, device=device).unsqueeze(1))
+    slot = (neighbors + 1).mul_(width).view(n // group, group, taps).add_(within).view(-1)
+    size = (num_sources + 1) * width
+    hits = torch.zeros(size, dtype=dtype, device=device).scatter_add_(
+        0, slot, torch.ones((), dtype=dtype, device=device).expand(slot.shape))[width:]
+    if hits.numel() and float(hits.max()) > 1:  # host sync, once per table and backward
+        return None
+    rows = torch.zeros(size, dtype=torch.int64, device=device).scatter_(
+        0, slot, torch.arange(n, device=device).repeat_interleave(taps))[width:]
+    return _fixed_width(rows.view(-1, group), hits.view(-1, group), n)
 
 
 def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dtype: torch.dtype,
