@@ -10,6 +10,7 @@ from typer.core import TyperGroup
 from egoflow_base.errors import EgoflowError
 from cli.common import fail
 from egoflow import __version__
+from egoflow.allocator import keep_freed_memory
 
 from cli.commands import (
     bench,
@@ -89,7 +90,7 @@ def _root(
     version: Optional[bool] = typer.Option(None, "--version", callback=_version, is_eager=True,
                                            help="Print the version and exit."),
 ) -> None:
-    pass
+    keep_freed_memory()  # once per process, before any work (egoflow.allocator; EGOFLOW_CPU_ALLOCATOR=default: off)
 
 
 def main() -> None:

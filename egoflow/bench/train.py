@@ -8,7 +8,9 @@ samples (``PairDataset``), float32, training mode (dropout on, the same masks fo
 The baseline is the same step under :func:`egoflow.layers.ops.use_reference_ops`: the plain kernels.
 
 Both implementations run in one fresh process, alternating step by step, so a change of the
-machine's load hits both alike; the medians of the timed steps are compared. The matmul share is
+machine's load hits both alike; the medians of the timed steps are compared. Every process keeps its
+freed memory as the CLI does (:mod:`egoflow.allocator`); a row per case measures what that setting
+itself gives: the fast step in fresh processes with and without it, alternating. The matmul share is
 the self time of the matrix products (dense ``mm`` / ``addmm`` / ``bmm`` and, on the fast path, the
 CSR products, which are ``addmm`` too) in ``torch.profiler`` over one more step. Peak memory is
 measured for each path in its own fresh process, on its first step (what a new run pays).
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from egoflow.allocator import keep_freed_memory
 from egoflow.bench.memory import PeakMemory, in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.timing import median_time
@@ -39,6 +42,7 @@ QUICK_EVAL = (2, 1024)
 MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm", "aten::baddbmm", "aten::matmul",
               "aten::_sparse_csr_mm", "aten::_sparse_mm"}
 IMPLEMENTATIONS = ("fast", "reference")
+ALLOCATOR_SETTINGS = ("keep", "default")
 
 
 def training_batch(batch: int, points: int, device: str) -> dict:
@@ -102,6 +106,7 @@ def matmul_share(step, device: str) -> float:
 
 def _compare(case: tuple, device: str, repeats: int) -> dict:
     """In this (fresh) process: both paths alternating, median step of each, losses, matmul shares."""
+    keep_freed_memory()
     data = training_batch(case[1], case[2], device)
     steps = {name: _in_mode(name, training_step(case, device, data)) for name in IMPLEMENTATIONS}
     losses = {name: step() for name, step in steps.items()}  # the warm-up steps: same seed, same batch
@@ -121,11 +126,32 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
 
 
 def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
+    keep_freed_memory()
     data = training_batch(case[1], case[2], device)
     step = _in_mode(implementation, training_step(case, device, data))
     with PeakMemory(device) as memory:
         step()
     return memory.above_start_mib
+
+
+def _fast_steps(case: tuple, device: str, setting: str, steps: int) -> dict:
+    """In this (fresh) process, with malloc's ``setting`` (keep / default): the fast step's median times."""
+    if setting == "keep":
+        keep_freed_memory()
+    step = _in_mode("fast", training_step(case, device, training_batch(case[1], case[2], device)))
+    timing = median_time(step, steps, device)
+    return {"wall": timing.wall_s, "cpu": timing.cpu_s}
+
+
+def _allocator_compare(case: tuple, device: str, rounds: int, steps: int) -> dict:
+    """Fresh processes with glibc's default malloc and with the kept memory, alternating: medians."""
+    results = {setting: [] for setting in ALLOCATOR_SETTINGS}
+    for _ in range(max(rounds, 1)):
+        for setting in ALLOCATOR_SETTINGS:
+            results[setting].append(in_fresh_process(_fast_steps, case, device, setting, steps, device=device))
+    median = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
+    return {setting: {kind: median([r[kind] for r in runs]) for kind in ("wall", "cpu")}
+            for setting, runs in results.items()}
 
 
 def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
@@ -134,6 +160,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     from egoflow.layers.ops import use_reference_ops
     from egoflow.training.evaluation_run import TestOptions, run_tests
 
+    keep_freed_memory()
     reported = {name: [] for name in IMPLEMENTATIONS}  # the s/pair `egoflow test` itself reports
     command = {name: [] for name in IMPLEMENTATIONS}   # the whole call, per pair
     epe = {}
@@ -181,6 +208,16 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                              "reference ops, same run",
                              notes="above the start, fresh process per path" if device == "cpu"
                              else "max CUDA memory allocated above the start"))
+        if device == "cpu":
+            rounds, steps = (1, 2) if preset == "paper" else (2, 3)
+            malloc = _allocator_compare(case, device, rounds, steps)
+            rows.append(BenchRow(
+                "  fast ops, freed memory kept (egoflow.allocator)", malloc["keep"]["wall"], "s",
+                malloc["default"]["wall"], "glibc's default malloc, same run",
+                notes=(f"CPU time {malloc['keep']['cpu']:.3g} s vs {malloc['default']['cpu']:.3g} s "
+                       f"({malloc['default']['cpu'] / max(malloc['keep']['cpu'], 1e-12):.2f}x); fresh processes "
+                       f"alternating, median of {rounds} x {steps} steps"),
+                extra={"cpu_s": {k: v["cpu"] for k, v in malloc.items()}}))
     pairs, points = QUICK_EVAL if quick else (EVAL_PAIRS, EVAL_POINTS)
     evaluation = in_fresh_process(_evaluation, device, pairs, points, min(reps, 2), device=device)
     per_pair, command, epe = evaluation["s_per_pair"], evaluation["command_s_per_pair"], evaluation["epe"]

@@ -1,0 +1,40 @@
+"""Keep freed CPU memory in the process: glibc's malloc settings for a training or evaluation run.
+
+PyTorch's CPU allocator asks malloc for every tensor and frees it at once. glibc serves blocks above
+its mmap threshold (128 KiB at first, raised only after such a block is freed) with fresh ``mmap``s and
+returns the top of its heap to the kernel above 128 KiB; each new block then faults in every page on
+first touch. A lattice step allocates and drops many tables of 1-10 MB, so page faults become a
+large part of the step (a tiny hybrid K = 5 step: ~25% of its CPU time, docs/performance.md).
+:func:`keep_freed_memory` raises the mmap threshold to 32 MiB (glibc's largest) and the trim threshold
+to 1 GiB, so such blocks come from the heap and their pages are reused. Results are unchanged;
+the process keeps up to 1 GiB of freed memory for its next allocations.
+
+The CLI applies it once per process; ``EGOFLOW_CPU_ALLOCATOR=default`` leaves malloc as it is. Only
+glibc (Linux) has these settings; elsewhere nothing changes. CUDA memory has its own caching allocator.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import sys
+
+ENV_VARIABLE = "EGOFLOW_CPU_ALLOCATOR"
+MMAP_THRESHOLD = 32 << 20   # glibc's maximum (HEAP_MAX_SIZE / 2 on 64-bit)
+TRIM_THRESHOLD = 1 << 30
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
+
+
+def keep_freed_memory() -> bool:
+    """Apply the settings above; True if glibc took them, False where it cannot or the user opted out."""
+    if os.environ.get(ENV_VARIABLE, "keep").lower() == "default" or not sys.platform.startswith("linux"):
+        return False
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    libc = ctypes.CDLL(name)
+    mallopt = getattr(libc, "mallopt", None)  # glibc only (musl has no such function)
+    if mallopt is None:
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD))
