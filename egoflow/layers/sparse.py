@@ -192,16 +192,31 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, dtype: t
         return None
     device = neighbors.device
     width = taps * group
-    within = (torch.arange(taps, device=device) * group + torch.arange(group, device=device).unsqueeze(1))
-    slot = (neighbors + 1).mul_(width).view(n // group, group, taps).add_(within).view(-1)
+    shift = (torch.arange(taps, device=device) * group + torch.arange(group, device=device).unsqueeze(1)).add_(width)
+    slot = torch.add(shift, neighbors.view(n // group, group, taps), alpha=width).view(-1)  # one pass
     size = (num_sources + 1) * width
     hits = torch.zeros(size, dtype=dtype, device=device).scatter_add_(
         0, slot, torch.ones((), dtype=dtype, device=device).expand(slot.shape))[width:]
     if hits.numel() and float(hits.max()) > 1:  # host sync, once per table and backward
         return None
-    rows = torch.zeros(size, dtype=torch.int64, device=device).scatter_(
-        0, slot, torch.arange(n, device=device).repeat_interleave(taps))[width:]
-    return _fixed_width(rows.view(-1, group), hits.view(-1, group), n)
+    rows = torch.zeros(size, dtype=torch.int64, device=device).scatter_(0, slot, _entry_rows(n, taps, device))
+    return _fixed_width(rows[width:].view(-1, group), hits.view(-1, group), n)
+
+
+_ENTRY_ROWS: dict[tuple[int, torch.device], Tensor] = {}
+_ENTRY_ROWS_LIMIT = 1 << 22  # entries kept per (k, device): 32 MiB of int64
+
+
+def _entry_rows(n: int, k: int, device: torch.device) -> Tensor:
+    """``arange(n).repeat_interleave(k)``: the row of each entry of an (n, k) table, sliced from a buffer
+    kept for the next table of k columns (every lattice step builds dozens of them)."""
+    if n * k > _ENTRY_ROWS_LIMIT:
+        return torch.arange(n, device=device).repeat_interleave(k)
+    kept = _ENTRY_ROWS.get((k, device))
+    if kept is None or kept.numel() < n * k:
+        kept = torch.arange(min(2 * n, _ENTRY_ROWS_LIMIT // k), device=device).repeat_interleave(k)
+        _ENTRY_ROWS[(k, device)] = kept
+    return kept[: n * k]
 
 
 def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dtype: torch.dtype,
@@ -212,7 +227,7 @@ def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dty
     def build() -> tuple[SparseOperator, SparseOperator]:
         points, corners = offsets.shape
         weights = barycentric.detach().to(dtype).reshape(-1)
-        rows = torch.arange(points, device=offsets.device).repeat_interleave(corners)
+        rows = _entry_rows(points, corners, offsets.device)
         cols = offsets.reshape(-1)
         order = _stable_order(cols, num_vertices)  # both matrices' transposes: built by the splat anyway
         density = torch.zeros(num_vertices, dtype=dtype, device=offsets.device).index_add_(0, cols, weights)
