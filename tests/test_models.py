@@ -261,6 +261,24 @@ def test_lattice_gradient_adds_the_path_through_el_minus_gr():
     assert grads[0].abs().sum() > 0 and not torch.allclose(grads[0], grads[1])
 
 
+@pytest.mark.parametrize("variant", ["decomposed", "total"])
+def test_the_cycle_pass_reusing_pc1_gives_the_same_flow_and_gradients(variant):
+    # The second pass (anchor -> pc1) takes pc1's lattice and pose features from the first pass.
+    model = _tiny(iters_eval=2, variant=variant)
+    pc1, pc2 = _clouds(2, 96, seed=9)
+    results = []
+    for reuse in (False, True):
+        first = model(pc1, pc2, keep_source=reuse)
+        anchor = pc1 + 0.5 * first.flow.detach()
+        second = model(anchor, pc1, target=first.source if reuse else None)
+        loss = (first.flow ** 2).sum() + (second.flow ** 2).sum()
+        results.append((first.flow, second.flow, torch.autograd.grad(loss, list(model.parameters()))))
+    (flow1, flow2, grads), (reused1, reused2, reused_grads) = results
+    assert torch.equal(flow1, reused1) and torch.equal(flow2, reused2)
+    for plain, reused in zip(grads, reused_grads):
+        torch.testing.assert_close(plain, reused, rtol=1e-4, atol=1e-5)  # float32: the sums run in another order
+
+
 def test_dropout_only_in_training():
     model = _tiny().train()
     pc1, pc2 = _clouds(1, 96, seed=9)

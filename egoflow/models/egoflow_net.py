@@ -12,6 +12,7 @@ scale 0's ``el_minus_gr`` too (an extra path, docs/DESIGN.md "Deliberate differe
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Optional, Sequence, Union
 
@@ -30,6 +31,16 @@ Clouds = Union[Tensor, Sequence[Tensor]]  # (B, N, 3), or B clouds (N_b, 3) of a
 
 
 @dataclass
+class EncodedCloud:
+    """A cloud as the model prepared it: its lattice at every scale and (decomposed variant) the pose
+    network's branch output on it. The self-supervised cycle's second pass targets the first pass's pc1,
+    which never moved: it takes these instead of computing them again (``forward(target=...)``)."""
+
+    lattice: CloudPyramid
+    features: Optional[Tensor] = None
+
+
+@dataclass
 class EgoFlowOutput:
     """What the model returns. Flows are (B, N, 3) for a batched tensor input, lists of (N_b, 3) for lists."""
 
@@ -42,6 +53,7 @@ class EgoFlowOutput:
     iteration_euler: list[Tensor] = field(default_factory=list)        # raw regressor outputs per iteration
     iteration_translation: list[Tensor] = field(default_factory=list)
     lattice_sizes: list[list[tuple[int, int]]] = field(default_factory=list)  # per rebuild: (H1, H2) per scale
+    source: Optional[EncodedCloud] = None  # pc1 unmoved, with ``keep_source=True``
 
 
 def lattice_scales(cfg: ModelConfig) -> ScaleTable:
@@ -122,49 +134,66 @@ class EgoFlowNet(nn.Module):
 
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
                 pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False,
-                lattice_gradient: bool = False) -> EgoFlowOutput:
+                lattice_gradient: bool = False, target: Optional[EncodedCloud] = None,
+                keep_source: bool = False) -> EgoFlowOutput:
         """``pyramid``: the lattice of the unmoved (pc1, pc2), if already built (at least the pose scales).
 
         ``detach_between_steps``: each step (and the final HPLFlowNet) sees the moved cloud as a constant, as
         iterative registration networks commonly train; the composed pose, and so the ego-motion part of the
         flow, still carries every step's gradient. ``lattice_gradient``: every lattice's scale-0
-        ``el_minus_gr`` keeps the graph of the positions (``build_lattice(position_gradient=True)``)."""
+        ``el_minus_gr`` keeps the graph of the positions (``build_lattice(position_gradient=True)``).
+        ``target``: pc2 as this model encoded it before, in a call with the same options (``source`` of
+        that call's output, which ``keep_source`` fills); it is used instead of building it again."""
         _check_clouds(pc1, pc2)
         batch = _batch_size(pc1)
         flat2 = _flat(pc2)
         first = _flat(pc1)
         k = self.iterations if iters is None else iters
+        dtype = lattice_dtype(first.dtype)
+        cloud = functools.partial(self.build_cloud, position_gradient=lattice_gradient, dtype=dtype)
         if self.pose_net is None or k == 0:
+            source = None
             if pyramid is None or len(pyramid) < len(self.scales):
-                pyramid = self.build_lattice(pc1, pc2, position_gradient=lattice_gradient)
+                lattice1 = cloud(pc1)
+                pyramid = join_lattices(lattice1, target.lattice if target is not None else cloud(pc2))
+                source = EncodedCloud(lattice1) if keep_source else None
+            elif keep_source:
+                raise ValueError("keep_source needs the model to build pc1's lattice (no pyramid=)")
             flow = self.flow_net(first, flat2, pyramid)
             eye = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
             out = _unflat(flow, pc1)
             return EgoFlowOutput(out, out, eye, torch.zeros_like(eye[:, :3, 3]), eye[:, :3, 3].clone(),
-                                 lattice_sizes=[_sizes(pyramid)])
+                                 lattice_sizes=[_sizes(pyramid)], source=source)
 
         pose_scales = self.pose_net.num_scales
         # pc2 never moves: it is hashed once, at every scale, and joined to each rebuilt lattice of pc1; its
         # branch of the Siamese pose network is computed once too.
-        dtype = lattice_dtype(first.dtype)
-        lattice2 = self.build_cloud(pc2, position_gradient=lattice_gradient, dtype=dtype)
+        lattice2 = target.lattice if target is not None else cloud(pc2)
+        source = None
         if pyramid is None:
-            lattice1 = self.build_cloud(pc1, pose_scales, position_gradient=lattice_gradient, dtype=dtype)
+            lattice1 = cloud(pc1, None if keep_source else pose_scales)
             pyramid = join_lattices(lattice1, lattice2, pose_scales)
-        feat2 = self.pose_net.encode(flat2, lattice2.clouds[:pose_scales])
+            if keep_source:
+                source = EncodedCloud(lattice1, self.pose_net.encode(first, lattice1.clouds[:pose_scales]))
+        elif keep_source:
+            raise ValueError("keep_source needs the model to build pc1's lattice (no pyramid=)")
+        if target is not None:
+            feat2 = target.features
+        else:
+            feat2 = self.pose_net.encode(flat2, lattice2.clouds[:pose_scales])
         pose = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
         moved = pc1
         seen = pc1  # what the networks see: ``moved``, or a constant copy of it
         steps, eulers, translations, sizes = [], [], [], []
         for i in range(k):
-            translation, euler, _ = self.pose_net(_flat(seen), flat2, pyramid, feat2=feat2)
+            feat1 = source.features if i == 0 and source is not None else None
+            translation, euler, _ = self.pose_net(_flat(seen), flat2, pyramid, feat1=feat1, feat2=feat2)
             step = geometry.pose_from_euler(euler, translation)
             pose = geometry.compose(step, pose)
             moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
             seen = _detach(moved) if detach_between_steps else moved
             last = i == k - 1
-            lattice1 = self.build_cloud(seen, None if last else pose_scales, position_gradient=lattice_gradient,
-                                        dtype=dtype)
+            lattice1 = cloud(seen, None if last else pose_scales)
             pyramid = join_lattices(lattice1, lattice2)
             steps.append(step)
             eulers.append(euler)
@@ -175,7 +204,8 @@ class EgoFlowNet(nn.Module):
         return EgoFlowOutput(
             flow=_unflat(nonrigid + (moved_flat - first), pc1), flow_nonrigid=_unflat(nonrigid, pc1), pose=pose,
             euler=geometry.matrix_to_euler(geometry.rotation_of(pose)), translation=geometry.translation_of(pose),
-            iteration_poses=steps, iteration_euler=eulers, iteration_translation=translations, lattice_sizes=sizes)
+            iteration_poses=steps, iteration_euler=eulers, iteration_translation=translations, lattice_sizes=sizes,
+            source=source)
 
 
 def _sizes(pyramid: LatticePyramid) -> list[tuple[int, int]]:

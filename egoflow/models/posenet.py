@@ -68,13 +68,15 @@ class PoseNet(nn.Module):
             features = down(torch.cat([cloud.el_minus_gr, features], dim=1), cloud)
         return features
 
-    def forward(self, pc1: Tensor, pc2: Tensor, pyramid: LatticePyramid, *,
+    def forward(self, pc1: Tensor, pc2: Tensor, pyramid: LatticePyramid, *, feat1: Optional[Tensor] = None,
                 feat2: Optional[Tensor] = None) -> tuple[Tensor, Tensor, Tensor]:
-        """``feat2``: pc2's branch output (:meth:`encode`) if already computed on this pyramid's pc2 tables."""
+        """``feat1`` / ``feat2``: a branch's output (:meth:`encode`) if already computed on this pyramid's
+        pc1 / pc2 tables."""
         if len(pyramid) < self.num_scales:
             raise ValueError(f"PoseNet needs {self.num_scales} lattice scales, got {len(pyramid)}")
         scales = pyramid.scales[:self.num_scales]
-        feat1 = self.encode(pc1, [s.pc1 for s in scales])
+        if feat1 is None:
+            feat1 = self.encode(pc1, [s.pc1 for s in scales])
         if feat2 is None:
             feat2 = self.encode(pc2, [s.pc2 for s in scales])
         last = scales[-1]

@@ -76,10 +76,12 @@ class EgoFlowModule(L.LightningModule):
             init_pose_net(self.model.pose_net, train["pose_init"])
 
     # --- forward -------------------------------------------------------------------------------
-    def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None):
+    def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None, **reuse):
+        """``reuse``: ``keep_source`` / ``target`` of :meth:`EgoFlowNet.forward` (the cycle's two passes)."""
         detach = self.training and bool(self.refine["detach_between_steps"])
         lattice_gradient = self.training and bool(self.refine["lattice_gradient"])
-        return self.model(pc1, pc2, iters=iters, detach_between_steps=detach, lattice_gradient=lattice_gradient)
+        return self.model(pc1, pc2, iters=iters, detach_between_steps=detach, lattice_gradient=lattice_gradient,
+                          **reuse)
 
     def training_iterations(self) -> Optional[int]:
         """K_t of this batch: the config's ``iters_train``, or a draw from ``refine.random_iters`` so the step
@@ -97,7 +99,8 @@ class EgoFlowModule(L.LightningModule):
             raise UnlabelledDataError(f"mode {self.config['train']['mode']!r} needs ground-truth flow, but pairs "
                                       f"{missing} have none: train unlabelled data with --mode self")
         iters = self.training_iterations()
-        out = self(batch["pc1"], batch["pc2"], iters=iters)
+        # The cycle's second pass targets pc1, unmoved: the first pass keeps its lattice and pose features.
+        out = self(batch["pc1"], batch["pc2"], iters=iters, keep_source=w.self_supervised)
         terms: dict[str, Tensor] = {}
         has_pose = bool(batch["has_pose"].all())
         if w.epe3d > 0:
@@ -119,7 +122,7 @@ class EgoFlowModule(L.LightningModule):
             nearest = losses.nearest_neighbours(warped, batch["pc2"])
             terms["nearest_neighbour"] = losses.nearest_neighbour_loss(warped, nearest)
             anchor = losses.anchor_points(warped, nearest)
-            backward = self(anchor, batch["pc1"], iters=iters).flow
+            backward = self(anchor, batch["pc1"], iters=iters, target=out.source).flow
             terms["forward_backward"] = losses.cycle_loss(batch["pc1"], anchor, backward)
         weight_of = {"epe3d": w.epe3d, "nonrigid": w.nonrigid, "rigid": w.rigid,
                      "nearest_neighbour": w.nearest_neighbour, "forward_backward": w.forward_backward}
