@@ -70,12 +70,14 @@ def _fixed_width(cols: Tensor, values: Tensor, num_cols: int) -> Tensor:
 class SparseOperator:
     """A constant matrix ``M`` (CSR): ``M @ x`` and ``M.t(x)`` (= ``M^T @ x``), each differentiable with
     the other as its backward. ``transpose``: ``M^T`` as CSR, or how to build it on first use (an
-    evaluation of ``M @ x`` never needs it)."""
+    evaluation of ``M @ x`` never needs it). ``keep_transpose``: False builds it afresh at each use,
+    for a matrix whose one backward product is its only use (the correlation's)."""
 
-    def __init__(self, matrix: Tensor, transpose: Union[Tensor, Callable[[], Tensor]]):
+    def __init__(self, matrix: Tensor, transpose: Union[Tensor, Callable[[], Tensor]], keep_transpose: bool = True):
         self.matrix = matrix
         self.shape = tuple(matrix.shape)
         self._transpose = transpose
+        self._keep_transpose = keep_transpose
 
     @classmethod
     def from_rows(cls, rows: Tensor, cols: Tensor, values: Tensor, shape: tuple[int, int],
@@ -92,8 +94,11 @@ class SparseOperator:
 
     @property
     def transpose(self) -> Tensor:
-        if callable(self._transpose):
-            self._transpose = self._transpose()
+        if not callable(self._transpose):
+            return self._transpose
+        if not self._keep_transpose:
+            return self._transpose()
+        self._transpose = self._transpose()
         return self._transpose
 
     def __matmul__(self, x: Tensor) -> Tensor:
@@ -174,7 +179,7 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
             ones = torch.ones(position.numel(), dtype=dtype, device=position.device)
             return _csr(_row_pointers(col_counts), torch.div(position, taps, rounding_mode="floor"), ones,
                         (num_sources * taps, neighbors.shape[0]))
-        return SparseOperator(matrix, transpose)
+        return SparseOperator(matrix, transpose, keep_transpose=group == 1)
     owner = neighbors if owner is None else owner
     return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype, group), build)
 
