@@ -198,7 +198,7 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, dtype: t
     device = neighbors.device
     width = taps * group
     shift = (torch.arange(taps, device=device) * group + torch.arange(group, device=device).unsqueeze(1)).add_(width)
-    slot = torch.add(shift, neighbors.view(n // group, group, taps), alpha=width).view(-1)  # one pass
+    slot = torch.add(shift, neighbors.reshape(n // group, group, taps), alpha=width).view(-1)  # one pass
     size = (num_sources + 1) * width
     hits = torch.zeros(size, dtype=dtype, device=device).scatter_add_(
         0, slot, torch.ones((), dtype=dtype, device=device).expand(slot.shape))[width:]
