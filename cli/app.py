@@ -90,7 +90,7 @@ def _root(
     version: Optional[bool] = typer.Option(None, "--version", callback=_version, is_eager=True,
                                            help="Print the version and exit."),
 ) -> None:
-    keep_freed_memory()  # once per process, before any work (egoflow.allocator; EGOFLOW_CPU_ALLOCATOR=default: off)
+    keep_freed_memory()  # only with EGOFLOW_CPU_ALLOCATOR=keep: once per process, before any work
 
 
 def main() -> None:

@@ -9,8 +9,10 @@ hybrid K = 5 training step faults in 35-70 thousand pages, with these settings ~
 to 1 GiB, so such blocks come from the heap and their pages are reused. Results are unchanged;
 the process keeps up to 1 GiB of freed memory for its next allocations.
 
-The CLI applies it once per process; ``EGOFLOW_CPU_ALLOCATOR=default`` leaves malloc as it is. Only
-glibc (Linux) has these settings; elsewhere nothing changes. CUDA memory has its own caching allocator.
+It is an option, off by default: fewer page faults did not make the step measurably faster on the
+project's machine (``egoflow bench train`` measures it per case, docs/performance.md). With
+``EGOFLOW_CPU_ALLOCATOR=keep`` the CLI applies it once per process. Only glibc (Linux) has these
+settings; elsewhere nothing changes. CUDA memory has its own caching allocator.
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ TRIM_THRESHOLD = 1 << 30
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters, <malloc.h>
 
 
-def keep_freed_memory() -> bool:
-    """Apply the settings above; True if glibc took them, False where it cannot or the user opted out."""
-    if os.environ.get(ENV_VARIABLE, "keep").lower() == "default" or not sys.platform.startswith("linux"):
+def keep_freed_memory(force: bool = False) -> bool:
+    """Apply the settings above if ``EGOFLOW_CPU_ALLOCATOR=keep`` (or ``force``); True if glibc took them."""
+    if not (force or os.environ.get(ENV_VARIABLE, "default").lower() == "keep"):
+        return False
+    if not sys.platform.startswith("linux"):
         return False
     name = ctypes.util.find_library("c")
     if name is None:

@@ -44,6 +44,10 @@ def test_kept_memory_serves_the_next_step_without_page_faults():
     assert kept < 0.25 * default
 
 
-def test_the_environment_variable_turns_it_off(monkeypatch):
-    monkeypatch.setenv(allocator.ENV_VARIABLE, "default")
+@pytest.mark.parametrize("setting", [None, "default"])
+def test_it_is_off_unless_asked_for(monkeypatch, setting):
+    if setting is None:
+        monkeypatch.delenv(allocator.ENV_VARIABLE, raising=False)
+    else:
+        monkeypatch.setenv(allocator.ENV_VARIABLE, setting)
     assert allocator.keep_freed_memory() is False

@@ -8,9 +8,10 @@ samples (``PairDataset``), float32, training mode (dropout on, the same masks fo
 The baseline is the same step under :func:`egoflow.layers.ops.use_reference_ops`: the plain kernels.
 
 Both implementations run in one fresh process, alternating step by step, so a change of the
-machine's load hits both alike; the medians of the timed steps are compared. Every process keeps its
-freed memory as the CLI does (:mod:`egoflow.allocator`); a row per case measures what that setting
-itself gives: the fast step in fresh processes with and without it, alternating. The matmul share is
+machine's load hits both alike; the medians of the timed steps are compared. Every process treats
+malloc as the CLI does (:mod:`egoflow.allocator`, off unless ``EGOFLOW_CPU_ALLOCATOR=keep``); a row per
+case measures what kept freed memory gives: the fast step in fresh processes with and without it,
+alternating. The matmul share is
 the self time of the matrix products (dense ``mm`` / ``addmm`` / ``bmm`` and, on the fast path, the
 CSR products, which are ``addmm`` too) in ``torch.profiler`` over one more step. Peak memory is
 measured for each path in its own fresh process, on its first step (what a new run pays).
@@ -135,9 +136,10 @@ def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
 
 
 def _fast_steps(case: tuple, device: str, setting: str, steps: int) -> dict:
-    """In this (fresh) process, with malloc's ``setting`` (keep / default): the fast step's median times."""
+    """In this (fresh) process, with malloc's ``setting`` (keep / default): the fast step's median times.
+    ``default`` is glibc's own only where ``EGOFLOW_CPU_ALLOCATOR`` is not ``keep``."""
     if setting == "keep":
-        keep_freed_memory()
+        keep_freed_memory(force=True)
     step = _in_mode("fast", training_step(case, device, training_batch(case[1], case[2], device)))
     timing = median_time(step, steps, device)
     return {"wall": timing.wall_s, "cpu": timing.cpu_s}
