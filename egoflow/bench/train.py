@@ -137,7 +137,8 @@ def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
 
 def _fast_steps(case: tuple, device: str, setting: str, steps: int) -> dict:
     """In this (fresh) process, with malloc's ``setting`` (keep / default): the fast step's median times.
-    ``default`` is glibc's own only where ``EGOFLOW_CPU_ALLOCATOR`` is not ``keep``."""
+    ``default`` is glibc's own whatever ``EGOFLOW_CPU_ALLOCATOR`` says: the fresh process forks from a server
+    that never applied the setting."""
     if setting == "keep":
         keep_freed_memory(force=True)
     step = _in_mode("fast", training_step(case, device, training_batch(case[1], case[2], device)))
