@@ -168,7 +168,8 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
         neighbors = random_table(11, TAPS, 11, torch.Generator().manual_seed(6))
         sources = 11
     # A lattice's tables get their transpose by a scatter; the random one's breaks the bound: a sort.
-    bounded = sparse._bounded_transpose(neighbors, sources, group, torch.float64)
+    present = (neighbors >= 0).double()
+    bounded = sparse._bounded_transpose(neighbors, sources, group, present)
     assert (bounded is not None) == (kind != "random")
     op = sparse.tap_operator(neighbors, sources, torch.float64, group=group)
     expected = dense_taps(neighbors, sources)
