@@ -175,6 +175,12 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
     expected = dense_taps(neighbors, sources)
     torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)
     torch.testing.assert_close(op.transpose.to_dense(), expected.T, rtol=0, atol=0)
+    for matrix in (op.matrix, op.transpose):  # int32 indices where they fit: the faster CSR product
+        assert matrix.crow_indices().dtype == matrix.col_indices().dtype == torch.int32
+
+
+def test_csr_indices_widen_to_int64_beyond_int32():
+    assert sparse._index_dtype(2**31 - 1) == torch.int32 and sparse._index_dtype(2**31) == torch.int64
 
 
 def test_a_table_changed_in_place_gets_new_matrices():

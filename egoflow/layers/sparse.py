@@ -177,7 +177,8 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
         present = neighbors >= 0
         # In place: these tables are large and memory-bound, every fresh temporary costs a pass.
         index = _index_dtype(max(neighbors.numel(), num_sources * taps))
-        cols = neighbors.to(index).clamp_min_(0).mul_(taps).add_(torch.arange(taps, dtype=index, device=neighbors.device))
+        tap = torch.arange(taps, dtype=index, device=neighbors.device)
+        cols = neighbors.to(index).clamp_min_(0).mul_(taps).add_(tap)
         # Through uint8: torch's bool -> float conversion is not vectorised on the CPU (~20x slower).
         values = present.view(torch.uint8).to(dtype)
         matrix = _fixed_width(cols, values, num_sources * taps)
@@ -204,7 +205,7 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: 
     Entry (row r, tap t) of source s goes to slot ``(s·T + t)·group + r % group`` of that table, shifted
     by ``T·group`` so that the absent entries (s = -1) land in slots of their own, dropped after. One
     scatter of the rows into slots marked empty: two entries in one slot leave fewer filled slots than
-    present entries, which breaks the bound (a count, not a scatter-add of the hits: 3x cheaper).
+    present entries, which breaks the bound (cheaper than a scatter-add counting the hits per slot).
     """
     n, taps = neighbors.shape
     if n % group:
@@ -227,7 +228,7 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: 
 
 
 _ENTRY_ROWS: dict[tuple[int, torch.device], Tensor] = {}
-_ENTRY_ROWS_LIMIT = 1 << 22  # entries kept per (k, device): 32 MiB of int64
+_ENTRY_ROWS_LIMIT = 1 << 22  # entries kept per (k, device): 16 MiB of int32
 
 
 def _entry_rows(n: int, k: int, device: torch.device) -> Tensor:
