@@ -8,7 +8,7 @@
 # The pilots the recipe was chosen from: scripts/cpu_recipe.sh OUT --pilots (configs/experiments/cpu-pilot-*.yaml,
 # 22 minutes each, two at a time, not scored: their validation curves are the comparison).
 # Table 4's other rows at the recipe: RUN = cpu-{hybrid,self}-{total,k1}, and cpu-{hybrid,self}-k5-seed1; the
-# first-moments pose descriptor: RUN = cpu-{hybrid,self}-k5-moments.
+# first-moments pose descriptor: RUN = cpu-{hybrid,self}-k5-moments; its hybrid row at 7000 steps: cpu-hybrid-k5-moments-long.
 # Usage: scripts/cpu_recipe.sh [OUT=runs/cpu] [--pilots [PILOT ...] | RUN ...]
 #   RUN: a config name, optionally with -seedN; PILOT: a pilot's config name (default: the first four).
 set -euo pipefail
