@@ -24,11 +24,15 @@ _INT32_LIMIT = 2**31 - 1
 T = TypeVar("T")
 
 
+def _index_dtype(size: int) -> torch.dtype:
+    return torch.int32 if size <= _INT32_LIMIT else torch.int64
+
+
 def _csr(crow: Tensor, col: Tensor, values: Tensor, shape: tuple[int, int]) -> Tensor:
-    if max(col.numel(), *shape) <= _INT32_LIMIT:
-        # int32 indices: the CPU's CSR product is 1.4-1.7x faster with them on the lattice's narrow tables
-        # (and cuSPARSE's native index type); built once per matrix, reused by every product.
-        crow, col = crow.to(torch.int32), col.to(torch.int32)
+    # int32 indices where they fit: the CPU's CSR product is 1.4-1.7x faster with them on the lattice's
+    # narrow tables (and cuSPARSE's native index type); built once per matrix, reused by every product.
+    index = _index_dtype(max(col.numel(), *shape))
+    crow, col = crow.to(index), col.to(index)
     with warnings.catch_warnings():  # "CSR support is in beta": we rely only on csr @ dense
         warnings.simplefilter("ignore", UserWarning)
         return torch.sparse_csr_tensor(crow, col, values, size=shape, check_invariants=False)
@@ -63,10 +67,6 @@ def _present_by_column(cols: Tensor, present: Tensor, bound: int) -> tuple[Tenso
     column = cols.reshape(-1).take(kept)
     order = torch.sort(column, stable=True)
     return kept.take(order.indices), order.values
-
-
-def _index_dtype(size: int) -> torch.dtype:
-    return torch.int32 if size <= _INT32_LIMIT else torch.int64
 
 
 def _fixed_width(cols: Tensor, values: Tensor, num_cols: int) -> Tensor:
