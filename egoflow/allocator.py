@@ -4,7 +4,8 @@ PyTorch's CPU allocator asks malloc for every tensor and frees it at once. glibc
 its mmap threshold (128 KiB at first, raised only after such a block is freed) with fresh ``mmap``s and
 returns the top of its heap to the kernel above 128 KiB; each new block then faults in every page on
 first touch. A lattice step allocates and drops many tables of 1-10 MB: with glibc's defaults a tiny
-hybrid K = 5 training step faults in 35-70 thousand pages, with these settings ~5 (docs/performance.md).
+hybrid K = 5 training step faults in 1-30 thousand pages, with these settings mostly fewer than 10
+(a few thousand when a step needs more memory than any before; docs/performance.md).
 :func:`keep_freed_memory` raises the mmap threshold to 32 MiB (glibc's largest) and the trim threshold
 to 1 GiB, so such blocks come from the heap and their pages are reused. Results are unchanged;
 the process keeps up to 1 GiB of freed memory for its next allocations.

@@ -1,4 +1,4 @@
-"""egoflow.allocator: with the settings applied, a training step reuses the pages its previous step freed."""
+"""egoflow.allocator: with the settings applied, freed blocks are served again without page faults."""
 
 from __future__ import annotations
 
@@ -9,25 +9,25 @@ import pytest
 
 from egoflow import allocator
 
-# Page faults of steps 2-4 of a tiny hybrid training step (egoflow bench train --quick's case). Seen:
-# glibc's defaults 2-15k (freed tables go back to the kernel and are faulted in again), kept ~0.5-1k.
+# Blocks of 1, 2, ..., 30 MiB, each freed before the next, as a lattice step's tables of growing lattices.
+# With glibc's defaults each block is larger than the dynamic mmap threshold (the largest block freed so
+# far), so each is a fresh mmap faulted in page by page: 1 + 2 + ... + 30 MiB, ~119 thousand pages. With
+# the settings they come from the heap, which keeps what was freed: only its growth faults (seen 13-21k).
+# A training step is noisier (defaults 1-30 thousand per tiny step, kept mostly < 10, docs/performance.md),
+# so the test asserts on this sequence.
 SCRIPT = """
 import resource, torch
 from egoflow.allocator import keep_freed_memory
-from egoflow.bench.train import QUICK_CASES, training_batch, training_step
 applied = keep_freed_memory()
-torch.set_num_threads(1)
-case = QUICK_CASES[0]
-step = training_step(case, "cpu", training_batch(case[1], case[2], "cpu"))
-step()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(3):
-    step()
+for mib in range(1, 31):
+    block = torch.ones(mib << 18)
+    del block
 print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
-def later_step_faults(setting: str) -> tuple[bool, int]:
+def growing_block_faults(setting: str) -> tuple[bool, int]:
     env = {"EGOFLOW_CPU_ALLOCATOR": setting, "OMP_NUM_THREADS": "1", "PATH": ""}
     out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, check=True)
     applied, faults = out.stdout.split()[-2:]
@@ -35,15 +35,13 @@ def later_step_faults(setting: str) -> tuple[bool, int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc settings")
-def test_kept_memory_serves_the_next_step_without_page_faults():
-    applied, kept = later_step_faults("keep")
+def test_kept_memory_serves_freed_blocks_without_page_faults():
+    applied, kept = growing_block_faults("keep")
     if not applied:
         pytest.skip("this C library has no mallopt")
-    # Page faults vary from run to run (seen: kept 440-1000, defaults 2-13k): the better of two runs each.
-    kept = min(kept, later_step_faults("keep")[1])
-    defaults = [later_step_faults("default") for _ in range(2)]
-    assert not any(applied for applied, _ in defaults)
-    assert kept < 0.3 * max(faults for _, faults in defaults)
+    default_applied, defaults = growing_block_faults("default")
+    assert not default_applied
+    assert kept < 0.3 * defaults
 
 
 @pytest.mark.parametrize("setting", [None, "default"])
