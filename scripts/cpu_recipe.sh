@@ -8,7 +8,9 @@
 # The pilots the recipe was chosen from: scripts/cpu_recipe.sh OUT --pilots (configs/experiments/cpu-pilot-*.yaml,
 # 22 minutes each, two at a time, not scored: their validation curves are the comparison).
 # Table 4's other rows at the recipe: RUN = cpu-{hybrid,self}-{total,k1}, and cpu-{hybrid,self}-k5-seed1; the
-# first-moments pose descriptor: RUN = cpu-{hybrid,self}-k5-moments; its hybrid row at 7000 steps: cpu-hybrid-k5-moments-long.
+# first-moments pose descriptor: RUN = cpu-{hybrid,self}-k5-moments; its hybrid row at 7000 steps: cpu-hybrid-k5-moments-long;
+# trained at 2048 points: cpu-hybrid-k5-moments-2048; its 3600 steps at 512 points, then 60 minutes at 8192 points
+# (a second stage, initialised from the first): cpu-hybrid-k5-moments-ft8192; the same stage at 512 points: -ft512.
 # Usage: scripts/cpu_recipe.sh [OUT=runs/cpu] [--pilots [PILOT ...] | RUN ...]
 #   RUN: a config name, optionally with -seedN; PILOT: a pilot's config name (default: the first four).
 set -euo pipefail
@@ -22,12 +24,18 @@ mkdir -p "$out"
     --val-fraction 0.2
 export OMP_NUM_THREADS=1
 fit() {  # RUN: train (or go on training) one row
-  name=${1%-seed*}; seed=0; [[ $1 == *-seed* ]] && seed=${1##*-seed}; dir=$out/$1
+  local name=${1%-seed*} seed=0 dir=$out/$1 budget=$minutes resume=() start=()
+  [[ $1 == *-seed* ]] && seed=${1##*-seed}
   [ -f "$dir/trained" ] && return 0
-  resume=(); [ -f "$dir/checkpoints/last.ckpt" ] && resume=(--resume "$dir/checkpoints/last.ckpt")
+  if [[ $name == *-ft[0-9]* ]]; then  # a second stage: from the first stage's last checkpoint, 60 minutes
+    local first=${name%-ft[0-9]*}; [ "$seed" = 0 ] || first+=-seed$seed
+    fit "$first" || return 1
+    start=(--init "$out/$first/checkpoints/last.ckpt"); budget=60
+  fi
+  [ -f "$dir/checkpoints/last.ckpt" ] && { resume=(--resume "$dir/checkpoints/last.ckpt"); start=(); }
   egoflow fit --config "$name" --seed "$seed" --data "$out/data/train.h5" --val "$out/data/val.h5" \
-      --max-minutes "$minutes" --accelerator cpu --devices 1 --out "$dir" "${resume[@]}" >> "$dir.log" 2>&1 \
-      || return 1  # (xargs' shells do not inherit set -e)
+      --max-minutes "$budget" --accelerator cpu --devices 1 --out "$dir" "${start[@]}" "${resume[@]}" \
+      >> "$dir.log" 2>&1 || return 1  # (xargs' shells do not inherit set -e)
   touch "$dir/trained"
 }
 score() {  # RUN: both protocols and the K_i sweep of the last checkpoint

@@ -87,6 +87,17 @@ def test_card_budget_defaults_to_the_checkpoints_training_timer(tmp_path, shelf)
     assert ship(run, "toy", "ft-hybrid-k5", "a", "b").card["training"]["wall_minutes"] == 113.1
 
 
+def test_card_of_a_second_stage_lists_the_first_and_sums_the_budget(tmp_path, shelf):
+    run, _ = _run_dir(tmp_path)
+    first = {"config_name": "cpu-hybrid-k5-moments", "steps": 3600, "points": 512, "wall_minutes": 60.0}
+    training = ship(run, "toy", "cpu-hybrid-k5-moments-ft8192", "a", "b", wall_minutes=59.96,
+                    earlier_stages=[first]).card["training"]
+    assert training["earlier_stages"] == [first] and training["steps"] == 7
+    assert training["total_wall_minutes"] == 120.0
+    untimed = ship(run, "toy", "x", "a", "b", earlier_stages=[first]).card["training"]  # this stage has no timer
+    assert untimed["earlier_stages"] == [first] and "total_wall_minutes" not in untimed
+
+
 def test_card_names_a_pose_descriptor_other_than_the_papers(tmp_path, shelf):
     assert ship(_run_dir(tmp_path)[0], "toy", "ft-hybrid-k5", "a", "b").card["model"] == "tiny decomposed, K=2"
     run, _ = _run_dir(tmp_path / "moments", pose={"pooling": "moments"})

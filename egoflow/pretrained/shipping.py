@@ -28,7 +28,8 @@ def _timer_minutes(ckpt: dict) -> Optional[float]:
 def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_on: str,
          folder: Path | None = None, *, tests: Sequence[str] = ("test",),
          baselines: Optional[Mapping[str, Sequence[Path]]] = None,
-         wall_minutes: Optional[float] = None) -> pretrained.ShippedModel:
+         wall_minutes: Optional[float] = None,
+         earlier_stages: Sequence[Mapping] = ()) -> pretrained.ShippedModel:
     """Package ``run_dir`` (an ``egoflow fit`` folder) as shipped model ``name``: the last checkpoint's
     weights and resolved config only (no optimiser state), and its card.
 
@@ -36,7 +37,10 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     protocol; the first is the card's headline ``metrics`` / ``protocol``, all of them its
     ``evaluations``. ``baselines``: e.g. ``{"icp": [metrics.json, ...]}`` scored on the same pairs, one
     file per protocol. ``wall_minutes``: the training run's wall time, for the card's budget; by default the
-    training time that Lightning's timer (``fit --max-minutes``) kept in the checkpoint, across resumes."""
+    training time that Lightning's timer (``fit --max-minutes``) kept in the checkpoint, across resumes.
+    ``earlier_stages``: for a run started with ``fit --init``, the runs it was initialised from, first
+    first, each described as the card's ``training`` describes a run (``config_name``, ``steps``,
+    ``points``, ``wall_minutes``, ...); the card then lists them and sums the budget."""
     folder = Path(folder) if folder is not None else pretrained._folder()
     ckpt = load_checkpoint(run_dir / "checkpoints" / "last.ckpt")
     evaluations = [_evaluation(run_dir / test / "metrics.json") for test in tests]
@@ -52,6 +56,11 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
         wall_minutes = _timer_minutes(ckpt)
     if wall_minutes is not None:
         training["wall_minutes"] = round(float(wall_minutes), 1)
+    if earlier_stages:
+        training["earlier_stages"] = [dict(stage) for stage in earlier_stages]
+        stage_minutes = [stage.get("wall_minutes") for stage in earlier_stages] + [training.get("wall_minutes")]
+        if None not in stage_minutes:
+            training["total_wall_minutes"] = round(sum(stage_minutes), 1)
     model = config["model"]
     description = f"{model['name']} {model['variant']}, K={model['iters_eval']}"
     pooling = (model.get("pose") or {}).get("pooling", "mean")
