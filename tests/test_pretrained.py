@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from egoflow import pretrained
 from egoflow.checkpoints import CheckpointError, load_checkpoint
-from egoflow.pretrained.shipping import ship
+from egoflow.pretrained.shipping import ship, stage_summary
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule
 
@@ -89,7 +89,9 @@ def test_card_budget_defaults_to_the_checkpoints_training_timer(tmp_path, shelf)
 
 def test_card_of_a_second_stage_lists_the_first_and_sums_the_budget(tmp_path, shelf):
     run, _ = _run_dir(tmp_path)
-    first = {"config_name": "cpu-hybrid-k5-moments", "steps": 3600, "points": 512, "wall_minutes": 60.0}
+    first = stage_summary(run, "cpu-hybrid-k5-moments", wall_minutes=60.04)
+    assert first == {"config_name": "cpu-hybrid-k5-moments", "steps": 7, "lr": 1.0e-4, "batch_size": 1, "points": 64,
+                     "seed": 0, "refine": resolve_run_config()["train"]["refine"], "wall_minutes": 60.0}
     training = ship(run, "toy", "cpu-hybrid-k5-moments-ft8192", "a", "b", wall_minutes=59.96,
                     earlier_stages=[first]).card["training"]
     assert training["earlier_stages"] == [first] and training["steps"] == 7

@@ -25,6 +25,25 @@ def _timer_minutes(ckpt: dict) -> Optional[float]:
     return None if seconds is None else seconds / 60
 
 
+def _training(ckpt: dict, wall_minutes: Optional[float], config_name: Optional[str] = None) -> dict:
+    config = ckpt["hyper_parameters"]["config"]
+    training = {} if config_name is None else {"config_name": config_name}
+    training.update(steps=ckpt.get("global_step"), lr=config["train"]["lr"], batch_size=config["train"]["batch_size"],
+                    points=config["data"]["num_points"], seed=config["train"]["seed"], refine=config["train"]["refine"])
+    if wall_minutes is None:
+        wall_minutes = _timer_minutes(ckpt)
+    if wall_minutes is not None:
+        training["wall_minutes"] = round(float(wall_minutes), 1)
+    return training
+
+
+def stage_summary(run_dir: Path, config_name: str, wall_minutes: Optional[float] = None) -> dict:
+    """An earlier stage of a shipped run, for :func:`ship`'s ``earlier_stages``: what the card's ``training``
+    says of a run, read from ``run_dir``'s last checkpoint, with its config name. ``wall_minutes``: as in
+    :func:`ship` (for a checkpoint that kept no timer, e.g. a shipped one)."""
+    return _training(load_checkpoint(Path(run_dir) / "checkpoints" / "last.ckpt"), wall_minutes, config_name)
+
+
 def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_on: str,
          folder: Path | None = None, *, tests: Sequence[str] = ("test",),
          baselines: Optional[Mapping[str, Sequence[Path]]] = None,
@@ -39,8 +58,7 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     file per protocol. ``wall_minutes``: the training run's wall time, for the card's budget; by default the
     training time that Lightning's timer (``fit --max-minutes``) kept in the checkpoint, across resumes.
     ``earlier_stages``: for a run started with ``fit --init``, the runs it was initialised from, first
-    first, each described as the card's ``training`` describes a run (``config_name``, ``steps``,
-    ``points``, ``wall_minutes``, ...); the card then lists them and sums the budget."""
+    first, each a :func:`stage_summary`; the card then lists them and sums the budget."""
     folder = Path(folder) if folder is not None else pretrained._folder()
     ckpt = load_checkpoint(run_dir / "checkpoints" / "last.ckpt")
     evaluations = [_evaluation(run_dir / test / "metrics.json") for test in tests]
@@ -49,13 +67,7 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
             "global_step": ckpt.get("global_step")}
     target = folder / f"{name}.ckpt"
     torch.save(slim, target)
-    training = {"steps": ckpt.get("global_step"), "lr": config["train"]["lr"],
-                "batch_size": config["train"]["batch_size"], "points": config["data"]["num_points"],
-                "seed": config["train"]["seed"], "refine": config["train"]["refine"]}
-    if wall_minutes is None:
-        wall_minutes = _timer_minutes(ckpt)
-    if wall_minutes is not None:
-        training["wall_minutes"] = round(float(wall_minutes), 1)
+    training = _training(ckpt, wall_minutes)
     if earlier_stages:
         training["earlier_stages"] = [dict(stage) for stage in earlier_stages]
         stage_minutes = [stage.get("wall_minutes") for stage in earlier_stages] + [training.get("wall_minutes")]
