@@ -323,6 +323,48 @@ def test_fit_init_from_a_model_of_another_width_is_one_line(pairs, tmp_path):
     assert "in the file" in result.output and not (tmp_path / "r").exists()
 
 
+def test_fit_records_its_init_checkpoint_and_keeps_the_record_across_resume(pairs, trained_run, tmp_path):
+    import hashlib
+
+    import yaml
+
+    source = trained_run / "checkpoints" / "last.ckpt"
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()
+    run = tmp_path / "r"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "2", "--init", str(source),
+                                       "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    for steps in (2, 4):  # the new run, then the same run resumed without --init
+        if steps > 2:
+            result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", str(steps), "--out", str(run),
+                                               "--resume", str(run / "checkpoints" / "last.ckpt")])
+            assert result.exit_code == 0, result.output
+        recorded = yaml.safe_load((run / "config.yaml").read_text())["train"]
+        last = load_checkpoint(run / "checkpoints" / "last.ckpt")
+        stored = last["hyper_parameters"]["config"]["train"]
+        assert last["global_step"] == steps
+        assert (recorded["init"], recorded["init_sha256"]) == (str(source), digest)
+        assert (stored["init"], stored["init_sha256"]) == (str(source), digest)
+
+
+def test_fit_init_and_resume_together_exit_2(pairs, run_copy):
+    before = _snapshot(run_copy)
+    last = run_copy / "checkpoints" / "last.ckpt"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--out", str(run_copy), "--init", str(last),
+                                       "--resume", str(last)])
+    assert result.exit_code == 2 and "--init" in _error_line(result)
+    assert _snapshot(run_copy) == before
+
+
+def test_fit_from_a_config_whose_init_digest_the_file_lacks_is_one_line(pairs, trained_run, tmp_path):
+    source = trained_run / "checkpoints" / "last.ckpt"
+    config = tmp_path / "from-init.yaml"
+    config.write_text(f"train:\n  init: {source}\n  init_sha256: {'ab' * 32}\n")
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--config", str(config), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "SHA-256" in _error_line(result) and str(source) in result.output
+    assert not (tmp_path / "r").exists()
+
+
 def test_fit_resume_from_a_weights_only_checkpoint_is_refused(pairs, tiny_checkpoint, tmp_path):
     weights = tiny_checkpoint(tmp_path / "weights.ckpt")
     result = runner.invoke(app, FIT + ["--data", str(pairs), "--resume", str(weights), "--out", str(tmp_path / "r")])

@@ -98,6 +98,9 @@ def main(
     if resume is not None and overwrite:
         raise typer.BadParameter("--resume continues the run in --out, --overwrite replaces it: give one",
                                  param_hint="'--overwrite'")
+    if resume is not None and init is not None:
+        raise typer.BadParameter("--resume continues a run with its own weights, --init starts a new run from "
+                                 "another's: give one", param_hint="'--init'")
     train_options = {"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
                      "seed": seed, "precision": precision, "gradient_clip": gradient_clip}
     if lattice_gradient is not None:

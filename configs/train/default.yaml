@@ -29,6 +29,8 @@ train:
     random_iters: null    # [lo, hi]: draw K per training step from lo..hi (1 <= lo <= hi); null: iters_train
   val_every_epochs: 1
   log_every_steps: 10
+  init: null            # the checkpoint the weights start from (a file or pretrained:NAME; fit --init)
+  init_sha256: null     # its SHA-256: fit records both, and refuses a file whose digest is not this
 
 data:
   num_points: 8192        # drawn independently from pc1 and pc2 (with replacement when a pair has fewer)

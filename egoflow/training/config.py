@@ -84,11 +84,18 @@ class TrainConfig(StrictModel):
     refine: RefineConfig = RefineConfig()
     val_every_epochs: PositiveInt = 1
     log_every_steps: PositiveInt = 10
+    # The checkpoint a run's weights start from (a file or pretrained:NAME, as `fit --init` takes it) and
+    # its SHA-256. `fit` records both, and keeps the first run's across --resume; a config that sets them
+    # starts its run from that checkpoint, and a digest the file does not have is refused.
+    init: Optional[str] = None
+    init_sha256: Optional[Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]] = None
 
     @model_validator(mode="after")
     def _check(self) -> "TrainConfig":
         if self.max_steps == 0 or self.max_steps < -1:
             raise problem("max_steps", f"expected -1 (no limit) or a positive number, got {self.max_steps}")
+        if self.init_sha256 is not None and self.init is None:
+            raise problem("init_sha256", "names the digest of an init checkpoint, but train.init is not set")
         return self
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import os
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.io._files import write_atomic
+from egoflow import pretrained
 from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
@@ -79,15 +81,20 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
                                 batch_size=int(t["batch_size"]), eval_batch_size=eval_bs,
                                 num_workers=int(config["data"]["num_workers"]))
     datamodule.setup("fit")  # opens every file now, so a bad one is named before anything is written
+    resumed = load_checkpoint(resume, trust=trust_checkpoint) if resume is not None else None
+    if resumed is not None:  # a resumed run's weights are its own; it keeps the record of where they started
+        init = None
+        carry_init_record(config, resumed)
+    else:
+        init = record_init(config, init)
     module = EgoFlowModule(config)
     if module.weights.supervised:
         refuse_unlabelled(datamodule.datasets["train"], t["mode"])
     start_step = 0
     if init is not None:
         load_weights(module, init, trust=trust_checkpoint)
-    if resume is not None:  # refused here, before the run folder is touched (Lightning then reads it again)
-        start_step = check_resumable(module, load_checkpoint(resume, trust=trust_checkpoint), resume,
-                                     int(t["max_steps"]))
+    if resumed is not None:  # refused here, before the run folder is touched (Lightning then reads it again)
+        start_step = check_resumable(module, resumed, resume, int(t["max_steps"]))
 
     checkpoints = out_dir / "checkpoints"
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
@@ -252,6 +259,42 @@ class _SafeCheckpointIO(TorchCheckpointIO):
 
     def load_checkpoint(self, path, map_location=None, weights_only=None) -> dict:
         return load_checkpoint(path, map_location=map_location or "cpu", trust=self.trust)
+
+
+def record_init(config: dict, init: Optional[str | Path]) -> Optional[str | Path]:
+    """The checkpoint a new run starts from: ``init`` (``fit --init``) or else the config's ``train.init``.
+    Writes it and its SHA-256 into ``config["train"]``; a digest the config names must be the file's."""
+    t = config["train"]
+    if init is None:
+        init = t["init"]
+    elif str(init) != t["init"]:
+        t["init_sha256"] = None  # the config's digest, if any, is of the checkpoint it named
+    if init is None:
+        return None
+    path = pretrained.resolve(init)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file (train.init)")
+    digest = file_sha256(path)
+    if t["init_sha256"] is not None and t["init_sha256"] != digest:
+        raise CheckpointError(f"{path}: its SHA-256 is {digest}, not the {t['init_sha256']} that "
+                              "train.init_sha256 of the config names")
+    t["init"], t["init_sha256"] = str(init), digest
+    return init
+
+
+def carry_init_record(config: dict, resumed: dict) -> None:
+    """On ``--resume``: the record of the run's first start, from its checkpoint's stored config."""
+    stored = ((resumed.get("hyper_parameters") or {}).get("config") or {}).get("train") or {}
+    if "init" in stored:  # (checkpoints written before the record have no such key)
+        config["train"]["init"], config["train"]["init_sha256"] = stored["init"], stored.get("init_sha256")
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def load_weights(module: EgoFlowModule, path: Path, trust: bool = False) -> None:
