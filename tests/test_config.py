@@ -177,6 +177,45 @@ def test_experiment_configs_by_name_and_by_path(tmp_path):
         resolve_run_config(str(tmp_path / "missing.yaml"))
 
 
+def test_an_experiment_extends_another_and_gives_only_what_it_changes(tmp_path):
+    base = resolve_run_config("cpu-hybrid-k5")
+    mine = _write(tmp_path / "mine.yaml", {"extends": "cpu-hybrid-k5", "train": {"lr": 5e-4},
+                                           "model": {"pose": {"pooling": "moments"}}})
+    resolved = resolve_run_config(str(mine))
+    assert resolved["train"] == {**base["train"], "lr": 5e-4}
+    assert resolved["data"] == base["data"]
+    assert resolved["model"]["pose"]["pooling"] == "moments"
+    assert resolved["model"]["pose"]["dropout"] == base["model"]["pose"]["dropout"] == 0.0  # merged key by key
+    assert resolved["model"] == resolve_run_config("cpu-hybrid-k5-moments")["model"]
+    # A path is read beside the file that names it, and chains go on: mine -> child -> cpu-hybrid-k5.
+    (tmp_path / "sub").mkdir()
+    child = _write(tmp_path / "sub" / "child.yaml", {"extends": "../mine.yaml", "train": {"mode": "self"}})
+    assert resolve_run_config(str(child))["train"] == {**base["train"], "lr": 5e-4, "mode": "self"}
+    # A model named whole replaces the base's model.
+    whole = _write(tmp_path / "whole.yaml", {"extends": "cpu-hybrid-k5", "model": "small"})
+    assert resolve_run_config(str(whole))["model"] == resolve_run_config(model="small")["model"]
+
+
+def test_extends_errors_name_the_files(tmp_path):
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    _write(a, {"extends": "b.yaml"})
+    _write(b, {"extends": "a.yaml"})
+    with pytest.raises(ConfigError, match=r"a\.yaml: extends: a cycle \(.*a\.yaml -> .*b\.yaml -> .*a\.yaml\)"):
+        resolve_run_config(str(a))
+    _write(a, {"extends": 3})
+    with pytest.raises(ConfigError, match=r"a\.yaml: extends: expected an experiment name or a YAML path, got 3"):
+        resolve_run_config(str(a))
+    _write(a, {"extends": "no-such-experiment"})
+    with pytest.raises(ConfigError, match="unknown experiments preset 'no-such-experiment'"):
+        resolve_run_config(str(a))
+    # A bad key in the base is reported with every file of the chain.
+    _write(b, {"train": {"learning_rate": 1e-3}})
+    _write(a, {"extends": "b.yaml"})
+    with pytest.raises(ConfigError) as info:
+        resolve_run_config(str(a))
+    assert str(info.value).startswith(f"{b} + {a}: train.learning_rate: unknown key")
+
+
 def test_every_shipped_experiment_and_model_preset_validates():
     for name in preset_names("experiments"):
         assert resolve_run_config(name)["model"]["flow"]["scales"]

@@ -3,23 +3,7 @@
 # published 8192 (seed 0: 0.220 against 0.234 m; 7000 steps: 0.206 against 0.256), so the model may be fitting
 # the density it is trained at. A tiny step at 4 x 2048 points costs ~1.7x one at 4 x 512 (1.2 against 0.72 s of
 # CPU time), so the 3600 steps still fit the 2-hour budget. docs/evidence/cpu_recipe.md.
-train:
-  mode: hybrid
-  lr: 1.0e-3
-  lr_decay: {start_epoch: 20, every_epochs: 6, factor: 0.5}
-  max_steps: 3600
-  epochs: 1000
-  batch_size: 4
-  seed: 0
-  val_every_epochs: 4
+extends: cpu-hybrid-k5-moments
 data:
   num_points: 2048
   eval_num_points: 2048
-  stride: 1
-  num_workers: 0
-model:
-  preset: tiny
-  variant: decomposed
-  iters_train: 5
-  iters_eval: 5
-  pose: {dropout: 0.0, pooling: moments}

@@ -1,21 +1,7 @@
 # Table 4 on FlyingThings3D-like scenes (docs/evidence/flyingthings_table4.md): mode "hybrid", variant total, K = 1.
-# Shared by every ft-*.yaml: tiny model, 512 points for training AND testing, batch 4, 300 steps (3 epochs), lr 1.0e-3
-# (at the paper's 1e-4 these models learn little in a few hundred steps: the ft-*-k5-lr1e-4 rows), seed 0; scripts/ablation_ft.sh runs them all.
-train:
-  mode: hybrid
-  lr: 1.0e-3
-  max_steps: 300
-  epochs: 1000
-  batch_size: 4
-  seed: 0
-  val_every_epochs: 1000    # validate at the end only (`egoflow test` scores the run)
-data:
-  num_points: 512
-  eval_num_points: 512
-  stride: 1
-  num_workers: 0
+# Otherwise ft-hybrid-k5.yaml (the ft-*.yaml settings).
+extends: ft-hybrid-k5
 model:
-  preset: tiny
   variant: total
   iters_train: 1
   iters_eval: 1

@@ -178,14 +178,36 @@ def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optio
     raw: dict = copy.deepcopy(base or {})
     where = "command line"
     if config_file is not None:
-        loaded = load_preset("experiments", config_file)
-        given = loaded.get("model")
-        if given is not None and not (isinstance(given, dict) and "preset" in given):
-            raw.pop("model", None)  # a preset name, a path or a full width table replaces base's model whole
-        raw = deep_merge(raw, loaded)
-        # A bad value may come from either, so a message names both sources when both are given.
-        where = preset_source("experiments", config_file) + (" + command line" if has_options else "")
+        loaded, sources = load_experiment(config_file)
+        raw = _merge_config(raw, loaded)
+        # A bad value may come from any of them, so a message names every source.
+        where = " + ".join(sources) + (" + command line" if has_options else "")
     return validate_run_config(deep_merge(raw, options), where, model_overrides)
+
+
+def load_experiment(config_file: str | Path, _chain: tuple[str, ...] = ()) -> tuple[dict, list[str]]:
+    """An experiment config merged over the one it names in ``extends:`` (an experiment name or a YAML path,
+    relative to the file), recursively; not validated. Returns it and its sources, the base first."""
+    source = preset_source("experiments", config_file)
+    if source in _chain:
+        raise ConfigError(f"{source}: extends: a cycle ({' -> '.join(_chain + (source,))})")
+    loaded = load_preset("experiments", config_file)
+    parent = loaded.pop("extends", None)
+    if parent is None:
+        return loaded, [source]
+    if not isinstance(parent, str) or not parent:
+        raise ConfigError(f"{source}: extends: expected an experiment name or a YAML path, got {parent!r}")
+    if preset_source("experiments", parent) == parent and source == str(config_file):  # a path beside a file
+        parent = str(Path(config_file).parent / parent)
+    base, sources = load_experiment(parent, _chain + (source,))
+    return _merge_config(base, loaded), sources + [source]
+
+
+def _merge_config(base: dict, override: dict) -> dict:
+    given = override.get("model")
+    if given is not None and not (isinstance(given, dict) and "flow" not in given):
+        base = {k: v for k, v in base.items() if k != "model"}  # a name, a path or a width table replaces it whole
+    return deep_merge(base, override)  # ({preset: NAME, ...} and top-level overrides merge key by key)
 
 
 def stored_run_config(config: dict, where: str) -> dict[str, Any]:
