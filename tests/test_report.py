@@ -3,6 +3,8 @@
 import csv
 import json
 
+import pytest
+
 from egoflow.training import report
 
 
@@ -129,3 +131,27 @@ def test_collect_reads_the_named_evaluation_and_its_baselines(tmp_path):
     assert [c.strip() for c in self_row.split("|")[2:-1]] == ["–", "not run", "not run"]  # total flow: no pose
     at_512 = {r.name: r.means["EPE3D"] for r in report.collect(tmp_path)}
     assert at_512["cpu-self-total"] == 0.9 and at_512["icp"] == 0.42
+
+
+def _per_pair(folder, values):
+    folder.mkdir(parents=True)
+    with open(folder / "per_pair.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["pair_id", "RLE"])
+        writer.writeheader()
+        writer.writerows({"pair_id": pair, "RLE": value} for pair, value in values.items())
+
+
+def test_errors_by_motion_size_group_the_pairs_by_their_true_motion(tmp_path):
+    # Zero motion's RLE is each pair's true translation; the model has a floor of 0.2 m on the small ones.
+    zero = {"a": 0.9, "b": 0.05, "c": 0.1, "d": 0.6}
+    model = {"a": 0.3, "b": 0.2, "c": 0.2, "d": 0.1}
+    _per_pair(tmp_path / "zero", zero)
+    _per_pair(tmp_path / "model", model)
+    rows = report.by_motion_size(tmp_path / "model", tmp_path / "zero", groups=2).splitlines()[2:]
+    assert [[cell.strip() for cell in row.strip("|").split("|")] for row in rows] == [
+        ["0.050–0.100", "2", "0.200", "0.075", "2.67"],   # b, c
+        ["0.600–0.900", "2", "0.200", "0.750", "0.27"],   # d, a
+    ]
+    _per_pair(tmp_path / "other", {"a": 0.1})
+    with pytest.raises(ValueError, match="scored different pairs"):
+        report.by_motion_size(tmp_path / "other", tmp_path / "zero")

@@ -4,6 +4,8 @@
 RUNS_DIR/*/metrics.json (baselines), writes RUNS_DIR/table.md and RUNS_DIR/epe3d_histograms.png, and where
 the run names follow the ablation's ``[ft-]MODE-VARIANT[-seedN]`` pattern also Table 4's grid over seeds
 (RUNS_DIR/table4.md), the per-seed spread (RUNS_DIR/seeds.md) and one loss-curve panel per mode.
+``python -m egoflow.training.report --by-motion RUN/test ZERO/ [RLE|ROE|EPE3D]`` prints a model's error by the size
+of the pairs' true motion (:func:`by_motion_size`).
 """
 
 from __future__ import annotations
@@ -290,6 +292,30 @@ def plot_run_curves(runs: dict[str, Path], path: Path, terms: tuple[str, ...] = 
     plt.close(fig)
 
 
+def by_motion_size(evaluation: Path, zero: Path, metric: str = "RLE", groups: int = 4) -> str:
+    """A model's per-pair ``metric`` in groups of pairs by the size of their true motion, beside zero motion's.
+
+    ``evaluation`` and ``zero``: ``egoflow test`` folders of the model and of ``--baseline zero`` on the same
+    pairs; zero motion's RLE (ROE) of a pair is the length of its true translation (angle of its rotation), so
+    the pairs are sorted by it and split into ``groups`` of equal count. Shows whether an error is a floor
+    that small motions fall under or a share of the motion."""
+    def per_pair(folder: Path) -> dict[str, float]:
+        with open(folder / "per_pair.csv", newline="") as file:
+            return {row["pair_id"]: float(row[metric]) for row in csv.DictReader(file)}
+
+    model, baseline = per_pair(evaluation), per_pair(zero)
+    if model.keys() != baseline.keys():
+        raise ValueError(f"{evaluation} and {zero} scored different pairs")
+    ids = sorted(baseline, key=lambda i: (baseline[i], i))
+    lines = [f"| true motion ({metric} of zero motion) | pairs | {metric}: model | zero motion | model / zero |",
+             "|---|---|---|---|---|"]
+    for part in np.array_split(np.array(ids), groups):
+        ours, theirs = (float(np.mean([table[i] for i in part])) for table in (model, baseline))
+        lines.append(f"| {baseline[part[0]]:.3f}–{baseline[part[-1]]:.3f} | {len(part)} | {ours:.3f} | {theirs:.3f} "
+                     f"| {ours / theirs:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(root: Path, evaluation: str = "test") -> None:
     """The tables and figures of a study folder; ``evaluation``: which of each run's evaluation folders the
     tables read (``test-8192``: tables named ``table_test-8192.md`` etc., beside those of ``test``)."""
@@ -324,6 +350,10 @@ def main(root: Path, evaluation: str = "test") -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) not in (2, 3):
-        raise SystemExit("usage: python -m egoflow.training.report STUDY_FOLDER [EVALUATION_FOLDER=test]")
-    main(Path(sys.argv[1]), *sys.argv[2:])
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "--by-motion":
+        print(by_motion_size(Path(sys.argv[2]), Path(sys.argv[3]), *sys.argv[4:]), end="")
+    elif len(sys.argv) in (2, 3) and not sys.argv[1].startswith("--"):
+        main(Path(sys.argv[1]), *sys.argv[2:])
+    else:
+        raise SystemExit("usage: python -m egoflow.training.report STUDY_FOLDER [EVALUATION_FOLDER=test]\n"
+                         "       python -m egoflow.training.report --by-motion EVALUATION ZERO_EVALUATION [METRIC=RLE]")
