@@ -5,12 +5,14 @@ traceback, and nothing written or changed that the command was not asked to repl
 from __future__ import annotations
 
 import csv
+import hashlib
 import shutil
 
 import lightning.pytorch  # noqa: F401  (its log handler binds the stderr of its import: this process's, not
 import numpy as np         # that of one CliRunner call, closed by the next, which would log a "Traceback")
 import pytest
 import torch
+import yaml
 from typer.testing import CliRunner
 
 from cli.app import app
@@ -324,10 +326,6 @@ def test_fit_init_from_a_model_of_another_width_is_one_line(pairs, tmp_path):
 
 
 def test_fit_records_its_init_checkpoint_and_keeps_the_record_across_resume(pairs, trained_run, tmp_path):
-    import hashlib
-
-    import yaml
-
     source = trained_run / "checkpoints" / "last.ckpt"
     digest = hashlib.sha256(source.read_bytes()).hexdigest()
     run = tmp_path / "r"
@@ -356,13 +354,23 @@ def test_fit_init_and_resume_together_exit_2(pairs, run_copy):
     assert _snapshot(run_copy) == before
 
 
-def test_fit_from_a_config_whose_init_digest_the_file_lacks_is_one_line(pairs, trained_run, tmp_path):
+def test_fit_starts_from_the_init_a_config_names_and_refuses_a_digest_the_file_lacks(pairs, trained_run, tmp_path):
     source = trained_run / "checkpoints" / "last.ckpt"
     config = tmp_path / "from-init.yaml"
     config.write_text(f"train:\n  init: {source}\n  init_sha256: {'ab' * 32}\n")
     result = runner.invoke(app, FIT + ["--data", str(pairs), "--config", str(config), "--out", str(tmp_path / "r")])
     assert result.exit_code == 1 and "SHA-256" in _error_line(result) and str(source) in result.output
     assert not (tmp_path / "r").exists()
+    # Without a digest, the config's checkpoint is where the run starts.
+    config.write_text(f"train:\n  init: {source}\n")
+    run = tmp_path / "from-config"
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--config", str(config), "--max-steps", "1",
+                                       "--seed", "1", "--out", str(run)])  # not the source's seed (0)
+    assert result.exit_code == 0, result.output
+    recorded = yaml.safe_load((run / "config.yaml").read_text())["train"]
+    assert recorded["init_sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
+    start, after = (load_checkpoint(path)["state_dict"] for path in (source, run / "checkpoints" / "last.ckpt"))
+    assert max(float((after[k] - v).abs().max()) for k, v in start.items()) < 1e-3  # one Adam step of lr 1e-4
 
 
 def test_fit_resume_from_a_weights_only_checkpoint_is_refused(pairs, tiny_checkpoint, tmp_path):
