@@ -344,3 +344,19 @@ def test_moment_pooling_model_runs_and_widens_only_the_first_regressor_layer():
     assert out.flow.shape == pc1.shape and torch.isfinite(out.pose).all()
     with pytest.raises(ConfigError, match="pooling"):
         build_model("tiny", pose={"pooling": "max"})
+
+
+def test_a_pose_network_may_correlate_where_hplflownet_does_not():
+    """Two pose scales, the correlation at the second (HPLFlowNet correlates from the third on): the lattice
+    gets that scale's correlation tables, and the pose regressor's output depends on pc2 through them."""
+    scales = [{"factor": 3.0, "down": [8]}, {"factor": 2.0, "down": [8], "corr": {"patch": [4], "out": [8]}}]
+    model = _tiny(pose={"scales": scales})
+    assert [s.has_correlation for s in model.scales][:3] == [False, True, True]
+    assert not _tiny().scales[1].has_correlation  # the preset alone builds no table there
+    pc1, pc2 = _clouds(2, 64)
+    with torch.no_grad():
+        model.pose_net.fc_out.weight.normal_()
+        out = model(pc1, pc2, iters=1)
+        moved = model(pc1, pc2 + torch.tensor([0.3, 0.0, 0.0]), iters=1)
+    assert out.flow.shape == pc1.shape and torch.isfinite(out.pose).all()
+    assert not torch.allclose(out.translation, moved.translation)

@@ -57,9 +57,11 @@ class EgoFlowOutput:
 
 
 def lattice_scales(cfg: ModelConfig) -> ScaleTable:
-    """The lattice scale table of a model config: its factors, radius-1 blur, radius-1 correlations."""
-    return ScaleTable(tuple(ScaleSpec(r.factor, 1, *((1, 1) if r.corr is not None else (-1, -1)))
-                            for r in cfg.flow.scales))
+    """The lattice scale table of a model config: its factors, radius-1 blur, radius-1 correlations where
+    HPLFlowNet or the pose network (at its last scale) correlates."""
+    pose_corr = len(cfg.pose.scales) - 1 if cfg.pose is not None and cfg.variant == "decomposed" else -1
+    return ScaleTable(tuple(ScaleSpec(r.factor, 1, *((1, 1) if r.corr is not None or s == pose_corr else (-1, -1)))
+                            for s, r in enumerate(cfg.flow.scales)))
 
 
 def _flat(clouds: Clouds) -> Tensor:
