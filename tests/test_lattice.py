@@ -414,3 +414,64 @@ def test_a_kept_cloud_joins_each_rebuilt_one():
         join_lattices(build_cloud_lattice(pc1[:1], SMALL), kept)
     with pytest.raises(ValueError, match="scale tables"):
         join_lattices(build_cloud_lattice(pc1, PAPER_SCALES), kept)
+
+
+# --- hashed tables against the sorted ones ---------------------------------------
+
+
+def test_key_table_numbers_keys_by_first_occurrence():
+    from egoflow.lattice.build import _MISS_KEY
+    from egoflow.lattice.hashing import KeyTable
+
+    g = torch.Generator().manual_seed(8)
+    # Structured keys (a grid's strides) with many repeats, as packed lattice keys are.
+    entries = torch.randint(0, 40, (6000,), generator=g) * 1_000_003 + torch.randint(0, 7, (6000,), generator=g)
+    table = KeyTable(entries)
+    numbers: dict[int, int] = {}
+    for key in entries.tolist():
+        numbers.setdefault(key, len(numbers))
+    assert table.num == len(numbers)
+    assert table.entry_id.tolist() == [numbers[k] for k in entries.tolist()]
+    assert entries[table.first_entry].tolist() == list(numbers)
+    queries = torch.cat([entries[:500], entries[:500] + 3 * 1_000_003 + 11, torch.tensor([_MISS_KEY, 0])])
+    assert table.find(queries.view(2, -1)).view(-1).tolist() == [numbers.get(k, -1) for k in queries.tolist()]
+
+
+def _assert_same_pyramid(a, b) -> None:
+    assert len(a) == len(b)
+    fields = ("barycentric", "offsets", "el_minus_gr", "blur_neighbors", "keys", "point_batch", "vertex_batch",
+              "vertex_counts")
+    for s, (x, y) in enumerate(zip(a.scales, b.scales)):
+        for cloud in ("pc1", "pc2"):
+            for name in fields:
+                assert torch.equal(getattr(getattr(x, cloud), name), getattr(getattr(y, cloud), name)), (s, cloud, name)
+        for name in ("corr_pc1", "corr_pc2"):
+            u, v = getattr(x, name), getattr(y, name)
+            assert (u is None) == (v is None) and (u is None or torch.equal(u, v)), (s, name)
+
+
+@pytest.mark.parametrize("mode", ["exact", "reference"])
+@pytest.mark.parametrize("scales", [SMALL, PAPER_SCALES], ids=["small-table", "paper"])
+def test_hashed_tables_build_the_sorted_lattice(mode, scales):
+    """Same numbering, neighbours and correlation tables, also for a cloud joined far outside pc2's range."""
+    from egoflow.lattice.build import build_cloud_lattice, join_lattices
+
+    pc1 = [street(N1, 20), street(N2 - 40, 21)]
+    pc2 = [street(N2, 22), street(N1 - 60, 23)]
+    _assert_same_pyramid(build_lattice(pc1, pc2, scales, mode=mode, tables="hashed"),
+                         build_lattice(pc1, pc2, scales, mode=mode, tables="sorted"))
+    for shift in (0.8, 40.0):
+        moved = [p + shift for p in pc1]
+        joined = {t: join_lattices(build_cloud_lattice(moved, scales, mode=mode, tables=t),
+                                   build_cloud_lattice(pc2, scales, mode=mode, tables=t)) for t in ("hashed", "sorted")}
+        _assert_same_pyramid(joined["hashed"], joined["sorted"])
+
+
+def test_lattice_tables_option_is_checked():
+    from egoflow.lattice.build import build_cloud_lattice, join_lattices
+
+    pc = [street(80, 30)]
+    with pytest.raises(ValueError, match="unknown lattice tables"):
+        build_lattice(pc, pc, SMALL, tables="dense")
+    with pytest.raises(ValueError, match="hashed and sorted"):
+        join_lattices(build_cloud_lattice(pc, SMALL, tables="hashed"), build_cloud_lattice(pc, SMALL, tables="sorted"))

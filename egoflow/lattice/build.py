@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from egoflow.lattice.hashing import KeyTable
 from egoflow.lattice.offsets import neighbor_offsets
 from egoflow.lattice.packing import KeyPacker, LatticeRangeError
 from egoflow.lattice.scales import PAPER_SCALES, ScaleSpec, ScaleTable
@@ -31,6 +32,10 @@ from egoflow.lattice.simplex import (
 from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 
 MODES = ("exact", "reference")
+# How keys are numbered and looked up: "hashed" by a compiled hash table (CPU tensors only), "sorted" by a
+# sort and binary searches (any device; the plain path, and the one the hashed tables are tested against).
+# "auto": hashed on the CPU, sorted elsewhere. Both give the same lattice.
+TABLES = ("auto", "hashed", "sorted")
 # Default "exact": coarse scales come from integer keys, (f'/f)·key, so every device
 # and every batch composition gives the same lattice, without the reference's float
 # noise (exact ties and "phantom" vertices of total weight < 1e-4, docs/LATTICE_NOTES.md).
@@ -197,8 +202,16 @@ class CloudPyramid:
         return len(self.clouds)
 
 
-def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec
-                 ) -> tuple[CloudLattice, _VertexTable, KeyPacker]:
+class _HashedTable(KeyTable):
+    """A :class:`KeyTable` of one scale with the packed key of each vertex (for its neighbour queries)."""
+
+    def __init__(self, entries: Tensor):
+        super().__init__(entries)
+        self.vertex_packed = entries.take(self.first_entry)
+
+
+def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec, hashed: bool
+                 ) -> tuple[CloudLattice, Union[_VertexTable, _HashedTable], KeyPacker]:
     """One scale of one cloud of the batch: its lattice, hash table and key packer."""
     d1 = elevated.shape[1]
     d = d1 - 1
@@ -207,7 +220,10 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
     packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, d * spec.max_offset_steps, batch_size)
     packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_batch)  # [vertex k, point p]
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
-    table = _VertexTable(packed.t().reshape(-1), packer.group_stride * batch_size)
+    entries = packed.t().reshape(-1)
+    if hashed:
+        return _hashed_scale(simplex, entries, point_batch, batch_size, spec, packer)
+    table = _VertexTable(entries, packer.group_stride * batch_size)
 
     first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
     vertex_keys = simplex.vertex_keys_of(first_point, table.first_entry % d1)
@@ -222,20 +238,53 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
     return cloud, table, packer
 
 
+def _hashed_scale(simplex, entries: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec,
+                  packer: KeyPacker) -> tuple[CloudLattice, _HashedTable, KeyPacker]:
+    """:func:`_build_scale` by a hash table: the same lattice, each neighbour found by its own query."""
+    d1 = simplex.rank.shape[0]
+    table = _HashedTable(entries)
+    first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
+    vertex_batch = torch.div(table.vertex_packed, packer.group_stride, rounding_mode="floor")
+    cloud = CloudLattice(
+        barycentric=simplex.barycentric, offsets=table.entry_id.view(-1, d1), el_minus_gr=simplex.el_minus_gr,
+        blur_neighbors=_hashed_neighbors(table, spec.blur_radius, d1 - 1, packer),
+        keys=simplex.vertex_keys_of(first_point, table.first_entry % d1), point_batch=point_batch,
+        vertex_batch=vertex_batch, vertex_counts=torch.bincount(vertex_batch, minlength=batch_size),
+    )
+    return cloud, table, packer
+
+
+def _hashed_neighbors(table: _HashedTable, radius: int, d: int, packer: KeyPacker) -> Tensor:
+    """(H, T) vertex id of (vertex + offset_j), -1 where absent; column 0 = the vertex."""
+    shifts = _packed_offsets(packer, radius, d)
+    return table.find(table.vertex_packed.unsqueeze(1) + shifts.unsqueeze(0))
+
+
+def _packed_offsets(packer: KeyPacker, radius: int, d: int) -> Tensor:
+    return packer.pack_offsets(neighbor_offsets(radius, d))
+
+
 def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,
                         num_scales: Optional[int] = None, position_gradient: bool = False,
-                        dtype: Optional[torch.dtype] = None, name: str = "cloud") -> CloudPyramid:
+                        dtype: Optional[torch.dtype] = None, name: str = "cloud", tables: str = "auto"
+                        ) -> CloudPyramid:
     """One cloud of a batch at every scale (or the first ``num_scales``), for :func:`join_lattices`.
 
     ``cloud``: (B, N, d) or a list of (N_b, d); ``dtype``: the lattice's float type (default float64 for
-    float64 input, float32 otherwise). ``mode`` and ``position_gradient``: as in :func:`build_lattice`.
+    float64 input, float32 otherwise). ``mode``, ``position_gradient`` and ``tables``: as in
+    :func:`build_lattice`.
     """
     if mode not in MODES:
         raise ValueError(f"unknown lattice mode {mode!r}; choose from {', '.join(MODES)}")
+    if tables not in TABLES:
+        raise ValueError(f"unknown lattice tables {tables!r}; choose from {', '.join(TABLES)}")
     specs = scales.specs if num_scales is None else scales.specs[:num_scales]
     if not specs:
         raise ValueError(f"num_scales must be >= 1, got {num_scales}")
     points, batch, sizes = _flatten(cloud, name)
+    hashed = tables == "hashed" or (tables == "auto" and points.device.type == "cpu")
+    if hashed and points.device.type != "cpu":
+        raise ValueError(f"hashed lattice tables are built on the CPU only, {name} is on {points.device}")
     dtype = dtype or lattice_dtype(points.dtype)
     points = points.to(dtype)
     if not position_gradient:
@@ -247,7 +296,7 @@ def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode
     elevated = elevate(scaled)
     clouds, tables, packers = [], [], []
     for s, spec in enumerate(specs):
-        lattice, table, packer = _build_scale(elevated, batch, len(sizes), spec)
+        lattice, table, packer = _build_scale(elevated, batch, len(sizes), spec, hashed)
         clouds.append(lattice)
         tables.append(table)
         packers.append(packer)
@@ -275,6 +324,8 @@ def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int
         raise ValueError("pc1 and pc2 were built with different scale tables")
     if pc1.batch_size != pc2.batch_size:
         raise ValueError(f"pc1 has {pc1.batch_size} samples but pc2 has {pc2.batch_size}")
+    if type(pc1.tables[0]) is not type(pc2.tables[0]):
+        raise ValueError("pc1 and pc2 were built with different lattice tables (hashed and sorted)")
     keys1, keys2 = pc1.clouds[0].keys, pc2.clouds[0].keys
     if keys1.shape[1] != keys2.shape[1] or keys1.device != keys2.device:
         raise ValueError("pc1 and pc2 must have the same number of coordinates and the same device")
@@ -292,6 +343,8 @@ def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[T
     spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
     d = cloud1.keys.shape[1] - 1
     h1 = cloud1.num_vertices
+    if isinstance(table1, _HashedTable):
+        return _hashed_correlation_tables(pc1, pc2, s)
     if spec.corr_patch_radius == spec.blur_radius:
         corr_pc1 = cloud1.blur_neighbors  # the same offsets in the same cloud: the blur table (shared, read-only)
     else:
@@ -310,8 +363,25 @@ def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[T
     return corr_pc1, corr_pc2
 
 
+def _hashed_correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
+    """:func:`_correlation_tables` by hash tables: every query in pc1's vertex order, no reordering."""
+    spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
+    d = cloud1.keys.shape[1] - 1
+    if spec.corr_patch_radius == spec.blur_radius:
+        corr_pc1 = cloud1.blur_neighbors
+    else:
+        corr_pc1 = _hashed_neighbors(table1, spec.corr_patch_radius, d, pc1.packers[s])
+    distinct, which, num_displacement, num_patch = _pair_sums(
+        spec.corr_displacement_radius, spec.corr_patch_radius, d)
+    packed = pc2.packers[s].pack_shifted(cloud1.keys, cloud1.vertex_batch, distinct, _MISS_KEY)  # (D, H1)
+    per_sum = table2.find(packed.t())                                                             # (H1, D)
+    corr_pc2 = per_sum.gather(1, which.expand(per_sum.shape[0], -1))
+    return corr_pc1, corr_pc2.view(-1, num_displacement, num_patch)
+
+
 def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,
-                  num_scales: Optional[int] = None, position_gradient: bool = False) -> LatticePyramid:
+                  num_scales: Optional[int] = None, position_gradient: bool = False,
+                  tables: str = "auto") -> LatticePyramid:
     """Every scale's lattice structures for a batch of cloud pairs, on the input's device.
 
     pc1, pc2: (B, N, d) / (B, M, d) float tensors, or lists of (N_b, d) tensors (sizes may
@@ -322,9 +392,10 @@ def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, 
     Every structure is a constant of the input positions, as in the authors' code, which builds
     lattices outside autograd. ``position_gradient``: scale 0's ``el_minus_gr`` keeps the autograd
     graph of the positions instead (a path the reference does not have; K = 5 refinement training
-    trails or diverges with it, docs/evidence/gradient_path.md).
+    trails or diverges with it, docs/evidence/gradient_path.md). ``tables``: how keys are numbered and
+    looked up (:data:`TABLES`), the same lattice either way.
     """
-    options = dict(mode=mode, num_scales=num_scales, position_gradient=position_gradient)
+    options = dict(mode=mode, num_scales=num_scales, position_gradient=position_gradient, tables=tables)
     lattice1 = build_cloud_lattice(pc1, scales, name="pc1", **options)
     lattice2 = build_cloud_lattice(pc2, scales, name="pc2", dtype=lattice1.clouds[0].barycentric.dtype, **options)
     return join_lattices(lattice1, lattice2)
