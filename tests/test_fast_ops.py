@@ -171,6 +171,11 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
     present = (neighbors >= 0).double()
     bounded = sparse._bounded_transpose(neighbors, sources, group, present)
     assert (bounded is not None) == (kind != "random")
+    by_ops = sparse._bounded_transpose_by_ops(neighbors, sources, group, present)  # the other devices' path
+    assert (by_ops is None) == (bounded is None)
+    if bounded is not None:
+        for part in ("crow_indices", "col_indices", "values"):
+            assert torch.equal(getattr(bounded, part)(), getattr(by_ops, part)()), part
     op = sparse.tap_operator(neighbors, sources, torch.float64, group=group)
     expected = dense_taps(neighbors, sources)
     torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from egoflow.lattice import hashing
 from egoflow.lattice.hashing import KeyTable
 from egoflow.lattice.offsets import neighbor_offsets
 from egoflow.lattice.packing import KeyPacker, LatticeRangeError
@@ -216,14 +217,13 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
     d1 = elevated.shape[1]
     d = d1 - 1
     _check_resolution(elevated, spec)
+    if hashed:
+        return _hashed_scale(elevated, point_batch, batch_size, spec)
     simplex = enclosing_simplex(elevated)
     packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, d * spec.max_offset_steps, batch_size)
     packed = packer.pack_simplices(simplex.remainder0, simplex.rank, point_batch)  # [vertex k, point p]
     # Entries in point-major order (entry p·(d+1) + k), the reference's insertion order.
-    entries = packed.t().reshape(-1)
-    if hashed:
-        return _hashed_scale(simplex, entries, point_batch, batch_size, spec, packer)
-    table = _VertexTable(entries, packer.group_stride * batch_size)
+    table = _VertexTable(packed.t().reshape(-1), packer.group_stride * batch_size)
 
     first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
     vertex_keys = simplex.vertex_keys_of(first_point, table.first_entry % d1)
@@ -238,17 +238,21 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
     return cloud, table, packer
 
 
-def _hashed_scale(simplex, entries: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec,
-                  packer: KeyPacker) -> tuple[CloudLattice, _HashedTable, KeyPacker]:
-    """:func:`_build_scale` by a hash table: the same lattice, each neighbour found by its own query."""
-    d1 = simplex.rank.shape[0]
-    table = _HashedTable(entries)
-    first_point = torch.div(table.first_entry, d1, rounding_mode="floor")
+def _hashed_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec
+                  ) -> tuple[CloudLattice, _HashedTable, KeyPacker]:
+    """:func:`_build_scale` by compiled loops and a hash table (CPU): the same lattice, the integer work of
+    the simplices in one pass each, each neighbour found by its own query."""
+    d1 = elevated.shape[1]
+    simplex = enclosing_simplex(elevated, ranks=hashing.simplex_ranks)
+    lo, hi = hashing.vertex_range(simplex.remainder0, simplex.rank)
+    packer = KeyPacker(lo, hi, (d1 - 1) * spec.max_offset_steps, batch_size)
+    table = _HashedTable(hashing.pack_entries(simplex.remainder0, simplex.rank, point_batch, packer.digit_base,
+                                              packer.digit_strides, packer.group_stride))
     vertex_batch = torch.div(table.vertex_packed, packer.group_stride, rounding_mode="floor")
     cloud = CloudLattice(
         barycentric=simplex.barycentric, offsets=table.entry_id.view(-1, d1), el_minus_gr=simplex.el_minus_gr,
         blur_neighbors=_hashed_neighbors(table, spec.blur_radius, d1 - 1, packer),
-        keys=simplex.vertex_keys_of(first_point, table.first_entry % d1), point_batch=point_batch,
+        keys=hashing.entry_keys(simplex.remainder0, simplex.rank, table.first_entry), point_batch=point_batch,
         vertex_batch=vertex_batch, vertex_counts=torch.bincount(vertex_batch, minlength=batch_size),
     )
     return cloud, table, packer
@@ -256,12 +260,14 @@ def _hashed_scale(simplex, entries: Tensor, point_batch: Tensor, batch_size: int
 
 def _hashed_neighbors(table: _HashedTable, radius: int, d: int, packer: KeyPacker) -> Tensor:
     """(H, T) vertex id of (vertex + offset_j), -1 where absent; column 0 = the vertex."""
-    shifts = _packed_offsets(packer, radius, d)
-    return table.find(table.vertex_packed.unsqueeze(1) + shifts.unsqueeze(0))
+    return table.neighbors(table.vertex_packed, packer.pack_offsets(neighbor_offsets(radius, d)),
+                           *_tap_pairs(radius, d))
 
 
-def _packed_offsets(packer: KeyPacker, radius: int, d: int) -> Tensor:
-    return packer.pack_offsets(neighbor_offsets(radius, d))
+@functools.lru_cache(maxsize=None)
+def _tap_pairs(radius: int, d: int) -> tuple[Tensor, Tensor]:
+    _, searched, mirrored = _half_taps(radius, d)
+    return torch.tensor(searched, dtype=torch.int64), torch.tensor(mirrored, dtype=torch.int64)
 
 
 def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,
@@ -373,9 +379,7 @@ def _hashed_correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> 
         corr_pc1 = _hashed_neighbors(table1, spec.corr_patch_radius, d, pc1.packers[s])
     distinct, which, num_displacement, num_patch = _pair_sums(
         spec.corr_displacement_radius, spec.corr_patch_radius, d)
-    packed = pc2.packers[s].pack_shifted(cloud1.keys, cloud1.vertex_batch, distinct, _MISS_KEY)  # (D, H1)
-    per_sum = table2.find(packed.t())                                                             # (H1, D)
-    corr_pc2 = per_sum.gather(1, which.expand(per_sum.shape[0], -1))
+    corr_pc2 = table2.find_shifted(cloud1.keys, cloud1.vertex_batch, pc2.packers[s], distinct, which)
     return corr_pc1, corr_pc2.view(-1, num_displacement, num_patch)
 
 

@@ -42,6 +42,21 @@ class KeyPacker:
         self._base = torch.tensor([l - margin for l in lo], dtype=torch.int64, device=device)
         self._strides = torch.tensor(strides, dtype=torch.int64, device=device)
 
+    @property
+    def digit_base(self) -> Tensor:
+        """(d,) int64: the value of each coordinate whose digit is 0."""
+        return self._base
+
+    @property
+    def digit_strides(self) -> Tensor:
+        """(d,) int64: the packed value of one unit of each coordinate."""
+        return self._strides
+
+    @property
+    def digit_radix(self) -> Tensor:
+        """(d,) int64: the number of values each digit holds."""
+        return self._radix
+
     def pack(self, keys: Tensor, group: Tensor, coord_dim: int = -1) -> Tensor:
         """Int64 keys with their coordinates along ``coord_dim`` and broadcastable group ids -> packed keys."""
         d = self._strides.numel()

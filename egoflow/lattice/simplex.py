@@ -105,20 +105,15 @@ class Simplex(NamedTuple):
         return self.remainder0.unsqueeze(0) + torch.where(self.rank.unsqueeze(0) < d1 - k, k, k - d1)
 
 
-def enclosing_simplex(elevated: Tensor) -> Simplex:
-    """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights.
+def ranks_by_comparison(residual: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
+    """``(d+1, P)`` residuals ``x - g`` and ``g`` -> the remainder-0 point and the ranks, int64 ``(d+1, P)``.
 
-    Works coordinate-first, (d+1, P), so every elementwise op runs over long contiguous
-    rows (a trailing axis of 4 made them ~10x slower on the CPU).
+    rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable descending
+    sort; then the point moves by d+1 in the coordinates that make its key sum to zero.
     """
-    d1 = elevated.shape[1]
-    x = elevated.detach().t().contiguous()
-    device = x.device
-    g = torch.round(x / d1) * d1  # half to even, as the reference
-    residual = x - g
-    # rank_i = #coords with a larger residual + #earlier coords with an equal one: a stable
-    # descending sort. One comparison per coordinate pair (j < i) decides both ranks.
-    rank = torch.zeros(d1, x.shape[1], dtype=torch.int64, device=device)
+    d1 = residual.shape[0]
+    # One comparison per coordinate pair (j < i) decides both ranks.
+    rank = torch.zeros(d1, residual.shape[1], dtype=torch.int64, device=residual.device)
     for j in range(d1):  # over coordinate pairs, not points
         for i in range(j + 1, d1):
             j_first = residual[j] >= residual[i]
@@ -131,6 +126,20 @@ def enclosing_simplex(elevated: Tensor) -> Simplex:
     shift = d1 * (up.long() - down.long())
     gi += shift
     rank += shift + q
+    return gi, rank
+
+
+def enclosing_simplex(elevated: Tensor, ranks=ranks_by_comparison) -> Simplex:
+    """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights.
+
+    Works coordinate-first, (d+1, P), so every elementwise op runs over long contiguous
+    rows (a trailing axis of 4 made them ~10x slower on the CPU). ``ranks``: how the ranks are found,
+    :func:`ranks_by_comparison` or a compiled loop with its signature (``egoflow.lattice.hashing``).
+    """
+    d1 = elevated.shape[1]
+    x = elevated.detach().t().contiguous()
+    g = torch.round(x / d1) * d1  # half to even, as the reference
+    gi, rank = ranks(x - g, g)
     el_minus_gr = elevated - gi.t().to(elevated.dtype)
 
     y = (x - gi.to(x.dtype))

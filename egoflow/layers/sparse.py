@@ -19,6 +19,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from egoflow.layers.sparse_kernels import bounded_transpose_rows
+
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
 _INT32_LIMIT = 2**31 - 1
 T = TypeVar("T")
@@ -200,7 +202,27 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
 def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
     """The transpose of :func:`tap_operator`'s matrix (``values``: its entries, 1 present, 0 absent) as a
     fixed-width table of ``group`` entries per row, if no (source, tap) is reached twice by rows of one
-    position in their group; else None.
+    position in their group; else None. A CPU table is scattered by a compiled loop, any other by
+    :func:`_bounded_transpose_by_ops`: the same table."""
+    n, taps = neighbors.shape
+    if n % group:
+        return None
+    if neighbors.device.type != "cpu":
+        return _bounded_transpose_by_ops(neighbors, num_sources, group, values)
+    index = _index_dtype(max(num_sources * taps * group, n))  # _fixed_width's
+    scattered = bounded_transpose_rows(neighbors.contiguous().numpy(), num_sources, group,
+                                       _NUMPY_INDEX[index], values.numpy().dtype)
+    if scattered is None:
+        return None
+    rows, filled = (torch.from_numpy(a) for a in scattered)
+    return _fixed_width(rows.view(-1, group), filled.view(-1, group), n)
+
+
+_NUMPY_INDEX = {torch.int32: np.int32, torch.int64: np.int64}
+
+
+def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
+    """:func:`_bounded_transpose` in tensor ops (any device).
 
     Entry (row r, tap t) of source s goes to slot ``(s·T + t)·group + r % group`` of that table, shifted
     by ``T·group`` so that the absent entries (s = -1) land in slots of their own, dropped after. One
