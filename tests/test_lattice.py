@@ -475,3 +475,29 @@ def test_lattice_tables_option_is_checked():
         build_lattice(pc, pc, SMALL, tables="dense")
     with pytest.raises(ValueError, match="hashed and sorted"):
         join_lattices(build_cloud_lattice(pc, SMALL, tables="hashed"), build_cloud_lattice(pc, SMALL, tables="sorted"))
+
+
+def test_compiled_simplex_loops_match_the_tensor_ops():
+    """Ranks (ties included), the vertex range the packer fits and the packed entries, against the tensor ops."""
+    from egoflow.lattice import hashing
+    from egoflow.lattice.simplex import ranks_by_comparison
+
+    points = torch.cat([street(400, 50) * 3, torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.5, -0.5, 2.0]])])
+    elevated = elevate(points)
+    elevated[:40] = torch.round(elevated[:40])  # residual ties
+    x = elevated.t().contiguous()
+    g = torch.round(x / 4) * 4
+    for a, b in zip(hashing.simplex_ranks(x - g, g), ranks_by_comparison(x - g, g)):
+        assert torch.equal(a, b)
+    simplex = enclosing_simplex(elevated)
+    lo, hi = hashing.vertex_range(simplex.remainder0, simplex.rank)
+    packer = KeyPacker.for_simplices(simplex.remainder0, simplex.rank, margin=3, num_groups=2)
+    assert torch.equal(packer.digit_base, torch.tensor(lo) - 3)
+    assert torch.equal(packer.digit_radix, torch.tensor(hi) - torch.tensor(lo) + 7)
+    group = torch.arange(points.shape[0]) % 2
+    entries = hashing.pack_entries(simplex.remainder0, simplex.rank, group, packer.digit_base, packer.digit_strides,
+                                   packer.group_stride)
+    assert torch.equal(entries, packer.pack_simplices(simplex.remainder0, simplex.rank, group).t().reshape(-1))
+    some = torch.tensor([0, 5, 17, 4 * 400 + 3])
+    assert torch.equal(hashing.entry_keys(simplex.remainder0, simplex.rank, some),
+                       simplex.vertex_keys_of(some // 4, some % 4))
