@@ -261,3 +261,23 @@ def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, t
     fast, plain = (np.array(h) for h in histories)
     assert np.all(np.isfinite(fast)) and fast[0] != fast[-1]  # it trained
     np.testing.assert_allclose(fast, plain, rtol=1e-3)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_compiled_operator_builds_match_the_tensor_ops(dtype):
+    """The CPU's compiled loops build the same point and tap matrices (and transposes) as the tensor ops of
+    the other devices, bit for bit."""
+    scale = lattice_cloud("cpu", points=40)[0]
+    cloud = scale.pc1
+    weights = cloud.barycentric.detach().to(dtype).reshape(-1)
+    compiled = sparse._point_operators_compiled(cloud.offsets, weights, cloud.num_vertices, 1e-5)
+    by_ops = sparse._point_operators_by_ops(cloud.offsets, weights, cloud.num_vertices, 1e-5)
+    for a, b in zip(compiled, by_ops):
+        for x, y in ((a.matrix, b.matrix), (a.transpose, b.transpose)):
+            for part in ("crow_indices", "col_indices", "values"):
+                assert torch.equal(getattr(x, part)(), getattr(y, part)()), part
+    for neighbors in (cloud.blur_neighbors, scale.corr_pc2.reshape(-1, scale.corr_pc2.shape[2])):
+        index = sparse._index_dtype(neighbors.numel() * 100)
+        cols, values = sparse.tap_columns(neighbors.numpy(), sparse._NUMPY_INDEX[index], sparse._NUMPY_FLOAT[dtype])
+        expected = sparse._tap_columns_by_ops(neighbors, index, dtype)
+        assert torch.equal(torch.from_numpy(cols), expected[0]) and torch.equal(torch.from_numpy(values), expected[1])

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse_kernels import bounded_transpose_rows
+from egoflow.layers.sparse_kernels import bounded_transpose_rows, point_tables, tap_columns
 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
 _INT32_LIMIT = 2**31 - 1
@@ -159,6 +159,20 @@ def _version(tensor: Tensor) -> int:
     return -1 if tensor.is_inference() else tensor._version
 
 
+def _point_operators_compiled(offsets: Tensor, weights: Tensor, num_vertices: int, eps: float
+                              ) -> tuple[SparseOperator, SparseOperator]:
+    """:func:`point_operators` of a CPU cloud, the normalisation and both transposes by one compiled pass."""
+    points, corners = offsets.shape
+    shape = (points, num_vertices)
+    index = _index_dtype(max(weights.numel(), *shape))
+    normalised, crow_t, rows_t, weights_t, normalised_t = (torch.from_numpy(a) for a in point_tables(
+        offsets.contiguous().numpy(), weights.contiguous().numpy(), num_vertices, eps, _NUMPY_INDEX[index]))
+    cols = offsets.reshape(-1)
+    return tuple(SparseOperator(_fixed_width(cols.view(points, corners), entries.view(points, corners), num_vertices),
+                                _csr(crow_t, rows_t, transposed, (num_vertices, points)))
+                 for entries, transposed in ((weights, weights_t), (normalised, normalised_t)))
+
+
 def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
                  owner: Optional[Tensor] = None, group: int = 1) -> SparseOperator:
     """``(n, T)`` neighbour table -> the ``(n, num_sources·T)`` matrix with ``(M @ Z)[h] = sum_t Z[nb[h,t]·T + t]``.
@@ -176,20 +190,19 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
     """
     def build() -> SparseOperator:
         taps = neighbors.shape[1]
-        present = neighbors >= 0
-        # In place: these tables are large and memory-bound, every fresh temporary costs a pass.
         index = _index_dtype(max(neighbors.numel(), num_sources * taps))
-        tap = torch.arange(taps, dtype=index, device=neighbors.device)
-        cols = neighbors.to(index).clamp_min_(0).mul_(taps).add_(tap)
-        # Through uint8: torch's bool -> float conversion is not vectorised on the CPU (~20x slower).
-        values = present.view(torch.uint8).to(dtype)
+        if neighbors.device.type == "cpu" and dtype in _NUMPY_FLOAT:
+            cols, values = (torch.from_numpy(a) for a in tap_columns(
+                neighbors.contiguous().numpy(), _NUMPY_INDEX[index], _NUMPY_FLOAT[dtype]))
+        else:
+            cols, values = _tap_columns_by_ops(neighbors, index, dtype)
         matrix = _fixed_width(cols, values, num_sources * taps)
 
         def transpose() -> Tensor:  # only a backward needs it
             bounded = _bounded_transpose(neighbors, num_sources, group, values)
             if bounded is not None:
                 return bounded
-            position, column = _present_by_column(cols.long(), present, num_sources * taps)
+            position, column = _present_by_column(cols.long(), neighbors >= 0, num_sources * taps)
             col_counts = torch.bincount(column, minlength=num_sources * taps)
             ones = torch.ones(position.numel(), dtype=dtype, device=position.device)
             return _csr(_row_pointers(col_counts), torch.div(position, taps, rounding_mode="floor"), ones,
@@ -197,6 +210,15 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
         return SparseOperator(matrix, transpose, keep_transpose=group == 1)
     owner = neighbors if owner is None else owner
     return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype, group), build)
+
+
+def _tap_columns_by_ops(neighbors: Tensor, index: torch.dtype, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """The tap matrix's columns ``max(nb, 0)·T + t`` and 0/1 entries in tensor ops (any device)."""
+    # In place: these tables are large and memory-bound, every fresh temporary costs a pass.
+    tap = torch.arange(neighbors.shape[1], dtype=index, device=neighbors.device)
+    cols = neighbors.to(index).clamp_min_(0).mul_(neighbors.shape[1]).add_(tap)
+    # Through uint8: torch's bool -> float conversion is not vectorised on the CPU (~20x slower).
+    return cols, (neighbors >= 0).view(torch.uint8).to(dtype)
 
 
 def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
@@ -219,6 +241,7 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: 
 
 
 _NUMPY_INDEX = {torch.int32: np.int32, torch.int64: np.int64}
+_NUMPY_FLOAT = {torch.float32: np.float32, torch.float64: np.float64}  # the compiled loops' float types
 
 
 def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
@@ -274,11 +297,20 @@ def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dty
     def build() -> tuple[SparseOperator, SparseOperator]:
         points, corners = offsets.shape
         weights = barycentric.detach().to(dtype).reshape(-1)
-        rows = _entry_rows(points, corners, offsets.device)
-        cols = offsets.reshape(-1)
-        order = _stable_order(cols, num_vertices)  # both matrices' transposes: built by the splat anyway
-        density = torch.zeros(num_vertices, dtype=dtype, device=offsets.device).index_add_(0, cols, weights)
-        normalised = weights / (density + eps)[cols]
-        return (SparseOperator.from_rows(rows, cols, weights, (points, num_vertices), order),
-                SparseOperator.from_rows(rows, cols, normalised, (points, num_vertices), order))
+        if offsets.device.type == "cpu" and dtype in _NUMPY_FLOAT:
+            return _point_operators_compiled(offsets, weights, num_vertices, eps)
+        return _point_operators_by_ops(offsets, weights, num_vertices, eps)
     return cached(offsets, ("points", num_vertices, dtype, eps), build, depends_on=barycentric)
+
+
+def _point_operators_by_ops(offsets: Tensor, weights: Tensor, num_vertices: int, eps: float
+                            ) -> tuple[SparseOperator, SparseOperator]:
+    """:func:`point_operators` in tensor ops (any device)."""
+    points, corners = offsets.shape
+    rows = _entry_rows(points, corners, offsets.device)
+    cols = offsets.reshape(-1)
+    order = _stable_order(cols, num_vertices)  # both matrices' transposes: built by the splat anyway
+    density = torch.zeros(num_vertices, dtype=weights.dtype, device=offsets.device).index_add_(0, cols, weights)
+    normalised = weights / (density + eps)[cols]
+    return (SparseOperator.from_rows(rows, cols, weights, (points, num_vertices), order),
+            SparseOperator.from_rows(rows, cols, normalised, (points, num_vertices), order))

@@ -39,3 +39,61 @@ def bounded_transpose_rows(neighbors: np.ndarray, num_sources: int, group: int, 
     if not _scatter_tap_rows(neighbors, num_sources, group, rows, filled):
         return None
     return rows, filled
+
+
+@numba.njit(cache=True, nogil=True)
+def _tap_columns(neighbors, cols, values):
+    taps = neighbors.shape[1]
+    for r in range(neighbors.shape[0]):
+        for t in range(taps):
+            source = neighbors[r, t]
+            if source >= 0:
+                cols[r, t] = source * taps + t
+                values[r, t] = 1
+            else:
+                cols[r, t] = t
+                values[r, t] = 0
+
+
+def tap_columns(neighbors: np.ndarray, index_dtype, value_dtype) -> tuple[np.ndarray, np.ndarray]:
+    """The tap matrix's columns ``max(nb, 0)·T + t`` and its 0/1 entries (``egoflow.layers.sparse.tap_operator``)."""
+    cols = np.empty(neighbors.shape, dtype=index_dtype)
+    values = np.empty(neighbors.shape, dtype=value_dtype)
+    _tap_columns(neighbors, cols, values)
+    return cols, values
+
+
+@numba.njit(cache=True, nogil=True)
+def _point_tables(offsets, weights, num_vertices, eps, crow_t, rows_t, weights_t, normalised, normalised_t):
+    points, corners = offsets.shape
+    density = np.zeros(num_vertices, dtype=weights.dtype)
+    counts = np.zeros(num_vertices + 1, dtype=np.int64)
+    for e in range(points * corners):
+        vertex = offsets.flat[e]
+        density[vertex] += weights[e]
+        counts[vertex + 1] += 1
+    for v in range(num_vertices):
+        counts[v + 1] += counts[v]
+        crow_t[v + 1] = counts[v + 1]
+    crow_t[0] = 0
+    for e in range(points * corners):  # a counting sort by vertex: entries of a vertex in entry order
+        vertex = offsets.flat[e]
+        normalised[e] = weights[e] / (density[vertex] + eps[0])
+        slot = counts[vertex]
+        counts[vertex] += 1
+        rows_t[slot] = e // corners
+        weights_t[slot] = weights[e]
+        normalised_t[slot] = normalised[e]
+
+
+def point_tables(offsets: np.ndarray, weights: np.ndarray, num_vertices: int, eps: float, index_dtype):
+    """The slice matrix's entries normalised by each vertex's ``(sum of weights + eps)``, and both matrices'
+    transposes as CSR arrays (row pointers, columns, plain and normalised entries), by a counting sort of
+    the entries by vertex (``egoflow.layers.sparse.point_operators``)."""
+    size = weights.size
+    crow_t = np.empty(num_vertices + 1, dtype=index_dtype)
+    rows_t = np.empty(size, dtype=index_dtype)
+    weights_t, normalised, normalised_t = (np.empty(size, dtype=weights.dtype) for _ in range(3))
+    _point_tables(offsets, weights, num_vertices, np.array([eps], dtype=weights.dtype), crow_t, rows_t, weights_t,
+                  normalised, normalised_t)
+    return normalised, crow_t, rows_t, weights_t, normalised_t
