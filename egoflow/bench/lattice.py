@@ -3,7 +3,9 @@
 Published reference, printed beside ours (it cannot run here: it is the published HPLFlowNet's
 data-side generator, numba + C hash): 826 ms per pair with 1 thread, 830 ms with 2, measured on
 the same kind of scene and machine kind on another day (docs/LATTICE_NOTES.md, 2-core CPU), batch 1 (it
-has no batching). The machine marker of this run says how fast the machine ran today.
+has no batching). The machine marker of this run says how fast the machine ran today. On the CPU the
+same build with sorted tables (``build_lattice(tables="sorted")``, the path of other devices) is the
+same-run baseline of the default compiled hash tables.
 """
 
 from __future__ import annotations
@@ -79,12 +81,19 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                 for b in batch_sizes:
                     ms = median_time(lambda: build_lattice(pc1[:b], pc2[:b], PAPER_SCALES, mode=mode),
                                      repeats, device).wall_ms
+                    # On the CPU the default tables are the compiled hash tables; the sorted ones (every other
+                    # device's path) are the same-run baseline.
+                    sorted_ms = None if device != "cpu" else median_time(
+                        lambda: build_lattice(pc1[:b], pc2[:b], PAPER_SCALES, mode=mode, tables="sorted"),
+                        repeats, device).wall_ms
                     if (mode, b) not in peaks:  # memory does not depend on the thread count
                         peaks[mode, b] = peak_in_fresh_process(lattice_step, num_points, b, mode, device, device=device)
                     sizes = build_lattice(pc1[:1], pc2[:1], PAPER_SCALES, mode=mode)
                     rows.append(BenchRow(
                         what=f"lattice build, 7 scales, {mode}, batch {b}, {n_threads} thread(s), per pair",
                         ours=ms / b,
+                        baseline=None if sorted_ms is None else sorted_ms / b,
+                        baseline_name="sorted tables (other devices' path), same run",
                         reference=None if quick else REFERENCE_MS.get(n_threads, REFERENCE_MS[2]),
                         reference_name=REFERENCE_NAME,
                         notes=f"{num_points} pts/cloud, median of {repeats}; s0 H = "
