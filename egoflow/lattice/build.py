@@ -1,7 +1,8 @@
 """Build the whole lattice pyramid of a batch of cloud pairs on the input's device.
 
-Each cloud is hashed on its own, one sort per scale: the packed key's top digit is
-the sample, so each sample keeps its own table within the batch. Vertices are
+Each cloud is hashed on its own per scale, by one sort (``tables="sorted"``, any device) or by the
+compiled hash table of ``egoflow.lattice.hashing`` (``"hashed"``, the CPU's default): the packed key's
+top digit is the sample, so each sample keeps its own table within the batch. Vertices are
 numbered in order of first occurrence (scanning points, then the d+1 vertices of
 each point), the reference's hash order, samples in batch order: the concatenated
 batch layout of ``egoflow.lattice.types``. pc1's correlation queries are then looked
@@ -20,7 +21,6 @@ import torch
 from torch import Tensor
 
 from egoflow.lattice import hashing
-from egoflow.lattice.hashing import KeyTable
 from egoflow.lattice.offsets import neighbor_offsets
 from egoflow.lattice.packing import KeyPacker, LatticeRangeError
 from egoflow.lattice.scales import PAPER_SCALES, ScaleSpec, ScaleTable
@@ -203,7 +203,7 @@ class CloudPyramid:
         return len(self.clouds)
 
 
-class _HashedTable(KeyTable):
+class _HashedTable(hashing.KeyTable):
     """A :class:`KeyTable` of one scale with the packed key of each vertex (for its neighbour queries)."""
 
     def __init__(self, entries: Tensor):
@@ -346,11 +346,11 @@ def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int
 
 def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
     """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices at scale s."""
+    if isinstance(pc1.tables[s], _HashedTable):
+        return _hashed_correlation_tables(pc1, pc2, s)
     spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
     d = cloud1.keys.shape[1] - 1
     h1 = cloud1.num_vertices
-    if isinstance(table1, _HashedTable):
-        return _hashed_correlation_tables(pc1, pc2, s)
     if spec.corr_patch_radius == spec.blur_radius:
         corr_pc1 = cloud1.blur_neighbors  # the same offsets in the same cloud: the blur table (shared, read-only)
     else:

@@ -1,12 +1,12 @@
-"""An open-addressing hash table of packed lattice keys, compiled with numba, for CPU tensors.
+"""The CPU's lattice build in compiled loops (numba): a hash table of packed keys and the simplices' integer work.
 
 The lattice of a batch is a set of packed int64 keys (``egoflow.lattice.packing``), numbered in order of
 first occurrence, with neighbour and correlation queries looked up by key. The plain path does that with
-a sort of the keys and binary searches (``egoflow.lattice.build``), a few dozen tensor ops per lattice
-scale; on small clouds their fixed cost is most of a training step. This table does each in one compiled
-loop: one pass inserts the entries and numbers the keys, one pass answers the queries. Same numbering,
-same answers (tested against the sorted path). Keys are non-negative; a query that is not a key (the
-misses, and ``MISS_KEY``) answers -1.
+a sort of the keys and binary searches (``egoflow.lattice.build``), and the ranks and packing in tensor
+ops (``egoflow.lattice.simplex``, ``egoflow.lattice.packing``): a few dozen tensor ops per lattice scale,
+whose fixed cost is most of a small cloud's build. Here each is one loop: one pass inserts the entries
+and numbers the keys, one pass answers a table's queries, one pass ranks, one packs. Same numbering, same
+answers (tested against the tensor ops). Keys are non-negative; a query that is not a key answers -1.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def _insert(entries, bits):
                 count += 1
                 break
             slot = (slot + 1) & mask
-    return entry_id, first[:count].copy(), keys, ids
+    return entry_id, first[:count].copy()
 
 
 @numba.njit(cache=True, nogil=True)
@@ -148,7 +148,7 @@ class KeyTable:
     def __init__(self, entries: Tensor):
         flat = entries.contiguous().view(-1).numpy()
         # At most half full: short probe runs whatever the keys' pattern.
-        entry_id, first, _, _ = _insert(flat, _bits_for(flat.size))
+        entry_id, first = _insert(flat, _bits_for(flat.size))
         self.entry_id = torch.from_numpy(entry_id).view(entries.shape)
         self.first_entry = torch.from_numpy(first)
         self.num = first.size

@@ -12,7 +12,7 @@ the bits. Float64 inputs are computed in plain float64 (for gradient checks).
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import torch
 from torch import Tensor
@@ -129,7 +129,8 @@ def ranks_by_comparison(residual: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
     return gi, rank
 
 
-def enclosing_simplex(elevated: Tensor, ranks=ranks_by_comparison) -> Simplex:
+def enclosing_simplex(elevated: Tensor, ranks: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]] = ranks_by_comparison
+                      ) -> Simplex:
     """Adams et al. (2010): nearest remainder-0 point, ranks (ties: lower coordinate ranks higher), simplex, weights.
 
     Works coordinate-first, (d+1, P), so every elementwise op runs over long contiguous
