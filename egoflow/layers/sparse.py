@@ -24,6 +24,14 @@ from egoflow.layers.sparse_kernels import bounded_transpose_rows, point_tables, 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
 _INT32_LIMIT = 2**31 - 1
 T = TypeVar("T")
+_NUMPY_INDEX = {torch.int32: np.int32, torch.int64: np.int64}
+_NUMPY_FLOAT = {torch.float32: np.float32, torch.float64: np.float64}  # the compiled loops' float types
+
+
+def _compiled(table: Tensor, dtype: torch.dtype) -> bool:
+    """Whether the compiled loops (``egoflow.layers.sparse_kernels``) build this table's matrices: CPU
+    tables of their float types; every other goes through tensor ops."""
+    return table.device.type == "cpu" and dtype in _NUMPY_FLOAT
 
 
 def _index_dtype(size: int) -> torch.dtype:
@@ -191,7 +199,7 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
     def build() -> SparseOperator:
         taps = neighbors.shape[1]
         index = _index_dtype(max(neighbors.numel(), num_sources * taps))
-        if neighbors.device.type == "cpu" and dtype in _NUMPY_FLOAT:
+        if _compiled(neighbors, dtype):
             cols, values = (torch.from_numpy(a) for a in tap_columns(
                 neighbors.contiguous().numpy(), _NUMPY_INDEX[index], _NUMPY_FLOAT[dtype]))
         else:
@@ -229,19 +237,15 @@ def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: 
     n, taps = neighbors.shape
     if n % group:
         return None
-    if neighbors.device.type != "cpu":
+    if not _compiled(neighbors, values.dtype):
         return _bounded_transpose_by_ops(neighbors, num_sources, group, values)
     index = _index_dtype(max(num_sources * taps * group, n))  # _fixed_width's
     scattered = bounded_transpose_rows(neighbors.contiguous().numpy(), num_sources, group,
-                                       _NUMPY_INDEX[index], values.numpy().dtype)
+                                       _NUMPY_INDEX[index], _NUMPY_FLOAT[values.dtype])
     if scattered is None:
         return None
     rows, filled = (torch.from_numpy(a) for a in scattered)
     return _fixed_width(rows.view(-1, group), filled.view(-1, group), n)
-
-
-_NUMPY_INDEX = {torch.int32: np.int32, torch.int64: np.int64}
-_NUMPY_FLOAT = {torch.float32: np.float32, torch.float64: np.float64}  # the compiled loops' float types
 
 
 def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
@@ -297,7 +301,7 @@ def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dty
     def build() -> tuple[SparseOperator, SparseOperator]:
         points, corners = offsets.shape
         weights = barycentric.detach().to(dtype).reshape(-1)
-        if offsets.device.type == "cpu" and dtype in _NUMPY_FLOAT:
+        if _compiled(offsets, dtype):
             return _point_operators_compiled(offsets, weights, num_vertices, eps)
         return _point_operators_by_ops(offsets, weights, num_vertices, eps)
     return cached(offsets, ("points", num_vertices, dtype, eps), build, depends_on=barycentric)
