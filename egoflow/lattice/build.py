@@ -203,16 +203,8 @@ class CloudPyramid:
         return len(self.clouds)
 
 
-class _HashedTable(hashing.KeyTable):
-    """A :class:`KeyTable` of one scale with the packed key of each vertex (for its neighbour queries)."""
-
-    def __init__(self, entries: Tensor):
-        super().__init__(entries)
-        self.vertex_packed = entries.take(self.first_entry)
-
-
 def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec, hashed: bool
-                 ) -> tuple[CloudLattice, Union[_VertexTable, _HashedTable], KeyPacker]:
+                 ) -> tuple[CloudLattice, Union[_VertexTable, hashing.KeyTable], KeyPacker]:
     """One scale of one cloud of the batch: its lattice, hash table and key packer."""
     d1 = elevated.shape[1]
     d = d1 - 1
@@ -239,16 +231,16 @@ def _build_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: S
 
 
 def _hashed_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: ScaleSpec
-                  ) -> tuple[CloudLattice, _HashedTable, KeyPacker]:
+                  ) -> tuple[CloudLattice, hashing.KeyTable, KeyPacker]:
     """:func:`_build_scale` by compiled loops and a hash table (CPU): the same lattice, the integer work of
     the simplices in one pass each, each neighbour found by its own query."""
     d1 = elevated.shape[1]
     simplex = enclosing_simplex(elevated, ranks=hashing.simplex_ranks)
     lo, hi = hashing.vertex_range(simplex.remainder0, simplex.rank)
     packer = KeyPacker(lo, hi, (d1 - 1) * spec.max_offset_steps, batch_size)
-    table = _HashedTable(hashing.pack_entries(simplex.remainder0, simplex.rank, point_batch, packer.digit_base,
-                                              packer.digit_strides, packer.group_stride))
-    vertex_batch = torch.div(table.vertex_packed, packer.group_stride, rounding_mode="floor")
+    table = hashing.KeyTable(hashing.pack_entries(simplex.remainder0, simplex.rank, point_batch,
+                                                  packer.digit_base, packer.digit_strides, packer.group_stride))
+    vertex_batch = torch.div(table.keys, packer.group_stride, rounding_mode="floor")
     cloud = CloudLattice(
         barycentric=simplex.barycentric, offsets=table.entry_id.view(-1, d1), el_minus_gr=simplex.el_minus_gr,
         blur_neighbors=_hashed_neighbors(table, spec.blur_radius, d1 - 1, packer),
@@ -258,10 +250,9 @@ def _hashed_scale(elevated: Tensor, point_batch: Tensor, batch_size: int, spec: 
     return cloud, table, packer
 
 
-def _hashed_neighbors(table: _HashedTable, radius: int, d: int, packer: KeyPacker) -> Tensor:
+def _hashed_neighbors(table: hashing.KeyTable, radius: int, d: int, packer: KeyPacker) -> Tensor:
     """(H, T) vertex id of (vertex + offset_j), -1 where absent; column 0 = the vertex."""
-    return table.neighbors(table.vertex_packed, packer.pack_offsets(neighbor_offsets(radius, d)),
-                           *_tap_pairs(radius, d))
+    return table.neighbors(packer.pack_offsets(neighbor_offsets(radius, d)), *_tap_pairs(radius, d))
 
 
 @functools.lru_cache(maxsize=None)
@@ -346,7 +337,7 @@ def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int
 
 def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
     """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices at scale s."""
-    if isinstance(pc1.tables[s], _HashedTable):
+    if isinstance(pc1.tables[s], hashing.KeyTable):
         return _hashed_correlation_tables(pc1, pc2, s)
     spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
     d = cloud1.keys.shape[1] - 1

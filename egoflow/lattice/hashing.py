@@ -143,7 +143,7 @@ def _bits_for(count: int) -> int:
 class KeyTable:
     """The distinct keys of ``entries`` (a CPU int64 tensor of non-negative packed keys), numbered in order of
     first occurrence: ``entry_id`` (the number of each entry's key), ``first_entry`` (each number's first
-    entry), ``num``; :meth:`find` numbers queries."""
+    entry), ``keys`` (each number's key), ``num``; :meth:`find` numbers queries."""
 
     def __init__(self, entries: Tensor):
         flat = entries.contiguous().view(-1).numpy()
@@ -152,18 +152,20 @@ class KeyTable:
         self.entry_id = torch.from_numpy(entry_id).view(entries.shape)
         self.first_entry = torch.from_numpy(first)
         self.num = first.size
+        distinct = flat[first]
+        self.keys = torch.from_numpy(distinct)
         self._bits = _bits_for(self.num)
-        self._keys, self._ids = _compact(flat[first], self._bits)
+        self._keys, self._ids = _compact(distinct, self._bits)
 
     def find(self, queries: Tensor) -> Tensor:
         """The number of each query's key (any shape), -1 where it is not a key."""
         found = _lookup(self._keys, self._ids, queries.contiguous().view(-1).numpy(), self._bits)
         return torch.from_numpy(found).view(queries.shape)
 
-    def neighbors(self, vertex_packed: Tensor, shifts: Tensor, searched: Tensor, mirrored: Tensor) -> Tensor:
-        """(H, T) number of ``vertex_packed[h] + shifts[t]``, -1 where absent; ``shifts[0]`` must be 0 and
+    def neighbors(self, shifts: Tensor, searched: Tensor, mirrored: Tensor) -> Tensor:
+        """(H, T) number of ``keys[h] + shifts[t]``, -1 where absent; ``shifts[0]`` must be 0 and
         ``shifts[mirrored[s]] == -shifts[searched[s]]`` for every other tap (one of each pair searched)."""
-        return torch.from_numpy(_neighbors(self._keys, self._ids, self._bits, vertex_packed.numpy(), shifts.numpy(),
+        return torch.from_numpy(_neighbors(self._keys, self._ids, self._bits, self.keys.numpy(), shifts.numpy(),
                                            searched.numpy(), mirrored.numpy()))
 
     def find_shifted(self, vertex_keys: Tensor, vertex_group: Tensor, packer, offsets: Tensor,
