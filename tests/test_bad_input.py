@@ -261,6 +261,38 @@ def test_a_run_stopped_between_validations_keeps_its_last_steps(pairs, tmp_path)
     assert len(best) == 1 and load_checkpoint(best[0])["global_step"] == 2  # the best is a validated one
 
 
+def test_an_interrupted_run_resumes_from_its_latest_epoch_when_validation_stops_improving(pairs, tmp_path,
+                                                                                          monkeypatch):
+    import signal
+
+    from egoflow.training.module import EgoFlowModule
+
+    steps, validate = EgoFlowModule.training_step, EgoFlowModule.validation_step
+
+    def interrupted(self, batch, batch_idx):
+        if self.global_step == 5:  # in the third epoch, after two validations
+            raise KeyboardInterrupt
+        return steps(self, batch, batch_idx)
+
+    def worsening(self, batch, batch_idx):  # the monitored EPE3D (a mean of what is logged) rises with each validation
+        validate(self, batch, batch_idx)
+        self.log("val/EPE3D", 1000.0 * self.global_step, batch_size=1, sync_dist=True, prog_bar=True)
+
+    monkeypatch.setattr(EgoFlowModule, "training_step", interrupted)
+    monkeypatch.setattr(EgoFlowModule, "validation_step", worsening)
+    handler = signal.getsignal(signal.SIGINT)
+    out = tmp_path / "run"  # 2 steps an epoch, validated after each
+    try:
+        result = runner.invoke(app, FIT + ["--data", str(pairs), "--val", str(pairs), "--max-steps", "8",
+                                           "--out", str(out)])
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    assert result.exit_code == 130, result.output
+    assert load_checkpoint(out / "checkpoints" / "last.ckpt")["global_step"] == 4
+    best = [p for p in (out / "checkpoints").iterdir() if p.name.startswith("best-")]
+    assert len(best) == 1 and load_checkpoint(best[0])["global_step"] == 2
+
+
 def test_unlabelled_validation_monitors_the_self_supervised_loss(pairs, tmp_path):
     val, out = _write(tmp_path / "unlabelled.h5", pairs=2, labelled=False, seed=3), tmp_path / "run"
     result = runner.invoke(app, FIT + ["--mode", "self", "--data", str(pairs), "--val", str(val), "--max-steps", "2",
@@ -270,7 +302,7 @@ def test_unlabelled_validation_monitors_the_self_supervised_loss(pairs, tmp_path
     assert best.endswith(".ckpt") and "best-epoch=000" in best and (out / "checkpoints" / best.split("/")[-1]).is_file()
     callbacks = load_checkpoint(out / "checkpoints" / "last.ckpt")["callbacks"]
     assert [state["monitor"] for name, state in callbacks.items() if name.startswith("ModelCheckpoint")] == \
-        ["val/loss_total"]
+        ["val/loss_total", None]  # the best checkpoint's, and the latest state's (last.ckpt)
 
 
 # --- checkpoints ----------------------------------------------------------------------------------------

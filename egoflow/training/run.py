@@ -102,11 +102,18 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     monitor = "val/EPE3D" if val and any_labelled(datamodule.datasets["val"]) else "val/loss_total"
     # RunFolder leaves only this run's files in checkpoints/, so a name there is overwritten, never versioned
     # (last-v1.ckpt beside last.ckpt, as Lightning does when it resumes a run folder that was moved or copied)
-    best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor=monitor,
-                           mode="min", save_last=True, save_top_k=1, enable_version_counter=False) if val else \
-        ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1, every_n_epochs=1,
-                        save_last=True, enable_version_counter=False)  # after every epoch: --resume has a point
-    callbacks.append(best)
+    if val:
+        best = ModelCheckpoint(dirpath=checkpoints, filename="best-{epoch:03d}-{step:06d}", monitor=monitor,
+                               mode="min", save_top_k=1, enable_version_counter=False)
+        # A monitored checkpoint writes its last.ckpt only when the monitored value improves, so a run whose
+        # validation stopped improving would resume from its best step: the latest state has its own.
+        latest = ModelCheckpoint(dirpath=checkpoints, filename="last", every_n_epochs=1, save_on_train_epoch_end=True,
+                                 enable_version_counter=False)
+        callbacks += [best, latest]
+    else:
+        best = ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1,
+                               every_n_epochs=1, save_last=True, enable_version_counter=False)
+        callbacks.append(best)  # after every epoch: --resume has a point
     extra = dict(trainer.extra)
     if not val:  # nothing to validate on: Lightning must not ask the datamodule for a val loader
         extra.update(limit_val_batches=0, num_sanity_val_steps=0)
