@@ -156,27 +156,25 @@ def dense_taps(neighbors: torch.Tensor, sources: int) -> torch.Tensor:
 
 @pytest.mark.parametrize("kind", ["blur", "correlation", "random"])
 def test_tap_matrix_and_its_transpose_are_exact(kind):
-    group = 1
     if kind == "blur":
         neighbors = lattice_cloud("cpu", points=20)[0].pc2.blur_neighbors
         sources = neighbors.shape[0]
-    elif kind == "correlation":  # (pc1 vertex, displacement) rows reading pc2's vertices
+    elif kind == "correlation":  # the displaced keys' patches, reading pc2's vertices
         scale = lattice_cloud("cpu", points=20)[0]
-        group, sources = scale.corr_pc2.shape[1], scale.pc2.num_vertices
-        neighbors = scale.corr_pc2.reshape(-1, scale.corr_pc2.shape[2])
+        neighbors, sources = scale.correlation_patches()[1], scale.pc2.num_vertices
     else:  # a source is the same tap of several rows
         neighbors = random_table(11, TAPS, 11, torch.Generator().manual_seed(6))
         sources = 11
     # A lattice's tables get their transpose by a scatter; the random one's breaks the bound: a sort.
     present = (neighbors >= 0).double()
-    bounded = sparse._bounded_transpose(neighbors, sources, group, present)
+    bounded = sparse._bounded_transpose(neighbors, sources, present)
     assert (bounded is not None) == (kind != "random")
-    by_ops = sparse._bounded_transpose_by_ops(neighbors, sources, group, present)  # the other devices' path
+    by_ops = sparse._bounded_transpose_by_ops(neighbors, sources, present)  # the other devices' path
     assert (by_ops is None) == (bounded is None)
     if bounded is not None:
         for part in ("crow_indices", "col_indices", "values"):
             assert torch.equal(getattr(bounded, part)(), getattr(by_ops, part)()), part
-    op = sparse.tap_operator(neighbors, sources, torch.float64, group=group)
+    op = sparse.tap_operator(neighbors, sources, torch.float64)
     expected = dense_taps(neighbors, sources)
     torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)
     torch.testing.assert_close(op.transpose.to_dense(), expected.T, rtol=0, atol=0)
@@ -264,6 +262,18 @@ def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, t
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_compiled_column_sort_gives_the_sorted_transpose(dtype):
+    gen = torch.Generator().manual_seed(9)
+    rows = torch.arange(300).repeat_interleave(2)
+    cols = torch.randint(0, 50, (600,), generator=gen) * 3  # two of every three columns empty
+    values = torch.rand(600, generator=gen, dtype=dtype)
+    compiled = sparse.SparseOperator.from_rows(rows, cols, values, (300, 150)).transpose
+    by_sort = sparse.SparseOperator.from_rows(rows, cols, values, (300, 150), sparse._stable_order(cols, 150)).transpose
+    for part in ("crow_indices", "col_indices", "values"):
+        assert torch.equal(getattr(compiled, part)(), getattr(by_sort, part)()), part
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_compiled_operator_builds_match_the_tensor_ops(dtype):
     """The CPU's compiled loops build the same point and tap matrices (and transposes) as the tensor ops of
     the other devices, bit for bit."""
@@ -276,7 +286,7 @@ def test_compiled_operator_builds_match_the_tensor_ops(dtype):
         for x, y in ((a.matrix, b.matrix), (a.transpose, b.transpose)):
             for part in ("crow_indices", "col_indices", "values"):
                 assert torch.equal(getattr(x, part)(), getattr(y, part)()), part
-    for neighbors in (cloud.blur_neighbors, scale.corr_pc2.reshape(-1, scale.corr_pc2.shape[2])):
+    for neighbors in (cloud.blur_neighbors, scale.correlation_patches()[1]):
         index = sparse._index_dtype(neighbors.numel() * 100)
         cols, values = sparse.tap_columns(neighbors.numpy(), sparse._NUMPY_INDEX[index], sparse._NUMPY_FLOAT[dtype])
         expected = sparse._tap_columns_by_ops(neighbors, index, dtype)

@@ -450,6 +450,28 @@ def _assert_same_pyramid(a, b) -> None:
             assert (u is None) == (v is None) and (u is None or torch.equal(u, v)), (s, name)
 
 
+@pytest.mark.parametrize("tables", ["hashed", "sorted"])
+def test_correlation_tables_factor_over_the_distinct_displaced_keys(tables):
+    """corr_pc2 == patches[displaced]: the hashed build numbers the displaced keys h + o_i by first occurrence
+    (a few per vertex: neighbours share them); a sorted build's table is factored by its distinct rows."""
+    pc1 = [street(N1, 20), street(N2 - 40, 21)]
+    pc2 = [street(N2, 22), street(N1 - 60, 23)]
+    pyramid = build_lattice(pc1, pc2, PAPER_SCALES, tables=tables)
+    scales = [scale for scale in pyramid.scales if scale.corr_pc2 is not None]
+    assert scales
+    for scale in scales:
+        displaced, patches = scale.correlation_patches()
+        assert torch.equal(patches[displaced], scale.corr_pc2)
+        rows = patches[(patches >= 0).any(1)]
+        assert torch.unique(rows, dim=0).shape[0] == rows.shape[0]  # no two displaced keys read the same patch
+        n, displacements = displaced.shape
+        assert displacements * n >= 2 * patches.shape[0]
+        if tables == "hashed":
+            flat = displaced.reshape(-1).tolist()
+            assert sorted(set(flat), key=flat.index) == list(range(patches.shape[0]))  # first occurrence
+            assert patches.shape[0] == len(set(flat))
+
+
 @pytest.mark.parametrize("mode", ["exact", "reference"])
 @pytest.mark.parametrize("scales", [SMALL, PAPER_SCALES], ids=["small-table", "paper"])
 def test_hashed_tables_build_the_sorted_lattice(mode, scales):

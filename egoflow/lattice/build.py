@@ -328,17 +328,18 @@ def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int
         raise ValueError("pc1 and pc2 must have the same number of coordinates and the same device")
     out = []
     for s, spec in enumerate(pc1.specs[:count]):
-        scale = LatticeScale(spec.scale_factor, pc1.clouds[s], pc2.clouds[s])
-        if spec.has_correlation:
-            scale.corr_pc1, scale.corr_pc2 = _correlation_tables(pc1, pc2, s)
-        out.append(scale)
+        tables = {}
+        if spec.has_correlation and isinstance(pc1.tables[s], hashing.KeyTable):
+            names = ("corr_pc1", "corr_displaced", "corr_patches")
+            tables = dict(zip(names, _hashed_correlation_tables(pc1, pc2, s)))
+        elif spec.has_correlation:
+            tables = dict(zip(("corr_pc1", "corr_pc2"), _correlation_tables(pc1, pc2, s)))
+        out.append(LatticeScale(spec.scale_factor, pc1.clouds[s], pc2.clouds[s], **tables))
     return LatticePyramid(scales=out, batch_size=pc1.batch_size)
 
 
 def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
     """pc1 patch table (H1, T_patch) and pc2 table (H1, T_disp, T_patch) for pc1's vertices at scale s."""
-    if isinstance(pc1.tables[s], hashing.KeyTable):
-        return _hashed_correlation_tables(pc1, pc2, s)
     spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
     d = cloud1.keys.shape[1] - 1
     h1 = cloud1.num_vertices
@@ -360,18 +361,26 @@ def _correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[T
     return corr_pc1, corr_pc2
 
 
-def _hashed_correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor]:
-    """:func:`_correlation_tables` by hash tables: every query in pc1's vertex order, no reordering."""
+def _hashed_correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`_correlation_tables` by hash tables, every query in pc1's vertex order, with pc2's table factored
+    (``LatticeScale``'s ``corr_displaced``, ``corr_patches``): one lookup per (distinct displaced key, patch
+    tap)."""
     spec, cloud1, table1, table2 = pc1.specs[s], pc1.clouds[s], pc1.tables[s], pc2.tables[s]
     d = cloud1.keys.shape[1] - 1
     if spec.corr_patch_radius == spec.blur_radius:
         corr_pc1 = cloud1.blur_neighbors
     else:
         corr_pc1 = _hashed_neighbors(table1, spec.corr_patch_radius, d, pc1.packers[s])
-    distinct, which, num_displacement, num_patch = _pair_sums(
-        spec.corr_displacement_radius, spec.corr_patch_radius, d)
-    corr_pc2 = table2.find_shifted(cloud1.keys, cloud1.vertex_batch, pc2.packers[s], distinct, which)
-    return corr_pc1, corr_pc2.view(-1, num_displacement, num_patch)
+    displacement = neighbor_offsets(spec.corr_displacement_radius, d)
+    patch = neighbor_offsets(spec.corr_patch_radius, d)
+    # pc1's packing holds every displaced key exactly (its margin covers the displacement and patch reach)
+    displaced = hashing.KeyTable(table1.keys.unsqueeze(1) + pc1.packers[s].pack_offsets(displacement))
+    vertex, tap = (torch.div(displaced.first_entry, displacement.shape[0], rounding_mode="floor"),
+                   displaced.first_entry % displacement.shape[0])
+    keys = cloud1.keys.index_select(0, vertex) + displacement.index_select(0, tap)
+    patches = table2.find_shifted(keys, cloud1.vertex_batch.index_select(0, vertex), pc2.packers[s], patch,
+                                  torch.arange(patch.shape[0]))
+    return corr_pc1, displaced.entry_id, patches
 
 
 def build_lattice(pc1: Cloud, pc2: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode: str = DEFAULT_MODE,

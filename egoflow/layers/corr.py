@@ -51,23 +51,23 @@ class CorrBCL(nn.Module):
 
     def forward(self, feat1: Tensor, feat2: Tensor, scale: LatticeScale, prev: Optional[Tensor] = None) -> Tensor:
         """``feat1 (H1, C)``, ``feat2 (H2, C)``, ``prev (P1, C')`` on the scale's pc1 points -> ``(H1, out)``."""
-        if scale.corr_pc1 is None or scale.corr_pc2 is None:
+        if scale.corr_pc1 is None or scale.correlation_taps is None:
             raise ValueError("CorrBCL: this lattice scale has no correlation tables")
         if (prev is None) != (self.prev_channels == 0):
             raise ValueError(f"CorrBCL: built for {self.prev_channels} previous-correlation channels, "
                              f"got {'none' if prev is None else tuple(prev.shape)}")
         expected = (self.displacement.tap_weight.shape[0], self.patch.tap_weight.shape[0])
-        if tuple(scale.corr_pc2.shape[1:]) != expected:
-            raise ValueError(f"CorrBCL: correlation table {tuple(scale.corr_pc2.shape)} does not have "
-                             f"{expected} (displacement, patch) taps")
+        if scale.correlation_taps != expected:
+            raise ValueError(f"CorrBCL: the correlation tables have {scale.correlation_taps} (displacement, patch) "
+                             f"taps, the layer {expected}")
         table1 = feat1
         if prev is not None:
             splatted = splat(prev, scale.pc1.barycentric, scale.pc1.offsets, feat1.shape[0])
             table1 = torch.cat([splatted, feat1], dim=1)
         if self.chunk_size is None and not reference_ops_enabled():
             patch = self.patch
-            y = fast_ops.correlation_patch(table1, feat2, scale.corr_pc1, scale.corr_pc2, patch.tap_weight,
-                                           patch.tap_bias)
+            y = fast_ops.correlation_patch(table1, feat2, scale.corr_pc1, *scale.correlation_patches(),
+                                           patch.tap_weight, patch.tap_bias)
             return self.displacement.forward_gathered(patch.finish(y))
         pc1_parts, pc2_parts = [scale.corr_pc1], [scale.corr_pc2]
         if self.chunk_size is not None:

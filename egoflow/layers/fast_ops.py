@@ -8,7 +8,8 @@ Two changes of order, both exact in real arithmetic:
   on the source rows, then ``out[h] = sum_t Z[nb[h, t], t]``, one CSR product. It gathers ``C_out``
   instead of ``C_in`` floats per (vertex, tap) and its backward is another product, not a scatter.
   In the correlation, pc2's half is multiplied once per pc2 vertex instead of once per
-  (pc1 vertex, displacement) that reaches it, 15x fewer multiply-adds at radius 1.
+  (pc1 vertex, displacement) that reaches it, 15x fewer multiply-adds at radius 1, and its taps are summed
+  once per distinct displaced key h + o_i, ~4x fewer than once per (pc1 vertex, displacement).
 
 Wide layers (``by_tap``) keep their per-tap matmuls over present neighbours only (those skip the
 multiplies of absent taps, the bulk of the work there), with a gather whose backward is a CSR product.
@@ -21,7 +22,7 @@ from typing import Optional
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse import SparseOperator, cached, point_operators, tap_operator
+from egoflow.layers.sparse import SparseOperator, cached, point_operators, sparse_times_dense, tap_operator
 
 
 def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: int, normalize: bool,
@@ -47,16 +48,12 @@ def tap_weights(weight: Tensor) -> Tensor:
     return weight.permute(1, 0, 2).reshape(channels, taps * out_channels)
 
 
-def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor], *,
-                        owner: Optional[Tensor] = None, group: int = 1) -> Tensor:
-    """``out[h] = bias + sum_t table[nb[h, t]] @ W_t`` as ``M @ (table @ [W_0 ... W_T])``.
-
-    ``owner``: the tensor the matrix is cached on when ``neighbors`` is a fresh view of it; ``group``:
-    as in :func:`egoflow.layers.sparse.tap_operator`."""
+def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
+    """``out[h] = bias + sum_t table[nb[h, t]] @ W_t`` as ``M @ (table @ [W_0 ... W_T])``."""
     taps, _, out_channels = weight.shape
     dtype = torch.promote_types(table.dtype, weight.dtype)
     per_tap = (table.to(dtype) @ tap_weights(weight.to(dtype))).reshape(table.shape[0] * taps, out_channels)
-    out = tap_operator(neighbors, table.shape[0], dtype, owner=owner, group=group) @ per_tap
+    out = tap_operator(neighbors, table.shape[0], dtype) @ per_tap
     return out if bias is None else out + bias
 
 
@@ -79,7 +76,7 @@ class _Gather(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad: Tensor):
-        return ctx.op.transpose @ grad.contiguous(), None, None
+        return sparse_times_dense(ctx.op.transpose, grad), None, None
 
 
 def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
@@ -108,18 +105,19 @@ def _present_by_tap(neighbors: Tensor) -> tuple[Tensor, Tensor, list[int]]:
     return rows, source, torch.bincount(taps, minlength=neighbors.shape[1]).tolist()
 
 
-def correlation_patch(table1: Tensor, feat2: Tensor, pc1_index: Tensor, pc2_index: Tensor, weight: Tensor,
-                      bias: Tensor) -> Tensor:
+def correlation_patch(table1: Tensor, feat2: Tensor, pc1_index: Tensor, displaced: Tensor, patches: Tensor,
+                      weight: Tensor, bias: Tensor) -> Tensor:
     """The patch contraction of CorrBCL before its activations: ``(n, T_disp, width)``.
 
-    ``y[h, i] = bias + sum_j T1[pc1[h, j]] @ W_j[:C1] + sum_j feat2[pc2[h, i, j]] @ W_j[C1:]``, both sums as
-    a multiply-first convolution (``pc2_index`` viewed as an ``(n·T_disp, T_patch)`` neighbour table,
-    whose rows come in groups of T_disp: a pc2 vertex is patch tap j of at most one pc1 vertex per
-    displacement).
+    ``y[h, i] = bias + sum_j T1[pc1[h, j]] @ W_j[:C1] + sum_j feat2[pc2[h, i, j]] @ W_j[C1:]`` with pc2's table
+    factored (``LatticeScale.correlation_patches``): ``pc2[h, i] = patches[displaced[h, i]]``. pc2's sum is a
+    multiply-first convolution over the distinct displaced keys, picked for each (h, i) after: the same
+    terms in the same order as over the whole table, on ~4x fewer entries. pc1's is one per vertex.
     """
-    n, displacement_taps, _ = pc2_index.shape
+    n, displacement_taps = displaced.shape
     own = table1.shape[1]
     first = blur_multiply_first(table1, pc1_index, weight[:, :own], bias)
-    second = blur_multiply_first(feat2, pc2_index.reshape(n * displacement_taps, -1), weight[:, own:], None,
-                                 owner=pc2_index, group=displacement_taps)
-    return second.reshape(n, displacement_taps, -1) + first[:, None]
+    per_key = blur_multiply_first(feat2, patches, weight[:, own:], None)
+    index = displaced.reshape(-1)
+    second = _Gather.apply(per_key, index, _selection(index, per_key.shape[0], per_key.dtype))
+    return second.view(n, displacement_taps, -1) + first[:, None]

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse_kernels import bounded_transpose_rows, point_tables, tap_columns
+from egoflow.layers.sparse_kernels import bounded_transpose_rows, column_order, point_tables, tap_columns
 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
 _INT32_LIMIT = 2**31 - 1
@@ -90,23 +90,26 @@ def _fixed_width(cols: Tensor, values: Tensor, num_cols: int) -> Tensor:
 class SparseOperator:
     """A constant matrix ``M`` (CSR): ``M @ x`` and ``M.t(x)`` (= ``M^T @ x``), each differentiable with
     the other as its backward. ``transpose``: ``M^T`` as CSR, or how to build it on first use (an
-    evaluation of ``M @ x`` never needs it). ``keep_transpose``: False builds it afresh at each use,
-    for a matrix whose one backward product is its only use (the correlation's)."""
+    evaluation of ``M @ x`` never needs it)."""
 
-    def __init__(self, matrix: Tensor, transpose: Union[Tensor, Callable[[], Tensor]], keep_transpose: bool = True):
+    def __init__(self, matrix: Tensor, transpose: Union[Tensor, Callable[[], Tensor]]):
         self.matrix = matrix
         self.shape = tuple(matrix.shape)
         self._transpose = transpose
-        self._keep_transpose = keep_transpose
 
     @classmethod
     def from_rows(cls, rows: Tensor, cols: Tensor, values: Tensor, shape: tuple[int, int],
                   order: Optional[Tensor] = None) -> SparseOperator:
-        """Entries in row-major order (``rows`` sorted); the transpose by a stable sort of the columns."""
+        """Entries in row-major order (``rows`` sorted); the transpose by a stable sort of the columns (on the
+        CPU a compiled counting sort), or by ``order``, that sort given."""
         counts = torch.bincount(rows, minlength=shape[0]) if rows.numel() else rows.new_zeros(shape[0])
         matrix = _csr(_row_pointers(counts), cols, values, shape)
 
         def transpose() -> Tensor:
+            if order is None and _compiled(cols, values.dtype):
+                crow_t, by_col = (torch.from_numpy(a) for a in column_order(
+                    cols.contiguous().numpy(), shape[1], _NUMPY_INDEX[_index_dtype(max(cols.numel(), *shape))]))
+                return _csr(crow_t, rows.take(by_col), values.take(by_col), (shape[1], shape[0]))
             by_col = _stable_order(cols, shape[1]) if order is None else order
             col_counts = torch.bincount(cols, minlength=shape[1]) if cols.numel() else cols.new_zeros(shape[1])
             return _csr(_row_pointers(col_counts), rows[by_col], values[by_col], (shape[1], shape[0]))
@@ -114,11 +117,8 @@ class SparseOperator:
 
     @property
     def transpose(self) -> Tensor:
-        if not callable(self._transpose):
-            return self._transpose
-        if not self._keep_transpose:
-            return self._transpose()
-        self._transpose = self._transpose()
+        if callable(self._transpose):
+            self._transpose = self._transpose()
         return self._transpose
 
     def __matmul__(self, x: Tensor) -> Tensor:
@@ -129,18 +129,26 @@ class SparseOperator:
         return _Product.apply(x, self, True)
 
 
+def sparse_times_dense(matrix: Tensor, dense: Tensor) -> Tensor:
+    """``matrix @ dense`` for a CSR ``matrix``, written straight into a fresh table: the CPU's ``@`` fills a
+    table of zeros, multiplies into another and copies it over, three passes over fresh pages instead of one
+    (``beta=0``: the uninitialised input is ignored, NaNs in it included)."""
+    dense = dense.contiguous()
+    return torch.addmm(dense.new_empty((matrix.shape[0], dense.shape[1])), matrix, dense, beta=0)
+
+
 class _Product(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, op: SparseOperator, transposed: bool) -> Tensor:
         ctx.op, ctx.transposed = op, transposed
-        return (op.transpose if transposed else op.matrix) @ x.contiguous()
+        return sparse_times_dense(op.transpose if transposed else op.matrix, x)
 
     @staticmethod
     def backward(ctx, grad: Tensor):
         if not ctx.needs_input_grad[0]:
             return None, None, None
         op = ctx.op
-        return (op.matrix if ctx.transposed else op.transpose) @ grad.contiguous(), None, None
+        return sparse_times_dense(op.matrix if ctx.transposed else op.transpose, grad), None, None
 
 
 def cached(owner: Tensor, key: tuple, build: Callable[[], T], depends_on: Optional[Tensor] = None) -> T:
@@ -181,8 +189,7 @@ def _point_operators_compiled(offsets: Tensor, weights: Tensor, num_vertices: in
                  for entries, transposed in ((weights, weights_t), (normalised, normalised_t)))
 
 
-def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
-                 owner: Optional[Tensor] = None, group: int = 1) -> SparseOperator:
+def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype) -> SparseOperator:
     """``(n, T)`` neighbour table -> the ``(n, num_sources·T)`` matrix with ``(M @ Z)[h] = sum_t Z[nb[h,t]·T + t]``.
 
     ``Z`` is a table already multiplied by each tap's weight (``(num_sources·T, C)``, row ``s·T + t``),
@@ -190,11 +197,10 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
     masking to build it.
 
     The transpose has a row per (source, tap). A lattice table finds each neighbour by its key, so
-    source ``s`` is tap ``t`` of at most one vertex: a row with at most one entry. ``group``: rows come
-    in groups of that many (the correlation's pc1 vertex by displacement) and a (source, tap) is
-    reached at most once per position in the group: rows of at most ``group`` entries. Such a
-    transpose is a fixed-width table filled by one scatter, without a sort; a table that breaks the
-    bound (random test tables) gets its transpose from a stable sort of the columns instead.
+    source ``s`` is tap ``t`` of at most one row (the vertex, or the correlation's displaced key, at
+    ``key(s) - o_t``): a row with at most one entry. Such a transpose is a fixed-width table filled by
+    one scatter, without a sort; a table that breaks the bound (random test tables) gets its transpose
+    from a stable sort of the columns instead.
     """
     def build() -> SparseOperator:
         taps = neighbors.shape[1]
@@ -207,7 +213,7 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
         matrix = _fixed_width(cols, values, num_sources * taps)
 
         def transpose() -> Tensor:  # only a backward needs it
-            bounded = _bounded_transpose(neighbors, num_sources, group, values)
+            bounded = _bounded_transpose(neighbors, num_sources, values)
             if bounded is not None:
                 return bounded
             position, column = _present_by_column(cols.long(), neighbors >= 0, num_sources * taps)
@@ -215,9 +221,8 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype, *,
             ones = torch.ones(position.numel(), dtype=dtype, device=position.device)
             return _csr(_row_pointers(col_counts), torch.div(position, taps, rounding_mode="floor"), ones,
                         (num_sources * taps, neighbors.shape[0]))
-        return SparseOperator(matrix, transpose, keep_transpose=group == 1)
-    owner = neighbors if owner is None else owner
-    return cached(owner, ("taps", tuple(neighbors.shape), num_sources, dtype, group), build)
+        return SparseOperator(matrix, transpose)
+    return cached(neighbors, ("taps", num_sources, dtype), build)
 
 
 def _tap_columns_by_ops(neighbors: Tensor, index: torch.dtype, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
@@ -229,43 +234,35 @@ def _tap_columns_by_ops(neighbors: Tensor, index: torch.dtype, dtype: torch.dtyp
     return cols, (neighbors >= 0).view(torch.uint8).to(dtype)
 
 
-def _bounded_transpose(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
+def _bounded_transpose(neighbors: Tensor, num_sources: int, values: Tensor) -> Optional[Tensor]:
     """The transpose of :func:`tap_operator`'s matrix (``values``: its entries, 1 present, 0 absent) as a
-    fixed-width table of ``group`` entries per row, if no (source, tap) is reached twice by rows of one
-    position in their group; else None. A CPU table is scattered by a compiled loop, any other by
-    :func:`_bounded_transpose_by_ops`: the same table."""
-    n, taps = neighbors.shape
-    if n % group:
-        return None
+    table of one entry per row, if no (source, tap) is reached twice; else None. A CPU table is scattered
+    by a compiled loop, any other by :func:`_bounded_transpose_by_ops`: the same table."""
     if not _compiled(neighbors, values.dtype):
-        return _bounded_transpose_by_ops(neighbors, num_sources, group, values)
-    index = _index_dtype(max(num_sources * taps * group, n))  # _fixed_width's
-    scattered = bounded_transpose_rows(neighbors.contiguous().numpy(), num_sources, group,
-                                       _NUMPY_INDEX[index], _NUMPY_FLOAT[values.dtype])
+        return _bounded_transpose_by_ops(neighbors, num_sources, values)
+    index = _index_dtype(max(num_sources * neighbors.shape[1], neighbors.shape[0]))  # _fixed_width's
+    scattered = bounded_transpose_rows(neighbors.contiguous().numpy(), num_sources, _NUMPY_INDEX[index],
+                                       _NUMPY_FLOAT[values.dtype])
     if scattered is None:
         return None
     rows, filled = (torch.from_numpy(a) for a in scattered)
-    return _fixed_width(rows.view(-1, group), filled.view(-1, group), n)
+    return _fixed_width(rows.view(-1, 1), filled.view(-1, 1), neighbors.shape[0])
 
 
-def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, group: int, values: Tensor) -> Optional[Tensor]:
+def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, values: Tensor) -> Optional[Tensor]:
     """:func:`_bounded_transpose` in tensor ops (any device).
 
-    Entry (row r, tap t) of source s goes to slot ``(s·T + t)·group + r % group`` of that table, shifted
-    by ``T·group`` so that the absent entries (s = -1) land in slots of their own, dropped after. One
-    scatter of the rows into slots marked empty: two entries in one slot leave fewer filled slots than
-    present entries, which breaks the bound (cheaper than a scatter-add counting the hits per slot).
+    Entry (row r, tap t) of source s goes to slot ``s·T + t``, shifted by ``T`` so that the absent entries
+    (s = -1) land in slots of their own, dropped after. One scatter of the rows into slots marked empty:
+    two entries in one slot leave fewer filled slots than present entries, which breaks the bound
+    (cheaper than a scatter-add counting the hits per slot).
     """
     n, taps = neighbors.shape
-    if n % group:
-        return None
     device = neighbors.device
-    width = taps * group
-    shift = (torch.arange(taps, device=device) * group + torch.arange(group, device=device).unsqueeze(1)).add_(width)
-    slot = torch.add(shift, neighbors.reshape(n // group, group, taps), alpha=width).view(-1)  # one pass
-    size = (num_sources + 1) * width
+    slot = torch.add(torch.arange(taps, device=device).add_(taps), neighbors, alpha=taps).view(-1)  # one pass
+    size = (num_sources + 1) * taps
     entry_rows = _entry_rows(n, taps, device)
-    rows = torch.full((size,), -1, dtype=entry_rows.dtype, device=device).scatter_(0, slot, entry_rows)[width:]
+    rows = torch.full((size,), -1, dtype=entry_rows.dtype, device=device).scatter_(0, slot, entry_rows)[taps:]
     filled = (rows >= 0).view(torch.uint8).to(values.dtype)
     # Sums of 0/1 are exact counts in float64, and in float32 below 2^24 entries (5x cheaper than
     # a float64 sum of float32); one host sync per table and backward.
@@ -273,7 +270,7 @@ def _bounded_transpose_by_ops(neighbors: Tensor, num_sources: int, group: int, v
     exact = torch.float32 if small else torch.float64
     if bool(filled.sum(dtype=exact) != values.sum(dtype=exact)):
         return None
-    return _fixed_width(rows.clamp_min_(0).view(-1, group), filled.view(-1, group), n)
+    return _fixed_width(rows.clamp_min_(0).view(-1, 1), filled.view(-1, 1), n)
 
 
 _ENTRY_ROWS: dict[tuple[int, torch.device], Tensor] = {}

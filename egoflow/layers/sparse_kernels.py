@@ -12,15 +12,14 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _scatter_tap_rows(neighbors, num_sources, group, rows, filled):
+def _scatter_tap_rows(neighbors, rows, filled):
     taps = neighbors.shape[1]
     for r in range(neighbors.shape[0]):
-        position = r % group
         for t in range(taps):
             source = neighbors[r, t]
             if source < 0:
                 continue
-            slot = (source * taps + t) * group + position
+            slot = source * taps + t
             if filled[slot] != 0:
                 return False
             filled[slot] = 1
@@ -28,15 +27,15 @@ def _scatter_tap_rows(neighbors, num_sources, group, rows, filled):
     return True
 
 
-def bounded_transpose_rows(neighbors: np.ndarray, num_sources: int, group: int, index_dtype, value_dtype
+def bounded_transpose_rows(neighbors: np.ndarray, num_sources: int, index_dtype, value_dtype
                            ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The rows (0 where empty) and 0/1 entries of the transposed tap matrix as a fixed-width table of
-    ``group`` slots per (source, tap), slot ``(s·T + t)·group + r % group`` holding row r; None if two rows
-    meet in one slot (the table breaks the bound, ``egoflow.layers.sparse._bounded_transpose``)."""
-    size = num_sources * neighbors.shape[1] * group
+    """The rows (0 where empty) and 0/1 entries of the transposed tap matrix, one slot per (source, tap):
+    slot ``s·T + t`` holds the row reaching source s at tap t; None if two rows reach one (the table breaks
+    the bound, ``egoflow.layers.sparse._bounded_transpose``)."""
+    size = num_sources * neighbors.shape[1]
     rows = np.zeros(size, dtype=index_dtype)
     filled = np.zeros(size, dtype=value_dtype)
-    if not _scatter_tap_rows(neighbors, num_sources, group, rows, filled):
+    if not _scatter_tap_rows(neighbors, rows, filled):
         return None
     return rows, filled
 
@@ -61,6 +60,27 @@ def tap_columns(neighbors: np.ndarray, index_dtype, value_dtype) -> tuple[np.nda
     values = np.empty(neighbors.shape, dtype=value_dtype)
     _tap_columns(neighbors, cols, values)
     return cols, values
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_order(cols, num_cols, crow_t, order):
+    for e in range(cols.size):
+        crow_t[cols[e] + 1] += 1
+    for c in range(num_cols):
+        crow_t[c + 1] += crow_t[c]
+    slot = crow_t[:-1].copy()
+    for e in range(cols.size):  # a counting sort: the entries of a column in entry order
+        order[slot[cols[e]]] = e
+        slot[cols[e]] += 1
+
+
+def column_order(cols: np.ndarray, num_cols: int, index_dtype) -> tuple[np.ndarray, np.ndarray]:
+    """The transpose's row pointers (entries per column, summed) and the entries in stable column order, for a
+    matrix whose entries have columns ``cols`` (``egoflow.layers.sparse.SparseOperator.from_rows``)."""
+    crow_t = np.zeros(num_cols + 1, dtype=index_dtype)
+    order = np.empty(cols.size, dtype=np.int64)
+    _column_order(cols, num_cols, crow_t, order)
+    return crow_t, order
 
 
 @numba.njit(cache=True, nogil=True)
