@@ -11,7 +11,8 @@
 # first-moments pose descriptor: RUN = cpu-{hybrid,self}-k5-moments; its hybrid row at 7000 steps: cpu-hybrid-k5-moments-long;
 # trained at 2048 points: cpu-hybrid-k5-moments-2048; its 3600 steps at 512 points, then 60 minutes at 8192 points
 # (a second stage, initialised from the first): cpu-hybrid-k5-moments-ft8192; the same stage at 512 points: -ft512;
-# with the rigid loss weighted 3: -ft8192-rigid3; the row with a 128-unit pose layer: cpu-hybrid-k5-moments-fc128-ft8192.
+# with the rigid loss weighted 3: -ft8192-rigid3; the row with a 128-unit pose layer: cpu-hybrid-k5-moments-fc128-ft8192;
+# with 16-channel pose lattice layers as well: cpu-hybrid-k5-moments-pose16-ft8192.
 # Usage: scripts/cpu_recipe.sh [OUT=runs/cpu] [--pilots [PILOT ...] | RUN ...]
 #   RUN: a config name, optionally with -seedN; PILOT: a pilot's config name (default: the first four).
 set -euo pipefail
