@@ -182,6 +182,20 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
         assert matrix.crow_indices().dtype == matrix.col_indices().dtype == torch.int32
 
 
+def test_sparse_times_dense_ignores_what_its_fresh_output_held(device):
+    """On the CPU the product is written into an uninitialised table with beta=0: whatever the table held,
+    NaNs included, must not reach the result (other devices start from zeros)."""
+    gen = torch.Generator().manual_seed(4)
+    neighbors = random_table(30, TAPS, 30, gen).to(device)
+    op = sparse.tap_operator(neighbors, 30, torch.float32)
+    dense = torch.randn(30 * TAPS, 5, generator=gen).to(device)
+    expected = op.matrix.to_dense() @ dense
+    if device == "cpu":
+        poisoned = torch.full(expected.shape, float("nan"))
+        torch.testing.assert_close(torch.addmm(poisoned, op.matrix, dense, beta=0), expected)
+    torch.testing.assert_close(sparse.sparse_times_dense(op.matrix, dense), expected)
+
+
 def test_csr_indices_widen_to_int64_beyond_int32():
     assert sparse._index_dtype(2**31 - 1) == torch.int32 and sparse._index_dtype(2**31) == torch.int64
 

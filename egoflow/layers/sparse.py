@@ -131,10 +131,13 @@ class SparseOperator:
 
 def sparse_times_dense(matrix: Tensor, dense: Tensor) -> Tensor:
     """``matrix @ dense`` for a CSR ``matrix``, written straight into a fresh table: the CPU's ``@`` fills a
-    table of zeros, multiplies into another and copies it over, three passes over fresh pages instead of one
-    (``beta=0``: the uninitialised input is ignored, NaNs in it included)."""
+    table of zeros, multiplies into another and copies it over, three passes over fresh pages instead of one.
+    With ``beta=0`` the CPU ignores the uninitialised input, NaNs in it included (tested); other devices get
+    zeros, which cost them one cheap pass."""
     dense = dense.contiguous()
-    return torch.addmm(dense.new_empty((matrix.shape[0], dense.shape[1])), matrix, dense, beta=0)
+    shape = (matrix.shape[0], dense.shape[1])
+    out = dense.new_empty(shape) if dense.device.type == "cpu" else dense.new_zeros(shape)
+    return torch.addmm(out, matrix, dense, beta=0)
 
 
 class _Product(torch.autograd.Function):
