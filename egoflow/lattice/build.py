@@ -378,8 +378,7 @@ def _hashed_correlation_tables(pc1: CloudPyramid, pc2: CloudPyramid, s: int) -> 
     vertex, tap = (torch.div(displaced.first_entry, displacement.shape[0], rounding_mode="floor"),
                    displaced.first_entry % displacement.shape[0])
     keys = cloud1.keys.index_select(0, vertex) + displacement.index_select(0, tap)
-    patches = table2.find_shifted(keys, cloud1.vertex_batch.index_select(0, vertex), pc2.packers[s], patch,
-                                  torch.arange(patch.shape[0]))
+    patches = table2.find_shifted(keys, cloud1.vertex_batch.index_select(0, vertex), pc2.packers[s], patch)
     return corr_pc1, displaced.entry_id, patches
 
 

@@ -111,14 +111,12 @@ def _neighbors(keys, ids, bits, vertex_packed, shifts, searched, mirrored):
 
 
 @numba.njit(cache=True, nogil=True)
-def _shifted_lookup(keys, ids, bits, vertex_keys, vertex_group, base, strides, radix, group_stride, offsets,
-                    which):
-    """(H, W): for each vertex (keys of another packing) the number of key + offsets[which[w]] in this table,
-    -1 where absent or outside this packing's range (``KeyPacker.pack_shifted``'s misses)."""
+def _shifted_lookup(keys, ids, bits, vertex_keys, vertex_group, base, strides, radix, group_stride, offsets):
+    """(H, T): for each vertex (keys of another packing) the number of key + offsets[t] in this table, -1 where
+    absent or outside this packing's range (``KeyPacker.pack_shifted``'s misses)."""
     shift, mask = np.uint64(64 - bits), (1 << bits) - 1
     count, d = vertex_keys.shape[0], base.size
-    per_offset = np.empty(offsets.shape[0], dtype=np.int64)
-    out = np.empty((count, which.size), dtype=np.int64)
+    out = np.empty((count, offsets.shape[0]), dtype=np.int64)
     for h in range(count):
         for o in range(offsets.shape[0]):
             packed = vertex_group[h] * group_stride
@@ -129,9 +127,7 @@ def _shifted_lookup(keys, ids, bits, vertex_keys, vertex_group, base, strides, r
                     inside = False
                     break
                 packed += digit * strides[i]
-            per_offset[o] = _find(keys, ids, packed, shift, mask) if inside else -1
-        for w in range(which.size):
-            out[h, w] = per_offset[which[w]]
+            out[h, o] = _find(keys, ids, packed, shift, mask) if inside else -1
     return out
 
 
@@ -152,30 +148,36 @@ class KeyTable:
         self.entry_id = torch.from_numpy(entry_id).view(entries.shape)
         self.first_entry = torch.from_numpy(first)
         self.num = first.size
-        distinct = flat[first]
-        self.keys = torch.from_numpy(distinct)
+        self.keys = torch.from_numpy(flat[first])
         self._bits = _bits_for(self.num)
-        self._keys, self._ids = _compact(distinct, self._bits)
+        self._lookup_table: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def _table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The compacted lookup table, built at the first query (a table only numbered, as the correlation's
+        displaced keys are, never needs it)."""
+        if self._lookup_table is None:
+            self._lookup_table = _compact(self.keys.numpy(), self._bits)
+        return self._lookup_table
 
     def find(self, queries: Tensor) -> Tensor:
         """The number of each query's key (any shape), -1 where it is not a key."""
-        found = _lookup(self._keys, self._ids, queries.contiguous().view(-1).numpy(), self._bits)
+        found = _lookup(*self._table, queries.contiguous().view(-1).numpy(), self._bits)
         return torch.from_numpy(found).view(queries.shape)
 
     def neighbors(self, shifts: Tensor, searched: Tensor, mirrored: Tensor) -> Tensor:
         """(H, T) number of ``keys[h] + shifts[t]``, -1 where absent; ``shifts[0]`` must be 0 and
         ``shifts[mirrored[s]] == -shifts[searched[s]]`` for every other tap (one of each pair searched)."""
-        return torch.from_numpy(_neighbors(self._keys, self._ids, self._bits, self.keys.numpy(), shifts.numpy(),
+        return torch.from_numpy(_neighbors(*self._table, self._bits, self.keys.numpy(), shifts.numpy(),
                                            searched.numpy(), mirrored.numpy()))
 
-    def find_shifted(self, vertex_keys: Tensor, vertex_group: Tensor, packer, offsets: Tensor,
-                     which: Tensor) -> Tensor:
-        """(H, W) number of ``vertex_keys[h] + offsets[which[w]]`` packed by ``packer`` (this table's packing;
-        the keys may come from another), -1 where absent or outside the packing's range."""
+    def find_shifted(self, vertex_keys: Tensor, vertex_group: Tensor, packer, offsets: Tensor) -> Tensor:
+        """(H, T) number of ``vertex_keys[h] + offsets[t]`` packed by ``packer`` (this table's packing; the keys
+        may come from another), -1 where absent or outside the packing's range."""
         return torch.from_numpy(_shifted_lookup(
-            self._keys, self._ids, self._bits, vertex_keys.contiguous().numpy(), vertex_group.contiguous().numpy(),
+            *self._table, self._bits, vertex_keys.contiguous().numpy(), vertex_group.contiguous().numpy(),
             packer.digit_base.numpy(), packer.digit_strides.numpy(), packer.digit_radix.numpy(), packer.group_stride,
-            offsets.contiguous().numpy(), which.contiguous().numpy()))
+            offsets.contiguous().numpy()))
 
 
 # --- the integer work of a scale's simplices, one loop each (egoflow.lattice.simplex does it in tensor ops) ---
