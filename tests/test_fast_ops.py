@@ -183,8 +183,9 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
 
 
 def test_sparse_times_dense_ignores_what_its_fresh_output_held(device):
-    """On the CPU the product is written into an uninitialised table with beta=0: whatever the table held,
-    NaNs included, must not reach the result (other devices start from zeros)."""
+    """On the CPU the product is written in place into an uninitialised table with beta=0: whatever the table
+    held, NaNs included, must not reach the result, also in rows without entries (other devices start from
+    zeros)."""
     gen = torch.Generator().manual_seed(4)
     neighbors = random_table(30, TAPS, 30, gen).to(device)
     op = sparse.tap_operator(neighbors, 30, torch.float32)
@@ -192,7 +193,12 @@ def test_sparse_times_dense_ignores_what_its_fresh_output_held(device):
     expected = op.matrix.to_dense() @ dense
     if device == "cpu":
         poisoned = torch.full(expected.shape, float("nan"))
-        torch.testing.assert_close(torch.addmm(poisoned, op.matrix, dense, beta=0), expected)
+        torch.testing.assert_close(poisoned.addmm_(op.matrix, dense, beta=0), expected)
+        sources = op.transpose  # rows of sources no vertex reaches hold no entries
+        assert bool((sources.crow_indices().diff() == 0).any())
+        grad = torch.randn(30, 5, generator=gen)
+        poisoned = torch.full((sources.shape[0], 5), float("nan"))
+        torch.testing.assert_close(poisoned.addmm_(sources, grad, beta=0), sources.to_dense() @ grad)
     torch.testing.assert_close(sparse.sparse_times_dense(op.matrix, dense), expected)
 
 

@@ -131,13 +131,15 @@ class SparseOperator:
 
 def sparse_times_dense(matrix: Tensor, dense: Tensor) -> Tensor:
     """``matrix @ dense`` for a CSR ``matrix``, written straight into a fresh table: the CPU's ``@`` fills a
-    table of zeros, multiplies into another and copies it over, three passes over fresh pages instead of one.
-    With ``beta=0`` the CPU ignores the uninitialised input, NaNs in it included (tested); other devices get
-    zeros, which cost them one cheap pass."""
+    table of zeros, multiplies into another and copies it over, and an out-of-place ``addmm`` still copies
+    its input table into the result; the CPU's in-place ``addmm_`` with ``beta=0`` makes one pass and
+    ignores what the uninitialised table held, NaNs included (tested). Other devices get zeros, which cost
+    them one cheap pass, and the out-of-place call."""
     dense = dense.contiguous()
     shape = (matrix.shape[0], dense.shape[1])
-    out = dense.new_empty(shape) if dense.device.type == "cpu" else dense.new_zeros(shape)
-    return torch.addmm(out, matrix, dense, beta=0)
+    if dense.device.type == "cpu":
+        return dense.new_empty(shape).addmm_(matrix, dense, beta=0)
+    return torch.addmm(dense.new_zeros(shape), matrix, dense, beta=0)
 
 
 class _Product(torch.autograd.Function):
