@@ -107,6 +107,17 @@ def test_card_names_a_pose_descriptor_other_than_the_papers(tmp_path, shelf):
     assert card["model"] == "tiny decomposed, K=2, pose descriptor pooling moments"
 
 
+def test_card_names_the_parts_whose_widths_are_not_the_presets(tmp_path, shelf):
+    wider = {"fc": [128], "scales": [{"factor": 3.0, "down": [16]}, {"factor": 2.0, "down": [16]},
+                                     {"factor": 1.0, "down": [16], "corr": {"patch": [8], "out": [16]}}]}
+    run, _ = _run_dir(tmp_path, pose={"pooling": "moments", **wider})
+    card = ship(run, "toy", "cpu-hybrid-k5-moments-pose16", "a", "b").card
+    assert card["model"] == "tiny decomposed, K=2, pose descriptor pooling moments, pose widths other than tiny's"
+    assert card["widths"]["pose"]["fc"] == [128] and list(card["widths"]) == ["pose"]
+    assert [s["down"] for s in card["widths"]["pose"]["scales"]] == [[16], [16], [16]]
+    assert "widths" not in ship(_run_dir(tmp_path / "plain")[0], "toy2", "x", "a", "b").card
+
+
 def test_unknown_names_are_one_line_errors(shelf):
     with pytest.raises(pretrained.PretrainedError, match="pretrained:nope: no such shipped model"):
         pretrained.resolve("pretrained:nope")

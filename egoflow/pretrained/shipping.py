@@ -10,8 +10,21 @@ import torch
 
 from egoflow import pretrained
 from egoflow.checkpoints import load_checkpoint
+from egoflow.training.config import resolve_run_config
+from egoflow_base.errors import ConfigError
 
 PROTOCOL_KEYS = ("points", "seed", "iters", "sampling")
+WIDTH_KEYS = ("point_mlp", "scales", "fc", "head")  # a network part's width table
+
+
+def _widths_of_its_own(model: dict) -> list[str]:
+    """The parts (``flow``, ``pose``) of a resolved model config whose width table is not its preset's."""
+    try:
+        preset = resolve_run_config(model=model["name"])["model"]
+    except ConfigError:  # a model of its own name: no preset to compare with
+        return []
+    return [part for part in ("flow", "pose") if isinstance(model.get(part), dict)
+            and any(model[part].get(key) != preset[part].get(key) for key in WIDTH_KEYS)]
 
 
 def _evaluation(metrics_file: Path) -> dict:
@@ -78,11 +91,16 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     pooling = (model.get("pose") or {}).get("pooling", "mean")
     if pooling != "mean":  # an option, not the paper's network: say so on the card
         description += f", pose descriptor pooling {pooling}"
+    widths = _widths_of_its_own(model)
+    if widths:
+        description += ", " + " and ".join(widths) + f" widths other than {model['name']}'s"
     card = {"name": name, "config_name": config_name, "model": description,
             "mode": config["train"]["mode"], "trained_on": trained_on, "evaluated_on": evaluated_on,
             "training": training, "protocol": evaluations[0]["protocol"], "metrics": evaluations[0]["metrics"],
             "evaluations": evaluations,
             "baselines": {label: [_evaluation(f) for f in files] for label, files in (baselines or {}).items()},
             "size_bytes": target.stat().st_size}
+    if widths:  # the width table itself, for a reader without the config
+        card["widths"] = {part: {key: model[part][key] for key in WIDTH_KEYS if key in model[part]} for part in widths}
     target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
     return pretrained.ShippedModel(name, target, card)
