@@ -7,7 +7,8 @@ nothing points at a ``shared`` folder outside the repository.
 
 README.md is the front door: at most 200 lines, the test command exactly as ``.ci/run`` runs it, one row of
 its command table for every ``egoflow`` command, and, like every page of docs/ and every config, no words
-from the project's history (issue numbers, work sessions, stops, lent machines).
+from the project's history (issue numbers, work sessions, stops, lent machines); the Python sources carry no
+issue numbers or stops either. Every file under docs/ is reached by links from README.md, so none is an orphan.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SCANNED = ("README.md", "pyproject.toml", ".ci", "cli", "configs", "data_prep", "docs", "egoflow", "scripts", "tests")
+SCANNED = ("README.md", "pyproject.toml", "setup.py", ".ci", "cli", "configs", "data_prep", "docs", "egoflow",
+           "egoflow_base", "scripts", "tests")
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".sh", ".txt", ""}
 SKIPPED_DIRS = {"__pycache__", "golden"}  # golden data, not references (its README is checked by name below)
 THIS = Path(__file__).resolve()
@@ -34,6 +36,11 @@ FENCE = re.compile(r"^(```|~~~)")
 INLINE_CODE = re.compile(r"`[^`\n]*`")
 HISTORY = re.compile(r"(?P<who>\S+\s+)?\bissues?\s+#?\d+|\b(?:this|that|previous|next|last|the) stop\b"
                      r"|\blent\b|\bsessions?\b", re.IGNORECASE)
+# In code "lent" and "session" are ordinary words (a buffer lent out, pytest's session scope): only issue
+# numbers and stops are history there.
+UPSTREAM = re.compile(r"[\w.-]+/[\w.-]*\w")  # "ucbdrive/hd3", not "docs/page.md,"
+CODE_HISTORY = re.compile(r"(?P<who>\S+\s+)?\bissues?\s+#?\d+|\b(?:this|that|previous|next|last|the) stop\b",
+                          re.IGNORECASE)
 GOLDEN_README = "tests/golden/README.md"
 
 
@@ -218,11 +225,54 @@ def test_readme_command_table_has_every_command():
     assert not missing, f"README.md's command table lacks a row for: {missing}"
 
 
+def _upstream(match: re.Match) -> bool:
+    """An issue of another repository, cited by its "owner/name" right before it."""
+    return bool(match.group("who") and UPSTREAM.fullmatch(match.group("who").strip()))
+
+
 def test_no_words_from_the_project_history():
     """Pages state what the project is; an upstream citation such as "ucbdrive/hd3 issue #27" is allowed."""
     pages = [REPO / d for d in MARKDOWN_DOCS] + sorted((REPO / "configs").rglob("*.yaml"))
     found = [f"{_where(path, n)}: {m.group(0).strip()}"
              for path in pages
              for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
-             for m in HISTORY.finditer(line) if not (m.group("who") and "/" in m.group("who"))]
+             for m in HISTORY.finditer(line) if not _upstream(m)]
     assert not found, "words from the project's history (state the facts instead):\n" + "\n".join(found)
+
+
+def test_no_issue_numbers_in_the_code():
+    """Comments, docstrings and strings say why, not which issue asked for it."""
+    sources = [p for p in FILES if p.suffix == ".py"]
+    assert REPO / "egoflow" / "bench" / "train.py" in sources
+    found = [f"{_where(path, n)}: {m.group(0).strip()}"
+             for path in sources
+             for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+             for m in CODE_HISTORY.finditer(line) if not _upstream(m)]
+    assert not found, "words from the project's history in the code (state the facts instead):\n" + "\n".join(found)
+
+
+def _linked_files(page: Path) -> set[Path]:
+    """The files a page's links (images included) point at, outside code, itself left out."""
+    linked = set()
+    for target in _targets(page):
+        file = target.partition("#")[0]
+        if file:
+            path = (page.parent / file).resolve()
+            if path.is_file() and path != page.resolve():
+                linked.add(path)
+    return linked
+
+
+def test_every_file_under_docs_is_reached_from_the_readme():
+    """No orphans: following links from README.md through the pages reaches every file under docs/."""
+    reached, todo = set(), [(REPO / "README.md").resolve()]
+    while todo:
+        page = todo.pop()
+        for path in _linked_files(page) - reached:
+            reached.add(path)
+            if path.suffix == ".md":
+                todo.append(path)
+    files = [p.resolve() for p in (REPO / "docs").rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    assert (REPO / "docs" / "results.md").resolve() in files
+    orphans = sorted(p.relative_to(REPO).as_posix() for p in files if p not in reached)
+    assert not orphans, "files under docs/ that no link from README.md reaches:\n" + "\n".join(orphans)

@@ -1,6 +1,6 @@
 """FlyingThings3D-like scenes: many randomly shaped objects flying independently in front of a room.
 
-What FlyingThings3D is, measured on its train pairs after the 35 m cut (issue 11): static share
+What FlyingThings3D is, measured on its train pairs after the 35 m cut: static share
 median 0.62 (0.00-0.91), camera rotation median 2.5° (0.2-8.3°), translation median 0.20 m
 (0.03-1.9 m). Here a static room (floor, a back wall 20-40 m ahead, side walls, ceiling and a wall
 behind, so every pixel sees a surface) holds 10-25 boxes, spheres and cylinders of 0.3-3 m placed

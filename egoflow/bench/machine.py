@@ -18,7 +18,7 @@ from egoflow.bench.timing import median_time
 
 MATMUL_SIZE = 2048
 COPY_BYTES = 256 * 2**20
-# The published reference figures (docs/LATTICE_NOTES.md, issues 3 and 4) were measured on this
+# The published reference figures (docs/LATTICE_NOTES.md, docs/performance.md) were measured on this
 # project's 2-core machine kind without a speed marker: the marker of their day is unknown.
 REFERENCE_MARKER = "unknown"
 

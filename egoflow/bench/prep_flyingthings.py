@@ -2,8 +2,8 @@
 
 Raw pairs in the subset's formats (negative-disparity PFM, .flo, occlusion PNGs) are made from an
 analytic depth map and a rigid camera motion, so no dataset is needed. The reference converter's
-figure, measured on this machine kind on another day (issue 3), is printed beside ours: 75.6 ms per
-pair in one process. For bytes its format (two float32 .npy clouds, 7.5 MB per pair on the real
+figure, measured on this machine kind on another day (docs/performance.md), is printed beside ours:
+75.6 ms per pair in one process. For bytes its format (two float32 .npy clouds, 7.5 MB per pair on the real
 data) is sized in the same run for the bench's own points, which outnumber the real data's. The
 conversion is CPU work: ``device`` is ignored.
 """
@@ -31,7 +31,7 @@ from egoflow.bench.timing import median_time
 
 REFERENCE_MS_PER_PAIR = 75.6
 REFERENCE_MB_PER_PAIR = 7.5
-REFERENCE_NAME = "reference converter, one process, issue 3, this machine kind"
+REFERENCE_NAME = "reference converter, one process, this machine kind, another day"
 HEIGHT, WIDTH = 540, 960
 
 

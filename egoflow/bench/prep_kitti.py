@@ -2,7 +2,7 @@
 
 Published reference, printed beside ours: the reference preprocessing (HPLFlowNet's
 process_kitti.py, a Python loop over the pixels) took 720 ms per dense 1242×375 scene in one
-process on this project's 2-core machine kind, another day (figure from issue 4). Rows: the
+process on this project's 2-core machine kind, another day (docs/performance.md). Rows: the
 per-scene work without the HDF5 write (read 4 PNGs + the calibration, back-project, fit the pose,
 ground rule) as wall and as CPU time (the latter is what to compare when other jobs share the
 cores), then whole runs of the command's converter (all of that plus writing OUT/training.h5 with
@@ -24,7 +24,7 @@ from egoflow.bench.report import BenchRow
 from egoflow.bench.timing import median_time
 
 REFERENCE_MS_PER_SCENE = 720.0
-REFERENCE = "reference process_kitti.py, 1 process, issue 4, this machine kind"
+REFERENCE = "reference process_kitti.py, 1 process, this machine kind, another day"
 
 
 def scene_step(paths, options: KittiOptions):

@@ -1,7 +1,7 @@
 """`egoflow bench train`: one optimiser step (forward, both losses' passes, backward, Adam) of the
 training module, fast lattice ops against the plain reference ops measured in the same run.
 
-Rows (issue 19): tiny 4 x 512 hybrid K = 5, small 4 x 2048 hybrid K = 5, paper widths 1 x 8192 full
+Rows: tiny 4 x 512 hybrid K = 5, small 4 x 2048 hybrid K = 5, paper widths 1 x 8192 full
 K = 1; ``quick`` runs tiny 2 x 128 hybrid K = 2 only (a smoke run). Input: FlyingThings3D-like
 synthetic pairs (``egoflow prep synthetic --scenes flyingthings``, seed 7), sampled as training
 samples (``PairDataset``), float32, training mode (dropout on, the same masks for both paths).
