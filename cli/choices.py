@@ -23,8 +23,11 @@ class Variant(str, Enum):
 
 
 class Baseline(str, Enum):
+    """Non-learned methods: point-to-point ICP, zero flow, Neural Scene Flow Prior (paper settings, or bounded)."""
     icp = "icp"
     zero = "zero"
+    nsfp = "nsfp"
+    nsfp_fast = "nsfp-fast"
 
 
 class RawFormat(str, Enum):

@@ -57,7 +57,7 @@ def main(
     from egoflow.training.evaluation_run import TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
-        fail("give either a CHECKPOINT or --baseline icp|zero", code=2)
+        fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check)

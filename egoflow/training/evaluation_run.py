@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ import torch
 
 from data_prep.io._files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
+from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.prediction_files import write_predictions
 from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.training.refinement import plot_residual_vs_step, refinement_check
@@ -50,7 +52,14 @@ def _one_step_of_module(module):
     return lambda pc1, pc2: module(pc1, pc2, iters=1).iteration_poses[0]
 
 
-def baseline_predictor(name: str):
+NSFP_BASELINES = ("nsfp", "nsfp-fast")
+
+
+def baseline_predictor(name: str, seed: int = 0):
+    """``seed``: NSFP's initial weights (the same for every pair, so a pair's flow does not depend on its place)."""
+    if name in NSFP_BASELINES:
+        settings = settings_for(name, seed)
+        return lambda pc1, pc2: (nsfp_flow(pc1, pc2, settings), None)
     fn = {"icp": icp_flow, "zero": zero_flow}[name]
 
     def predict(pc1, pc2):
@@ -59,14 +68,20 @@ def baseline_predictor(name: str):
     return predict
 
 
+def _baseline_source(name: str, seed: int) -> dict:
+    if name in NSFP_BASELINES:
+        return {"baseline": name, "baseline_settings": dataclasses.asdict(settings_for(name, seed))}
+    return {"baseline": name}
+
+
 def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
               baseline: Optional[str] = None) -> list[EvaluationResult]:
     """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results."""
     dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=opts.seed, limit=opts.limit)
     runs = []  # (name, predictor, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, baseline_predictor(baseline), opts.out, None))
-        source = {"baseline": baseline}
+        runs.append((baseline, baseline_predictor(baseline, opts.seed), opts.out, None))
+        source = _baseline_source(baseline, opts.seed)
     else:
         module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
         default_k = module.config["model"]["iters_eval"]

@@ -118,7 +118,8 @@ def table4_grid(results: list[EvaluationResult], metric: str = "EPE3D") -> str:
             row.append("not run" if values is None else "–" if not values else
                        f"{np.mean(values):.3f}" + (f" ({len(values)} seeds)" if len(values) > 1 else ""))
         lines.append(f"| {mode} | " + " | ".join(row) + " |")
-    baselines = {r.name: r.means[metric] for r in results if r.name in ("icp", "zero") and metric in r.means}
+    baselines = {r.name: r.means[metric] for r in results if r.name in ("icp", "zero", "nsfp", "nsfp-fast")
+                 and metric in r.means}
     for name, value in baselines.items():
         lines.append(f"| {name} (baseline) | {value:.3f} |" + " |" * (len(columns) - 1))
     return "\n".join(lines) + "\n"
