@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Iterator, Optional, Sequence
 
 import torch
 from torch.utils.data import Dataset
@@ -52,6 +52,21 @@ class PairDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def __iter__(self) -> Iterator[dict]:
+        """Every sample, by index. Python's fallback iteration over ``__getitem__`` stops at the first
+        IndexError, so a malformed pair in the middle of a file would read as the end of the data."""
+        for i in range(len(self)):
+            try:
+                yield self[i]
+            except EgoflowError:
+                raise
+            except (IndexError, ValueError, RuntimeError) as err:  # numpy's and torch's shape errors: arrays
+                # of this pair that the sampling cannot use
+                store_i, pair_id = self.index[i]
+                raise DataFormatError(self.stores[store_i].path,
+                                      f"pair {pair_id} (pair {i} of {len(self)}): cannot be read as a sample "
+                                      f"({err})") from err
 
     def _generator(self, i: int) -> torch.Generator | None:
         # Training draws from the global torch RNG, which `seed_everything(workers=True)` seeds per worker and
