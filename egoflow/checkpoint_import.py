@@ -9,14 +9,13 @@ is loaded. Each lattice layer converts its own weights (``load_reference_state_d
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Mapping, Optional
 
 import torch
 from torch import Tensor, nn
 
-from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint
+from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.models.config import ModelConfig, load_model_config
 from egoflow.models.reference_layout import flow_reference_modules, pose_reference_modules, reference_state_dict_shapes
 
@@ -154,17 +153,8 @@ def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: 
     check_reference_layout(sd, cfg, str(source))
     model = EgoFlowNet(cfg)
     load_reference_model(model, sd, str(source))
-    output = Path(output)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=output.name + ".", suffix=".tmp", dir=output.parent)
-    os.close(fd)
-    try:
-        torch.save({"state_dict": model.state_dict(), "egoflow_config": cfg.to_dict(),
-                    "source": str(source)}, tmp)
-        os.replace(tmp, output)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    save_checkpoint({"state_dict": model.state_dict(), "egoflow_config": cfg.to_dict(), "source": str(source)},
+                    output)
     return model
 
 

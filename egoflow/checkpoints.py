@@ -1,4 +1,5 @@
-"""Safe checkpoint loading: the one function every checkpoint read in egoflow goes through.
+"""Safe checkpoint loading: the one function every checkpoint read in egoflow goes through; and the one
+every checkpoint write goes through (:func:`save_checkpoint`, whole or not at all).
 
 ``torch.load`` with ``weights_only=True`` unpickles only tensors, containers and plain values, so a
 downloaded checkpoint cannot run code. Our own checkpoints (Lightning's ``.ckpt`` with optimiser, loop and
@@ -13,6 +14,7 @@ from __future__ import annotations
 import os
 import pickle
 import re
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,24 @@ _UNREADABLE = (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, ValueEr
 
 class CheckpointError(EgoflowError, ValueError):
     """A checkpoint that is missing, unreadable, unsafe, foreign or does not fit the model; names the file."""
+
+
+def save_checkpoint(checkpoint: dict, path: str | os.PathLike) -> None:
+    """``torch.save`` into a temporary file in ``path``'s own folder, synced, then renamed over ``path``: a
+    crash or a kill leaves the earlier file whole. The folder matters: a temporary file elsewhere (another
+    file system) cannot be renamed into place, only copied, which rewrites ``path`` in place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as file:
+            torch.save(checkpoint, file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: bool = False) -> dict:

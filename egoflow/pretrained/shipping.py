@@ -6,10 +6,8 @@ import json
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
-import torch
-
 from egoflow import pretrained
-from egoflow.checkpoints import load_checkpoint
+from egoflow.checkpoints import load_checkpoint, save_checkpoint
 from egoflow.training.config import resolve_run_config
 from egoflow_base.errors import ConfigError
 
@@ -79,7 +77,7 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     slim = {"state_dict": ckpt["state_dict"], "hyper_parameters": {"config": config},
             "global_step": ckpt.get("global_step")}
     target = folder / f"{name}.ckpt"
-    torch.save(slim, target)
+    save_checkpoint(slim, target)
     training = _training(ckpt, wall_minutes)
     if earlier_stages:
         training["earlier_stages"] = [dict(stage) for stage in earlier_stages]

@@ -22,7 +22,7 @@ from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.io._files import write_atomic
 from egoflow import pretrained
-from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint
+from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
@@ -111,7 +111,7 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
                                  enable_version_counter=False)
         callbacks += [best, latest]
     else:
-        best = ModelCheckpoint(dirpath=checkpoints, filename="epoch-{epoch:03d}-{step:06d}", save_top_k=1,
+        best = ModelCheckpoint(dirpath=checkpoints, filename="{epoch:03d}-{step:06d}", save_top_k=1,
                                every_n_epochs=1, save_last=True, enable_version_counter=False)
         callbacks.append(best)  # after every epoch: --resume has a point
     extra = dict(trainer.extra)
@@ -258,7 +258,9 @@ class _ContinuedCSVLogger(CSVLogger):
 
 
 class _SafeCheckpointIO(TorchCheckpointIO):
-    """Lightning's own checkpoint reader (``--resume``) routed through :func:`load_checkpoint`."""
+    """Lightning's own checkpoint reader (``--resume``) routed through :func:`load_checkpoint`, and its
+    writer through :func:`save_checkpoint` (Lightning's own writes via a temporary file that fsspec puts in
+    the system's temporary folder: on another file system it is copied over ``last.ckpt`` in place)."""
 
     def __init__(self, trust: bool):
         super().__init__()
@@ -266,6 +268,11 @@ class _SafeCheckpointIO(TorchCheckpointIO):
 
     def load_checkpoint(self, path, map_location=None, weights_only=None) -> dict:
         return load_checkpoint(path, map_location=map_location or "cpu", trust=self.trust)
+
+    def save_checkpoint(self, checkpoint: dict, path, storage_options=None) -> None:
+        if storage_options is not None:
+            return super().save_checkpoint(checkpoint, path, storage_options)  # (which refuses them)
+        save_checkpoint(checkpoint, path)
 
 
 def record_init(config: dict, init: Optional[str | Path]) -> Optional[str | Path]:
