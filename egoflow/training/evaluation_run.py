@@ -5,9 +5,13 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Iterator, Optional, Sequence
 
 import torch
 
@@ -95,23 +99,73 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
                 "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,
                 "sampling": "pc1 and pc2 drawn independently" if opts.points is not None else "every point"}
-    results = []
-    for name, predictor, out_dir, k in runs:
-        result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
-                          keep=None if opts.save_predictions else opts.renders)
-        if opts.save_predictions:
-            write_predictions(result, out_dir / "predictions.h5")
-        write_result(result, out_dir, extra={**source, **protocol, "iters": k})
-        for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
-            plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
-                             out_dir / f"render_{pair_id}.png", title=f"{name}: pair {pair_id}")
-        results.append(result)
-    plot_error_histogram(results, opts.out / "epe3d_histogram.png")
-    steps = {r.name: r.steps for r in results if r.steps}
-    if steps:
-        plot_residual_vs_step(steps, opts.out / "residual_vs_step.png")
+    results = [evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
+                        keep=None if opts.save_predictions else opts.renders) for name, predictor, _, _ in runs]
+    check = None
     if opts.refinement_check and baseline is None and module.decomposed:
         check = refinement_check(_one_step_of_module(module), itertools.islice(dataset, opts.check_pairs),
                                  device=opts.device)
-        write_atomic(opts.out / "refinement_check.json", json.dumps({**source, **protocol, **check}, indent=2).encode())
+    # Every file is written into a staging folder beside the earlier evaluation's, then the two are
+    # swapped as a set: --out never mixes the outputs of two evaluations.
+    with staged_entries(opts.out) as stage:
+        for result, (name, _, out_dir, k) in zip(results, runs):
+            out_dir = stage / out_dir.relative_to(opts.out)
+            if opts.save_predictions:
+                write_predictions(result, out_dir / "predictions.h5")
+            write_result(result, out_dir, extra={**source, **protocol, "iters": k})
+            for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
+                plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
+                                 out_dir / f"render_{pair_id}.png", title=f"{name}: pair {pair_id}")
+        plot_error_histogram(results, stage / "epe3d_histogram.png")
+        steps = {r.name: r.steps for r in results if r.steps}
+        if steps:
+            plot_residual_vs_step(steps, stage / "residual_vs_step.png")
+        if check is not None:
+            write_atomic(stage / "refinement_check.json", json.dumps({**source, **protocol, **check},
+                                                                    indent=2).encode())
     return results
+
+
+# What one evaluation writes into --out (K1/, K5/ ... with several --iters): the next evaluation replaces
+# all of them as a set; any other file in the folder is kept.
+OUTPUT_ENTRIES = ("metrics.json", "per_pair.csv", "point_errors.npy", "predictions.h5", "refinement_check.json",
+                  "epe3d_histogram.png", "residual_vs_step.png", "render_*.png", "K[0-9]*", "total")
+
+
+@contextmanager
+def staged_entries(out: Path) -> Iterator[Path]:
+    """A staging folder inside ``out``; when the block succeeds, the :data:`OUTPUT_ENTRIES` in ``out`` are
+    replaced by the staged ones. A failure before or during the swap leaves ``out`` as it was (a folder
+    this call created is removed again)."""
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".egoflow-test-new-", dir=out))
+    old = Path(tempfile.mkdtemp(prefix=".egoflow-test-old-", dir=out))
+    set_aside, placed = [], []
+    try:
+        yield stage
+        for entry in sorted({p.name for pattern in OUTPUT_ENTRIES for p in out.glob(pattern)}):
+            os.replace(out / entry, old / entry)
+            set_aside.append(entry)
+        for entry in sorted(p.name for p in stage.iterdir()):
+            os.replace(stage / entry, out / entry)
+            placed.append(entry)
+    except BaseException:
+        for entry in placed:
+            _remove(out / entry)
+        for entry in set_aside:
+            os.replace(old / entry, out / entry)
+        shutil.rmtree(stage, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    shutil.rmtree(stage)
+    shutil.rmtree(old)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
