@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Optional
 
 import typer
@@ -94,6 +95,8 @@ def _root(
 
 
 def main() -> None:
+    # a file name that is not UTF-8 prints as escapes rather than ending the command after its work
+    sys.stdout.reconfigure(errors="backslashreplace")
     app()
 
 

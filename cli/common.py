@@ -24,7 +24,9 @@ def fail(message: str, code: int = 1) -> NoReturn:
 
 def command_line() -> str:
     """The full command line, recorded in outputs (`created_by`)."""
-    return " ".join(sys.argv)
+    from cli.outputs import shown
+
+    return " ".join(shown(arg) for arg in sys.argv)  # UTF-8 text for any file name
 
 
 def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:

@@ -61,7 +61,7 @@ def pairs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory, pairs):
-    """A real run of two steps (one epoch): config.yaml, logs/metrics.csv, checkpoints/{epoch-*, last}.ckpt."""
+    """A real run of two steps (one epoch): config.yaml, logs/metrics.csv, checkpoints/{epoch=*, last}.ckpt."""
     run = tmp_path_factory.mktemp("runs") / "run"
     result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "2", "--out", str(run)])
     assert result.exit_code == 0, result.output
@@ -202,7 +202,7 @@ def test_overwrite_replaces_the_whole_run(pairs, run_copy):
                                        "--overwrite"])
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in (run_copy / "checkpoints").iterdir())
-    assert names == ["epoch-epoch=000-step=000001.ckpt", "last.ckpt"]  # no last-v1.ckpt beside an old last.ckpt
+    assert names == ["epoch=000-step=000001.ckpt", "last.ckpt"]  # no last-v1.ckpt beside an old last.ckpt
     assert load_checkpoint(run_copy / "checkpoints" / "last.ckpt")["global_step"] == 1
     assert sorted(p.name for p in run_copy.iterdir()) == ["checkpoints", "config.yaml", "logs"]  # nothing kept aside
 

@@ -10,6 +10,7 @@ from typing import Optional
 import typer
 
 from cli.common import console, output_file, torch_device
+from cli.outputs import Output, check_outputs
 from egoflow.bench.registry import ALIASES, BENCHMARKS, resolve, run_benchmarks
 
 BenchName = Enum("BenchName", [(n, n) for n in [*BENCHMARKS, *ALIASES, "all"]], type=str)
@@ -24,6 +25,8 @@ def main(
 ) -> None:
     from egoflow.bench.report import print_rows
 
+    if json_out is not None:
+        check_outputs([Output("--json", json_out)])
     results = {}
     for result in run_benchmarks(resolve(name.value), device=device, repeats=repeats, quick=quick):
         print_rows(f"egoflow bench {result.name} ({device})", result.rows, console, machine=result.machine)

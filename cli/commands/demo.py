@@ -18,6 +18,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.common import console, fail, output_folder
+from cli.outputs import Output, check_outputs
 
 def _run(ctx: typer.Context, args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
@@ -54,6 +55,7 @@ def main(
     from egoflow import pretrained
 
     data, run, reports = out / "data", out / "run", out / "test"
+    check_outputs([Output("--out", out, folder=True)])
     if out.exists() and any(out.iterdir()) and not overwrite:
         fail(f"{out}: exists and is not empty; pass --overwrite or choose another --out")
     shipped = pretrained.get(model) if model in pretrained.names() else None

@@ -7,9 +7,11 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from cli.choices import Mode, Variant, value
 from cli.common import check_trainer_flags, checkpoint_path, console, fail, output_folder, positive, preset
+from cli.outputs import Output, check_outputs, shown
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
 _OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_train": "--iters"}
@@ -101,6 +103,10 @@ def main(
     if resume is not None and init is not None:
         raise typer.BadParameter("--resume continues a run with its own weights, --init starts a new run from "
                                  "another's: give one", param_hint="'--init'")
+    from egoflow.training.run_folder import RUN_ENTRIES
+
+    # --resume RUN/checkpoints/last.ckpt into RUN is the one input a run replaces: it continues it
+    check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)], [*data, *(val or []), init])
     train_options = {"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
                      "seed": seed, "precision": precision, "gradient_clip": gradient_clip}
     if lattice_gradient is not None:
@@ -119,12 +125,13 @@ def main(
     options = TrainerOptions(accelerator=accelerator, devices=_devices(devices), strategy=strategy,
                              num_nodes=num_nodes, extra=extra)
     console.print(f"[bold]egoflow fit[/] mode={cfg['train']['mode']} model={cfg['model']['name']} "
-                  f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {out}")
+                  f"variant={cfg['model']['variant']} K={cfg['model']['iters_train']} -> {escape(shown(out))}",
+                  soft_wrap=True, highlight=False)
     try:
         best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
                    overwrite=overwrite)
     except KeyboardInterrupt:
         last = out / "checkpoints" / "last.ckpt"
-        fail(f"interrupted; continue from the run's last checkpoint with --resume {last}" if last.is_file()
+        fail(f"interrupted; continue from the run's last checkpoint with --resume {shown(last)}" if last.is_file()
              else "interrupted before the first checkpoint: nothing was saved", code=130)
-    console.print(f"best checkpoint: {best}", soft_wrap=True, highlight=False)  # a path on one line
+    console.print(f"best checkpoint: {shown(best)}", soft_wrap=True, highlight=False)  # a path on one line

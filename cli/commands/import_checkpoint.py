@@ -9,6 +9,7 @@ import typer
 
 from cli.choices import Variant, value
 from cli.common import console, output_file, preset
+from cli.outputs import Output, check_outputs, shown
 
 
 def main(
@@ -28,8 +29,10 @@ def main(
 ) -> None:
     from egoflow.checkpoint_import import import_published
 
+    check_outputs([Output("OUTPUT", output)], [source, model if model.endswith((".yaml", ".yml")) else None])
+
     net, cfg, mapped = import_published(source, output, model, variant=value(variant), iters_train=iters_train,
                                         iters_eval=iters_eval, trusted=trust_checkpoint)
     count = sum(p.numel() for p in net.parameters())
-    console.print(f"wrote {output}: {cfg.name} widths, variant {cfg.variant}, {count:,} parameters "
+    console.print(f"wrote {shown(output)}: {cfg.name} widths, variant {cfg.variant}, {count:,} parameters "
                   f"({mapped} reference tensors mapped)")

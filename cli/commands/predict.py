@@ -10,6 +10,7 @@ import typer
 
 from cli.choices import Frame
 from cli.common import checkpoint_path, console, fail, output_file, parse_points, torch_device
+from cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
 
@@ -46,6 +47,7 @@ def main(
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
+    check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
 
     from egoflow.api import MIN_POINTS, load_model
 
@@ -69,7 +71,7 @@ def main(
     write_prediction(out, clouds[0][result.indices], result, name=f"{model.source} {pc1.name} -> {pc2.name}",
                      pair_id=pc1.stem)
     speed = np.linalg.norm(result.flow, axis=1)
-    console.print(f"{out}: flow of {len(result.flow)} of {len(clouds[0])} points of {pc1} "
+    console.print(f"{shown(out)}: flow of {len(result.flow)} of {len(clouds[0])} points of {shown(pc1)} "
                   f"(|flow| median {np.median(speed):.3f}, max {speed.max():.3f}), "
                   + ("pose after K={}: rotation {:.3f} deg, translation {:.3f}".format(
                       result.iters, *rotation_angle_and_translation(result.pose))
@@ -85,4 +87,5 @@ def _predict_pair_file(model, dataset, data: Path, out: Path, points, iters, see
             yield sample["pair_id"], cloud, result.flow, result.pose if result.decomposed else None
 
     write_prediction_pairs(f"{model.source} on {data}", pairs(), out)
-    console.print(f"{out}: predictions for {len(dataset)} pairs of {data}", soft_wrap=True, highlight=False)
+    console.print(f"{shown(out)}: predictions for {len(dataset)} pairs of {shown(data)}", soft_wrap=True,
+                  highlight=False)

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from cli.choices import Pairing, SplitChoice
 from cli.common import command_line, compression_name, console, err_console, fail, positive
+from cli.outputs import PAIR_FILES, Output, check_outputs
 
 
 def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:
@@ -58,6 +59,8 @@ def main(
     """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
     from data_prep.flyingthings.prepare import convert_flyingthings, settings_from_preset
 
+    check_outputs([Output("--out", out, folder=True, entries=PAIR_FILES)],
+                  [subset_root, camera_data, unused_files, preset if Path(preset).is_file() else None])
     settings = settings_from_preset(preset, focal=focal, cx=cx, cy=cy, max_depth=max_depth, compression=compression,
                                     pairing=pose_pairing.value, require_pose=require_pose, workers=workers,
                                     skip_bad=skip_bad, overwrite=overwrite, shard=shard)

@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from cli.common import command_line, compression_name, console, err_console, fail
+from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.hplflownet import HplOptions, SplitReport, convert_hplflownet
 from data_prep.hplflownet.layout import DATASETS
 
@@ -41,6 +42,7 @@ def main(
     dataset = dataset.value
     if dataset != "kitti" and (calib is not None or all_scenes or keep_ground):
         fail("--calib, --all-scenes and --keep-ground apply to --dataset kitti only")
+    check_outputs([Output("--out", out, folder=True, entries=PAIR_FILES)], [root, calib])
     options = HplOptions(root=root, dataset=dataset, out=out, calib=calib, all_scenes=all_scenes,
                          keep_ground=keep_ground, workers=workers, limit=limit, skip_bad=skip_bad,
                          overwrite=overwrite, compression=compression)

@@ -11,6 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cli.common import command_line, compression_name, console, err_console, fail, positive
+from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
 from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y
@@ -44,6 +45,7 @@ def main(
     background, remove the ground, and write one pair per scene."""
     if ground_y is not None and ground_plane is not None:
         fail("--ground-y and --ground-plane are alternatives; give one of them")
+    check_outputs([Output("--out", out, folder=True, entries=PAIR_FILES)], [kitti_root, calib, mapping])
     rule = GroundRule(plane_height=ground_plane,
                       y_threshold=PUBLISHED_GROUND_Y if ground_y is None else ground_y, keep=keep_ground)
     options = KittiOptions(root=kitti_root, out=out, calib=calib, mapping=mapping, all_scenes=all_scenes,

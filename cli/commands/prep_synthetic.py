@@ -13,10 +13,12 @@ from typing import Optional
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import RawFormat, Scenes, Size
 from cli.common import command_line, console, err_console, fail
+from cli.outputs import Output, check_outputs, shown
 from data_prep.errors import DataFormatError
 from data_prep.store import rotation_angle_and_translation
 from data_prep.synthetic.pairs import empty_splits, too_few_pairs
@@ -44,6 +46,7 @@ def main(
     """Render synthetic scenes: HDF5 pairs by default, or a raw FlyingThings3D / KITTI tree."""
     if raw is None and empty_splits(pairs or DEFAULT_PAIRS, val_fraction):
         raise typer.BadParameter(too_few_pairs(pairs or DEFAULT_PAIRS, val_fraction), param_hint="'--pairs'")
+    check_outputs([Output("OUT", out, folder=True)])
     started = time.perf_counter()
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                         console=err_console, transient=True)
@@ -69,7 +72,8 @@ def main(
         console.print(_flyingthings_table(truth, scenes.value, seed))
     else:
         console.print(_kitti_table(truth, seed))
-    console.print(f"[green]done[/] in {time.perf_counter() - started:.1f} s: {out}", highlight=False)
+    console.print(f"[green]done[/] in {time.perf_counter() - started:.1f} s: {escape(shown(out))}", highlight=False,
+                  soft_wrap=True)
 
 
 def _pairs_table(summaries, title: str) -> Table:

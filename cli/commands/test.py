@@ -11,6 +11,7 @@ from rich.table import Table
 
 from cli.choices import Baseline, value
 from cli.common import checkpoint_path, console, fail, output_folder, parse_points, torch_device
+from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.training.config import DataConfig
 
@@ -54,10 +55,11 @@ def main(
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
 ) -> None:
-    from egoflow.training.evaluation_run import TestOptions, run_tests
+    from egoflow.training.evaluation_run import OUTPUT_ENTRIES, TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
+    check_outputs([Output("--out", out, folder=True, entries=OUTPUT_ENTRIES)], [checkpoint, *data])
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check)
@@ -78,4 +80,5 @@ def main(
                       "(`proj`, e.g. a KITTI import without --calib): EPE2D and Acc2D "
                       + ("are left out." if without_camera == len(results[0].per_pair) else
                          "average over the other pairs."))
-    console.print(f"written: {out}/metrics.json, per_pair.csv, epe3d_histogram.png, render_*.png")
+    console.print(f"written: {escape(shown(out))}/metrics.json, per_pair.csv, epe3d_histogram.png, render_*.png",
+                  soft_wrap=True, highlight=False)
