@@ -322,6 +322,25 @@ def test_fit_names_its_checkpoints_without_a_doubled_word(pairs, tmp_path):
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["epoch=000-step=000002.ckpt", "last.ckpt"]
 
 
+def test_a_run_saved_under_the_older_checkpoint_name_resumes(pairs, tmp_path):
+    run = tmp_path / "run"
+    assert runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "2", "--out", str(run)]).exit_code == 0
+    checkpoints = run / "checkpoints"
+    new, old = checkpoints / "epoch=000-step=000002.ckpt", checkpoints / "epoch-epoch=000-step=000002.ckpt"
+    new.rename(old)  # as runs saved with the name "epoch-{epoch}-{step}" hold it, and their callback state
+    last = torch.load(checkpoints / "last.ckpt", weights_only=True)
+    for state in last["callbacks"].values():
+        for key, value in state.items():
+            if value == str(new):
+                state[key] = str(old)
+    torch.save(last, checkpoints / "last.ckpt")
+    result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "4", "--out", str(run),
+                                       "--resume", str(checkpoints / "last.ckpt")])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["epoch=001-step=000004.ckpt", "last.ckpt"]
+    assert torch.load(checkpoints / "last.ckpt", weights_only=True)["global_step"] == 4
+
+
 # --- test --out holds one evaluation ----------------------------------------------------------------------
 
 def test_a_reused_test_out_holds_only_the_latest_evaluation(checkpoint, pairs, tmp_path):
