@@ -104,9 +104,9 @@ def check_outputs(outputs: Sequence[Output], inputs: Sequence[Optional[str | os.
             for file in _files_under(target):
                 same = identities.get(_identity(file))
                 if same is not None:
-                    where = "is" if file == target else f"holds {shown(file)}, which is"
-                    raise typer.BadParameter(f"{shown(target)} {where} the input {shown(same)}: an output "
-                                             "never replaces an input (choose another path)",
+                    what = "is" if file == target else f"holds {shown(file)}, which is"
+                    raise typer.BadParameter(f"{shown(target)} {what} the same file as the input {shown(same)}: "
+                                             "an output never replaces an input (choose another path)",
                                              param_hint=f"'{out.option}'")
     for out in outputs:
         folder = _nearest_existing(out.path if out.folder else out.path.parent)

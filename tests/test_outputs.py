@@ -167,6 +167,17 @@ def test_prep_and_import_never_replace_an_input(checkpoint, tmp_path):
 
 # --- an output that cannot be written, or whose name is not UTF-8: refused before any work -----------------
 
+def _no_work(monkeypatch):
+    import cli.commands.bench
+    import egoflow.training.learning_check
+    import egoflow.training.run
+
+    monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(egoflow.training.learning_check, "run_learning_check",
+                        lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(cli.commands.bench, "run_benchmarks", lambda *a, **k: pytest.fail("bench started"))
+
+
 def _commands(checkpoint, pairs, tmp_path, out):
     np.save(tmp_path / "c.npy", np.random.default_rng(0).uniform(1, 10, (200, 3)).astype(np.float32))
     return {
@@ -177,16 +188,17 @@ def _commands(checkpoint, pairs, tmp_path, out):
         "fit": FIT + ["--data", str(pairs), "--max-steps", "1", "--out", f"{out}/run"],
         "prep synthetic": ["prep", "synthetic", f"{out}/synth", "--pairs", "2", "--points", "300"],
         "import-checkpoint": ["import-checkpoint", str(checkpoint), f"{out}/x.ckpt"],
+        "check-learning": ["check-learning", "--data", str(pairs), "--steps", "1", "--out", f"{out}/check"],
+        "bench --json": ["bench", "lattice", "--quick", "--repeats", "1", "--json", f"{out}/rows.json"],
+        "demo": ["demo", "--out", f"{out}/demo"],
     }
 
 
 @pytest.mark.parametrize("command", ["predict", "predict --data", "test", "fit", "prep synthetic",
-                                     "import-checkpoint"])
+                                     "import-checkpoint", "check-learning", "bench --json", "demo"])
 def test_an_out_that_cannot_be_written_is_one_line_before_any_work(checkpoint, pairs, tmp_path, no_model,
                                                                    monkeypatch, command):
-    import egoflow.training.run
-
-    monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
+    _no_work(monkeypatch)
     result = runner.invoke(app, _commands(checkpoint, pairs, tmp_path, UNWRITABLE)[command])
     assert result.exit_code == 1, result.output
     line = _error_line(result)
@@ -204,12 +216,11 @@ def test_a_read_only_folder_is_refused(checkpoint, pairs, tmp_path, no_model):
         (tmp_path / "ro").chmod(0o755)
 
 
-@pytest.mark.parametrize("command", ["predict", "test", "fit", "prep synthetic", "import-checkpoint"])
+@pytest.mark.parametrize("command", ["predict", "test", "fit", "prep synthetic", "import-checkpoint",
+                                     "check-learning", "demo"])
 def test_a_name_that_is_not_utf8_is_refused_before_any_work(checkpoint, pairs, tmp_path, no_model, monkeypatch,
                                                             command):
-    import egoflow.training.run
-
-    monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
+    _no_work(monkeypatch)
     odd = tmp_path / os.fsdecode(b"caf\xe9")  # Latin-1, not UTF-8
     args = _commands(checkpoint, pairs, tmp_path, odd)[command]
     before = sorted(os.listdir(tmp_path))

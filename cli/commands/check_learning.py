@@ -11,6 +11,7 @@ from rich.table import Table
 
 from cli.choices import Mode, Variant, value
 from cli.common import check_trainer_flags, console, fail, output_folder, preset
+from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 
 
@@ -44,7 +45,10 @@ def main(
 ) -> None:
     from egoflow.training.learning_check import DEFAULT_STEPS, check_run_config, run_learning_check
     from egoflow.training.run import TrainerOptions
+    from egoflow.training.run_folder import RUN_ENTRIES
 
+    check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)],
+                  [data, *(name for name in (config, model) if name is not None and Path(name).is_file())])
     check_trainer_flags(accelerator, "auto")
     steps = steps or DEFAULT_STEPS
     cfg = check_run_config(
@@ -52,8 +56,8 @@ def main(
         data={"num_points": points}, model=model,
         model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
     console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {cfg['train']['batch_size']} from "
-                  f"{data}, mode={cfg['train']['mode']} model={cfg['model']['name']} "
-                  f"K={cfg['model']['iters_train']}, {steps} steps -> {out}")
+                  f"{escape(shown(data))}, mode={cfg['train']['mode']} model={cfg['model']['name']} "
+                  f"K={cfg['model']['iters_train']}, {steps} steps -> {escape(shown(out))}", soft_wrap=True, highlight=False)
     result = run_learning_check(cfg, data, out, batches, TrainerOptions(accelerator=accelerator, devices=1),
                                 threshold=threshold, overwrite=overwrite)
     table = Table(title=f"learning check on the {result.pairs} training pairs")
@@ -64,7 +68,7 @@ def main(
             table.add_row(escape(METRIC_LABELS[key]), f"{result.zero[key]:.4f}", f"{result.trained[key]:.4f}",
                           f"{result.ratio(key):.2f}", f"<= {threshold:g}" if key in result.checked else "")
     console.print(table)
-    console.print(f"training curve: {out / 'logs' / 'metrics.csv'}")
+    console.print(f"training curve: {escape(shown(out / 'logs' / 'metrics.csv'))}", soft_wrap=True, highlight=False)
     if not result.passed:
         fail(f"learning check failed: {', '.join(result.missed)} not at most {threshold:g} of zero motion after "
              f"{steps} steps")

@@ -106,7 +106,8 @@ def main(
     from egoflow.training.run_folder import RUN_ENTRIES
 
     # --resume RUN/checkpoints/last.ckpt into RUN is the one input a run replaces: it continues it
-    check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)], [*data, *(val or []), init])
+    yaml_files = [name for name in (config, model) if name is not None and Path(name).is_file()]
+    check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)], [*data, *(val or []), init, *yaml_files])
     train_options = {"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
                      "seed": seed, "precision": precision, "gradient_clip": gradient_clip}
     if lattice_gradient is not None:
