@@ -326,11 +326,18 @@ def test_a_failed_checkpoint_write_leaves_the_old_one_whole(tmp_path, monkeypatc
     assert path.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["last.ckpt"]
 
 
-def test_fit_names_its_checkpoints_without_a_doubled_word(pairs, tmp_path):
+def test_fit_saves_every_checkpoint_through_the_atomic_writer_without_a_doubled_word(pairs, tmp_path,
+                                                                                      monkeypatch):
+    import egoflow.training.run
+
+    saved, real = [], egoflow.training.run.save_checkpoint
+    monkeypatch.setattr(egoflow.training.run, "save_checkpoint",
+                        lambda checkpoint, path: (saved.append(os.path.basename(path)), real(checkpoint, path)))
     run = tmp_path / "run"
     result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "2", "--out", str(run)])
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["epoch=000-step=000002.ckpt", "last.ckpt"]
+    names = sorted(p.name for p in (run / "checkpoints").iterdir())
+    assert names == ["epoch=000-step=000002.ckpt", "last.ckpt"] and sorted(set(saved)) == names
 
 
 def test_a_run_saved_under_the_older_checkpoint_name_resumes(pairs, tmp_path):
