@@ -6,7 +6,7 @@ and ``pc1 + f(pc1) - g(pc1 + f(pc1))`` is pulled onto pc1 by the same distance. 
 the loss; the flow returned is the one of the lowest loss seen. No label is read.
 
 :data:`PAPER` holds the authors' settings for FlyingThings3D (their released command); :data:`FAST` is a bounded
-variant (the paper's 2048 fitting points, at most 20 s of optimisation per pair). docs/guide/evaluation.md
+variant (the paper's 2048 fitting points, at most 20 s of CPU time per pair). docs/guide/evaluation.md
 sets both against the paper.
 
 Nearest neighbours come from small_gicp's exact KD-tree (built on the detached points each step, a few ms at
@@ -43,7 +43,7 @@ class NSFPSettings:
     truncation: float = 2.0           # squared NN distances (m²) at or above this count 0 in the Chamfer mean
     backward: bool = True             # the cycle term with its backward network
     fit_points: Optional[int] = None  # fit on this many points drawn from each cloud (None: all); flow at all
-    max_seconds: Optional[float] = None  # wall-clock cap on the optimisation (None: none)
+    max_seconds: Optional[float] = None  # cap on the fit's CPU time, all threads (None: none)
     seed: int = 0                     # initial weights (and the fitting-point draw)
     num_threads: int = 1              # KD-tree build and search
 
@@ -132,8 +132,11 @@ def _draw(points: Tensor, count: Optional[int], generator: torch.Generator) -> T
 
 
 def nsfp_fit(pc1: Tensor, pc2: Tensor, settings: NSFPSettings = PAPER,
-             clock: Callable[[], float] = time.perf_counter) -> NSFPFit:
-    """Fit NSFP to one pair, ``pc1`` (N, 3) and ``pc2`` (M, 3); ``clock`` times ``max_seconds``."""
+             clock: Callable[[], float] = time.process_time) -> NSFPFit:
+    """Fit NSFP to one pair, ``pc1`` (N, 3) and ``pc2`` (M, 3); ``clock`` times ``max_seconds``.
+
+    The cap counts this process's CPU time, not the wall clock: on an idle CPU it bounds the wall time
+    too (more so with several threads), and on a shared one the fit is not cut short by other programs."""
     start = clock()
     dtype = pc1.dtype if pc1.is_floating_point() else torch.float32
     with torch.random.fork_rng(devices=[]), torch.enable_grad():  # seeded without moving the caller's RNG
