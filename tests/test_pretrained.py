@@ -63,7 +63,54 @@ def test_ship_resolve_and_list(tmp_path, shelf):
     listed = runner.invoke(app, ["pretrained", "--names"])
     assert listed.exit_code == 0 and listed.output.split() == ["toy"]
     table = runner.invoke(app, ["pretrained"])
-    assert table.exit_code == 0 and "toy" in table.output and "0.5000" in table.output
+    assert table.exit_code == 0 and "toy" in table.output and "0.500" in table.output
+
+
+def _lines_at(columns: int, *args: str) -> list[str]:
+    """`egoflow pretrained ARGS` in a terminal of that many columns (rich reads COLUMNS at start-up)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "COLUMNS": str(columns), "PYTHONPATH": str(root)}
+    done = subprocess.run([sys.executable, "-m", "cli.app", "pretrained", *args], capture_output=True, text=True,
+                          env=env, cwd=root, check=True)
+    return done.stdout.splitlines()
+
+
+@pytest.mark.parametrize("columns", [80, 100])
+def test_the_list_reads_in_a_narrow_terminal(columns):
+    lines = _lines_at(columns)
+    assert lines and max(len(line) for line in lines) <= columns
+    for name in pretrained.names():  # each name whole on one line, its headline EPE3D beside it
+        row = next(line for line in lines if name in line)
+        assert f"{pretrained.get(name).card['metrics']['EPE3D']:.3f}" in row
+    header = next(line for line in lines if "what it is" in line)
+    assert "EPE3D [m]" in header  # the unit survives (not read as markup)
+    words = [cell.strip() for line in lines for cell in line.split("│")[1:-1] if cell.strip()]
+    assert all(len(word) >= 3 for word in words), "a cell was cut into slivers"
+
+
+def test_wide_and_json_show_every_field(tmp_path, shelf, monkeypatch):
+    from rich.console import Console
+
+    from cli.commands import pretrained as command
+
+    run, _ = _run_dir(tmp_path)
+    card = ship(run, "a-model-with-a-long-name", "ft-hybrid-k5-conv", "40 toy pairs [seed 3]", "10 toy pairs").card
+    monkeypatch.setattr(command, "console", Console(width=80))
+    short = runner.invoke(app, ["pretrained"])
+    assert short.exit_code == 0 and max(map(len, short.output.splitlines())) <= 80
+    assert "a-model-with-a-long-name" in short.output and "40 toy pairs" not in short.output
+    wide = runner.invoke(app, ["pretrained", "--wide"])
+    row = next(line for line in wide.output.splitlines() if "a-model-with-a-long-name" in line)
+    assert "40 toy pairs [seed 3]" in row and "0.5000" in row and "1.0000" in row  # one line, every column
+    listed = runner.invoke(app, ["pretrained", "--json"])
+    assert listed.exit_code == 0 and json.loads(listed.output) == [card]
+    both = runner.invoke(app, ["pretrained", "--json", "--wide"])
+    assert both.exit_code == 2 and "at most one of" in both.output
 
 
 def test_card_holds_every_protocol_its_baselines_and_budget(tmp_path, shelf):
