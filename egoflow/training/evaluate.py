@@ -142,9 +142,40 @@ def plot_error_histogram(results: list[EvaluationResult], path: Path, bins: int 
     plt.close(fig)
 
 
+def robust_limits(values: np.ndarray, share: float = 0.9, margin: float = 0.15, least: float = 0.5) -> np.ndarray:
+    """(k, 2) plot limits of (N, k) ``values``: per column, the shortest interval that holds ``share`` of
+    the values (the bulk, wherever it lies), widened by ``margin`` of its span on each side and to at
+    least ``least`` in all. A few far points (a wall 25 m behind a scene that lies within 3 m) then fall
+    outside the frame instead of shrinking the scene to a dot; where the wall is most of the cloud, it
+    is the bulk. Non-finite rows are ignored."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values).all(axis=1)]
+    if len(values) == 0:
+        return np.tile([-least / 2, least / 2], (values.shape[1], 1))
+    ordered = np.sort(values, axis=0)
+    count = max(1, int(np.ceil(share * len(ordered))))
+    spans = ordered[count - 1:] - ordered[:len(ordered) - count + 1]  # every window of `count` sorted values
+    first = spans.argmin(axis=0)
+    columns = np.arange(values.shape[1])
+    lo, hi = ordered[first, columns], ordered[first + count - 1, columns]
+    pad = np.maximum((hi - lo) * margin, (least - (hi - lo)) / 2)
+    return np.stack([lo - pad, hi + pad], axis=1)
+
+
+def _camera_view(points: np.ndarray) -> np.ndarray:
+    """(N, 2) image-plane coordinates seen from the first camera (right, up: -x/z, y/z; HPL frame);
+    points behind or at the camera are NaN."""
+    z = points[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        view = np.stack([-points[:, 0] / z, points[:, 1] / z], axis=1)
+    view[~(z > 0.1)] = np.nan
+    return view
+
+
 def plot_qualitative(pc1: Tensor, flow_pred: Tensor, flow_gt: Tensor, path: Path, title: str = "") -> None:
-    """The paper's qualitative render, seen from above: pc1 blue; pc1 + predicted flow green where
-    Acc3D relax holds; pc1 + true flow red where it fails."""
+    """The paper's qualitative render: pc1 blue; pc1 + predicted flow green where Acc3D relax holds;
+    pc1 + true flow red where it fails. Two panels, each framed by the bulk of the points
+    (:func:`robust_limits`): the first camera's view, and a top view."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -152,18 +183,33 @@ def plot_qualitative(pc1: Tensor, flow_pred: Tensor, flow_gt: Tensor, path: Path
 
     good = metrics.accurate_relax(flow_pred, flow_gt).cpu().numpy()
     pc1, flow_pred, flow_gt = (t.detach().cpu().numpy() for t in (pc1, flow_pred, flow_gt))
-    fig, ax = plt.subplots(figsize=(6, 6))
-    ax.scatter(-pc1[:, 0], pc1[:, 2], s=0.3, c="tab:blue", label="pc1")
-    warped = pc1 + flow_pred
-    ax.scatter(-warped[good, 0], warped[good, 2], s=0.3, c="tab:green", label="pc1 + predicted (accurate)")
-    target = pc1 + flow_gt
-    ax.scatter(-target[~good, 0], target[~good, 2], s=0.3, c="tab:red", label="pc1 + true (missed)")
-    ax.set_xlabel("x right [m]")
-    ax.set_ylabel("z forward [m]")
-    ax.set_aspect("equal")
-    ax.set_title(title or f"Acc3D relax {good.mean():.2%}")
-    ax.legend(markerscale=10, fontsize=8, loc="upper right")
-    fig.tight_layout()
+    layers = ((pc1, "tab:blue", "pc1"), ((pc1 + flow_pred)[good], "tab:green", "pc1 + predicted (accurate)"),
+              ((pc1 + flow_gt)[~good], "tab:red", "pc1 + true (missed)"))
+    size = float(np.clip(4000 / max(len(pc1), 1), 0.3, 6.0))  # 512 points stay visible, 8192 do not blot
+    # The camera's view is bounded by its field of view: most of it is kept; a top view reaches as far as
+    # the farthest wall, so it is cropped to the bulk.
+    panels = (("first camera's view", _camera_view, "right (x / z)", "up (y / z)", 0.98),
+              ("top view", lambda p: np.stack([-p[:, 0], p[:, 2]], axis=1), "x right [m]", "z forward [m]", 0.9))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2))
+    for ax, (name, project, xlabel, ylabel, share) in zip(axes, panels):
+        everything = project(np.concatenate([pc1, pc1 + flow_pred, pc1 + flow_gt]))
+        (x0, x1), (y0, y1) = robust_limits(everything, share=share, least=0.05 if share > 0.95 else 0.5)
+        for points, colour, label in layers:
+            xy = project(points)
+            ax.scatter(xy[:, 0], xy[:, 1], s=size, c=colour, label=label, linewidths=0)
+        inside = ((everything[:, 0] >= x0) & (everything[:, 0] <= x1) & (everything[:, 1] >= y0)
+                  & (everything[:, 1] <= y1)).mean()
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{name} ({inside:.0%} of the points in frame)", fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, markerscale=max(1.0, 12 / size ** 0.5), fontsize=9,
+               frameon=False)
+    fig.suptitle(f"{title + ': ' if title else ''}Acc3D relax {good.mean():.1%}")
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
