@@ -27,6 +27,7 @@ from cli.commands import (
     prep_synthetic,
     pretrained,
     test,
+    view,
 )
 
 
@@ -73,6 +74,8 @@ app.command("check-learning", help="Train on a few pairs and score them against 
     check_learning.main)
 app.command("test", help="Evaluate a checkpoint with the paper's metrics.")(test.main)
 app.command("predict", help="Scene flow, ego-motion and non-rigid flow for your own pair of clouds.")(predict.main)
+app.command("view", help="Interactive HTML pages of evaluated pairs: clouds, predicted flow, metrics, ego-motion.")(
+    view.main)
 app.command("demo", help="Generate synthetic data, train a tiny model briefly, evaluate it.")(demo.main)
 app.command("bench", help="Run a benchmark (lattice, bcl, ...) against its baseline.")(bench.main)
 app.command("pretrained", help="List the models shipped inside the package (pretrained:NAME).")(pretrained.main)

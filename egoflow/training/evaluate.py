@@ -38,6 +38,8 @@ class Prediction:
     flow: np.ndarray
     flow_gt: np.ndarray
     pose: Optional[np.ndarray]
+    pc2: Optional[np.ndarray] = None        # the second cloud as evaluated (`egoflow view` draws it)
+    pose_gt: Optional[np.ndarray] = None    # the pair's true relative pose, where it has one
 
 
 @dataclass
@@ -86,9 +88,10 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
             rows.append({"pair_id": sample["pair_id"], **row, "seconds": elapsed})
             if keep is None or len(kept) < keep:
-                kept[sample["pair_id"]] = Prediction(pc1[0].cpu().numpy(), flow[0].cpu().numpy(),
-                                                     flow_gt.cpu().numpy(),
-                                                     None if pose is None else pose[0].cpu().double().numpy())
+                kept[sample["pair_id"]] = Prediction(
+                    pc1[0].cpu().numpy(), flow[0].cpu().numpy(), flow_gt.cpu().numpy(),
+                    None if pose is None else pose[0].cpu().double().numpy(), pc2[0].cpu().numpy(),
+                    sample["pose"].double().numpy() if bool(sample["has_pose"]) else None)
             bar.advance(task)
     if not rows:
         raise ValueError(f"{name}: nothing to evaluate (empty data set)")
