@@ -5,7 +5,8 @@ configs, scripts, tests, README.md and docs/ itself exists, every cited DATA_SPE
 heading exists, every relative link of README.md and docs/**/*.md reaches an existing file and heading, and
 nothing points at a ``shared`` folder outside the repository.
 
-README.md is the front door: at most 200 lines, the test command exactly as ``.ci/run`` runs it, one row of
+README.md is the front door: at most 200 lines, first the two commands of ``./dev`` (demo, tests), the test
+command exactly as ``.ci/run`` runs it, one row of
 its command table for every ``egoflow`` command, and, like every page of docs/ and every config, no words
 from the project's history (issue numbers, work sessions, stops, lent machines); the Python sources carry no
 issue numbers or stops either. Every file under docs/ is reached by links from README.md, so none is an orphan.
@@ -198,6 +199,28 @@ def test_readme_shows_the_ci_test_command():
         elif fenced:
             shown.append(line.strip())
     assert command in shown, f"README.md does not show .ci/run's test command {command!r} on a line of its own"
+
+
+def test_readme_starts_with_two_commands_that_install_demo_and_test():
+    """The first code block takes a machine with only Python to the demo's table and a passing suite: two
+    commands of ./dev, which installs what they need; the second is .ci/run's own test command."""
+    lines, fenced, blocks = (REPO / "README.md").read_text(encoding="utf-8").splitlines(), False, [[]]
+    for line in lines:
+        if FENCE.match(line.strip()):
+            fenced = not fenced
+            if not fenced:
+                blocks.append([])
+        elif fenced:
+            blocks[-1].append(line.split("#")[0].strip())
+    first = [command for command in blocks[0] if command]
+    run = (REPO / ".ci" / "run").read_text().splitlines()
+    marker = next(i for i, line in enumerate(run) if "exactly as README.md shows it" in line)
+    assert first == ["./dev demo", next(line.strip() for line in run[marker + 1:] if line.strip())]
+    dev = (REPO / "dev").read_text()
+    assert (REPO / "dev").stat().st_mode & 0o111, "./dev is not executable"
+    for step in ("python3 -m venv", "pip install -q torch==2.13.0", "-c constraints.txt -e \".[test]\"",
+                 "demo) shift; exec egoflow demo", "test) shift; exec pytest -q"):
+        assert step in dev, f"./dev lacks {step!r}"
 
 
 def _commands(group, prefix=()) -> list[str]:

@@ -42,10 +42,12 @@ def test_every_dependency_has_an_exact_pin():
 
 
 def test_torch_pin_matches_what_ci_installs_first():
-    run = (REPO / ".ci" / "run").read_text()
-    installed = re.search(r"pip install -q torch==(\S+)", run).group(1)
+    """.ci/run installs through ./dev (as the README's first commands do): torch first, then the pins."""
+    assert re.search(r"^\./dev ", (REPO / ".ci" / "run").read_text(), re.MULTILINE)
+    dev = (REPO / "dev").read_text()
+    installed = re.search(r"pip install -q torch==(\S+)", dev).group(1)
     assert _pins()["torch"] == installed
-    assert "-c constraints.txt" in run
+    assert dev.index("torch==") < dev.index("-c constraints.txt")
 
 
 def test_no_test_module_imports_another():
