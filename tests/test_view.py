@@ -95,7 +95,7 @@ def test_view_of_a_total_model_a_baseline_and_refusals(tmp_path, write_pairs, ti
     result = runner.invoke(app, ["view", str(total), "--data", str(pairs), "--pairs", "1", "--points", "64",
                                  "--out", str(tmp_path / "t")])
     assert result.exit_code == 0, result.output
-    assert "no ego-motion is predicted" in (tmp_path / "t" / "view_0000000.html").read_text(encoding="utf-8")
+    assert "predicts no ego-motion" in (tmp_path / "t" / "view_0000000.html").read_text(encoding="utf-8")
     result = runner.invoke(app, ["view", "--baseline", "zero", "--data", str(pairs), "--points", "64",
                                  "--out", str(tmp_path / "z")])
     assert result.exit_code == 0 and len(list((tmp_path / "z").glob("view_*.html"))) == 2

@@ -32,7 +32,7 @@ def main(
     from egoflow.training.pair_view import ViewOptions, write_views
 
     if (checkpoint is None) == (baseline is None):
-        fail("give either a CHECKPOINT or --baseline icp|zero", code=2)
+        fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
     opts = ViewOptions(data=data, out=out, pairs=pairs, points=points, seed=seed, device=device, iters=iters,
                        trust_checkpoint=trust_checkpoint)
     pages = write_views(opts, checkpoint, baseline=value(baseline))

@@ -48,7 +48,7 @@ def write_views(opts: ViewOptions, checkpoint: Optional[str | Path] = None,
     """Evaluate the first ``opts.pairs`` pairs and write ``view_<pair_id>.html`` for each; return the pages."""
     dataset = eval_dataset([opts.data], opts.points, opts.max_depth, seed=opts.seed, limit=opts.pairs)
     if baseline is not None:
-        name, predictor, source = baseline, baseline_predictor(baseline), f"baseline {baseline}"
+        name, predictor, source = baseline, baseline_predictor(baseline, opts.seed), f"baseline {baseline}"
     else:
         module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
         k = opts.iters if opts.iters is not None else module.config["model"]["iters_eval"]
@@ -85,7 +85,7 @@ def _tables(p: Prediction, row: dict) -> str:
     names = ("rotation x [deg]", "rotation y [deg]", "rotation z [deg]", "translation x [m]", "translation y [m]",
              "translation z [m]")
     if p.pose is None:
-        ego = "<p>A total-flow model: no ego-motion is predicted.</p>"
+        ego = "<p>This method predicts no ego-motion (a total-flow model, or a baseline of flow alone).</p>"
     else:
         predicted, true = _pose_rows(p.pose), _pose_rows(p.pose_gt)
         ego = ("<table><tr><th>ego-motion (sxyz Euler, HPL frame)</th><th>predicted</th><th>true</th></tr>"
