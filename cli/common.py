@@ -114,14 +114,15 @@ def preset(kind: str):
     def check(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
-        from egoflow_base.presets import preset_names, preset_source
+        from egoflow_base.presets import EXPERIMENTS, experiment_name, has_preset, preset_source, unknown_preset
 
         if preset_source(kind, value) == value:  # a path
             if not Path(value).is_file():
                 raise typer.BadParameter(f"{value}: no such file")
-        elif value not in preset_names(kind):
-            raise typer.BadParameter(f"unknown {kind} preset {value!r} (known: {', '.join(preset_names(kind))}; "
-                                     "or give a .yaml path)")
+        elif not has_preset(kind, value):
+            raise typer.BadParameter(unknown_preset(kind, value))
+        elif kind == EXPERIMENTS and experiment_name(value) != value:
+            typer.echo(f"note: experiment {value!r} is {experiment_name(value)!r} (configs/aliases.yaml)", err=True)
         return value
     return check
 

@@ -3,6 +3,11 @@
 Presets live in the repository's top-level ``configs/<kind>/<name>.yaml``; a wheel installs that folder as
 ``egoflow/configs`` (package data), so no top-level ``configs`` package is installed. A value with a ``/``
 or a ``.yaml`` / ``.yml`` suffix is a path, anything else a preset name.
+
+Experiment configs (kind ``experiments``) are of two folders: ``configs/recipes/NAME.yaml``, named ``NAME``,
+which the wheel installs, and the studies' ``configs/studies/STUDY/ROW.yaml``, named ``studies/STUDY/ROW``,
+which stay in the source tree (a name with a ``/`` that starts with ``studies/`` is such a name, not a path).
+``configs/aliases.yaml`` maps the names of earlier layouts to today's.
 """
 
 from __future__ import annotations
@@ -32,16 +37,59 @@ def configs_root() -> Traversable:
     return Path(__file__).resolve().parent.parent / "configs"
 
 
-def _is_path(name: str) -> bool:
-    return "/" in name or "\\" in name or name.endswith((".yaml", ".yml"))
+EXPERIMENTS = "experiments"      # the kind whose names span configs/recipes/ and configs/studies/
+RECIPES, STUDIES = "recipes", "studies"
+STUDY_PLAN = "study.yaml"        # a study's plan for scripts/study.py, beside its rows: not a run config
 
 
-def preset_names(kind: str) -> list[str]:
-    """Names of the presets of one kind (the YAML files in ``configs/<kind>/``)."""
-    folder = configs_root().joinpath(kind)
+def _is_path(name: str, kind: str = "") -> bool:
+    if name.endswith((".yaml", ".yml")):
+        return True
+    if kind == EXPERIMENTS and name.startswith(f"{STUDIES}/"):
+        return False
+    return "/" in name or "\\" in name
+
+
+def _yaml_names(folder: Traversable) -> list[str]:
     if not folder.is_dir():
         return []
     return sorted(p.name.rsplit(".", 1)[0] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def preset_names(kind: str) -> list[str]:
+    """Names of the presets of one kind (the YAML files in ``configs/<kind>/``; experiments: the recipes'
+    names and the study rows' ``studies/STUDY/ROW``, where the studies are there)."""
+    if kind != EXPERIMENTS:
+        return _yaml_names(configs_root().joinpath(kind))
+    studies = configs_root().joinpath(STUDIES)
+    rows = [f"{STUDIES}/{study.name}/{row}" for study in sorted(studies.iterdir(), key=lambda p: p.name)
+            if study.is_dir() for row in _yaml_names(study) if f"{row}.yaml" != STUDY_PLAN] if studies.is_dir() else []
+    return _yaml_names(configs_root().joinpath(RECIPES)) + rows
+
+
+def experiment_aliases() -> dict[str, str]:
+    """Experiment names of earlier layouts -> today's name (``configs/aliases.yaml``)."""
+    resource = configs_root().joinpath("aliases.yaml")
+    return _parse(resource.read_text(), "configs/aliases.yaml") if resource.is_file() else {}
+
+
+def experiment_name(name: str) -> str:
+    """Today's name of experiment ``name``: itself, or what ``configs/aliases.yaml`` maps it to."""
+    return experiment_aliases().get(name, name)
+
+
+def has_preset(kind: str, name: str) -> bool:
+    """Whether ``name`` (not a path) names a preset of ``kind`` here, an experiment alias included."""
+    return _resource(kind, name).is_file()
+
+
+def _resource(kind: str, name: str) -> Traversable:
+    if kind != EXPERIMENTS:
+        return configs_root().joinpath(kind, f"{name}.yaml")
+    name = experiment_name(name)
+    if name.startswith(f"{STUDIES}/"):
+        return configs_root().joinpath(*name.split("/")[:-1], f"{name.rsplit('/', 1)[1]}.yaml")
+    return configs_root().joinpath(RECIPES, f"{name}.yaml")
 
 
 def _parse(text: str, where: str) -> dict[str, Any]:
@@ -59,22 +107,36 @@ def _parse(text: str, where: str) -> dict[str, Any]:
 def preset_source(kind: str, name_or_path: str | Path) -> str:
     """How a preset is named in messages: the user's path, or ``configs/<kind>/<name>.yaml``."""
     name = str(name_or_path)
-    return name if _is_path(name) else f"configs/{kind}/{name}.yaml"
+    if _is_path(name, kind):
+        return name
+    if kind != EXPERIMENTS:
+        return f"configs/{kind}/{name}.yaml"
+    name = experiment_name(name)
+    return f"configs/{name}.yaml" if name.startswith(f"{STUDIES}/") else f"configs/{RECIPES}/{name}.yaml"
 
 
 def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
     """The parsed YAML of preset ``configs/<kind>/<name>.yaml``, or of a user's file path (not validated)."""
     name = str(name_or_path)
-    if _is_path(name):
+    if _is_path(name, kind):
         path = Path(name)
         if not path.is_file():
             raise ConfigError(f"{path}: no such file")
         return _parse(path.read_text(), str(path))
-    resource = configs_root().joinpath(kind, f"{name}.yaml")
+    resource = _resource(kind, name)
     if not resource.is_file():
-        known = ", ".join(preset_names(kind)) or "none"
-        raise ConfigError(f"unknown {kind} preset {name!r} (known: {known}; or give a .yaml path)")
+        raise ConfigError(unknown_preset(kind, name))
     return _parse(resource.read_text(), preset_source(kind, name))
+
+
+def unknown_preset(kind: str, name: str) -> str:
+    """The message for a preset name that names nothing here."""
+    if kind == EXPERIMENTS and experiment_name(name).startswith(f"{STUDIES}/") \
+            and not configs_root().joinpath(STUDIES).is_dir():
+        return (f"{name!r} is the study config {experiment_name(name)}, which is read from a source checkout's "
+                "configs/studies/ (an installed egoflow has the recipes only)")
+    known = ", ".join(preset_names(kind)) or "none"
+    return f"unknown {kind} preset {name!r} (known: {known}; or give a .yaml path)"
 
 
 def deep_merge(base: dict, override: dict) -> dict:

@@ -1,6 +1,0 @@
-# The 8192-point second stage (cpu-hybrid-k5-moments-ft8192.yaml) of the row with the wider fully connected
-# pose layer (cpu-hybrid-k5-moments-fc128.yaml), initialised from that row's last checkpoint
-# (scripts/cpu_recipe.sh passes --init); same rate, budget and validation. docs/evidence/cpu_recipe.md.
-extends: cpu-hybrid-k5-moments-ft8192
-model:
-  pose: {fc: [128]}

@@ -1,5 +1,0 @@
-# The CPU recipe's hybrid K = 5 row (cpu-hybrid-k5.yaml) with the pose descriptor pooled with first moments
-# (pose.pooling: moments, an option; the paper pools the mean), docs/evidence/cpu_recipe.md.
-extends: cpu-hybrid-k5
-model:
-  pose: {pooling: moments}

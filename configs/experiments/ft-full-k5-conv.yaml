@@ -1,5 +1,0 @@
-# Table 4 on FlyingThings3D-like scenes (docs/evidence/flyingthings_table4.md): mode "full", variant decomposed, K = 5.
-# Otherwise ft-hybrid-k5-conv.yaml (the ft-*.yaml settings).
-extends: ft-hybrid-k5-conv
-train:
-  mode: full

@@ -1,4 +1,0 @@
-# The learning-rate check: ft-hybrid-k5 at the paper's lr 1e-4, everything else equal.
-extends: ft-hybrid-k5
-train:
-  lr: 1.0e-4                # the paper's; ft-hybrid-k5 uses 1e-3

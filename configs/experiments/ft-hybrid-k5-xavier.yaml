@@ -1,4 +1,0 @@
-# The pose-initialisation comparison: ft-hybrid-k5 with every pose-network layer Xavier-normal.
-extends: ft-hybrid-k5
-train:
-  pose_init: xavier        # the authors' initialisation; ft-hybrid-k5 keeps the default zero

@@ -1,0 +1,20 @@
+# A CPU-recipe pilot (docs/evidence/cpu_recipe.md): pilot-pose-wide with the rigid loss weighted 5 (hybrid: 1):
+# the pose regressor at 32 channels per lattice layer and 256 -> 256 fully connected, the flow network at tiny
+# widths; hybrid K = 5, lr 1e-3 constant, validated every 2 epochs.
+extends: studies/cpu_recipe/pilot-tiny
+train:
+  loss_weights: {rigid: 5.0}
+model:
+  pose:
+    point_mlp: [16, 32]
+    scales:
+    - factor: 3.0
+      down: [32]
+    - factor: 2.0
+      down: [32]
+    - factor: 1.0
+      down: [32]
+      corr:
+        patch: [16]
+        out: [32]
+    fc: [256, 256]

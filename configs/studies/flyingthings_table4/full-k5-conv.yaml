@@ -1,0 +1,5 @@
+# Table 4 on FlyingThings3D-like scenes (docs/evidence/flyingthings_table4.md): mode "full", variant decomposed, K = 5.
+# Otherwise hybrid-k5-conv.yaml (base.yaml's settings).
+extends: studies/flyingthings_table4/hybrid-k5-conv
+train:
+  mode: full
