@@ -13,6 +13,7 @@ which stay in the source tree (a name with a ``/`` that starts with ``studies/``
 from __future__ import annotations
 
 import copy
+import functools
 import importlib.util
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -69,13 +70,19 @@ def preset_names(kind: str) -> list[str]:
 
 def experiment_aliases() -> dict[str, str]:
     """Experiment names of earlier layouts -> today's name (``configs/aliases.yaml``)."""
-    resource = configs_root().joinpath("aliases.yaml")
-    return _parse(resource.read_text(), "configs/aliases.yaml") if resource.is_file() else {}
+    return dict(_aliases(configs_root()))
+
+
+@functools.lru_cache(maxsize=4)
+def _aliases(root: Traversable) -> tuple[tuple[str, str], ...]:
+    # Read once per preset folder: every experiment name is looked up in it, several times per config.
+    resource = root.joinpath("aliases.yaml")
+    return tuple(_parse(resource.read_text(), "configs/aliases.yaml").items()) if resource.is_file() else ()
 
 
 def experiment_name(name: str) -> str:
     """Today's name of experiment ``name``: itself, or what ``configs/aliases.yaml`` maps it to."""
-    return experiment_aliases().get(name, name)
+    return dict(_aliases(configs_root())).get(name, name)
 
 
 def has_preset(kind: str, name: str) -> bool:

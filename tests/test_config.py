@@ -161,38 +161,40 @@ def test_overrides_merge_key_by_key_over_the_defaults():
 
 
 def test_experiment_configs_by_name_and_by_path(tmp_path):
-    name = "ablation-hybrid-decomposed-k5"
+    name = "studies/street_ablation/hybrid-k5"
     assert name in preset_names("experiments")
     by_name = resolve_run_config(name)
     copy = tmp_path / "mine.yaml"
-    shutil.copyfile(str(configs_root().joinpath("experiments", f"{name}.yaml")), copy)
+    shutil.copyfile(str(configs_root().joinpath(f"{name}.yaml")), copy)
     assert resolve_run_config(str(copy)) == by_name
     assert by_name["train"]["mode"] == "hybrid" and by_name["data"]["num_points"] == 512
     assert by_name["model"]["name"] == "tiny" and by_name["model"]["iters_train"] == 5
     # Options still win over the experiment.
     assert resolve_run_config(name, train={"mode": "self"})["train"]["mode"] == "self"
-    with pytest.raises(ConfigError, match="unknown experiments preset 'ablation-nope'.*ablation-full-total"):
+    with pytest.raises(ConfigError, match="unknown experiments preset 'ablation-nope'.*studies/street_ablation/full-total"):
         resolve_run_config("ablation-nope")
+    with pytest.raises(ConfigError, match="unknown experiments preset 'studies/street_ablation/nope'"):
+        resolve_run_config("studies/street_ablation/nope")
     with pytest.raises(ConfigError, match="missing.yaml: no such file"):
         resolve_run_config(str(tmp_path / "missing.yaml"))
 
 
 def test_an_experiment_extends_another_and_gives_only_what_it_changes(tmp_path):
-    base = resolve_run_config("cpu-hybrid-k5")
-    mine = _write(tmp_path / "mine.yaml", {"extends": "cpu-hybrid-k5", "train": {"lr": 5e-4},
+    base = resolve_run_config("studies/cpu_recipe/hybrid-k5")
+    mine = _write(tmp_path / "mine.yaml", {"extends": "studies/cpu_recipe/hybrid-k5", "train": {"lr": 5e-4},
                                            "model": {"pose": {"pooling": "moments"}}})
     resolved = resolve_run_config(str(mine))
     assert resolved["train"] == {**base["train"], "lr": 5e-4}
     assert resolved["data"] == base["data"]
     assert resolved["model"]["pose"]["pooling"] == "moments"
     assert resolved["model"]["pose"]["dropout"] == base["model"]["pose"]["dropout"] == 0.0  # merged key by key
-    assert resolved["model"] == resolve_run_config("cpu-hybrid-k5-moments")["model"]
-    # A path is read beside the file that names it, and chains go on: mine -> child -> cpu-hybrid-k5.
+    assert resolved["model"] == resolve_run_config("studies/cpu_recipe/hybrid-k5-moments")["model"]
+    # A path is read beside the file that names it, and chains go on: mine -> child -> hybrid-k5 -> its base.
     (tmp_path / "sub").mkdir()
     child = _write(tmp_path / "sub" / "child.yaml", {"extends": "../mine.yaml", "train": {"mode": "self"}})
     assert resolve_run_config(str(child))["train"] == {**base["train"], "lr": 5e-4, "mode": "self"}
     # A model named whole replaces the base's model.
-    whole = _write(tmp_path / "whole.yaml", {"extends": "cpu-hybrid-k5", "model": "small"})
+    whole = _write(tmp_path / "whole.yaml", {"extends": "studies/cpu_recipe/hybrid-k5", "model": "small"})
     assert resolve_run_config(str(whole))["model"] == resolve_run_config(model="small")["model"]
 
 
@@ -252,7 +254,7 @@ def _builtin_only(value) -> bool:
 
 
 def test_resolved_config_is_plain_data_that_survives_weights_only_loading(tmp_path):
-    config = resolve_run_config("ablation-self-decomposed-k5",
+    config = resolve_run_config("studies/street_ablation/self-k5",
                                 train={"refine": {"random_iters": [1, 3]}, "loss_weights": {"rigid": 2.0}})
     assert _builtin_only(config)
     torch.save({"hyper_parameters": {"config": config}}, tmp_path / "c.ckpt")
