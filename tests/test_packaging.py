@@ -4,6 +4,7 @@ and the tests run under plain ``pytest`` as well as ``python -m pytest``."""
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -58,3 +59,28 @@ def test_no_test_module_imports_another():
     offenders = [f"{path.relative_to(REPO)}: {match.group(0).strip()}"
                  for path in sorted((REPO / "tests").glob("*.py")) for match in pattern.finditer(path.read_text())]
     assert not offenders, "test modules importing other test modules:\n" + "\n".join(offenders)
+
+
+@pytest.mark.slow
+def test_the_wheel_installs_the_presets_and_recipes_and_leaves_the_studies_in_the_source_tree(tmp_path):
+    """Built from a copy of the tree (a build writes build/ and *.egg-info beside setup.py)."""
+    pytest.importorskip("setuptools", minversion="77")  # pyproject.toml's build requirement
+    import subprocess
+    import sys
+    import zipfile
+
+    source = tmp_path / "src"
+    for name in ("setup.py", "pyproject.toml", "README.md"):
+        (source / name).parent.mkdir(parents=True, exist_ok=True)
+        (source / name).write_bytes((REPO / name).read_bytes())
+    for folder in ("cli", "configs", "data_prep", "egoflow", "egoflow_base"):
+        shutil.copytree(REPO / folder, source / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(tmp_path / "wheel")], check=True, capture_output=True)
+    wheel, = (tmp_path / "wheel").glob("egoflow-*.whl")
+    shipped = sorted(n.removeprefix("egoflow/configs/") for n in zipfile.ZipFile(wheel).namelist()
+                     if n.startswith("egoflow/configs/"))
+    presets = sorted(str(p.relative_to(REPO / "configs")) for p in (REPO / "configs").rglob("*.yaml")
+                     if p.relative_to(REPO / "configs").parts[0] != "studies")
+    assert shipped == presets
+    assert "aliases.yaml" in shipped and {"model/tiny.yaml", "recipes/cpu-hybrid-k5-moments-pose16-ft8192.yaml"} <= set(shipped)
