@@ -1,5 +1,5 @@
-# Experiment names of earlier layouts and the study configs they name (configs/studies/STUDY/ROW.yaml);
-# `egoflow fit --config OLD` resolves OLD through this table and says the name it is today.
+# Flat experiment names and the study rows they stand for (configs/studies/STUDY/ROW.yaml):
+# `egoflow fit --config NAME` resolves NAME through this table, with a note naming the row.
 ablation-full-decomposed-k1: studies/street_ablation/full-k1
 ablation-full-decomposed-k5: studies/street_ablation/full-k5
 ablation-full-total: studies/street_ablation/full-total

@@ -7,7 +7,7 @@ or a ``.yaml`` / ``.yml`` suffix is a path, anything else a preset name.
 Experiment configs (kind ``experiments``) are of two folders: ``configs/recipes/NAME.yaml``, named ``NAME``,
 which the wheel installs, and the studies' ``configs/studies/STUDY/ROW.yaml``, named ``studies/STUDY/ROW``,
 which stay in the source tree (a name with a ``/`` that starts with ``studies/`` is such a name, not a path).
-``configs/aliases.yaml`` maps the names of earlier layouts to today's.
+``configs/aliases.yaml`` maps the flat experiment names (``cpu-hybrid-k5``) to the study rows they stand for.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def preset_names(kind: str) -> list[str]:
 
 
 def experiment_aliases() -> dict[str, str]:
-    """Experiment names of earlier layouts -> today's name (``configs/aliases.yaml``)."""
+    """Flat experiment names -> the study rows they stand for (``configs/aliases.yaml``)."""
     return dict(_aliases(configs_root()))
 
 
@@ -81,7 +81,7 @@ def _aliases(root: Traversable) -> tuple[tuple[str, str], ...]:
 
 
 def experiment_name(name: str) -> str:
-    """Today's name of experiment ``name``: itself, or what ``configs/aliases.yaml`` maps it to."""
+    """The name experiment ``name`` stands for: itself, or what ``configs/aliases.yaml`` maps it to."""
     return dict(_aliases(configs_root())).get(name, name)
 
 

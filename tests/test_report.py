@@ -45,6 +45,20 @@ def test_table4_grid_averages_seeds_and_marks_rows_not_run(tmp_path):
     assert not any("lr1e-4" in line for line in lines)  # not a Table 4 cell
 
 
+def test_table4_grid_reads_the_study_rows_and_run_folders_of_the_flat_layout(tmp_path):
+    _evaluation(tmp_path / "hybrid-k5" / "test", 0.5)           # studies/*/hybrid-k5
+    _evaluation(tmp_path / "hybrid-k5-seed1" / "test", 0.7)
+    _evaluation(tmp_path / "self-total" / "test", 0.9)
+    _evaluation(tmp_path / "full-k5-conv" / "test", 0.3)
+    _evaluation(tmp_path / "cpu-full-k1" / "test", 0.6)         # a run folder named by a flat name
+    _evaluation(tmp_path / "hybrid-k5-moments" / "test", 0.1)   # not a Table 4 cell
+    lines = report.table4_grid(report.collect(tmp_path)).splitlines()
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in lines[2:]}
+    assert rows["hybrid"] == ["not run", "not run", "0.600 (2 seeds)", "not run"]
+    assert rows["self"] == ["0.900", "not run", "not run", "not run"]
+    assert rows["full"] == ["not run", "0.600", "not run", "0.300"]
+
+
 def test_seeds_table_lists_each_seed_mean_and_spread(tmp_path):
     _study(tmp_path)
     text = report.seeds_table(report.collect(tmp_path))

@@ -1,5 +1,5 @@
 """The studies: configs/studies/STUDY/ (rows extending the study's base, a plan) and scripts/study.py, the one
-runner of them; the experiment names of earlier layouts as aliases; the recipes an installation ships."""
+runner of them; the flat experiment names as aliases; the recipes an installation ships."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def test_every_old_experiment_name_resolves_through_its_alias_to_the_same_config
     assert aliases["cpu-hybrid-k5"] == "studies/cpu_recipe/hybrid-k5"
     assert aliases["ablation-hybrid-decomposed-k5"] == "studies/street_ablation/hybrid-k5"
     assert aliases["ft-self-k5-lr1e-4"] == "studies/flyingthings_table4/self-k5-lr1e-4"
-    # the 49 experiment names of the flat layout: 46 aliases and the 3 recipes, which kept their names
+    # the 49 flat experiment names: 46 aliases and the 3 recipes, whose names are flat
     recipes = presets.preset_names("experiments")[:3]
     assert recipes == ["cpu-hybrid-k5-moments-pose16", "cpu-hybrid-k5-moments-pose16-ft8192", "ft-hybrid-k5-conv"]
     assert len(aliases) == 46 and not set(aliases) & set(recipes)
@@ -242,3 +242,29 @@ def test_the_runner_keeps_failed_learning_checks_as_results_and_tables_them(stud
     table = done.stdout.splitlines()
     assert "| full-k2-s0 | constant | 0.300 | 0.500 | 0.200 | 0.40 | 0.30 | 0.60 | True |" in table
     assert "| self-k1-s0 | lattice_gradient | 0.300 | 0.500 | 0.200 | 0.40 | 0.30 | 0.60 | False |" in table
+
+
+def test_every_config_and_study_run_the_docs_name_resolves():
+    import re
+
+    runner = _runner_module()
+    pages = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+    text = {p: re.sub(r"\\\n\s*", " ", p.read_text()) for p in pages}  # continued shell lines joined
+    configs = [(p, m) for p, t in text.items() for m in re.findall(r"--config\s+([\w./-]+)", t)]
+    names = [(p, m) for p, m in configs  # not a path, nor a placeholder (NAME, studies/STUDY/<mode>-<variant>)
+             if m != "NAME" and not m.endswith((".yaml", ".yml", "/"))]
+    assert len(names) >= 8
+    unknown = [f"{p.relative_to(REPO)}: {m}" for p, m in names if not presets.has_preset("experiments", m)]
+    assert not unknown, "configs named in the docs that do not resolve:\n" + "\n".join(unknown)
+    commands = [(p, m) for p, t in text.items() for m in re.findall(r"scripts/study\.py ([^`#\n]*)", t)]
+    assert len(commands) >= 20
+    plans = {}
+    for page, command in commands:
+        words = [w for w in command.replace(",", " ").split() if w not in ("...", "[--out", "OUT]", "[--jobs", "JOBS]")]
+        study, *rest = words
+        if study not in plans:
+            plans[study] = runner.load_plan(study)
+        plan = plans[study]
+        rest = [w for i, w in enumerate(rest) if not w.startswith("--") and not (i and rest[i - 1].startswith("--"))]
+        for run in rest:
+            runner.check_of(plan, run) if plan.get("checks") else runner.row_of(plan, run)

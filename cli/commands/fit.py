@@ -54,8 +54,9 @@ def main(
     data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False, help="Training pair file(s) (schema-v1 HDF5); repeat for several."),
     val: Optional[List[Path]] = typer.Option(None, "--val", exists=True, dir_okay=False, help="Validation pair file(s)."),
     mode: Optional[Mode] = typer.Option(None, help="Supervision (default from the config: hybrid)."),
-    config: Optional[str] = typer.Option(None, "--config", callback=preset("experiments"), help="Experiment config merged over the defaults: a name "
-                                         "in configs/experiments (ablation-hybrid-decomposed-k5) or a YAML path."),
+    config: Optional[str] = typer.Option(None, "--config", callback=preset("experiments"), help="Experiment config merged over the defaults: a recipe "
+                                         "(configs/recipes), a study row (studies/street_ablation/hybrid-k5, in a "
+                                         "source checkout) or a YAML path."),
     model: Optional[str] = typer.Option(None, callback=preset("model"), help="Model preset (paper, w8, small, tiny) or YAML path."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed."),
     iters: Optional[int] = typer.Option(None, help="Pose refinement iterations K during training."),

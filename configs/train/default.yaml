@@ -1,8 +1,8 @@
 # The training defaults, for reading: the paper's (§4 "Implementation details", appendix A) and
 # HPLFlowNet's data protocol. The defaults themselves are the typed schema in egoflow/training/config.py;
 # `egoflow fit` does not read this file, and tests/test_config.py keeps it equal to the schema.
-# `egoflow fit` merges, in order: these defaults, the --config experiment (a name in configs/experiments
-# or a YAML path), then the command-line options; nested mappings merge key by key. An unknown key is an
+# `egoflow fit` merges, in order: these defaults, the --config experiment (a name in configs/recipes or
+# configs/studies, or a YAML path), then the command-line options; nested mappings merge key by key. An unknown key is an
 # error. The resolved result is written to RUN_DIR/config.yaml and stored in every checkpoint.
 train:
   mode: hybrid            # full | hybrid | self: loss weights from the table in docs/DESIGN.md

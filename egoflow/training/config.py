@@ -1,7 +1,7 @@
 """The run configuration: its typed schema (the one place of the defaults) and its resolution.
 
-``egoflow fit`` resolves, in order: the defaults below, an experiment config (a name in
-``configs/experiments/`` or a YAML path), then the command-line options; nested mappings merge key by
+``egoflow fit`` resolves, in order: the defaults below, an experiment config (a recipe's or a study
+row's name, see egoflow_base.presets, or a YAML path), then the command-line options; nested mappings merge key by
 key. The result is a plain nested dict of builtin types with every default filled (``model`` resolved
 into the full width table), so it is written to ``RUN/config.yaml``, stored in checkpoints and read back
 with ``torch.load(weights_only=True)``. ``configs/train/default.yaml`` mirrors the defaults for reading;

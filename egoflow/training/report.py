@@ -2,7 +2,7 @@
 
 ``python -m egoflow.training.report RUNS_DIR`` reads RUNS_DIR/*/test/metrics.json (trained runs) and
 RUNS_DIR/*/metrics.json (baselines), writes RUNS_DIR/table.md and RUNS_DIR/epe3d_histograms.png, and where
-the run names follow the ablation's ``[ft-]MODE-VARIANT[-seedN]`` pattern also Table 4's grid over seeds
+the run names follow the studies' ``MODE-COLUMN[-seedN]`` rows (configs/studies/) also Table 4's grid over seeds
 (RUNS_DIR/table4.md), the per-seed spread (RUNS_DIR/seeds.md) and one loss-curve panel per mode.
 ``python -m egoflow.training.report --by-motion RUN/test ZERO/ [RLE|ROE|EPE3D]`` prints a model's error by the size
 of the pairs' true motion (:func:`by_motion_size`).
@@ -59,8 +59,8 @@ def markdown_table(results: list[EvaluationResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# An ablation run's name: mode, Table 4 column and seed (no suffix = seed 0), e.g. ft-hybrid-k5-conv-seed1
-# or cpu-self-total.
+# A study run's name: mode, Table 4 column and seed (no suffix = seed 0), e.g. hybrid-k5-conv-seed1 or
+# self-total (the rows of configs/studies/); run folders named by the flat names carry a prefix, ft-self-total.
 ROW_NAME = re.compile(r"^(?:ft-|cpu-)?(?P<mode>full|hybrid|self)-(?P<column>total|k1|k5|k5-conv)(?:-seed(?P<seed>\d+))?$")
 TABLE4_MODES = ("full", "hybrid", "self")
 TABLE4_COLUMNS = {"total": "total flow", "k1": "decomposed K=1", "k5": "decomposed K=5",
