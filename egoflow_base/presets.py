@@ -46,7 +46,7 @@ STUDY_PLAN = "study.yaml"        # a study's plan for scripts/study.py, beside i
 def _is_path(name: str, kind: str = "") -> bool:
     if name.endswith((".yaml", ".yml")):
         return True
-    if kind == EXPERIMENTS and name.startswith(f"{STUDIES}/"):
+    if kind == EXPERIMENTS and name.startswith(f"{STUDIES}/") and ".." not in name.split("/"):
         return False
     return "/" in name or "\\" in name
 

@@ -122,6 +122,9 @@ def test_the_command_line_takes_an_old_name_with_a_note_and_refuses_an_unknown_o
     assert "note:" not in quiet.output and quiet.exit_code == result.exit_code != 0
     unknown = CliRunner().invoke(app, ["fit", "--config", "studies/cpu_recipe/nope", "--data", missing])
     assert unknown.exit_code == 2 and "unknown experiments preset 'studies/cpu_recipe/nope'" in unknown.output
+    # a name never leaves its folder: with a ".." it is a path
+    outside = CliRunner().invoke(app, ["fit", "--config", "studies/../model/tiny", "--data", missing])
+    assert outside.exit_code == 2 and "studies/../model/tiny: no such file" in outside.output
 
 
 # --- the runner, with a stand-in for egoflow that writes what each command would --------------------------------
