@@ -247,7 +247,7 @@ def test_the_runner_keeps_failed_learning_checks_as_results_and_tables_them(stud
     assert "| self-k1-s0 | lattice_gradient | 0.300 | 0.500 | 0.200 | 0.40 | 0.30 | 0.60 | False |" in table
 
 
-def test_every_config_and_study_run_the_docs_name_resolves():
+def test_every_config_and_study_run_the_docs_name_resolves_and_every_study_config_is_run():
     import re
 
     runner = _runner_module()
@@ -261,7 +261,7 @@ def test_every_config_and_study_run_the_docs_name_resolves():
     assert not unknown, "configs named in the docs that do not resolve:\n" + "\n".join(unknown)
     commands = [(p, m) for p, t in text.items() for m in re.findall(r"scripts/study\.py ([^`#\n]*)", t)]
     assert len(commands) >= 20
-    plans = {}
+    plans, ran = {}, set()
     for page, command in commands:
         words = [w for w in command.replace(",", " ").split() if w not in ("...", "[--out", "OUT]", "[--jobs", "JOBS]")]
         study, *rest = words
@@ -270,4 +270,19 @@ def test_every_config_and_study_run_the_docs_name_resolves():
         plan = plans[study]
         rest = [w for i, w in enumerate(rest) if not w.startswith("--") and not (i and rest[i - 1].startswith("--"))]
         for run in rest:
-            runner.check_of(plan, run) if plan.get("checks") else runner.row_of(plan, run)
+            row = runner.check_of(plan, run)[3] if plan.get("checks") else runner.row_of(plan, run)[0]
+            ran.add(f"{study}/{row}")
+    # no study config is run by nothing: each is a run a page names, a plan's, or the first stage of one
+    for study in sorted(p for p in STUDIES.iterdir() if p.is_dir()):
+        plan = plans.get(study.name) or runner.load_plan(study.name)
+        runs = plan.get("default") or []
+        ran |= {f"{study.name}/{runner.row_of(plan, r)[0]}" for r in runs}
+        ran |= {f"{study.name}/{row}" for row in (plan.get("checks") or {}).get("rows", [])}
+    ran |= {m.removeprefix("studies/") for _, m in names if m.startswith("studies/")}
+    for study in sorted(p for p in STUDIES.iterdir() if p.is_dir()):
+        plan = plans.get(study.name) or runner.load_plan(study.name)
+        for name, extra in (plan.get("rows") or {}).items():
+            if f"{study.name}/{name}" in ran and "init" in extra:
+                ran.add(f"{study.name}/{extra['init']}")
+    rows = {f"{s.name}/{r}" for s in STUDIES.iterdir() if s.is_dir() for r in _rows(s) if r != "base"}
+    assert not rows - ran, f"study configs that no page's command and no plan runs: {sorted(rows - ran)}"
