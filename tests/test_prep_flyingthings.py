@@ -19,7 +19,7 @@ from cli.app import app
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.check_poses import check_poses
-from data_prep.flyingthings.convert import ConvertSettings, convert_split
+from data_prep.flyingthings.convert import ConvertSettings, convert_split, source_attrs
 from data_prep.store import parse_compression
 from data_prep.flyingthings.index import build_subset_index, subset_future_indices
 from data_prep.flyingthings.plan import plan_split
@@ -326,16 +326,18 @@ def test_interrupted_run_resumes_to_identical_content(tree, converted, tmp_path)
     unused = read_unused_files(root / "all_unused_files.txt")
     plan = plan_split(root / "subset", root / "camera_data", unused, "train")
     settings = ConvertSettings(camera=SMALL, workers=2)
+    source = source_attrs(root / "subset", root / "camera_data", root / "all_unused_files.txt")
 
     def interrupt_after_three(report):
         if report.written == 3:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        convert_split(plan, tmp_path, settings, created_by="test", on_pair=interrupt_after_three)
+        convert_split(plan, tmp_path, settings, created_by="test", on_pair=interrupt_after_three, source=source)
     assert not (tmp_path / "train.h5").exists() and (tmp_path / "train.h5.partial").exists()
     assert not leftover_shared_memory()
-    report = convert_split(plan, tmp_path, ConvertSettings(camera=SMALL, workers=0), created_by="test")
+    report = convert_split(plan, tmp_path, ConvertSettings(camera=SMALL, workers=0), created_by="test",
+                           source=source)
     assert (report.resumed, report.written) == (3, 5)
     assert not (tmp_path / "train.h5.partial").exists()
     assert_same_content(file_content(tmp_path / "train.h5"), file_content(out / "train.h5"))
@@ -433,7 +435,7 @@ def test_bad_input_in_a_worker_stops_the_run_cleanly(tree, tmp_path):
     out = tmp_path / "out"
     result = run_cli(copy, out, "--split", "train", workers=2)
     assert result.exit_code == 1 and "0000005.pfm: truncated" in " ".join(result.output.split())
-    assert not list(out.iterdir()) and not leftover_shared_memory()
+    assert not out.exists() and not leftover_shared_memory()  # the folder it made is gone too
 
 
 def test_ranking_divergence_names_the_scene(tree, tmp_path):

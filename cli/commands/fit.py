@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 
 from cli.choices import Mode, Variant, value
-from cli.common import check_trainer_flags, checkpoint_path, console, fail, output_folder, positive, preset
+from cli.common import check_trainer_flags, checkpoint_path, console, err_console, fail, output_folder, positive, preset
 from cli.outputs import Output, check_outputs, shown
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
@@ -131,9 +131,13 @@ def main(
                   soft_wrap=True, highlight=False)
     try:
         best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
-                   overwrite=overwrite)
+                   overwrite=overwrite, notice=lambda line: err_console.print(f"[yellow]note:[/] {escape(line)}",
+                                                                              highlight=False, soft_wrap=True))
     except KeyboardInterrupt:
         last = out / "checkpoints" / "last.ckpt"
-        fail(f"interrupted; continue from the run's last checkpoint with --resume {shown(last)}" if last.is_file()
-             else "interrupted before the first checkpoint: nothing was saved", code=130)
+        if last.is_file():
+            fail(f"interrupted; continue from the run's last checkpoint with --resume {shown(last)}", code=130)
+        kept = ("; the run that was in it is back in place" if overwrite or resume is not None
+                else "; the folder is as it was")
+        fail(f"interrupted before the first checkpoint: nothing was saved{kept}", code=130)
     console.print(f"best checkpoint: {shown(best)}", soft_wrap=True, highlight=False)  # a path on one line

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -14,6 +14,7 @@ from rich.table import Table
 from cli.choices import Pairing, SplitChoice
 from cli.common import command_line, compression_name, console, err_console, fail, positive
 from cli.outputs import PAIR_FILES, Output, check_outputs
+from data_prep.store.output_set import OutputInterrupted
 
 
 def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:
@@ -65,16 +66,19 @@ def main(
                                     pairing=pose_pairing.value, require_pose=require_pose, workers=workers,
                                     skip_bad=skip_bad, overwrite=overwrite, shard=shard)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
+    results = convert_flyingthings(subset_root, camera_data, unused_files, out, splits, settings, limit=limit,
+                                   check_pairs=check_poses, created_by=command_line(), progress=_progress)
     try:
-        for result in convert_flyingthings(subset_root, camera_data, unused_files, out, splits, settings,
-                                           limit=limit, check_pairs=check_poses, created_by=command_line(),
-                                           progress=_progress):
-            _print_report(result.report)
-            if result.pose_check is not None:
-                _print_pose_check(result.pose_check, settings)
+        with closing(results):  # Ctrl-C while a report prints: the output set is closed (and restored) here
+            for result in results:
+                _print_report(result.report)
+                if result.pose_check is not None:
+                    _print_pose_check(result.pose_check, settings)
+    except OutputInterrupted as exc:
+        fail(f"interrupted; {exc.outcome}", code=130)
     except KeyboardInterrupt:
-        fail(f"interrupted; the finished pairs are kept in {out}/*.h5.partial: rerun the same command to "
-             "continue", code=130)
+        fail("interrupted between two splits; " + ("the earlier files were put back" if overwrite else
+                                                   "rerun the same command to continue"), code=130)
 
 
 @contextmanager

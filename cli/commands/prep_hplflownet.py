@@ -13,6 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from cli.common import command_line, compression_name, console, err_console, fail
 from cli.outputs import PAIR_FILES, Output, check_outputs
+from data_prep.store.output_set import OutputInterrupted
 from data_prep.hplflownet import HplOptions, SplitReport, convert_hplflownet
 from data_prep.hplflownet.layout import DATASETS
 
@@ -60,8 +61,8 @@ def main(
                                          on_pair=lambda r: progress.advance(tasks[r.split]))
         finally:
             progress.stop()  # before any message: a live display would overdraw it
-    except KeyboardInterrupt:
-        fail("interrupted; finished pairs are kept in OUT/<split>.h5.partial and a rerun continues", code=130)
+    except OutputInterrupted as exc:
+        fail(f"interrupted; {exc.outcome}", code=130)
     for report in reports:
         print_report(report)
 

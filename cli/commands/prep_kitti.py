@@ -12,6 +12,7 @@ from rich.table import Table
 
 from cli.common import command_line, compression_name, console, err_console, fail, positive
 from cli.outputs import PAIR_FILES, Output, check_outputs
+from data_prep.store.output_set import OutputInterrupted
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
 from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y
@@ -68,8 +69,8 @@ def main(
             )
         finally:
             _stop(progress)  # before any message: a live display would overdraw it
-    except KeyboardInterrupt:
-        fail("interrupted; finished scenes are kept in OUT/training.h5.partial and a rerun continues", code=130)
+    except OutputInterrupted as exc:
+        fail(f"interrupted; {exc.outcome}", code=130)
     print_report(report)
 
 

@@ -21,6 +21,7 @@ from cli.common import command_line, console, err_console, fail
 from cli.outputs import Output, check_outputs, shown
 from data_prep.errors import DataFormatError
 from data_prep.store import rotation_angle_and_translation
+from data_prep.store.output_set import OutputInterrupted
 from data_prep.synthetic.pairs import empty_splits, too_few_pairs
 from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
 
@@ -66,6 +67,8 @@ def main(
                                      progress=lambda done, total: progress.update(task, completed=done, total=total))
     except DataFormatError as exc:
         fail(str(exc))
+    except OutputInterrupted as exc:
+        fail(f"interrupted; {exc.outcome}", code=130)
     if raw is None:
         console.print(_pairs_table(summaries, f"synthetic {scenes.value} pairs in {out}, seed {seed}"))
     elif raw is RawFormat.flyingthings:

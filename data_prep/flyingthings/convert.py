@@ -74,6 +74,12 @@ class SplitReport:
     seconds: float = 0.0
 
 
+def source_attrs(subset_root: Path, camera_data: Path, unused_files: Path) -> dict:
+    """The inputs as file attributes: a resume from another copy of the data set is another data set."""
+    return {"source_root": str(Path(subset_root).resolve()), "camera_data": str(Path(camera_data).resolve()),
+            "unused_files": str(Path(unused_files).resolve())}
+
+
 def output_path(out_dir: Path, split: str, shard: tuple[int, int] | None) -> Path:
     name = split if shard is None else f"{split}.shard-{shard[0]}-of-{shard[1]}"
     return Path(out_dir) / f"{name}.h5"
@@ -90,8 +96,9 @@ def convert_split(
     shards: list[Path] = (),
     on_pair: Callable[[SplitReport], None] | None = None,
     on_start: Callable[[SplitReport, int], None] | None = None,
+    source: dict | None = None,
 ) -> SplitReport:
-    """Write one split's planned pairs. Pairs held by the finished ``shards`` files are copied from
+    """Write one split's planned pairs; ``source``: file attributes naming the inputs. Pairs held by the finished ``shards`` files are copied from
     them. ``on_start(report, pairs_to_compute)`` and ``on_pair(report)`` (after each computed pair)
     drive a progress display. Bad input raises DataFormatError (or is skipped with ``skip_bad``)."""
     path = output_path(out_dir, plan.split, settings.shard)
@@ -102,12 +109,13 @@ def convert_split(
     started = time.perf_counter()
     fresh = settings.overwrite or not partial_path(path).exists()
     proj = settings.camera.proj()
-    attrs = {"dataset": DATASET, "split": plan.split, **settings.file_attrs()}
+    file_attrs = {**settings.file_attrs(), **(source or {})}
+    attrs = {"dataset": DATASET, "split": plan.split, **file_attrs}
     stores = open_shards(list(shards), attrs)
     try:
         with PairWriter(path, dataset=DATASET, split=plan.split, created_by=created_by,
                         overwrite=settings.overwrite, compression=parse_compression(settings.compression),
-                        **settings.file_attrs()) as writer:
+                        **file_attrs) as writer:
             todo = [t for t in plan.tasks if t.pair_id not in writer]
             report.resumed = len(plan.tasks) - len(todo)
             todo = _copy_from_shards(report, writer, todo, stores)

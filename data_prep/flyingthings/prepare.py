@@ -19,8 +19,10 @@ from egoflow_base.presets import load_preset, preset_source
 from egoflow_base.schema import StrictModel, validate
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
-from data_prep.flyingthings.convert import DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path
-from data_prep.store.set_aside import SetAside
+from data_prep.flyingthings.convert import (DATASET, DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path,
+                                            source_attrs)
+from data_prep.store.output_set import OutputSet
+from data_prep.store.writer import file_attributes
 
 # (on_start(report, pairs_to_compute), on_pair(report)): what convert_split calls while it works
 Hooks = tuple[Callable, Callable]
@@ -76,9 +78,10 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
                          ) -> Iterator[SplitResult]:
     """Convert each split in turn, yielding its report (and the pose check of ``check_pairs`` random pairs).
 
-    Every output is checked before the first pair is read, so a refused run leaves nothing behind; bad
-    input in any split removes the splits this run wrote and, with ``overwrite``, puts back the files it
-    was to replace (set aside until every split is written).
+    The splits' files are one :class:`OutputSet`: every output is checked before the first pair is read,
+    so a refused run leaves nothing behind; bad input in any split removes the files this run started
+    and, with ``overwrite``, puts back the files it was to replace (set aside until every split is
+    written); Ctrl-C raises :class:`OutputInterrupted`.
     ``progress(split)``: a context around one split's conversion that gives its :data:`Hooks`.
     """
     from data_prep.flyingthings.check_poses import check_poses
@@ -90,32 +93,20 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DataFormatError(out, "exists and is not a folder (--out takes a folder)")
-    for split in splits:
-        path = output_path(out, split, settings.shard)
-        if path.exists() and not settings.overwrite:
-            raise DataFormatError(path, "output file exists; pass --overwrite to replace it")
+    source = source_attrs(subset_root, camera_data, unused_files)
+    # every split's file is checked (and, with overwrite, set aside) together before the first pair is read
+    outputs = OutputSet({output_path(out, split, settings.shard): file_attributes(
+        dataset=DATASET, split=split, **settings.file_attrs(), **source) for split in splits},
+        overwrite=settings.overwrite, resume_finished=False)
     unused = read_unused_files(unused_files)
-    # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
-    # in a later split cannot leave a new train.h5 beside the old val.h5
-    replaced = SetAside(output_path(out, split, settings.shard) for split in splits if settings.overwrite)
-    written = []
-    try:
+    with outputs:
         for split in splits:
             plan = plan_split(subset_root, camera_data, unused, split, pairing=settings.pairing,
                               require_pose=settings.require_pose, shard=settings.shard, limit=limit)
             shards = shard_files(out, split) if settings.shard is None else []
             with (progress(split) if progress else nullcontext((None, None))) as (on_start, on_pair):
                 report = convert_split(plan, out, settings, created_by=created_by, shards=shards,
-                                       on_start=on_start, on_pair=on_pair)
-            written.append(report.path)
+                                       on_start=on_start, on_pair=on_pair, source=source)
             poses = check_poses(report.path, plan.index, settings.pairing, pairs=check_pairs,
                                 baseline=settings.camera.baseline) if check_pairs else None
             yield SplitResult(report, poses)
-    except BaseException as exc:
-        if isinstance(exc, DataFormatError):  # bad input: none of this run's splits stays
-            for path in written:
-                path.unlink(missing_ok=True)
-        replaced.put_back()  # an interrupted run, too, gets the earlier output back
-        raise
-    replaced.discard()
-

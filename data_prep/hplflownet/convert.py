@@ -28,8 +28,9 @@ from data_prep.kitti.convert import _image_size
 from data_prep.kitti.layout import find_calib_dir
 from data_prep.kitti.scenes import KEPT_SCENES
 from data_prep.kitti.selection import select_scenes
-from data_prep.store import PairRecord, PairWriter, parse_compression, partial_path
-from data_prep.store.set_aside import SetAside
+from data_prep.store import PairRecord, PairWriter, parse_compression
+from data_prep.store.output_set import OutputSet
+from data_prep.store.writer import file_attributes
 
 SOURCE_FORMAT = "hplflownet"
 # FlyingThings3D's processed clouds come from the subset's 960x540 frames and camera (docs/DATA_SPEC.md §A3).
@@ -52,14 +53,17 @@ class HplOptions:
 
     def file_attrs(self, selection: str) -> dict:
         """Settings recorded in the file; a resume with different ones is refused by the writer."""
-        # no root path and no --limit here: a rerun from another mount point, or one that goes on past
-        # an earlier --limit, continues the same file
-        attrs = {"source_format": SOURCE_FORMAT, "selection": selection}
+        # the source's folder is part of the data set's identity (two copies are two data sets to a resume);
+        # --limit is not: a rerun that goes on past an earlier --limit continues the same file
+        attrs = {"source_format": SOURCE_FORMAT, "source_root": str(Path(self.root).resolve()),
+                 "selection": selection}
         if self.dataset == "kitti":
             rule = KittiRule(keep_ground=self.keep_ground)
             attrs |= {"ground_rule": f"y < {rule.ground_y:g} m in pc1 and pc2, "
                                      + ("marked (ground mask)" if rule.keep_ground else "removed"),
                       "max_depth": rule.max_depth, "camera": "P_rect_02" if self.calib else "none"}
+            if self.calib is not None:
+                attrs["calib"] = str(Path(self.calib).resolve())
         return attrs
 
 
@@ -238,42 +242,25 @@ def convert_hplflownet(
     on_pair: Callable[[SplitReport], None] | None = None,
 ) -> list[SplitReport]:
     """Convert every split; ``on_start(report, pairs_to_read)`` and ``on_pair(report)`` drive a
-    progress display. Bad input raises DataFormatError (unless ``skip_bad``) after removing every
-    file this run started afresh and putting back the files ``overwrite`` was to replace."""
+    progress display. The splits are one :class:`OutputSet`: bad input raises DataFormatError (unless
+    ``skip_bad``) after removing every file this run started afresh and putting back the files
+    ``overwrite`` was to replace; Ctrl-C raises :class:`OutputInterrupted`."""
     if Path(options.out).exists() and not Path(options.out).is_dir():
         raise DataFormatError(options.out, "exists and is not a folder (--out takes a folder)")
     plans = plan_splits(options)
-    out = Path(options.out)
-    made = [folder for folder in (out, *out.parents) if not folder.exists()]  # innermost first
-    # --overwrite: the earlier files wait beside the new ones until every split is written, so bad input
-    # in a later split cannot leave the earlier output half replaced
-    replaced = SetAside(output_path(options.out, plan.split) for plan in plans if plan.found
-                        and options.overwrite)
-    reports, created = [], []
-    try:
+    found = [plan for plan in plans if plan.found]  # a partial copy without a split leaves its file alone
+    outputs = OutputSet({output_path(options.out, plan.split): file_attributes(
+        dataset=options.dataset, split=plan.split, **options.file_attrs(plan.selection)) for plan in found},
+        overwrite=options.overwrite)
+    reports = []
+    with outputs:
         for plan in plans:
             path = output_path(options.out, plan.split)
             report = SplitReport(plan.split, path, plan.found, FULL_COUNTS[(options.dataset, plan.split)],
                                  len(plan.folders) + len(plan.missing), plan.selection, bad=list(plan.missing))
-            if plan.found == 0:  # a partial copy without this split: reported, nothing written
-                reports.append(report)
-                continue
-            fresh = options.overwrite or not (path.exists() or partial_path(path).exists())
-            if fresh:
-                created.append(path)
-            started = time.perf_counter()
-            _convert_split(plan, options, created_by, report, on_start, on_pair)
-            report.seconds = time.perf_counter() - started
+            if plan.found:
+                started = time.perf_counter()
+                _convert_split(plan, options, created_by, report, on_start, on_pair)
+                report.seconds = time.perf_counter() - started
             reports.append(report)
-    except BaseException as exc:
-        if isinstance(exc, DataFormatError):
-            for path in created:
-                path.unlink(missing_ok=True)
-                partial_path(path).unlink(missing_ok=True)
-        replaced.put_back()  # an interrupted run, too, leaves the earlier output in place
-        for folder in made:  # the folders this run made, if left empty: no trace of the failed run
-            if folder.is_dir() and not any(folder.iterdir()):
-                folder.rmdir()
-        raise
-    replaced.discard()
     return reports

@@ -83,3 +83,19 @@ def as_array(path: PathLike, value: object, what: str) -> np.ndarray:
     if array.dtype.kind not in "biuf":
         raise DataFormatError(path, f"{what} must be a numeric array, got dtype {array.dtype}")
     return array
+
+
+def probe_writable(folder: PathLike) -> OSError | None:
+    """Why nothing can be created in ``folder`` (the OSError of a real attempt), or None when it can.
+
+    A real probe, not ``os.access``: root passes every permission check, and a read-only mount or a
+    full disk shows only when a file is made. The probe file has a unique name and is removed again."""
+    import tempfile
+
+    try:
+        handle, name = tempfile.mkstemp(prefix=".egoflow-probe-", dir=folder)
+    except OSError as err:
+        return err
+    os.close(handle)
+    os.unlink(name)
+    return None

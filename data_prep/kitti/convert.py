@@ -30,7 +30,9 @@ from data_prep.kitti.report import KittiReport, SceneSummary
 from data_prep.kitti.rigid_fit import robust_rigid_fit
 from data_prep.kitti.scenes import scene_id
 from data_prep.kitti.selection import Selection, select_scenes
-from data_prep.store import PairRecord, PairWriter, parse_compression, partial_path
+from data_prep.store import PairRecord, PairWriter, parse_compression
+from data_prep.store.output_set import OutputSet
+from data_prep.store.writer import file_attributes
 
 DATASET = "kitti"
 SPLIT = "training"
@@ -81,8 +83,13 @@ class KittiOptions:
 
     def file_attrs(self, selection: Selection) -> dict:
         """Settings recorded in the file; a resume with different ones is refused by the writer."""
-        return {"ground_rule": self.ground.describe(), "max_depth": self.max_depth, "baseline": self.baseline,
-                "scene_selection": selection.describe(), "min_inlier_fraction": MIN_INLIER_FRACTION}
+        attrs = {"source_root": str(Path(self.root).resolve()), "ground_rule": self.ground.describe(),
+                 "max_depth": self.max_depth, "baseline": self.baseline,
+                 "scene_selection": selection.describe(), "min_inlier_fraction": MIN_INLIER_FRACTION}
+        for name in ("calib", "mapping"):  # other calibration or selection files: another data set
+            if getattr(self, name) is not None:
+                attrs[name] = str(Path(getattr(self, name)).resolve())
+        return attrs
 
 
 @dataclass
@@ -212,13 +219,11 @@ def convert_kitti(
     selection, tasks = plan_scenes(options)
     path = Path(options.out) / f"{SPLIT}.h5"
     report = KittiReport(path, selection, ground_rule=options.ground.describe())
-    if path.exists() and not options.overwrite:
-        raise DataFormatError(path, "output file exists; pass --overwrite to replace it")
-    fresh = options.overwrite or not partial_path(path).exists()
-    try:
+    attrs = options.file_attrs(selection)
+    with OutputSet({path: file_attributes(dataset=DATASET, split=SPLIT, **attrs)}, overwrite=options.overwrite,
+                   resume_finished=False):
         with PairWriter(path, dataset=DATASET, split=SPLIT, created_by=created_by, overwrite=options.overwrite,
-                        compression=parse_compression(options.compression),
-                        **options.file_attrs(selection)) as writer:
+                        compression=parse_compression(options.compression), **attrs) as writer:
             todo = [t for t in tasks if scene_id(t.index) not in writer]
             report.resumed = len(tasks) - len(todo)
             if on_start:
@@ -230,11 +235,5 @@ def convert_kitti(
                 if on_scene:
                     on_scene(report)
             report.bytes_written = writer.bytes_written
-    except DataFormatError:
-        # A run that started afresh leaves nothing behind; a resumed run keeps the earlier
-        # run's finished scenes in the partial file.
-        if fresh:
-            partial_path(path).unlink(missing_ok=True)
-        raise
     report.seconds = time.perf_counter() - started
     return report

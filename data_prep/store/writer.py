@@ -9,7 +9,8 @@ Life of a file ``train.h5``:
 * An exception inside the ``with`` block closes the partial file and leaves it there; the
   final file is not produced.
 * A rerun (``overwrite=False``) resumes: it reopens ``train.h5.partial`` (or, when only a
-  finished ``train.h5`` exists, renames it to ``train.h5.partial`` and reopens that), drops
+  finished ``train.h5`` exists, reads its pair names, and renames it to ``train.h5.partial`` and
+  reopens that only when a pair is to be added: a rerun with nothing to add leaves it untouched), drops
   ``/incomplete``, and treats the finished pairs as done: ``pair_id in writer`` is True for
   them and ``write`` skips them. The file attributes (dataset, split, extra options) must match
   the earlier run's, so a rerun with other settings cannot mix data; it needs ``overwrite=True``,
@@ -50,6 +51,22 @@ def partial_path(path: str | os.PathLike) -> Path:
     return path.with_name(path.name + ".partial")
 
 
+def file_attributes(*, dataset: str, split: str, **file_attrs) -> dict:
+    """The file attributes a writer records (all but ``created_by``), which a resume must match."""
+    return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "dataset": dataset, "split": split,
+            "frame": FRAME, **file_attrs}
+
+
+def mismatched_attr(stored, attrs: dict) -> tuple[str, object, object] | None:
+    """The first attribute (key, stored value, this run's value) in which a file's ``stored`` attributes
+    differ from ``attrs``; None when they agree (``created_by`` aside)."""
+    for key in sorted((set(attrs) | set(stored)) - {"created_by"}):
+        old, value = attr_value(stored.get(key)), attr_value(attrs.get(key))
+        if old != value:
+            return key, old, value
+    return None
+
+
 class PairWriter:
     """Context manager writing `PairRecord`s into one schema-v1 file (see the module docstring)."""
 
@@ -62,25 +79,47 @@ class PairWriter:
         self.pairs_written = 0
         self._skipped: set[str] = set()
         self._written: set[str] = set()
-        attrs = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "dataset": dataset, "split": split,
-                 "frame": FRAME, **file_attrs}
+        self._attrs = file_attributes(dataset=dataset, split=split, **file_attrs)
+        self._created_by = created_by
+        self._file: h5py.File | None = None
+        self._closed = False
         if overwrite:
             # the finished file stays until close() renames the new one over it: a failed run loses nothing
             self.partial.unlink(missing_ok=True)
         elif self.path.exists() and self.partial.exists():
             raise DataFormatError(self.path, f"both it and {self.partial.name} exist; keep one, or overwrite")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        reopening_final = self.path.exists() and not overwrite
-        if reopening_final:
-            os.replace(self.path, self.partial)
+        # a finished file is only read until a pair is to be added to it
+        self._finished = self.path.exists() and not overwrite
+        if self._finished:
+            self._existing = self._finished_pairs()
+        else:
+            self._file = self._open(self._attrs, created_by)
+            self._existing = set(self._file[PAIRS_GROUP].keys())
+
+    def _finished_pairs(self) -> set[str]:
         try:
-            self._file = self._open(attrs, created_by)
+            f = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise DataFormatError(self.path, f"cannot read ({exc}); rerun with overwrite") from exc
+        with f:
+            differs = mismatched_attr(f.attrs, self._attrs)
+            if differs is not None:
+                key, old, value = differs
+                raise DataFormatError(self.path, f"holds another data set ({key}={old!r}, this run {value!r}); "
+                                                 "rerun with overwrite to replace it")
+            if PAIRS_GROUP not in f:
+                raise DataFormatError(self.path, f"no /{PAIRS_GROUP} group; rerun with overwrite")
+            return set(f[PAIRS_GROUP].keys())
+
+    def _reopen_finished(self) -> None:
+        """The finished file becomes the partial one again, to take more pairs."""
+        os.replace(self.path, self.partial)
+        try:
+            self._file = self._open(self._attrs, self._created_by)
         except DataFormatError as exc:
-            if not reopening_final:
-                raise
             os.replace(self.partial, self.path)  # leave the finished file as it was
             raise DataFormatError(self.path, exc.problem) from None
-        self._existing = set(self._file[PAIRS_GROUP].keys())
 
     def _open(self, attrs: dict, created_by: str) -> h5py.File:
         if not self.partial.exists():
@@ -94,12 +133,11 @@ class PairWriter:
         except OSError as exc:
             raise DataFormatError(self.partial, f"cannot reopen to resume ({exc}); rerun with overwrite") from exc
         try:
-            keys = (set(attrs) | set(f.attrs)) - {"created_by"}
-            for key in sorted(keys):
-                old, value = attr_value(f.attrs.get(key)), attr_value(attrs.get(key))
-                if old != value:
-                    raise DataFormatError(self.partial, f"earlier run has {key}={old!r}, this run {value!r}; "
-                                                        "rerun with overwrite to start afresh")
+            differs = mismatched_attr(f.attrs, attrs)
+            if differs is not None:
+                key, old, value = differs
+                raise DataFormatError(self.partial, f"earlier run has {key}={old!r}, this run {value!r}; "
+                                                    "rerun with overwrite to start afresh")
             if PAIRS_GROUP not in f:
                 raise DataFormatError(self.partial, f"no /{PAIRS_GROUP} group; rerun with overwrite")
         except DataFormatError:
@@ -135,7 +173,7 @@ class PairWriter:
 
     def write(self, record: PairRecord) -> None:
         """Validate and append one pair; a finished pair of an earlier run is skipped, a repeat is an error."""
-        if self._file is None:
+        if self._closed:
             raise ValueError(f"{self.path}: writer is closed")
         if record.pair_id in self._existing:
             self._skipped.add(record.pair_id)
@@ -146,6 +184,8 @@ class PairWriter:
         problems = record_problems(record)
         if problems:
             raise ValueError(f"{self.path}: pair {record.pair_id!r}: " + "; ".join(problems))
+        if self._file is None:
+            self._reopen_finished()
         staging = self._file.require_group(INCOMPLETE_GROUP)
         if record.pair_id in staging:  # left by a failed earlier attempt in this run
             del staging[record.pair_id]
@@ -177,7 +217,8 @@ class PairWriter:
 
     def close(self) -> None:
         """Finish: close the file and rename the temporary file into place."""
-        if self._file is None:
+        self._closed = True
+        if self._file is None:  # closed already, or a finished file with nothing added
             return
         if INCOMPLETE_GROUP in self._file:
             del self._file[INCOMPLETE_GROUP]
@@ -187,6 +228,7 @@ class PairWriter:
 
     def abort(self) -> None:
         """Stop without producing the final file; the temporary file stays for a resume."""
+        self._closed = True
         if self._file is not None:
             self._file.close()
             self._file = None

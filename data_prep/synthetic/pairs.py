@@ -19,6 +19,8 @@ import numpy as np
 
 from data_prep.errors import DataFormatError
 from data_prep.store import PairRecord, PairWriter
+from data_prep.store.output_set import OutputSet
+from data_prep.store.writer import file_attributes
 from data_prep.synthetic.camera import Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
 from data_prep.synthetic.layouts import Scene
@@ -164,16 +166,18 @@ def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str =
     settings = {"generator": defaults.generator, "seed": int(seed), "pairs": int(sizes["train"] + sizes["val"]),
                 "points": int(points), "max_depth": float(max_depth),
                 "intrinsics": f"{intr.width}x{intr.height} f={intr.focal:g} cx={intr.cx:g} cy={intr.cy:g}"}
-    paths = []
-    for split in (split for split in SPLITS if sizes[split]):
-        path = Path(out_dir) / f"{split}.h5"
-        with PairWriter(path, dataset="synthetic", split=split, created_by=created_by, overwrite=overwrite,
-                        **settings) as writer:
-            for index in range(sizes[split]):
-                if f"{index:07d}" not in writer:
-                    writer.write(synthetic_pair(seed, split, index, scenes=scenes, intr=intr, points=points,
-                                                max_depth=max_depth))
-                if progress is not None:
-                    progress(split, index + 1, sizes[split])
-        paths.append(path)
-    return paths
+    # the split sizes are part of what the files hold: a rerun with another val_fraction is another data set
+    settings["split_pairs"] = "/".join(str(sizes[split]) for split in SPLITS)
+    paths = {Path(out_dir) / f"{split}.h5": split for split in SPLITS if sizes[split]}
+    with OutputSet({path: file_attributes(dataset="synthetic", split=split, **settings)
+                    for path, split in paths.items()}, overwrite=overwrite):
+        for path, split in paths.items():
+            with PairWriter(path, dataset="synthetic", split=split, created_by=created_by, overwrite=overwrite,
+                            **settings) as writer:
+                for index in range(sizes[split]):
+                    if f"{index:07d}" not in writer:
+                        writer.write(synthetic_pair(seed, split, index, scenes=scenes, intr=intr, points=points,
+                                                    max_depth=max_depth))
+                    if progress is not None:
+                        progress(split, index + 1, sizes[split])
+    return list(paths)

@@ -8,7 +8,7 @@ import os
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import lightning as L
 import torch
@@ -58,14 +58,15 @@ def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
 
 def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
         resume: Optional[Path] = None, init: Optional[Path] = None, trust_checkpoint: bool = False,
-        overwrite: bool = False) -> Path:
+        overwrite: bool = False, notice: Optional[Callable[[str], None]] = None) -> Path:
     """Train; returns the path of the best checkpoint (the last one without validation data).
 
     Everything that can be checked is checked before ``out_dir`` is touched: the folder itself (a run
     there is replaced only with ``overwrite``, continued only with ``resume``; see
     :mod:`egoflow.training.run_folder`), the data, ``init`` / ``resume`` and the Trainer flags. A run
     that trains no step is an error. ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary
-    objects (see :func:`load_checkpoint`)."""
+    objects (see :func:`load_checkpoint`). ``notice(line)`` is told of what the run leaves alone but a
+    user should know about (set-aside folders of runs that were killed)."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     t = config["train"]
@@ -73,6 +74,9 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     folder = RunFolder(out_dir, resume=resume, overwrite=overwrite) if _launching_process() else None
     if folder is not None:
         folder.check()
+        for stale in folder.stale if notice is not None else ():
+            notice(f"{stale}: left by an earlier run that was killed while replacing its run (its old "
+                   "entries); kept: delete it once you do not need it")
     L.seed_everything(int(t["seed"]), workers=True, verbose=False)
 
     train_sampling, eval_sampling = sampling_configs(config)

@@ -4,26 +4,35 @@ A folder holds a run when it has any of :data:`RUN_ENTRIES`. ``fit`` refuses suc
 resumes the run the folder holds (``--resume OUT/checkpoints/...``) or replaces it (``--overwrite``).
 While training, :class:`RunFolder` keeps what was there:
 
-* ``--overwrite``: the old run's entries are moved into ``OUT/.replaced-run-PID/``;
+* ``--overwrite``: the old run's entries are moved into ``OUT/.replaced-run-XXXXXXXX/``, a folder whose
+  name is unique to this run (``tempfile.mkdtemp``);
 * ``--resume``: ``config.yaml``, ``logs/`` and ``tensorboard/`` are copied there (the checkpoints are
   Lightning's to continue).
+
+:meth:`RunFolder.check` refuses, before anything is touched, a folder this run could not finish in:
+every folder it will create files in or move (``OUT``, ``checkpoints/``, ``logs/``, ``tensorboard/``) is
+probed by creating a file there, and the files a resume appends to by opening them for appending.
 
 A run that fails (an error, Ctrl-C, no training step) before it saved a checkpoint leaves the folder as
 it was: its own entries are removed and the kept ones put back; a folder it created is removed. Once
 it saved a checkpoint it is a run of its own that ``--resume`` can continue, so it is kept and the
-replaced run is gone. A run killed outright leaves the replaced run in ``OUT/.replaced-run-PID/``.
+replaced run is gone. A run killed outright leaves the replaced run in its ``.replaced-run-*`` folder;
+such a folder of another run is only reported (:attr:`RunFolder.stale`), never deleted.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 from pathlib import Path
 from typing import Optional
 
 from egoflow_base.errors import EgoflowError
+from data_prep.io._files import probe_writable
 
 RUN_ENTRIES = ("config.yaml", "checkpoints", "logs", "tensorboard")
+SET_ASIDE_PREFIX = ".replaced-run-"
 # what --resume continues in place (Lightning appends to the CSV log, so it is copied, not moved)
 _COPIED_ON_RESUME = ("config.yaml", "logs", "tensorboard")
 
@@ -53,7 +62,7 @@ class RunFolder:
 
     def __init__(self, path: Path, resume: Optional[Path] = None, overwrite: bool = False):
         self.path, self.resume, self.overwrite = Path(path), resume, overwrite
-        self.kept = self.path / f".replaced-run-{os.getpid()}"
+        self.kept: Optional[Path] = None   # this run's set-aside folder, once made
         self._made: Optional[Path] = None   # the outermost folder this run created
         self._held: list[str] = []
         self._before: dict[str, tuple[int, int]] = {}
@@ -65,8 +74,12 @@ class RunFolder:
             if folder.exists() and not folder.is_dir():
                 raise RunFolderError(f"{folder}: exists and is not a folder (--out takes a run folder)")
         held = held_entries(out) if out.is_dir() else []
-        if not held or self.overwrite:
-            return
+        if held and not self.overwrite:
+            self._check_continues(held)
+        self._check_writable(held)
+
+    def _check_continues(self, held: list[str]) -> None:
+        out = self.path
         if self.resume is None:
             raise RunFolderError(f"{out}: holds another run ({', '.join(held)}); continue it with --resume "
                                  f"{out / 'checkpoints' / 'last.ckpt'}, replace it with --overwrite, or choose "
@@ -74,6 +87,32 @@ class RunFolder:
         if not _inside(self.resume, out):
             raise RunFolderError(f"{out}: holds another run than the one {self.resume} belongs to; resume into "
                                  "an empty --out, or replace that run with --overwrite")
+
+    def _check_writable(self, held: list[str]) -> None:
+        """Probe every place this run writes (or moves) before it touches any of them."""
+        existing = next(f for f in (self.path, *self.path.parents) if f.exists())
+        folders = [existing] + [self.path / name for name in held if (self.path / name).is_dir()]
+        for folder in folders:
+            problem = probe_writable(folder)
+            if problem is not None:
+                raise RunFolderError(f"{folder}: cannot write here ({problem.strerror or problem}); nothing was "
+                                     "changed")
+        if held and not self.overwrite:  # a resume appends to its logs
+            for path in sorted(p for name in _COPIED_ON_RESUME[1:] for p in (self.path / name).rglob("*")
+                               if p.is_file()):
+                try:
+                    with open(path, "ab"):
+                        pass
+                except OSError as err:
+                    raise RunFolderError(f"{path}: cannot write to it ({err.strerror or err}); nothing was "
+                                         "changed") from None
+
+    @property
+    def stale(self) -> list[Path]:
+        """Set-aside folders in the run folder that this run did not make (left by runs killed outright)."""
+        if not self.path.is_dir():
+            return []
+        return sorted(p for p in self.path.glob(SET_ASIDE_PREFIX + "*") if p.is_dir() and p != self.kept)
 
     def _checkpoints(self) -> dict[str, tuple[int, int]]:
         folder = self.path / "checkpoints"
@@ -86,20 +125,37 @@ class RunFolder:
         self._made = missing[-1] if missing else None
         self.path.mkdir(parents=True, exist_ok=True)
         self._held = held_entries(self.path)
-        if self._held and self.overwrite:
-            self.kept.mkdir()
-            for name in self._held:
-                os.replace(self.path / name, self.kept / name)
-        elif self._held:  # resuming in place
-            self.kept.mkdir()
-            for name in _COPIED_ON_RESUME:
-                source = self.path / name
-                if source.is_dir():
-                    shutil.copytree(source, self.kept / name, symlinks=True)
-                elif source.exists():
-                    shutil.copy2(source, self.kept / name)
+        try:
+            if self._held:
+                self.kept = Path(tempfile.mkdtemp(prefix=SET_ASIDE_PREFIX, dir=self.path))
+            if self._held and self.overwrite:
+                for name in self._held:
+                    os.replace(self.path / name, self.kept / name)
+            elif self._held:  # resuming in place
+                for name in _COPIED_ON_RESUME:
+                    source = self.path / name
+                    if source.is_dir():
+                        shutil.copytree(source, self.kept / name, symlinks=True)
+                    elif source.exists():
+                        shutil.copy2(source, self.kept / name)
+        except BaseException:  # the folder as it was: what was moved goes back, the copies go
+            if self.overwrite:
+                self._restore_kept()
+            else:
+                self._discard_kept()
+            raise
         self._before = self._checkpoints()
         return self
+
+    def _restore_kept(self) -> None:
+        if self.kept is not None and self.kept.exists():
+            for entry in self.kept.iterdir():
+                os.replace(entry, self.path / entry.name)
+            self.kept.rmdir()
+
+    def _discard_kept(self) -> None:
+        if self.kept is not None and self.kept.exists():
+            shutil.rmtree(self.kept)
 
     def saved_a_checkpoint(self) -> bool:
         return self._checkpoints() != self._before and bool(self._checkpoints())
@@ -107,17 +163,14 @@ class RunFolder:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is not None and not self.saved_a_checkpoint():
             self._put_back()
-        elif self.kept.exists():
-            shutil.rmtree(self.kept)
+        else:
+            self._discard_kept()
 
     def _put_back(self) -> None:
         resumed = self._held and not self.overwrite
         for name in _COPIED_ON_RESUME if resumed else RUN_ENTRIES:
             _remove(self.path / name)
-        if self.kept.exists():
-            for entry in self.kept.iterdir():
-                os.replace(entry, self.path / entry.name)
-            self.kept.rmdir()
+        self._restore_kept()
         if self._made is not None:
             # only folders this run made, and only if nothing else appeared in them meanwhile
             for folder in (self.path, *self.path.parents):
