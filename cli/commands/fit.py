@@ -97,6 +97,7 @@ def main(
 ) -> None:
     from egoflow.training.config import resolve_run_config
     from egoflow.training.run import TrainerOptions, fit
+    from egoflow.training.run_folder import RunInterrupted
 
     if resume is not None and overwrite:
         raise typer.BadParameter("--resume continues the run in --out, --overwrite replaces it: give one",
@@ -133,11 +134,8 @@ def main(
         best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
                    overwrite=overwrite, notice=lambda line: err_console.print(f"[yellow]note:[/] {escape(line)}",
                                                                               highlight=False, soft_wrap=True))
-    except KeyboardInterrupt:
-        last = out / "checkpoints" / "last.ckpt"
-        if last.is_file():
-            fail(f"interrupted; continue from the run's last checkpoint with --resume {shown(last)}", code=130)
-        kept = ("; the run that was in it is back in place" if overwrite or resume is not None
-                else "; the folder is as it was")
-        fail(f"interrupted before the first checkpoint: nothing was saved{kept}", code=130)
+    except RunInterrupted as exc:
+        fail(f"interrupted; {exc.outcome}", code=130)
+    except KeyboardInterrupt:  # a DDP rank that does not own the folder
+        fail("interrupted", code=130)
     console.print(f"best checkpoint: {shown(best)}", soft_wrap=True, highlight=False)  # a path on one line

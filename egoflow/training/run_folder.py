@@ -38,7 +38,15 @@ _COPIED_ON_RESUME = ("config.yaml", "logs", "tensorboard")
 
 
 class RunFolderError(EgoflowError, ValueError):
-    """``--out`` cannot take this run: it is a file, or it holds another run."""
+    """``--out`` cannot take this run: it is a file, it holds another run, or it cannot be written."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; ``outcome`` says what the run folder holds now (after "interrupted")."""
+
+    def __init__(self, outcome: str):
+        super().__init__(outcome)
+        self.outcome = outcome
 
 
 def held_entries(path: Path) -> list[str]:
@@ -161,10 +169,24 @@ class RunFolder:
         return self._checkpoints() != self._before and bool(self._checkpoints())
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is not None and not self.saved_a_checkpoint():
+        saved = self.saved_a_checkpoint()
+        if exc_type is not None and not saved:
             self._put_back()
         else:
             self._discard_kept()
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt) and not isinstance(exc, RunInterrupted):
+            raise RunInterrupted(self._outcome(saved)) from exc
+
+    def _outcome(self, saved: bool) -> str:
+        last = self.path / "checkpoints" / "last.ckpt"
+        if saved and last.is_file():
+            return f"continue from the run's last checkpoint with --resume {last}"
+        if saved:
+            return f"the run's checkpoints are in {self.path / 'checkpoints'}"
+        if self._held:
+            replaced = "the run that was in it is back in place" if self.overwrite else "the run in it is as it was"
+            return f"before the first checkpoint: nothing was saved; {replaced}"
+        return "before the first checkpoint: nothing was saved"
 
     def _put_back(self) -> None:
         resumed = self._held and not self.overwrite
