@@ -16,6 +16,13 @@ console = Console(width=_width)
 err_console = Console(stderr=True, width=_width)
 
 
+def note(line: str) -> None:
+    """A line the user should read that is no error (a leftover the command did not touch)."""
+    from rich.markup import escape
+
+    err_console.print(f"[yellow]note:[/] {escape(line)}", highlight=False, soft_wrap=True)
+
+
 def fail(message: str, code: int = 1) -> NoReturn:
     """Print a one-line error (no traceback) and exit non-zero."""
     err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)

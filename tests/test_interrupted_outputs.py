@@ -226,7 +226,10 @@ def test_stale_set_aside_folders_of_other_runs_are_kept(tmp_path):
     stale = out / ".replaced-killed"
     stale.mkdir()
     (stale / "train.h5").write_bytes(b"a killed run's earlier file")
-    assert runner.invoke(app, SYNTHETIC + [str(out), "--overwrite", "--seed", "2"]).exit_code == 0
+    for extra in (["--overwrite", "--seed", "2"], ["--seed", "2"]):
+        result = runner.invoke(app, SYNTHETIC + [str(out)] + extra)
+        assert result.exit_code == 0, result.output
+        assert f"note: {stale}: left by an earlier run" in " ".join(result.output.split())
     assert (stale / "train.h5").read_bytes() == b"a killed run's earlier file"
     assert sorted(p.name for p in out.iterdir()) == [".replaced-killed", "train.h5", "val.h5"]
 

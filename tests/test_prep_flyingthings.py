@@ -488,3 +488,56 @@ def test_skip_bad_lists_the_pair_and_writes_the_rest(tree, tmp_path, workers):
     assert "skipped (bad input): 0000004: " in output and "0000004.pfm: truncated" in output
     with PairStore(tmp_path / "out/train.h5") as store:
         assert store.ids == ["0000000", "0000001", "0000002", "0000005", "0000006", "0000007", "0000008"]
+
+
+def test_interrupted_overwrite_puts_every_earlier_file_back(tree, tmp_path, monkeypatch):
+    from data_prep.store import PairWriter
+
+    root, _ = tree
+    out = tmp_path / "out"
+    assert run_cli(root, out).exit_code == 0
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir()}
+    write = PairWriter.write
+
+    def interrupted_in_val(self, record):
+        if self.path.name == "val.h5":
+            raise KeyboardInterrupt
+        return write(self, record)
+
+    monkeypatch.setattr(PairWriter, "write", interrupted_in_val)
+    result = run_cli(root, out, "--overwrite")  # train is written anew, then Ctrl-C in val
+    assert result.exit_code == 130
+    assert "the earlier train.h5, val.h5" in " ".join(result.output.split())
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir()} == before
+
+
+def test_resume_from_another_copy_of_the_subset_is_refused(tree, tmp_path, monkeypatch):
+    from data_prep.store import PairWriter
+
+    root, _ = tree
+    copy, out = tmp_path / "copy", tmp_path / "out"
+    shutil.copytree(root, copy)
+    write = PairWriter.write
+
+    def interrupted_at_third(self, record):
+        if self.pairs_written == 2:
+            raise KeyboardInterrupt
+        return write(self, record)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(PairWriter, "write", interrupted_at_third)
+        assert run_cli(root, out, "--split", "train").exit_code == 130
+    partial = out / "train.h5.partial"
+    before = partial.read_bytes()
+    for name, field in (("subset", "source_root"), ("camera_data", "camera_data")):
+        args = [str(copy / "subset" if name == "subset" else root / "subset"), "--camera-data",
+                str(copy / "camera_data" if name == "camera_data" else root / "camera_data")]
+        result = CliRunner().invoke(app, ["prep", "flyingthings", *args, "--unused-files",
+                                          str(root / "all_unused_files.txt"), "--out", str(out), "--preset",
+                                          "flyingthings3d_small", "--workers", "0", "--split", "train"])
+        assert result.exit_code == 1
+        line = " ".join(result.output.split())
+        assert f"{partial}: earlier run has {field}='{(root / name).resolve()}'" in line
+        assert f"this run '{(copy / name).resolve()}'" in line
+    assert partial.read_bytes() == before
+    assert run_cli(root, out, "--split", "train").exit_code == 0  # the same inputs continue

@@ -443,3 +443,38 @@ def test_bad_input_one_line_no_output(tree, tmp_path, breaker, problem):
     assert problem in errors[0] and str(path) in errors[0], errors[0]
     assert "Traceback" not in result.output
     assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_resume_from_another_copy_of_the_tree_is_refused(tree, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(tree.root, copy)
+    out = tmp_path / "out"
+
+    def stop_after_first(report):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        convert_kitti(KittiOptions(root=kitti_root(tree), out=out, all_scenes=True), created_by="test",
+                      on_scene=stop_after_first)
+    partial = out / "training.h5.partial"
+    before = partial.read_bytes()
+    with pytest.raises(DataFormatError, match=f"^{partial}: earlier run has source_root="):
+        convert_kitti(KittiOptions(root=copy / "data_scene_flow", out=out, all_scenes=True), created_by="test")
+    assert partial.read_bytes() == before and sorted(p.name for p in out.iterdir()) == ["training.h5.partial"]
+
+
+def test_interrupted_overwrite_puts_the_earlier_file_back(tree, tmp_path):
+    from data_prep.store.output_set import OutputInterrupted
+
+    out = tmp_path / "out"
+    run(tree, out)
+    before = (out / "training.h5").read_bytes()
+
+    def stop_after_first(report):
+        raise KeyboardInterrupt
+
+    options = KittiOptions(root=kitti_root(tree), out=out, all_scenes=True, overwrite=True)
+    with pytest.raises(OutputInterrupted, match="the earlier training.h5 .* were put back"):
+        convert_kitti(options, created_by="test", on_scene=stop_after_first)
+    assert sorted(p.name for p in out.iterdir()) == ["training.h5"]  # no new .partial, no set-aside folder
+    assert (out / "training.h5").read_bytes() == before

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.markup import escape
 
 from cli.choices import Mode, Variant, value
-from cli.common import check_trainer_flags, checkpoint_path, console, err_console, fail, output_folder, positive, preset
+from cli.common import check_trainer_flags, checkpoint_path, console, fail, note, output_folder, positive, preset
 from cli.outputs import Output, check_outputs, shown
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
@@ -132,8 +131,7 @@ def main(
                   soft_wrap=True, highlight=False)
     try:
         best = fit(cfg, data, val or [], out, options, resume=resume, init=init, trust_checkpoint=trust_checkpoint,
-                   overwrite=overwrite, notice=lambda line: err_console.print(f"[yellow]note:[/] {escape(line)}",
-                                                                              highlight=False, soft_wrap=True))
+                   overwrite=overwrite, notice=note)
     except RunInterrupted as exc:
         fail(f"interrupted; {exc.outcome}", code=130)
     except KeyboardInterrupt:  # a DDP rank that does not own the folder

@@ -12,7 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cli.choices import Pairing, SplitChoice
-from cli.common import command_line, compression_name, console, err_console, fail, positive
+from cli.common import command_line, compression_name, console, err_console, fail, note, positive
 from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.store.output_set import OutputInterrupted
 
@@ -67,7 +67,8 @@ def main(
                                     skip_bad=skip_bad, overwrite=overwrite, shard=shard)
     splits = ["train", "val"] if split is SplitChoice.all else [split.value]
     results = convert_flyingthings(subset_root, camera_data, unused_files, out, splits, settings, limit=limit,
-                                   check_pairs=check_poses, created_by=command_line(), progress=_progress)
+                                   check_pairs=check_poses, created_by=command_line(), progress=_progress,
+                                   notice=note)
     try:
         with closing(results):  # Ctrl-C while a report prints: the output set is closed (and restored) here
             for result in results:

@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cli.common import command_line, compression_name, console, err_console, fail
+from cli.common import command_line, compression_name, console, err_console, fail, note
 from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.store.output_set import OutputInterrupted
 from data_prep.hplflownet import HplOptions, SplitReport, convert_hplflownet
@@ -57,7 +57,7 @@ def main(
 
     try:
         try:
-            reports = convert_hplflownet(options, created_by=command_line(), on_start=start,
+            reports = convert_hplflownet(options, created_by=command_line(), on_start=start, notice=note,
                                          on_pair=lambda r: progress.advance(tasks[r.split]))
         finally:
             progress.stop()  # before any message: a live display would overdraw it

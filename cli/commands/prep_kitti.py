@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import command_line, compression_name, console, err_console, fail, positive
+from cli.common import command_line, compression_name, console, err_console, fail, note, positive
 from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.store.output_set import OutputInterrupted
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
@@ -64,7 +64,7 @@ def main(
     try:
         try:
             report = convert_kitti(
-                options, created_by=command_line(), on_start=start,
+                options, created_by=command_line(), on_start=start, notice=note,
                 on_scene=lambda r: progress.update(task, advance=1, description=r.scenes[-1].scene),
             )
         finally:

@@ -17,7 +17,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import RawFormat, Scenes, Size
-from cli.common import command_line, console, err_console, fail
+from cli.common import command_line, console, err_console, fail, note
 from cli.outputs import Output, check_outputs, shown
 from data_prep.errors import DataFormatError
 from data_prep.store import rotation_angle_and_translation
@@ -57,7 +57,7 @@ def main(
                 task = progress.add_task("rendering pairs", total=None)
                 summaries = prepare_pairs(
                     out, pairs=pairs or DEFAULT_PAIRS, seed=seed, scenes=scenes.value, size=size.value,
-                    points=points, val_fraction=val_fraction, overwrite=overwrite, created_by=command_line(),
+                    points=points, val_fraction=val_fraction, overwrite=overwrite, created_by=command_line(), notice=note,
                     progress=lambda split, done, total: progress.update(
                         task, description=f"rendering {split}.h5", completed=done, total=total))
             else:

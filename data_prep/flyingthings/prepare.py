@@ -75,7 +75,7 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
                          splits: list[str], settings: ConvertSettings, *, limit: Optional[int] = None,
                          check_pairs: int = 0, created_by: str = "",
                          progress: Callable[[str], AbstractContextManager[Hooks]] | None = None,
-                         ) -> Iterator[SplitResult]:
+                         notice: Callable[[str], None] | None = None) -> Iterator[SplitResult]:
     """Convert each split in turn, yielding its report (and the pose check of ``check_pairs`` random pairs).
 
     The splits' files are one :class:`OutputSet`: every output is checked before the first pair is read,
@@ -97,7 +97,7 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
     # every split's file is checked (and, with overwrite, set aside) together before the first pair is read
     outputs = OutputSet({output_path(out, split, settings.shard): file_attributes(
         dataset=DATASET, split=split, **settings.file_attrs(), **source) for split in splits},
-        overwrite=settings.overwrite, resume_finished=False)
+        overwrite=settings.overwrite, resume_finished=False, notice=notice)
     unused = read_unused_files(unused_files)
     with outputs:
         for split in splits:

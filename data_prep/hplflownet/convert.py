@@ -240,6 +240,7 @@ def convert_hplflownet(
     options: HplOptions, *, created_by: str,
     on_start: Callable[[SplitReport, int], None] | None = None,
     on_pair: Callable[[SplitReport], None] | None = None,
+    notice: Callable[[str], None] | None = None,
 ) -> list[SplitReport]:
     """Convert every split; ``on_start(report, pairs_to_read)`` and ``on_pair(report)`` drive a
     progress display. The splits are one :class:`OutputSet`: bad input raises DataFormatError (unless
@@ -251,7 +252,7 @@ def convert_hplflownet(
     found = [plan for plan in plans if plan.found]  # a partial copy without a split leaves its file alone
     outputs = OutputSet({output_path(options.out, plan.split): file_attributes(
         dataset=options.dataset, split=plan.split, **options.file_attrs(plan.selection)) for plan in found},
-        overwrite=options.overwrite)
+        overwrite=options.overwrite, notice=notice)
     reports = []
     with outputs:
         for plan in plans:

@@ -210,6 +210,7 @@ def convert_kitti(
     options: KittiOptions, *, created_by: str,
     on_start: Callable[[KittiReport, int], None] | None = None,
     on_scene: Callable[[KittiReport], None] | None = None,
+    notice: Callable[[str], None] | None = None,
 ) -> KittiReport:
     """Convert the selected scenes into ``options.out/training.h5``; bad input raises DataFormatError.
 
@@ -221,7 +222,7 @@ def convert_kitti(
     report = KittiReport(path, selection, ground_rule=options.ground.describe())
     attrs = options.file_attrs(selection)
     with OutputSet({path: file_attributes(dataset=DATASET, split=SPLIT, **attrs)}, overwrite=options.overwrite,
-                   resume_finished=False):
+                   resume_finished=False, notice=notice):
         with PairWriter(path, dataset=DATASET, split=SPLIT, created_by=created_by, overwrite=options.overwrite,
                         compression=parse_compression(options.compression), **attrs) as writer:
             todo = [t for t in tasks if scene_id(t.index) not in writer]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -47,12 +48,15 @@ class OutputSet:
 
     ``attrs`` of a path: :func:`data_prep.store.writer.file_attributes` as its writer records them.
     ``resume_finished``: a finished file of the same data set is continued (False: refused without
-    ``overwrite``). The checks run in the constructor, before anything is touched."""
+    ``overwrite``). The checks run in the constructor, before anything is touched. ``notice(line)`` is
+    told of the set-aside folders of other runs (:attr:`stale`)."""
 
-    def __init__(self, files: dict[Path, dict], *, overwrite: bool, resume_finished: bool = True):
+    def __init__(self, files: dict[Path, dict], *, overwrite: bool, resume_finished: bool = True,
+                 notice: Callable[[str], None] | None = None):
         self.files = {Path(path): attrs for path, attrs in files.items()}
         self.overwrite = overwrite
         self.resume_finished = resume_finished
+        self.notice = notice
         self.kept: Path | None = None              # this run's set-aside folder
         self._moved: dict[Path, Path] = {}         # earlier file -> where it waits
         self._before: set[Path] = set()            # files of the set (finished or partial) there before
@@ -112,6 +116,9 @@ class OutputSet:
                                     "start afresh")
 
     def __enter__(self) -> OutputSet:
+        for stale in self.stale if self.notice is not None else ():
+            self.notice(f"{stale}: left by an earlier run that was killed while replacing its files (the files "
+                        "it replaced); kept: delete it once you do not need it")
         for folder in self.folders:
             self._made += [f for f in (folder, *folder.parents) if not f.exists() and f not in self._made]
             folder.mkdir(parents=True, exist_ok=True)

@@ -151,12 +151,14 @@ def too_few_pairs(pairs: int, val_fraction: float) -> str:
 def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str = "street", val_fraction: float = 0.2,
                           points: int | None = None, max_depth: float = 35.0, size: str | Intrinsics | tuple = "small",
                           overwrite: bool = False, created_by: str = GENERATOR,
-                          progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
+                          progress: Callable[[str, int, int], None] | None = None,
+                          notice: Callable[[str], None] | None = None) -> list[Path]:
     """Write ``out_dir/train.h5`` and ``out_dir/val.h5`` (dataset "synthetic"); returns their paths.
 
     ``val_fraction=0`` writes train.h5 alone; any other split that would get no pair is refused (a
     file with no pairs is one every reader refuses). ``points`` defaults to the scene kind's.
-    ``progress(split, done, total)`` is called after every pair, skipped ones included."""
+    ``progress(split, done, total)`` is called after every pair, skipped ones included; ``notice(line)``
+    hears of leftovers in ``out_dir`` (:class:`OutputSet`)."""
     defaults = pair_defaults(scenes)
     intr = resolve_intrinsics(size, defaults.small, PAIRS_FULL)
     points = defaults.points if points is None else points
@@ -170,7 +172,7 @@ def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str =
     settings["split_pairs"] = "/".join(str(sizes[split]) for split in SPLITS)
     paths = {Path(out_dir) / f"{split}.h5": split for split in SPLITS if sizes[split]}
     with OutputSet({path: file_attributes(dataset="synthetic", split=split, **settings)
-                    for path, split in paths.items()}, overwrite=overwrite):
+                    for path, split in paths.items()}, overwrite=overwrite, notice=notice):
         for path, split in paths.items():
             with PairWriter(path, dataset="synthetic", split=split, created_by=created_by, overwrite=overwrite,
                             **settings) as writer:

@@ -41,14 +41,14 @@ class PairFileSummary:
 
 def prepare_pairs(out: Path, *, pairs: int = DEFAULT_PAIRS, seed: int = 0, scenes: str = "street",
                   size: str = "small", points: int | None = None, val_fraction: float = 0.2,
-                  overwrite: bool = False, created_by: str, progress=None) -> list[PairFileSummary]:
+                  overwrite: bool = False, created_by: str, progress=None, notice=None) -> list[PairFileSummary]:
     """``write_synthetic_pairs`` into ``out``, then a summary of each file written."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DataFormatError(out, "exists and is not a directory")
     paths = write_synthetic_pairs(out, pairs=pairs, seed=seed, scenes=scenes, val_fraction=val_fraction,
                                   points=points, size=size, overwrite=overwrite, created_by=created_by,
-                                  progress=progress)
+                                  progress=progress, notice=notice)
     return [_summary(path) for path in paths]
 
 
