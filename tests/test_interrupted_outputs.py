@@ -17,7 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
-from data_prep.store import PairStore, PairWriter
+from data_prep.store import PairRecord, PairStore, PairWriter
 from data_prep.store.output_set import OutputInterrupted, OutputSet
 from data_prep.store.writer import file_attributes
 from egoflow.training.run_folder import RunFolder
@@ -249,6 +249,22 @@ def test_output_set_bad_input_removes_only_the_files_this_run_started(tmp_path):
         (out / "val.h5.partial").write_bytes(b"this run's")
         raise BadInput
     assert _snapshot(out) == before  # the continued partial stays, the started one is gone
+
+
+def test_output_set_bad_input_keeps_a_finished_file_that_took_more_pairs(tmp_path, write_pairs):
+    out = tmp_path / "out"
+    out.mkdir()
+    write_pairs(out / "train.h5", pairs=2, points=50)
+    attrs = {out / "train.h5": file_attributes(dataset="synthetic", split="train")}
+    with pytest.raises(ValueError, match="bad pair"), OutputSet(attrs, overwrite=False):
+        with PairWriter(out / "train.h5", dataset="synthetic", split="train", created_by="test") as writer:
+            cloud = np.ones((5, 3), np.float32)
+            writer.write(PairRecord("0000009", cloud, cloud, "pair 9", None, None))
+            raise ValueError("bad pair")
+    # the earlier pairs, and the one added, wait in the .partial for a rerun to finish
+    assert sorted(p.name for p in out.iterdir()) == ["train.h5.partial"]
+    with PairStore(out / "train.h5.partial") as store:
+        assert sorted(store.ids) == ["0000000", "0000001", "0000009"]
 
 
 def test_output_set_interrupt_raises_the_outcome(tmp_path):

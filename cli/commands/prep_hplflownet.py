@@ -63,6 +63,8 @@ def main(
             progress.stop()  # before any message: a live display would overdraw it
     except OutputInterrupted as exc:
         fail(f"interrupted; {exc.outcome}", code=130)
+    except KeyboardInterrupt:  # while ROOT was being listed
+        fail("interrupted before any file was written", code=130)
     for report in reports:
         print_report(report)
 

@@ -71,6 +71,8 @@ def main(
             _stop(progress)  # before any message: a live display would overdraw it
     except OutputInterrupted as exc:
         fail(f"interrupted; {exc.outcome}", code=130)
+    except KeyboardInterrupt:  # while the scenes were being listed
+        fail("interrupted before any file was written", code=130)
     print_report(report)
 
 

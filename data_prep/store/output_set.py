@@ -60,6 +60,7 @@ class OutputSet:
         self.kept: Path | None = None              # this run's set-aside folder
         self._moved: dict[Path, Path] = {}         # earlier file -> where it waits
         self._before: set[Path] = set()            # files of the set (finished or partial) there before
+        self._continued: set[Path] = set()         # outputs with a finished or partial file there before
         self._made: list[Path] = []                # folders this run created, innermost first
         self.check()
 
@@ -123,6 +124,7 @@ class OutputSet:
             self._made += [f for f in (folder, *folder.parents) if not f.exists() and f not in self._made]
             folder.mkdir(parents=True, exist_ok=True)
         self._before = {p for p in self._all_paths() if p.exists()}
+        self._continued = {path for path in self.files if path.exists() or partial_path(path).exists()}
         if self.overwrite and self._before:
             try:
                 for path in sorted(self._before):
@@ -147,9 +149,10 @@ class OutputSet:
                 path.unlink(missing_ok=True)
             self._put_back()
         elif not interrupted:  # bad input: the files this run started go, the continued ones stay
-            for path in self._all_paths():
-                if path not in self._before:
-                    path.unlink(missing_ok=True)
+            # (a finished file that took more pairs is a .partial now: it stays, for a rerun to finish)
+            for path in set(self.files) - self._continued:
+                path.unlink(missing_ok=True)
+                partial_path(path).unlink(missing_ok=True)
         self._remove_made_folders()
         if issubclass(exc_type, KeyboardInterrupt) and not isinstance(exc, OutputInterrupted):
             raise OutputInterrupted(self.outcome()) from exc
