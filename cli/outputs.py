@@ -10,7 +10,6 @@ option's value)."""
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
@@ -18,6 +17,7 @@ from typing import Iterable, Optional, Sequence
 import typer
 
 from egoflow_base.errors import EgoflowError
+from data_prep.io._files import probe_writable
 
 
 class OutputPathError(EgoflowError, OSError):
@@ -78,13 +78,8 @@ def _nearest_existing(path: Path) -> Path:
 def _can_write_in(folder: Path) -> Optional[str]:
     """None when a file can be created in ``folder``, else why not. A real probe file, not a permission
     reading: mode bits say nothing about a read-only file system, or for the superuser."""
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".egoflow-write-check-", dir=folder)
-    except OSError as err:
-        return err.strerror or str(err)
-    os.close(fd)
-    os.unlink(probe)
-    return None
+    problem = probe_writable(folder)
+    return None if problem is None else problem.strerror or str(problem)
 
 
 def check_outputs(outputs: Sequence[Output], inputs: Sequence[Optional[str | os.PathLike]] = ()) -> None:

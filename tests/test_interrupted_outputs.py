@@ -17,9 +17,11 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
+from data_prep.errors import DataFormatError
 from data_prep.store import PairRecord, PairStore, PairWriter
 from data_prep.store.output_set import OutputInterrupted, OutputSet
 from data_prep.store.writer import file_attributes
+from data_prep.synthetic.pairs import write_synthetic_pairs
 from egoflow.training.run_folder import RunFolder
 
 runner = CliRunner()
@@ -351,7 +353,10 @@ def test_prep_into_an_unwritable_folder_is_refused_before_anything_changes(tmp_p
     deny_writes(out)
     for extra in ([], ["--overwrite"]):
         result = runner.invoke(app, SYNTHETIC + [str(out), "--seed", "3"] + extra)
-        assert result.exit_code == 1 and f"error: {out}: cannot write here" in _error_line(result)
+        assert result.exit_code == 1 and _error_line(result).startswith(f"error: {out}: cannot write there")
+    for overwrite in (False, True):  # the library call, without the command line's output check
+        with pytest.raises(DataFormatError, match=f"^{out}: cannot write there"):
+            write_synthetic_pairs(out, pairs=3, seed=3, points=200, val_fraction=0.34, overwrite=overwrite)
     assert _snapshot(out) == before
 
 
@@ -387,7 +392,8 @@ def test_fit_into_an_unwritable_run_is_refused_before_anything_changes(pairs, ru
     result = runner.invoke(app, FIT + ["--data", str(pairs), "--max-steps", "4", "--out", str(run_copy)] + args)
     assert result.exit_code == 1, result.output
     line = _error_line(result)
-    assert line.startswith(f"error: {folder}: cannot write here") and "nothing was changed" in line
+    assert line.startswith(f"error: {folder}: cannot write there")
+    assert "nothing was changed" in line or entry == "."  # RUN itself: the command line's output check
     assert _snapshot(run_copy) == before
 
 
@@ -442,3 +448,13 @@ def test_ctrl_c_in_fit_overwrite_says_the_earlier_run_is_back(pairs, run_copy, m
     assert result.exit_code == 130, result.output
     assert "the run that was in it is back in place" in _error_line(result)
     assert _snapshot(run_copy) == before
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_run_folder_check_probes_the_run_folder_itself(run_copy, deny_writes, overwrite):
+    from egoflow.training.run_folder import RunFolderError
+
+    deny_writes(run_copy)
+    resume = None if overwrite else run_copy / "checkpoints" / "last.ckpt"
+    with pytest.raises(RunFolderError, match=f"^{run_copy}: cannot write there .*nothing was changed"):
+        RunFolder(run_copy, resume=resume, overwrite=overwrite).check()

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from cli.choices import Mode, Variant, value
 from cli.common import check_trainer_flags, checkpoint_path, console, fail, note, output_folder, positive, preset

@@ -85,7 +85,7 @@ class OutputSet:
                 raise DataFormatError(existing, "exists and is not a folder (--out takes a folder)")
             problem = probe_writable(existing)
             if problem is not None:
-                raise DataFormatError(existing, f"cannot write here ({problem.strerror or problem})")
+                raise DataFormatError(existing, f"cannot write there ({problem.strerror or problem})")
         if self.overwrite:
             return
         for path, attrs in self.files.items():

@@ -103,7 +103,7 @@ class RunFolder:
         for folder in folders:
             problem = probe_writable(folder)
             if problem is not None:
-                raise RunFolderError(f"{folder}: cannot write here ({problem.strerror or problem}); nothing was "
+                raise RunFolderError(f"{folder}: cannot write there ({problem.strerror or problem}); nothing was "
                                      "changed")
         if held and not self.overwrite:  # a resume appends to its logs
             for path in sorted(p for name in _COPIED_ON_RESUME[1:] for p in (self.path / name).rglob("*")
