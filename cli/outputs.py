@@ -17,7 +17,7 @@ from typing import Iterable, Optional, Sequence
 import typer
 
 from egoflow_base.errors import EgoflowError
-from data_prep.io._files import probe_writable
+from data_prep.io.files import probe_writable
 
 
 class OutputPathError(EgoflowError, OSError):

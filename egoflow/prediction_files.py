@@ -61,7 +61,7 @@ def write_prediction(out: Path, cloud: np.ndarray, result, *, name: str, pair_id
                       for i, axis in enumerate("xyz")}
         write_ply(out, cloud, properties, colours=magnitude_colours(result.flow))
     else:
-        from data_prep.io._files import write_atomic
+        from data_prep.io.files import write_atomic
 
         buffer = io.BytesIO()
         np.savez(buffer, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,

@@ -32,6 +32,6 @@ def main(
         print_rows(f"egoflow bench {result.name} ({device})", result.rows, console, machine=result.machine)
         results[result.name] = result.to_json()
     if json_out is not None:
-        from data_prep.io._files import write_atomic
+        from data_prep.io.files import write_atomic
 
         write_atomic(json_out, json.dumps(results, indent=2).encode())

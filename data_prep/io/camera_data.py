@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io._files import PathLike, read_text, write_atomic
+from data_prep.io.files import PathLike, read_text, write_atomic
 
 FRAME_LINE = re.compile(r"^Frame (\d+)$")
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io._files import PathLike, as_array
+from data_prep.io.files import PathLike, as_array
 from data_prep.io.png_file import read_png, write_png
 
 DISPARITY_SCALE = 256.0

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io._files import PathLike, check_finite, require_file, write_atomic
+from data_prep.io.files import PathLike, check_finite, require_file, write_atomic
 
 POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
 # A KITTI Velodyne scan is a flat float32 file of (x, y, z, reflectance) rows.

@@ -29,7 +29,7 @@ from pathlib import Path
 import h5py
 
 from data_prep.errors import DataFormatError
-from data_prep.io._files import probe_writable
+from data_prep.io.files import probe_writable
 from data_prep.store.writer import mismatched_attr, partial_path
 
 SET_ASIDE_PREFIX = ".replaced-"

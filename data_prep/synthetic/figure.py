@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from data_prep.io._files import save_figure  # noqa: E402
+from data_prep.io.files import save_figure  # noqa: E402
 from data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
 from data_prep.synthetic.render import shade  # noqa: E402
 

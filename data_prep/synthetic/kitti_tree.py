@@ -21,7 +21,7 @@ from data_prep.io import (
     write_obj_map,
     write_rgb,
 )
-from data_prep.io._files import write_atomic
+from data_prep.io.files import write_atomic
 from data_prep.synthetic.camera import KITTI_FULL, KITTI_SMALL, Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
 from data_prep.synthetic.layouts import kitti_scene

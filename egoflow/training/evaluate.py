@@ -20,7 +20,7 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import Tensor
 
-from data_prep.io._files import save_figure, write_atomic
+from data_prep.io.files import save_figure, write_atomic
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.data.dataset import UnlabelledDataError

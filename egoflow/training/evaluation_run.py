@@ -15,7 +15,7 @@ from typing import Iterator, Optional, Sequence
 
 import torch
 
-from data_prep.io._files import write_atomic
+from data_prep.io.files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.prediction_files import write_predictions

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from data_prep.io._files import write_atomic
+from data_prep.io.files import write_atomic
 from egoflow.training.config import resolve_run_config, validate_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.evaluation_run import baseline_predictor, module_predictor

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io._files import save_figure, write_atomic
+from data_prep.io.files import save_figure, write_atomic
 from egoflow.training.evaluate import METRIC_ORDER, EvaluationResult, plot_error_histogram
 
 

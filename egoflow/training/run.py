@@ -20,7 +20,7 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
-from data_prep.io._files import write_atomic
+from data_prep.io.files import write_atomic
 from egoflow import pretrained
 from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.data import PairDataModule, PairDataset

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Optional
 
 from egoflow_base.errors import EgoflowError
-from data_prep.io._files import probe_writable
+from data_prep.io.files import probe_writable
 
 RUN_ENTRIES = ("config.yaml", "checkpoints", "logs", "tensorboard")
 SET_ASIDE_PREFIX = ".replaced-run-"

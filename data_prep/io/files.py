@@ -1,4 +1,5 @@
-"""File access shared by the readers and writers: one error type, atomic writes, shape checks."""
+"""File access for the readers and writers and for every module that writes output files: missing or
+unreadable files as DataFormatError, atomic writes, whole-or-nothing figures, shape checks, a write probe."""
 
 from __future__ import annotations
 
