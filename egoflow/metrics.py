@@ -68,7 +68,9 @@ def optical_flow_2d(pred_2d: Tensor, gt_2d: Tensor) -> dict[str, Tensor]:
 
 
 def rotation_error_deg(r_pred: Tensor, r_gt: Tensor) -> Tensor:
-    """ROE: geodesic angle between rotations (..., 3, 3), in degrees; the arccos argument is clamped."""
+    """ROE: geodesic angle between rotations (..., 3, 3), in degrees; the arccos argument is clamped.
+
+    The angle of :func:`data_prep.rigid.rotation_angle_deg` (of ``r_pred.T @ r_gt``), batched on tensors."""
     return torch.rad2deg(roma.rotmat_geodesic_distance(r_pred.double(), r_gt.double()))
 
 

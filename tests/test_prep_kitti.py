@@ -25,6 +25,7 @@ from data_prep.kitti.convert import GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.rigid_fit import kabsch, robust_rigid_fit
 from data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
 from data_prep.kitti.selection import select_scenes
+from data_prep.rigid import rotation_angle_deg
 from data_prep.store import check_store
 from data_prep.synthetic import render_kitti_tree
 
@@ -36,7 +37,7 @@ CAM0_OFFSET_HPL = np.array([0.06, 0.0, 0.0])  # back-projected frame − camera-
 
 
 def rotation_error_deg(r1: np.ndarray, r2: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(r1.T @ r2) - 1) / 2, -1, 1))))
+    return rotation_angle_deg(r1.T @ r2)
 
 
 def random_pose(rng: np.random.Generator, degrees: float, metres: float) -> tuple[np.ndarray, np.ndarray]:

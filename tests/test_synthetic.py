@@ -24,6 +24,7 @@ from data_prep.io import (
     read_train_mapping,
     read_unused_files,
 )
+from data_prep.rigid import rotation_angle_deg
 from data_prep.store import PairStore, check_store
 from data_prep.synthetic.camera import FT3D_FULL, Intrinsics
 from data_prep.synthetic.flying_objects import (
@@ -337,11 +338,11 @@ def test_kitti_read_back_respects_encodings_and_geometry(kitti):
         assert np.median(residual[static & near]) < 0.01
         assert np.median(residual[~static]) > 0.2  # the car moves on its own
         fit_rot, fit_t = kabsch(p1[static & near], p2[static & near])
-        angle = np.degrees(np.arccos(np.clip((np.trace(fit_rot.T @ rot) - 1) / 2, -1, 1)))
+        angle = rotation_angle_deg(fit_rot.T @ rot)
         assert angle < 0.05 and np.linalg.norm(fit_t - trans) < 0.01
         # Ego-motion as specified: ~1 m forward (HPL z decreases for static points), ~1° yaw.
         assert -1.25 < trans[2] < -0.75
-        assert 0.5 < np.degrees(np.arccos((np.trace(rot) - 1) / 2)) < 1.5
+        assert 0.5 < rotation_angle_deg(rot) < 1.5
 
 
 # --- HDF5 pairs ---------------------------------------------------------------------------------------
@@ -454,7 +455,7 @@ def test_flyingthings_scenes_objects_and_motion_ranges():
         for solid in world.solids:
             kinds.add(type(solid).__name__)
             motion = solid.motion(0.0, 1.0)
-            angle = np.degrees(np.arccos(np.clip((np.trace(motion[:3, :3]) - 1) / 2, -1, 1)))
+            angle = rotation_angle_deg(motion[:3, :3])
             assert 0.0 < angle <= 10.0 + 1e-9
             assert 0.5 - 1e-9 <= np.linalg.norm(np.asarray(solid.velocity)) <= 1.0 + 1e-9
             extent = (2 * np.asarray(solid.half_size) if isinstance(solid, Box) else
@@ -481,7 +482,7 @@ def test_camera_motion_draws_match_flyingthings_medians_and_tails():
     scene = flying_objects_scene(np.random.default_rng(5), 9.0)
     for frame in (0.0, 4.0):
         pose = relative_pose_hpl(scene.camera.c2w(frame), scene.camera.c2w(frame + 1))
-        angle = np.arccos(np.clip((np.trace(pose[:3, :3]) - 1) / 2, -1, 1))
+        angle = np.radians(rotation_angle_deg(pose[:3, :3]))
         assert abs(angle - np.linalg.norm(scene.camera.spin)) < 1e-9
         assert abs(np.linalg.norm(pose[:3, 3]) - np.linalg.norm(scene.camera.velocity)) < 1e-9
 

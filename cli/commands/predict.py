@@ -62,7 +62,7 @@ def main(
                            points, iters, seed)
         return
     from data_prep.io.point_files import read_point_file
-    from data_prep.store import rotation_angle_and_translation
+    from data_prep.rigid import rotation_angle_and_translation
     from egoflow.api import as_points
 
     clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]  # before the model loads

@@ -20,7 +20,7 @@ from cli.choices import RawFormat, Scenes, Size
 from cli.common import command_line, console, err_console, fail, note
 from cli.outputs import Output, check_outputs, shown
 from data_prep.errors import DataFormatError
-from data_prep.store import rotation_angle_and_translation
+from data_prep.rigid import rotation_angle_and_translation
 from data_prep.store.output_set import OutputInterrupted
 from data_prep.synthetic.pairs import empty_splits, too_few_pairs
 from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree

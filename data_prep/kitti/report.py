@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.kitti.selection import Selection
+from data_prep.rigid import rotation_angle_and_translation
 
 
 @dataclass
@@ -26,9 +27,7 @@ class SceneSummary:
     note: str = ""
 
     def set_fit(self, pose: np.ndarray, inlier_fraction: float, rms_m: float) -> None:
-        cos = np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-        self.rotation_deg = float(np.degrees(np.arccos(cos)))
-        self.translation_m = float(np.linalg.norm(pose[:3, 3]))
+        self.rotation_deg, self.translation_m = rotation_angle_and_translation(pose)
         self.inlier_fraction = inlier_fraction
         self.rms_m = rms_m
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from data_prep.rigid import rotation_angle_and_translation
 from data_prep.store.reader import open_hdf5
 from data_prep.store.schema import (
     FILE_ATTRS,
@@ -132,12 +133,6 @@ def check_store(path: str | os.PathLike, *, on_pair: Callable[[int, int], None] 
         report.rotation_deg, report.translation = Stats.of(angles), Stats.of(lengths)
         report.static_share = Quantiles.of(shares)
     return report
-
-
-def rotation_angle_and_translation(pose: np.ndarray) -> tuple[float, float]:
-    """Rotation angle in degrees and translation length of a rigid (4, 4) transform."""
-    cos = np.clip((np.trace(pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos))), float(np.linalg.norm(pose[:3, 3]))
 
 
 def _file_problems(attrs: dict) -> list[str]:

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from data_prep.io.files import save_figure  # noqa: E402
+from data_prep.rigid import rotation_angle_and_translation  # noqa: E402
 from data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
 from data_prep.synthetic.render import shade  # noqa: E402
 
@@ -42,14 +43,14 @@ def scene_figure(out: Path, seed: int = 0, index: int = 0) -> Path:
                          f"moving ones outlined; static share {static.mean():.2f}")
         fig.colorbar(shown, ax=row[1], fraction=0.03)
         pc2 = pair.pc1 + pair.flow
-        angle = np.degrees(np.arccos(np.clip((np.trace(pair.pose[:3, :3]) - 1) / 2, -1, 1)))
+        angle, length = rotation_angle_and_translation(pair.pose)
         row[2].scatter(-pair.pc1[:, 0], pair.pc1[:, 2], s=0.3, c="tab:blue", label="pc1")
         row[2].scatter(-pc2[:, 0], pc2[:, 2], s=0.3, c="tab:orange", label="pc1 + flow")
         row[2].set_xlabel("x right (m)")
         row[2].set_ylabel("depth (m)")
         row[2].set_aspect("equal")
         row[2].set_title(f"top view of pc1 and pc1 + flow\n"
-                         f"camera turns {angle:.1f}°, moves {np.linalg.norm(pair.pose[:3, 3]):.2f} m")
+                         f"camera turns {angle:.1f}°, moves {length:.2f} m")
         row[2].legend(loc="upper right", markerscale=12)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
