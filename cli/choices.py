@@ -64,6 +64,21 @@ class Frame(str, Enum):
     lidar = "lidar"
 
 
+class Precision(str, Enum):
+    """``fit``'s numeric precisions (Lightning's names); egoflow.precision.PRECISIONS names the same."""
+    double = "64-true"
+    single = "32-true"
+    bf16_mixed = "bf16-mixed"
+    fp16_mixed = "16-mixed"
+
+
+class InferencePrecision(str, Enum):
+    """``test`` / ``predict``: float32, or float32 weights under autocast (egoflow.precision.INFERENCE_PRECISIONS)."""
+    single = "32-true"
+    bf16_mixed = "bf16-mixed"
+    fp16_mixed = "16-mixed"
+
+
 def value(choice: Enum | None) -> str | None:
     """The plain string of an optional choice."""
     return None if choice is None else choice.value

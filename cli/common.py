@@ -115,6 +115,18 @@ def torch_device(value: str) -> str:
     return value
 
 
+def check_precision_option(precision: Optional[str], device_type: Optional[str]) -> None:
+    """``--precision``: one the device (a torch device type; None: unknown) cannot run is refused before
+    any work."""
+    if precision is None or device_type is None:
+        return
+    from egoflow.precision import precision_problem
+
+    problem = precision_problem(precision, device_type)
+    if problem is not None:
+        raise typer.BadParameter(problem, param_hint="'--precision'")
+
+
 def preset(kind: str):
     """A callback for an option naming a preset of ``configs/<kind>/`` or a YAML file: an unknown name
     or a missing file is refused before any work (the file's content is checked when it is read)."""

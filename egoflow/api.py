@@ -70,15 +70,19 @@ def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool)
     return module.model, int(module.config["model"]["iters_eval"])
 
 
-def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False) -> EgoFlowModel:
+def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False,
+               precision: str = "32-true") -> EgoFlowModel:
     """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
     package, resolved by :func:`egoflow.checkpoints.load_checkpoint`); ``trust=True`` allows checkpoints
-    that need arbitrary unpickling. A ``device`` this machine does not have is a one-line DeviceError."""
+    that need arbitrary unpickling. A ``device`` this machine does not have is a one-line DeviceError, a
+    ``precision`` (egoflow.precision.INFERENCE_PRECISIONS) it cannot run a PrecisionError."""
     from egoflow.devices import check_device
+    from egoflow.precision import check_precision
 
     check_device(device)
+    check_precision(precision, torch.device(device).type)
     network, default_iters = _load_network(checkpoint, device, trust)
-    return EgoFlowModel(network, default_iters, device, source=str(checkpoint))
+    return EgoFlowModel(network, default_iters, device, source=str(checkpoint), precision=precision)
 
 
 def as_points(cloud: Cloud, name: str) -> np.ndarray:
@@ -122,8 +126,10 @@ def pose_from_hpl(pose: np.ndarray, frame: str) -> np.ndarray:
 class EgoFlowModel:
     """A loaded network with the frame conversions and the protocol's point sampling around it."""
 
-    def __init__(self, network: torch.nn.Module, default_iters: int, device: str = "cpu", source: str = ""):
+    def __init__(self, network: torch.nn.Module, default_iters: int, device: str = "cpu", source: str = "",
+                 precision: str = "32-true"):
         self.network = network.eval()
+        self.precision = precision  # a -mixed one: the network runs under autocast, its outputs float32
         self.default_iters = default_iters
         self.device = device
         self.source = source
@@ -146,7 +152,9 @@ class EgoFlowModel:
         rows1 = draw_indices(len(first), points, g).numpy()
         rows2 = draw_indices(len(second), points, g).numpy()
         hpl1, hpl2 = to_hpl(first[rows1], frame), to_hpl(second[rows2], frame)
-        with torch.no_grad():
+        from egoflow.precision import autocast
+
+        with torch.no_grad(), autocast(self.precision, torch.device(self.device).type):
             out = self.network(torch.from_numpy(hpl1)[None].to(self.device),
                                torch.from_numpy(hpl2)[None].to(self.device), iters=k)
         flow = out.flow[0].cpu().numpy()

@@ -9,8 +9,8 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import Mode, Variant, value
-from cli.common import check_trainer_flags, console, fail, output_folder, preset
+from cli.choices import Mode, Precision, Variant, value
+from cli.common import check_precision_option, check_trainer_flags, console, fail, output_folder, preset
 from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 
@@ -38,6 +38,8 @@ def main(
     threshold: float = typer.Option(0.5, min=1e-6, max=1.0,
                                     help="Pass when the trained ROE and RLE (EPE3D for total flow) are at most "
                                          "this share of zero motion's."),
+    precision: Optional[Precision] = typer.Option(None, help="Numeric precision of the training and the scoring "
+                                                  "(default: the config's, 32-true)."),
     accelerator: str = typer.Option("cpu", help="cpu, gpu, auto."),
     out: Path = typer.Option(Path("runs/check-learning"), "--out", callback=output_folder,
                              help="Run folder of the check's training."),
@@ -50,9 +52,13 @@ def main(
     check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)],
                   [data, *(name for name in (config, model) if name is not None and Path(name).is_file())])
     check_trainer_flags(accelerator, "auto")
+    from egoflow.precision import accelerator_device_type
+
+    check_precision_option(value(precision), accelerator_device_type(accelerator))
     steps = steps or DEFAULT_STEPS
     cfg = check_run_config(
-        config, steps=steps, train={"mode": value(mode), "batch_size": batch_size, "lr": lr, "seed": seed},
+        config, steps=steps, train={"mode": value(mode), "batch_size": batch_size, "lr": lr, "seed": seed,
+                              "precision": value(precision)},
         data={"num_points": points}, model=model,
         model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
     console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {cfg['train']['batch_size']} from "

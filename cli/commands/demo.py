@@ -17,7 +17,8 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.common import console, fail, output_folder
+from cli.choices import InferencePrecision
+from cli.common import check_precision_option, console, fail, output_folder
 from cli.outputs import Output, check_outputs
 
 def _run(ctx: typer.Context, args: list[str]) -> None:
@@ -50,9 +51,14 @@ def main(
     points: int = typer.Option(512, min=64, help="Points per cloud in training and testing."),
     seed: int = typer.Option(0, help="Added to the scene seed, and the seed of training."),
     model: str = typer.Option(DEFAULT_MODEL, help="Shipped model to evaluate (see `egoflow pretrained`)."),
+    precision: InferencePrecision = typer.Option(InferencePrecision.single,
+                                                 help="Numeric precision of the fine-tuning and the tests: "
+                                                      "32-true or bf16-mixed (the demo runs on the CPU)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start afresh in an existing --out."),
 ) -> None:
     from egoflow import pretrained
+
+    check_precision_option(precision.value, "cpu")  # the demo trains and tests on the CPU
 
     data, run, reports = out / "data", out / "run", out / "test"
     check_outputs([Output("--out", out, folder=True)])
@@ -67,8 +73,8 @@ def main(
     init = ["--init", f"pretrained:{model}", "--lr", str(FINE_TUNE_LR)] if shipped else []
     _run(ctx, ["fit", "--config", config, "--data", str(data / "train.h5"), "--points", str(points),
           "--max-steps", "-1", "--max-minutes", str(minutes), "--seed", str(seed), "--accelerator", "cpu",
-          "--devices", "1", *init, "--out", str(run), *flag])
-    test = ["--data", str(data / "val.h5"), "--points", str(points)]
+          "--devices", "1", "--precision", precision.value, *init, "--out", str(run), *flag])
+    test = ["--data", str(data / "val.h5"), "--points", str(points), "--precision", precision.value]
     rows = ["egoflow", "icp", "zero"]
     if shipped:
         _run(ctx, ["test", f"pretrained:{model}", *test, "--out", str(reports / "shipped")])

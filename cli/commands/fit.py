@@ -9,8 +9,9 @@ from typing import List, Optional
 import typer
 from rich.markup import escape
 
-from cli.choices import Mode, Variant, value
-from cli.common import check_trainer_flags, checkpoint_path, console, fail, note, output_folder, positive, preset
+from cli.choices import Mode, Precision, Variant, value
+from cli.common import check_precision_option, check_trainer_flags, checkpoint_path, console, fail, note, \
+    output_folder, positive, preset
 from cli.outputs import Output, check_outputs, shown
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
@@ -70,7 +71,8 @@ def main(
     workers: Optional[int] = typer.Option(None, help="DataLoader worker processes."),
     lr: Optional[float] = typer.Option(None, help="Adam learning rate."),
     seed: Optional[int] = typer.Option(None, help="Seed of everything."),
-    precision: Optional[str] = typer.Option(None, help="Lightning precision, e.g. 32-true, bf16-mixed."),
+    precision: Optional[Precision] = typer.Option(None, help="Numeric precision (default: the config's, 32-true); "
+                                                  "bf16-mixed on the CPU or a bfloat16 GPU, 16-mixed on CUDA."),
     gradient_clip: Optional[float] = typer.Option(None, help="Clip the gradient norm at this value."),
     lattice_gradient: Optional[bool] = typer.Option(None, "--lattice-gradient/--no-lattice-gradient",
                                                     help="Let the moved cloud's lattice keep the graph of its "
@@ -111,13 +113,16 @@ def main(
     yaml_files = [name for name in (config, model) if name is not None and Path(name).is_file()]
     check_outputs([Output("--out", out, folder=True, entries=RUN_ENTRIES)], [*data, *(val or []), init, *yaml_files])
     train_options = {"mode": value(mode), "epochs": epochs, "max_steps": max_steps, "batch_size": batch_size, "lr": lr,
-                     "seed": seed, "precision": precision, "gradient_clip": gradient_clip}
+                     "seed": seed, "precision": value(precision), "gradient_clip": gradient_clip}
     if lattice_gradient is not None:
         train_options["refine"] = {"lattice_gradient": lattice_gradient}
     data_options = {"num_points": points, "stride": stride, "num_workers": workers}
     model_options = {"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval}
     _check_options({"train": train_options, "data": data_options, "model": model_options})
     check_trainer_flags(accelerator, strategy)
+    from egoflow.precision import accelerator_device_type
+
+    check_precision_option(value(precision), accelerator_device_type(accelerator))
     cfg = resolve_run_config(config, train=train_options, data=data_options, model=model,
                              model_overrides=model_options)
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}

@@ -8,8 +8,9 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.choices import Frame
-from cli.common import checkpoint_path, console, fail, output_file, parse_points, torch_device
+from cli.choices import Frame, InferencePrecision
+from cli.common import check_precision_option, checkpoint_path, console, fail, output_file, parse_points, \
+    torch_device
 from cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
@@ -35,6 +36,9 @@ def main(
     iters: Optional[int] = typer.Option(None, min=0, help="Pose refinement steps K (default: the model's)."),
     seed: int = typer.Option(0, help="Seed of the --points draw."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device, e.g. cpu or cuda."),
+    precision: InferencePrecision = typer.Option(InferencePrecision.single,
+                                                 help="32-true, or the float32 weights under autocast: bf16-mixed "
+                                                      "(CPU, bfloat16 GPUs), 16-mixed (CUDA)."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
 ) -> None:
@@ -49,6 +53,9 @@ def main(
              code=2)
     check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
 
+    import torch
+
+    check_precision_option(precision.value, torch.device(device).type)
     from egoflow.api import MIN_POINTS, load_model
 
     if points is not None and points < MIN_POINTS:
@@ -58,7 +65,8 @@ def main(
         from egoflow.training.run import eval_dataset
 
         dataset = eval_dataset([data], None, seed=seed)  # the file is checked before the model is loaded
-        _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint), dataset, data, out,
+        _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value),
+                           dataset, data, out,
                            points, iters, seed)
         return
     from data_prep.io.point_files import read_point_file
@@ -66,7 +74,7 @@ def main(
     from egoflow.api import as_points
 
     clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]  # before the model loads
-    model = load_model(checkpoint, device=device, trust=trust_checkpoint)
+    model = load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value)
     result = model.predict(*clouds, iters=iters, frame=frame, points=points, seed=seed)
     write_prediction(out, clouds[0][result.indices], result, name=f"{model.source} {pc1.name} -> {pc2.name}",
                      pair_id=pc1.stem)

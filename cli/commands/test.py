@@ -9,8 +9,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import Baseline, value
-from cli.common import checkpoint_path, console, fail, output_folder, parse_points, torch_device
+from cli.choices import Baseline, InferencePrecision, value
+from cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
+    torch_device
 from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.training.config import DataConfig
@@ -43,6 +44,9 @@ def main(
                                     f"(not the published protocol)."),
     seed: int = typer.Option(0, help="Seed of the evaluation sampling (a rerun scores the same points)."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device."),
+    precision: InferencePrecision = typer.Option(InferencePrecision.single,
+                                                 help="32-true, or the float32 weights under autocast: bf16-mixed "
+                                                      "(CPU, bfloat16 GPUs), 16-mixed (CUDA)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Only the first N pairs."),
     out: Path = typer.Option(Path("runs/test"), "--out", callback=output_folder, help="Folder for metrics.json, per_pair.csv, pictures."),
     save_predictions: bool = typer.Option(False, "--save-predictions",
@@ -60,9 +64,12 @@ def main(
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
     check_outputs([Output("--out", out, folder=True, entries=OUTPUT_ENTRIES)], [checkpoint, *data])
+    import torch
+
+    check_precision_option(precision.value, torch.device(device).type)
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
-                       refinement_check=refinement_check)
+                       refinement_check=refinement_check, precision=precision.value)
     results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")

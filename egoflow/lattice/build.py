@@ -31,6 +31,7 @@ from egoflow.lattice.simplex import (
     reference_next_points,
 )
 from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
+from egoflow.precision import float32_region
 
 MODES = ("exact", "reference")
 # How keys are numbered and looked up: "hashed" by a compiled hash table (CPU tensors only), "sorted" by a
@@ -279,6 +280,13 @@ def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode
     if not specs:
         raise ValueError(f"num_scales must be >= 1, got {num_scales}")
     points, batch, sizes = _flatten(cloud, name)
+    with float32_region(points.device):  # positions, weights and keys never in a half type
+        return _build_cloud_lattice(points, batch, len(sizes), specs, mode, position_gradient, dtype, name, tables)
+
+
+def _build_cloud_lattice(points: Tensor, batch: Tensor, batch_size: int, specs: Sequence[ScaleSpec], mode: str,
+                         position_gradient: bool, dtype: Optional[torch.dtype], name: str, tables: str
+                         ) -> CloudPyramid:
     hashed = tables == "hashed" or (tables == "auto" and points.device.type == "cpu")
     if hashed and points.device.type != "cpu":
         raise ValueError(f"hashed lattice tables are built on the CPU only, {name} is on {points.device}")
@@ -293,7 +301,7 @@ def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode
     elevated = elevate(scaled)
     clouds, tables, packers = [], [], []
     for s, spec in enumerate(specs):
-        lattice, table, packer = _build_scale(elevated, batch, len(sizes), spec, hashed)
+        lattice, table, packer = _build_scale(elevated, batch, batch_size, spec, hashed)
         clouds.append(lattice)
         tables.append(table)
         packers.append(packer)
@@ -305,7 +313,7 @@ def build_cloud_lattice(cloud: Cloud, scales: ScaleTable = PAPER_SCALES, *, mode
                 elevated = elevate(reference_next_points(lattice.keys, spec_factor, f_next, dtype))
             spec_factor = f_next
             batch = lattice.vertex_batch
-    return CloudPyramid(clouds, tables, packers, tuple(specs), len(sizes))
+    return CloudPyramid(clouds, tables, packers, tuple(specs), batch_size)
 
 
 def join_lattices(pc1: CloudPyramid, pc2: CloudPyramid, num_scales: Optional[int] = None) -> LatticePyramid:

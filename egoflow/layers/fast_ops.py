@@ -22,7 +22,9 @@ from typing import Optional
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse import SparseOperator, cached, point_operators, sparse_times_dense, tap_operator
+from egoflow.layers.sparse import SparseOperator, cached, operator_dtype, point_operators, sparse_times_dense, \
+    tap_operator
+from egoflow.precision import matmul_dtype
 
 
 def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: int, normalize: bool,
@@ -59,6 +61,8 @@ def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: 
 
 def _selection(index: Tensor, num_sources: int, dtype: torch.dtype) -> SparseOperator:
     """The ``(n, num_sources)`` matrix picking row ``index[i]`` for row i (every index present)."""
+    dtype = operator_dtype(dtype)
+
     def build() -> SparseOperator:
         rows = torch.arange(index.numel(), device=index.device)
         ones = torch.ones(index.numel(), dtype=dtype, device=index.device)
@@ -71,12 +75,12 @@ class _Gather(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, table: Tensor, index: Tensor, op: SparseOperator) -> Tensor:
-        ctx.op = op
+        ctx.op, ctx.dtype = op, table.dtype
         return table.index_select(0, index)
 
     @staticmethod
     def backward(ctx, grad: Tensor):
-        return sparse_times_dense(ctx.op.transpose, grad), None, None
+        return sparse_times_dense(ctx.op.transpose, grad).to(ctx.dtype), None, None
 
 
 def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
@@ -84,17 +88,20 @@ def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
     rows, source, counts = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))
-    op = _selection(source, table.shape[0], table.dtype)
-    gathered = _Gather.apply(table, source, op)
-    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)
+    product = matmul_dtype(table.device, dtype)  # under autocast: gather and multiply in the half type
+    table, weight = table.to(product), weight.to(product)
+    gathered = _Gather.apply(table, source, _selection(source, table.shape[0], table.dtype))
+    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)  # the taps summed in ``dtype``
     if bias is not None:
         out.add_(bias)
     for tap_rows, tap_rows_gathered, tap_weight, count in zip(
             rows.split(counts), gathered.split(counts), weight.unbind(0), counts):
-        if count == num_vertices:
+        if count == num_vertices and product == dtype:
             out.addmm_(tap_rows_gathered, tap_weight)
+        elif count == num_vertices:
+            out.add_(tap_rows_gathered @ tap_weight)
         elif count > 0:
-            out.index_add_(0, tap_rows, tap_rows_gathered @ tap_weight)
+            out.index_add_(0, tap_rows, (tap_rows_gathered @ tap_weight).to(dtype))
     return out
 
 

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from egoflow.layers import fast_ops
+from egoflow.precision import matmul_dtype
 
 DENSITY_EPS = 1e-5  # the reference divides splatted features by (sum of weights + 1e-5)
 
@@ -118,7 +119,9 @@ def _blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optiona
     """
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
-    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)
+    product = matmul_dtype(table.device, dtype)  # under autocast: gather and multiply in the half type
+    table, weight = table.to(product), weight.to(product)
+    out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)  # the taps summed in ``dtype``
     if bias is not None:
         out.add_(bias)
     # Every present (tap, vertex) pair, tap-major, gathered in one go: backward then scatters the
@@ -131,10 +134,12 @@ def _blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optiona
     # index_add_ were 2-18x faster on CPU than advanced indexing / index_put_(accumulate) (torch 2.13).
     for tap_rows, tap_rows_gathered, tap_weight, count in zip(
             rows.split(counts), gathered.split(counts), weight.unbind(0), counts):
-        if count == num_vertices:  # rows are then 0..H-1 in order
+        if count == num_vertices and product == dtype:  # rows are then 0..H-1 in order
             out.addmm_(tap_rows_gathered, tap_weight)
+        elif count == num_vertices:
+            out.add_(tap_rows_gathered @ tap_weight)
         elif count > 0:
-            out.index_add_(0, tap_rows, tap_rows_gathered @ tap_weight)
+            out.index_add_(0, tap_rows, (tap_rows_gathered @ tap_weight).to(dtype))
     return out
 
 

@@ -20,6 +20,7 @@ import torch
 from torch import Tensor
 
 from egoflow.layers.sparse_kernels import bounded_transpose_rows, column_order, point_tables, tap_columns
+from egoflow.precision import float32_region
 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
 _INT32_LIMIT = 2**31 - 1
@@ -32,6 +33,12 @@ def _compiled(table: Tensor, dtype: torch.dtype) -> bool:
     """Whether the compiled loops (``egoflow.layers.sparse_kernels``) build this table's matrices: CPU
     tables of their float types; every other goes through tensor ops."""
     return table.device.type == "cpu" and dtype in _NUMPY_FLOAT
+
+
+def operator_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The type of the lattice matrices applied to tables of ``dtype``: float32 for the half types (the CPU
+    has no half-type CSR product; one rule on every device, docs/DESIGN.md "Mixed precision")."""
+    return torch.float32 if dtype in (torch.bfloat16, torch.float16) else dtype
 
 
 def _index_dtype(size: int) -> torch.dtype:
@@ -134,18 +141,20 @@ def sparse_times_dense(matrix: Tensor, dense: Tensor) -> Tensor:
     table of zeros, multiplies into another and copies it over, and an out-of-place ``addmm`` still copies
     its input table into the result; the CPU's in-place ``addmm_`` with ``beta=0`` makes one pass and
     ignores what the uninitialised table held, NaNs included (tested). Other devices get zeros, which cost
-    them one cheap pass, and the out-of-place call."""
-    dense = dense.contiguous()
+    them one cheap pass, and the out-of-place call. The product runs in the matrix's type, outside autocast
+    (a table of a half type is cast to it first): the result has the matrix's type."""
+    dense = dense.to(matrix.dtype).contiguous()
     shape = (matrix.shape[0], dense.shape[1])
     if dense.device.type == "cpu":
         return dense.new_empty(shape).addmm_(matrix, dense, beta=0)
-    return torch.addmm(dense.new_zeros(shape), matrix, dense, beta=0)
+    with float32_region(dense.device):  # autocast would cast the CSR matrix to the half type
+        return torch.addmm(dense.new_zeros(shape), matrix, dense, beta=0)
 
 
 class _Product(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, op: SparseOperator, transposed: bool) -> Tensor:
-        ctx.op, ctx.transposed = op, transposed
+        ctx.op, ctx.transposed, ctx.dtype = op, transposed, x.dtype
         return sparse_times_dense(op.transpose if transposed else op.matrix, x)
 
     @staticmethod
@@ -153,7 +162,7 @@ class _Product(torch.autograd.Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None
         op = ctx.op
-        return sparse_times_dense(op.matrix if ctx.transposed else op.transpose, grad), None, None
+        return sparse_times_dense(op.matrix if ctx.transposed else op.transpose, grad).to(ctx.dtype), None, None
 
 
 def cached(owner: Tensor, key: tuple, build: Callable[[], T], depends_on: Optional[Tensor] = None) -> T:
@@ -207,6 +216,8 @@ def tap_operator(neighbors: Tensor, num_sources: int, dtype: torch.dtype) -> Spa
     one scatter, without a sort; a table that breaks the bound (random test tables) gets its transpose
     from a stable sort of the columns instead.
     """
+    dtype = operator_dtype(dtype)
+
     def build() -> SparseOperator:
         taps = neighbors.shape[1]
         index = _index_dtype(max(neighbors.numel(), num_sources * taps))
@@ -300,6 +311,8 @@ def point_operators(barycentric: Tensor, offsets: Tensor, num_vertices: int, dty
     """The ``(P, H)`` slice matrix ``L[p, offsets[p, k]] = barycentric[p, k]`` of a cloud, and the same
     matrix with each entry divided by its vertex's ``(sum of weights + eps)``: the density-normalised
     splat is that one transposed (``.t(features)``), the plain splat ``L.t(features)``."""
+    dtype = operator_dtype(dtype)
+
     def build() -> tuple[SparseOperator, SparseOperator]:
         points, corners = offsets.shape
         weights = barycentric.detach().to(dtype).reshape(-1)

@@ -27,6 +27,7 @@ from egoflow.layers.ops import reference_ops_enabled
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
 from egoflow.models.config import ModelConfig
+from egoflow.precision import float32_region, full_precision
 
 Clouds = Union[Tensor, Sequence[Tensor]]  # (B, N, 3), or B clouds (N_b, 3) of any sizes
 
@@ -167,7 +168,7 @@ class EgoFlowNet(nn.Module):
                 source = EncodedCloud(lattice1) if keep_source else None
             elif keep_source:
                 raise ValueError("keep_source needs the model to build pc1's lattice (no pyramid=)")
-            flow = self.flow_net(first, flat2, pyramid)
+            flow = full_precision(self.flow_net(first, flat2, pyramid))
             eye = geometry.identity_pose(batch, dtype=first.dtype, device=first.device)
             out = _unflat(flow, pc1)
             return EgoFlowOutput(out, out, eye, torch.zeros_like(eye[:, :3, 3]), eye[:, :3, 3].clone(),
@@ -196,9 +197,11 @@ class EgoFlowNet(nn.Module):
         for i in range(k):
             feat1 = source.features if i == 0 and source is not None else None
             translation, euler, _ = self.pose_net(_flat(seen), flat2, pyramid, feat1=feat1, feat2=feat2)
-            step = geometry.pose_from_euler(euler, translation)
-            pose = geometry.compose(step, pose)
-            moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
+            translation, euler = full_precision(translation), full_precision(euler)
+            with float32_region(first.device):  # the poses and the moved cloud keep the clouds' type
+                step = geometry.pose_from_euler(euler, translation)
+                pose = geometry.compose(step, pose)
+                moved = _move(step, moved)  # ΔT applied to the moved cloud, as the reference does
             seen = _detach(moved) if detach_between_steps else moved
             last = i == k - 1
             lattice1 = cloud(seen, None if last else pose_scales)
@@ -208,10 +211,12 @@ class EgoFlowNet(nn.Module):
             translations.append(translation)
             sizes.append(_sizes(pyramid))
         moved_flat = _flat(moved)
-        nonrigid = self.flow_net(_flat(seen), flat2, pyramid)
+        nonrigid = full_precision(self.flow_net(_flat(seen), flat2, pyramid))
+        with float32_region(first.device):
+            euler_total = geometry.matrix_to_euler(geometry.rotation_of(pose))
         return EgoFlowOutput(
             flow=_unflat(nonrigid + (moved_flat - first), pc1), flow_nonrigid=_unflat(nonrigid, pc1), pose=pose,
-            euler=geometry.matrix_to_euler(geometry.rotation_of(pose)), translation=geometry.translation_of(pose),
+            euler=euler_total, translation=geometry.translation_of(pose),
             iteration_poses=steps, iteration_euler=eulers, iteration_translation=translations, lattice_sizes=sizes,
             source=source)
 

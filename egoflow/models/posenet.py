@@ -17,10 +17,13 @@ from egoflow.lattice.types import CloudLattice, LatticePyramid
 from egoflow.layers import CorrBCL, DownBCL
 from egoflow.models.mlp import PointMLP
 from egoflow.models.config import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
+from egoflow.precision import full_precision
 
 
 def vertex_mean(features: Tensor, vertex_batch: Tensor, batch_size: int) -> Tensor:
-    """Mean of ``(H, C)`` vertex features per sample -> ``(B, C)`` (batch concatenated, any sizes)."""
+    """Mean of ``(H, C)`` vertex features per sample -> ``(B, C)`` (batch concatenated, any sizes), summed in
+    float32 at least (a half-type sum over thousands of vertices would keep 8 bits of it)."""
+    features = full_precision(features)
     sums = features.new_zeros((batch_size, features.shape[1])).index_add(0, vertex_batch, features)
     counts = torch.bincount(vertex_batch, minlength=batch_size).clamp_min(1).to(features.dtype)
     return sums / counts[:, None]
@@ -32,6 +35,7 @@ def vertex_moments(features: Tensor, cloud: CloudLattice, batch_size: int) -> Te
     Positions are the lattice keys' first d coordinates (a linear image of the 3D positions), centred on
     each sample's mean and divided by its RMS distance, so the moments do not depend on the scene's scale.
     """
+    features = full_precision(features)  # the positions and their products: never in a half type
     batch = cloud.vertex_batch
     d = cloud.keys.shape[1] - 1
     position = cloud.keys[:, :d].to(features.dtype)

@@ -23,9 +23,9 @@ from egoflow_base.schema import StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
-# Lightning's precision names (its Trainer would refuse others only once the run starts).
-Precision = Literal["64-true", "32-true", "16-true", "bf16-true", "16-mixed", "bf16-mixed", "transformer-engine",
-                    "transformer-engine-float16"]
+# Lightning's names of the precisions the model trains in (egoflow.precision.PRECISIONS: the ``-true`` half
+# types and Transformer Engine would cast the clouds themselves); which device runs which: egoflow.precision.
+Precision = Literal["64-true", "32-true", "bf16-mixed", "16-mixed"]
 
 
 class LossWeightOverrides(StrictModel):

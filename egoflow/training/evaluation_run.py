@@ -18,6 +18,7 @@ import torch
 from data_prep.io.files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
+from egoflow.precision import autocast, check_precision
 from egoflow.prediction_files import write_predictions
 from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.training.refinement import plot_residual_vs_step, refinement_check
@@ -39,21 +40,28 @@ class TestOptions:
     refinement_check: bool = False      # one step on aligned / ±0.3 m offset pairs (egoflow.training.refinement)
     check_pairs: int = 20               # pairs the refinement check uses
     trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoints)
+    precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
 
 
-def module_predictor(module, iters: Optional[int]):
+def module_predictor(module, iters: Optional[int], precision: str = "32-true"):
+    """``precision``: one of egoflow.precision.INFERENCE_PRECISIONS (a ``-mixed`` one runs the model under
+    autocast; its outputs are float32 either way)."""
     decomposed = module.decomposed
 
     def predict(pc1, pc2):
-        out = module(pc1, pc2, iters=iters)
+        with autocast(precision, pc1.device.type):
+            out = module(pc1, pc2, iters=iters)
         if not decomposed:
             return out.flow, None
         return out.flow, out.pose, out.iteration_poses
     return predict
 
 
-def _one_step_of_module(module):
-    return lambda pc1, pc2: module(pc1, pc2, iters=1).iteration_poses[0]
+def _one_step_of_module(module, precision: str):
+    def step(pc1, pc2):
+        with autocast(precision, pc1.device.type):
+            return module(pc1, pc2, iters=1).iteration_poses[0]
+    return step
 
 
 NSFP_BASELINES = ("nsfp", "nsfp-fast")
@@ -81,6 +89,7 @@ def _baseline_source(name: str, seed: int) -> dict:
 def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
               baseline: Optional[str] = None) -> list[EvaluationResult]:
     """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results."""
+    check_precision(opts.precision, torch.device(opts.device).type)
     dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=opts.seed, limit=opts.limit)
     runs = []  # (name, predictor, output folder, K or None)
     if baseline is not None:
@@ -92,9 +101,9 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         for k in iters:
             name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name, module_predictor(module, k), sub, k if k is not None else default_k))
+            runs.append((name, module_predictor(module, k, opts.precision), sub, k if k is not None else default_k))
         source = {"checkpoint": str(checkpoint), "model": module.config["model"]["name"],
-                  "variant": module.config["model"]["variant"]}
+                  "variant": module.config["model"]["variant"], "precision": opts.precision}
     # The protocol travels with the numbers: a rerun with these settings scores the same points.
     protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
                 "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,
@@ -103,7 +112,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
                         keep=None if opts.save_predictions else opts.renders) for name, predictor, _, _ in runs]
     check = None
     if opts.refinement_check and baseline is None and module.decomposed:
-        check = refinement_check(_one_step_of_module(module), itertools.islice(dataset, opts.check_pairs),
+        check = refinement_check(_one_step_of_module(module, opts.precision), itertools.islice(dataset, opts.check_pairs),
                                  device=opts.device)
     # Every file is written into a staging folder beside the earlier evaluation's, then the two are
     # swapped as a set: --out never mixes the outputs of two evaluations.

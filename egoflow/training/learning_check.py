@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Optional
 
 from data_prep.io.files import write_atomic
+from egoflow.precision import INFERENCE_PRECISIONS
 from egoflow.training.config import resolve_run_config, validate_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.evaluation_run import baseline_predictor, module_predictor
@@ -86,7 +87,9 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     pairs = batches * int(cfg["train"]["batch_size"])
     dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
                            seed=int(cfg["data"]["eval_seed"]), limit=pairs)
-    trained = evaluate("trained", module_predictor(module, None), dataset, progress=False).means
+    # scored as trained: under the run's autocast, if any (a 64-true run's checkpoint loads as float32)
+    scoring = cfg["train"]["precision"] if cfg["train"]["precision"] in INFERENCE_PRECISIONS else "32-true"
+    trained = evaluate("trained", module_predictor(module, None, scoring), dataset, progress=False).means
     zero = evaluate("zero motion", baseline_predictor("zero"), dataset, progress=False).means
     rigid = tuple(m for m in ("ROE", "RLE") if m in trained and module.decomposed)
     result = LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 from typing import Any, Optional
@@ -13,6 +14,7 @@ from torch import Tensor
 from egoflow_base.errors import EgoflowError
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
+from egoflow.precision import float32_region
 
 
 class NonFiniteLossError(EgoflowError, RuntimeError):
@@ -103,6 +105,24 @@ class EgoFlowModule(L.LightningModule):
         out = self(batch["pc1"], batch["pc2"], iters=iters, keep_source=w.self_supervised)
         terms: dict[str, Tensor] = {}
         has_pose = bool(batch["has_pose"].all())
+        # The model runs under the trainer's autocast; the loss terms and their reductions stay float32.
+        region = functools.partial(float32_region, batch["pc1"].device)
+        with region():
+            anchor = self._first_pass_terms(batch, out, w, has_pose, terms)
+        if anchor is not None:
+            backward = self(anchor, batch["pc1"], iters=iters, target=out.source).flow
+            with region():
+                terms["forward_backward"] = losses.cycle_loss(batch["pc1"], anchor, backward)
+        weight_of = {"epe3d": w.epe3d, "nonrigid": w.nonrigid, "rigid": w.rigid,
+                     "nearest_neighbour": w.nearest_neighbour, "forward_backward": w.forward_backward}
+        with region():
+            terms["total"] = sum(weight_of[k] * v for k, v in terms.items())
+        return terms
+
+    def _first_pass_terms(self, batch: dict, out, w: losses.LossWeights, has_pose: bool,
+                          terms: dict[str, Tensor]) -> Optional[Tensor]:
+        """The terms of the first pass into ``terms``; with self-supervision, the cycle's anchor (where
+        the second pass starts), else None."""
         if w.epe3d > 0:
             terms["epe3d"] = losses.end_point_error(out.flow, batch["flow"])
         if self.decomposed and has_pose and w.nonrigid > 0:
@@ -117,17 +137,12 @@ class EgoFlowModule(L.LightningModule):
                                                               weights)
             else:
                 terms["rigid"] = losses.rigid_loss(out.euler, out.translation, euler_gt, t_gt, w.rotation)
-        if w.self_supervised:
-            warped = batch["pc1"] + out.flow
-            nearest = losses.nearest_neighbours(warped, batch["pc2"])
-            terms["nearest_neighbour"] = losses.nearest_neighbour_loss(warped, nearest)
-            anchor = losses.anchor_points(warped, nearest)
-            backward = self(anchor, batch["pc1"], iters=iters, target=out.source).flow
-            terms["forward_backward"] = losses.cycle_loss(batch["pc1"], anchor, backward)
-        weight_of = {"epe3d": w.epe3d, "nonrigid": w.nonrigid, "rigid": w.rigid,
-                     "nearest_neighbour": w.nearest_neighbour, "forward_backward": w.forward_backward}
-        terms["total"] = sum(weight_of[k] * v for k, v in terms.items())
-        return terms
+        if not w.self_supervised:
+            return None
+        warped = batch["pc1"] + out.flow
+        nearest = losses.nearest_neighbours(warped, batch["pc2"])
+        terms["nearest_neighbour"] = losses.nearest_neighbour_loss(warped, nearest)
+        return losses.anchor_points(warped, nearest)
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         terms = self._losses(batch)
@@ -158,6 +173,10 @@ class EgoFlowModule(L.LightningModule):
 
     # --- evaluation ----------------------------------------------------------------------------
     def _pair_metrics(self, batch: dict, out) -> list[dict[str, float]]:
+        with float32_region(batch["pc1"].device):  # the metrics' products (EPE2D's projection) in float32
+            return self._pair_metrics_float32(batch, out)
+
+    def _pair_metrics_float32(self, batch: dict, out) -> list[dict[str, float]]:
         rows = []
         for b in range(batch["pc1"].shape[0]):
             pose_pred = out.pose[b] if self.decomposed and bool(batch["has_pose"][b]) else None
@@ -180,8 +199,9 @@ class EgoFlowModule(L.LightningModule):
             for name, value in row.items():
                 self.log(f"val/{name}", value, batch_size=1, sync_dist=True, prog_bar=name == "EPE3D")
         if self.weights.supervised:
-            self.log("val/loss_epe3d", losses.end_point_error(out.flow, batch["flow"]), batch_size=bs,
-                     sync_dist=True)
+            with float32_region(batch["pc1"].device):
+                epe = losses.end_point_error(out.flow, batch["flow"])
+            self.log("val/loss_epe3d", epe, batch_size=bs, sync_dist=True)
 
     # --- optimisation --------------------------------------------------------------------------
     def configure_optimizers(self):

@@ -26,6 +26,7 @@ from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpo
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
+from egoflow.precision import accelerator_device_type, check_precision
 from egoflow.training.config import stored_run_config
 from egoflow.training.module import EgoFlowModule
 from egoflow.training.run_folder import RunFolder
@@ -70,6 +71,7 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     t = config["train"]
+    check_precision(t["precision"], accelerator_device_type(trainer.accelerator))
     # DDP starts the other ranks by running this command again: only the first process owns the folder
     folder = RunFolder(out_dir, resume=resume, overwrite=overwrite) if _launching_process() else None
     if folder is not None:
