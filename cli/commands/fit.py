@@ -120,11 +120,15 @@ def main(
     model_options = {"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval}
     _check_options({"train": train_options, "data": data_options, "model": model_options})
     check_trainer_flags(accelerator, strategy)
-    from egoflow.precision import accelerator_device_type
+    from egoflow.precision import accelerator_device_type, precision_problem
 
-    check_precision_option(value(precision), accelerator_device_type(accelerator))
+    device_type = accelerator_device_type(accelerator)
+    check_precision_option(value(precision), device_type)
     cfg = resolve_run_config(config, train=train_options, data=data_options, model=model,
                              model_overrides=model_options)
+    problem = precision_problem(cfg["train"]["precision"], device_type) if device_type is not None else None
+    if problem is not None:  # the config's precision, not an option: that file's problem
+        fail(f"{config}: train.precision: {problem}")
     extra = {} if limit_val_batches is None else {"limit_val_batches": limit_val_batches}
     if overfit_batches is not None:
         extra["overfit_batches"] = overfit_batches
