@@ -47,6 +47,7 @@ def test_machine_marker_is_positive_and_printed_with_the_rows():
     print_rows("t", rows, console, machine=speed)
     text = console.export_text()
     assert f"float32 matmul {speed.matmul_gflops:.0f} GFLOP/s" in text
+    assert speed.bf16_matmul_gflops > 0 and f"bf16 matmul {speed.bf16_matmul_gflops:.0f} GFLOP/s" in text
     assert "machine marker of that day unknown" in text
     # columns: what, ours, baseline (same run), ratio, baseline is, published reference, notes
     same_run, published = ([cell.strip() for cell in line.split("│")[1:-1]]
@@ -94,14 +95,24 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
     result = runner.invoke(app, ["bench", "all", "--quick", "--repeats", "1", "--json", str(tmp_path / "b.json")])
     assert result.exit_code == 0, result.output
     benches = json.loads((tmp_path / "b.json").read_text())
-    assert {"lattice", "bcl", "models", "store", "data", "prep_flyingthings", "prep_kitti"} <= set(benches)
+    assert {"lattice", "bcl", "models", "store", "data", "prep_flyingthings", "prep_kitti", "train"} <= set(benches)
     for name, bench in benches.items():
         assert bench["machine"]["matmul_gflops"] > 0 and bench["machine"]["copy_gbs"] > 0, name
+        assert bench["machine"]["bf16_matmul_gflops"] > 0, name
         for row in bench["rows"]:
             assert row["ours"] == row["ours"], (name, row["what"])  # not NaN
             if row["ratio"] is not None:  # every ratio is against a baseline measured in this run
                 assert "same run" in row["baseline_name"], (name, row["what"])
     assert "machine marker, this run" in result.output
+    # the training step under bf16-mixed beside the float32 fast step, its memory and `egoflow test`'s
+    train = {row["what"].strip(): row for row in benches["train"]["rows"]}
+    for what in ("fast ops, bf16-mixed", "peak memory, first step, bf16-mixed", "egoflow test --precision bf16-mixed"):
+        assert train[what]["ours"] > 0 and train[what]["baseline_name"] == "fast ops float32, same run", what
+    step = next(row for what, row in train.items() if what.startswith("train step"))
+    flops = step["extra"]["dense_matmul_flops"]
+    # the same products; the cycle's second pass starts at points the bf16 flow moved, whose lattice may hold
+    # a vertex more or less
+    assert flops["fast"] > 0 and flops["reference"] > 0 and abs(flops["bf16"] - flops["fast"]) < 0.01 * flops["fast"]
 
     demo = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--minutes", "0.1", "--pairs", "12",
                                "--points", "64"])

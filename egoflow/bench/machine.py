@@ -1,5 +1,5 @@
-"""The machine-speed marker printed with every benchmark: float32 matmul GFLOP/s and memory copy GB/s,
-measured in the same run.
+"""The machine-speed marker printed with every benchmark: float32 and bfloat16 matmul GFLOP/s and memory
+copy GB/s, measured in the same run.
 
 A published reference figure was measured on another day, and a shared machine's speed moves by up
 to 3x with other load: a ratio against it says little about us. The marker says how fast this
@@ -30,17 +30,20 @@ class MachineSpeed:
     threads: int
     load: float           # 1-minute load average at the start (other jobs on the machine)
     device: str
+    bf16_matmul_gflops: float = float("nan")  # the same matmul in bfloat16 (bf16-mixed's products)
 
     def describe(self) -> str:
         where = f"{self.threads} thread{'s' if self.threads > 1 else ''}" if self.device == "cpu" else self.device
-        return (f"machine marker, this run: float32 matmul {self.matmul_gflops:.0f} GFLOP/s, memory copy "
-                f"{self.copy_gbs:.1f} GB/s ({where}, load average {self.load:.1f} on {os.cpu_count()} cores)")
+        return (f"machine marker, this run: float32 matmul {self.matmul_gflops:.0f} GFLOP/s, bf16 matmul "
+                f"{self.bf16_matmul_gflops:.0f} GFLOP/s, memory copy {self.copy_gbs:.1f} GB/s ({where}, load "
+                f"average {self.load:.1f} on {os.cpu_count()} cores)")
 
 
-def matmul_gflops(device: str = "cpu", repeats: int = 5, size: int = MATMUL_SIZE) -> float:
-    """Float32 square matmul throughput (GFLOP/s) with the current thread setting."""
-    a = torch.randn(size, size, device=device)
-    b = torch.randn(size, size, device=device)
+def matmul_gflops(device: str = "cpu", repeats: int = 5, size: int = MATMUL_SIZE,
+                  dtype: torch.dtype = torch.float32) -> float:
+    """Square matmul throughput (GFLOP/s) in ``dtype`` with the current thread setting."""
+    a = torch.randn(size, size, device=device, dtype=dtype)
+    b = torch.randn(size, size, device=device, dtype=dtype)
     return 2 * size**3 / median_time(lambda: a @ b, max(repeats, 3), device).wall_s / 1e9
 
 
@@ -56,4 +59,5 @@ def measure(device: str = "cpu", quick: bool = False) -> MachineSpeed:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     size, nbytes = (1024, 32 * 2**20) if quick else (MATMUL_SIZE, COPY_BYTES)
     return MachineSpeed(matmul_gflops(device, size=size), copy_gbs(device, nbytes=nbytes),
-                        torch.get_num_threads(), load, device)
+                        torch.get_num_threads(), load, device,
+                        bf16_matmul_gflops=matmul_gflops(device, size=size, dtype=torch.bfloat16))

@@ -6,6 +6,8 @@ K = 1; ``quick`` runs tiny 2 x 128 hybrid K = 2 only (a smoke run). Input: Flyin
 synthetic pairs (``egoflow prep synthetic --scenes flyingthings``, seed 7), sampled as training
 samples (``PairDataset``), float32, training mode (dropout on, the same masks for both paths).
 The baseline is the same step under :func:`egoflow.layers.ops.use_reference_ops`: the plain kernels.
+A third step, the fast one under ``bf16-mixed`` autocast (:mod:`egoflow.precision`), runs in the same
+process and is set against the float32 fast step.
 
 Both implementations run in one fresh process, alternating step by step, so a change of the
 machine's load hits both alike; the medians of the timed steps are compared. Every process treats
@@ -13,8 +15,11 @@ malloc as the CLI does (:mod:`egoflow.allocator`, off unless ``EGOFLOW_CPU_ALLOC
 case measures what kept freed memory gives: the fast step in fresh processes with and without it,
 alternating. The matmul share is
 the self time of the matrix products (dense ``mm`` / ``addmm`` / ``bmm`` and, on the fast path, the
-CSR products, which are ``addmm`` too) in ``torch.profiler`` over one more step. Peak memory is
-measured for each path in its own fresh process, on its first step (what a new run pays).
+CSR products, which are ``addmm`` too) in ``torch.profiler`` over one more step. The dense matmul FLOPs
+of a step (forward and backward; the CSR products left out, they are memory-bound gathers) are counted
+from the shapes of every dense ``mm`` / ``addmm`` / ``bmm`` it dispatches: that count at the machine
+marker's float32 or bf16 matmul rate is the step's floor. Peak memory is measured for each path in its
+own fresh process, on its first step (what a new run pays).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ QUICK_EVAL = (2, 1024)
 MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm", "aten::baddbmm", "aten::matmul",
               "aten::_sparse_csr_mm", "aten::_sparse_mm"}
 IMPLEMENTATIONS = ("fast", "reference")
+STEPS = (*IMPLEMENTATIONS, "bf16")  # bf16: the fast step under bf16-mixed autocast (the fast ops)
 ALLOCATOR_SETTINGS = ("keep", "default")
 
 
@@ -84,13 +90,42 @@ def training_step(case: tuple, device: str, batch_data: dict):
     return step
 
 
-def _in_mode(implementation: str, step):
+def _in_mode(implementation: str, step, device: str = "cpu"):
     from egoflow.layers.ops import use_reference_ops
+    from egoflow.precision import autocast
+
+    precision = "bf16-mixed" if implementation == "bf16" else "32-true"
 
     def run():
-        with use_reference_ops(implementation == "reference"):
+        with use_reference_ops(implementation == "reference"), autocast(precision, torch.device(device).type):
             return step()
     return run
+
+
+class _DenseMatmulFlops(torch.utils._python_dispatch.TorchDispatchMode):
+    """Counts ``2·m·k·n`` for every dense (strided) matrix product dispatched inside it, backward included."""
+
+    _OPS = {torch.ops.aten.mm: 0, torch.ops.aten.bmm: 0, torch.ops.aten.addmm: 1, torch.ops.aten.addmm_: 1,
+            torch.ops.aten.baddbmm: 1}  # -> position of the first factor
+
+    def __init__(self):
+        super().__init__()
+        self.flops = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        first = self._OPS.get(func._overloadpacket)
+        if first is not None:
+            a, b = args[first], args[first + 1]
+            if a.layout == torch.strided and b.layout == torch.strided:
+                self.flops += 2 * a.numel() * b.shape[-1]
+        return func(*args, **(kwargs or {}))
+
+
+def dense_matmul_flops(step) -> int:
+    """The dense matmul FLOPs of one call of ``step``."""
+    with _DenseMatmulFlops() as counter:
+        step()
+    return counter.flops
 
 
 def matmul_share(step, device: str) -> float:
@@ -109,10 +144,10 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
     """In this (fresh) process: both paths alternating, median step of each, losses, matmul shares."""
     keep_freed_memory()
     data = training_batch(case[1], case[2], device)
-    steps = {name: _in_mode(name, training_step(case, device, data)) for name in IMPLEMENTATIONS}
+    steps = {name: _in_mode(name, training_step(case, device, data), device) for name in STEPS}
     losses = {name: step() for name, step in steps.items()}  # the warm-up steps: same seed, same batch
-    walls = {name: [] for name in IMPLEMENTATIONS}
-    cpus = {name: [] for name in IMPLEMENTATIONS}
+    walls = {name: [] for name in STEPS}
+    cpus = {name: [] for name in STEPS}
     for _ in range(max(repeats, 1)):
         for name, step in steps.items():
             # The loss of the last timed step: after a few Adam steps on each path (the first step's
@@ -121,15 +156,16 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
             walls[name].append(timing.wall_s)
             cpus[name].append(timing.cpu_s)
     shares = {name: matmul_share(step, device) for name, step in steps.items()}
+    flops = {name: dense_matmul_flops(step) for name, step in steps.items()}
     median = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
     return {"wall": {n: median(v) for n, v in walls.items()}, "cpu": {n: median(v) for n, v in cpus.items()},
-            "loss": losses, "matmul": shares}
+            "loss": losses, "matmul": shares, "flops": flops}
 
 
 def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
     keep_freed_memory()
     data = training_batch(case[1], case[2], device)
-    step = _in_mode(implementation, training_step(case, device, data))
+    step = _in_mode(implementation, training_step(case, device, data), device)
     with PeakMemory(device) as memory:
         step()
     return memory.above_start_mib
@@ -164,15 +200,15 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     from egoflow.training.evaluation_run import TestOptions, run_tests
 
     keep_freed_memory()
-    reported = {name: [] for name in IMPLEMENTATIONS}  # the s/pair `egoflow test` itself reports
-    command = {name: [] for name in IMPLEMENTATIONS}   # the whole call, per pair
+    reported = {name: [] for name in STEPS}  # the s/pair `egoflow test` itself reports
+    command = {name: [] for name in STEPS}   # the whole call, per pair
     epe = {}
     with tempfile.TemporaryDirectory() as tmp:
         write_synthetic_pairs(Path(tmp) / "data", pairs=pairs, seed=SEED, scenes="flyingthings", val_fraction=0.0)
         for repeat in range(max(repeats, 1) + 1):  # the first round warms up
-            for name in IMPLEMENTATIONS:
+            for name in STEPS:
                 opts = TestOptions(data=[Path(tmp) / "data" / "train.h5"], out=Path(tmp) / name, points=points,
-                                   device=device, renders=0)
+                                   device=device, renders=0, precision="bf16-mixed" if name == "bf16" else "32-true")
                 with use_reference_ops(name == "reference"):
                     start = time.perf_counter()
                     result = run_tests(opts, EVAL_CHECKPOINT)[0]  # load_checkpoint resolves pretrained:NAME
@@ -195,9 +231,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
         preset, batch, points, mode, k = case
         case_reps = 1 if preset == "paper" and device == "cpu" else reps
         result = in_fresh_process(_compare, case, device, case_reps, device=device)
-        peaks = {name: in_fresh_process(_first_step_peak, case, device, name, device=device)
-                 for name in IMPLEMENTATIONS}
-        wall, cpu, loss, share = result["wall"], result["cpu"], result["loss"], result["matmul"]
+        peaks = {name: in_fresh_process(_first_step_peak, case, device, name, device=device) for name in STEPS}
+        wall, cpu, loss, share, flops = result["wall"], result["cpu"], result["loss"], result["matmul"], result["flops"]
         what = f"train step {preset} {batch}x{points} {mode} K={k} ({threads})"
         drift = abs(loss["fast"] - loss["reference"]) / max(abs(loss["reference"]), 1e-12)
         rows.append(BenchRow(
@@ -205,12 +240,24 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
             notes=(f"CPU time {cpu['fast']:.3g} s vs {cpu['reference']:.3g} s "
                    f"({cpu['reference'] / max(cpu['fast'], 1e-12):.2f}x); matmul {share['fast']:.0%} of the step "
                    f"(reference {share['reference']:.0%}); loss after {case_reps + 1} steps rel. diff {drift:.1e}; "
+                   f"dense matmuls {flops['fast'] / 1e9:.3g} GFLOP (reference {flops['reference'] / 1e9:.3g}); "
                    f"median of {case_reps}"),
-            extra={"cpu_s": cpu, "matmul_share": share, "loss": loss}))
+            extra={"cpu_s": {n: cpu[n] for n in IMPLEMENTATIONS}, "matmul_share": share, "loss": loss,
+                   "dense_matmul_flops": flops}))
+        bf16_drift = abs(loss["bf16"] - loss["fast"]) / max(abs(loss["fast"]), 1e-12)
+        rows.append(BenchRow(
+            "  fast ops, bf16-mixed", wall["bf16"], "s", wall["fast"], "fast ops float32, same run",
+            notes=(f"CPU time {cpu['bf16']:.3g} s vs {cpu['fast']:.3g} s "
+                   f"({cpu['fast'] / max(cpu['bf16'], 1e-12):.2f}x); matmul {share['bf16']:.0%} of the step; "
+                   f"loss after {case_reps + 1} steps rel. diff to float32 {bf16_drift:.1e}; dense matmuls "
+                   f"{flops['bf16'] / 1e9:.3g} GFLOP; median of {case_reps}"),
+            extra={"cpu_s": {"bf16": cpu["bf16"], "fast": cpu["fast"]}}))
+        memory_notes = "above the start, fresh process per path" if device == "cpu" \
+            else "max CUDA memory allocated above the start"
         rows.append(BenchRow("  peak memory, first step", peaks["fast"], "MiB", peaks["reference"],
-                             "reference ops, same run",
-                             notes="above the start, fresh process per path" if device == "cpu"
-                             else "max CUDA memory allocated above the start"))
+                             "reference ops, same run", notes=memory_notes))
+        rows.append(BenchRow("  peak memory, first step, bf16-mixed", peaks["bf16"], "MiB", peaks["fast"],
+                             "fast ops float32, same run", notes=memory_notes))
         if device == "cpu":
             rounds, steps = (1, 2) if preset == "paper" else (2, 3)
             malloc = _allocator_compare(case, device, rounds, steps)
@@ -229,4 +276,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
                          notes=f"as egoflow test reports it; the whole call {command['fast']:.3g} vs "
                                f"{command['reference']:.3g} s/pair; EPE3D {epe['fast']:.5f} (reference "
                                f"{epe['reference']:.5f})"))
+    rows.append(BenchRow("  egoflow test --precision bf16-mixed", per_pair["bf16"], "s/pair", per_pair["fast"],
+                         "fast ops float32, same run",
+                         notes=f"the whole call {command['bf16']:.3g} vs {command['fast']:.3g} s/pair; EPE3D "
+                               f"{epe['bf16']:.5f} (float32 {epe['fast']:.5f})"))
     return rows
