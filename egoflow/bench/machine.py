@@ -17,6 +17,9 @@ import torch
 from egoflow.bench.timing import median_time
 
 MATMUL_SIZE = 2048
+# bfloat16 on a smaller square: a CPU without bf16 instructions (AVX512-BF16, AMX) emulates it at well under
+# 1 GFLOP/s, where the 2048² product would take minutes.
+BF16_MATMUL_SIZE = 512
 COPY_BYTES = 256 * 2**20
 # The published reference figures (docs/LATTICE_NOTES.md, docs/performance.md) were measured on this
 # project's 2-core machine kind without a speed marker: the marker of their day is unknown.
@@ -30,7 +33,7 @@ class MachineSpeed:
     threads: int
     load: float           # 1-minute load average at the start (other jobs on the machine)
     device: str
-    bf16_matmul_gflops: float = float("nan")  # the same matmul in bfloat16 (bf16-mixed's products)
+    bf16_matmul_gflops: float = float("nan")  # a bfloat16 square matmul (bf16-mixed's products), BF16_MATMUL_SIZE
 
     def describe(self) -> str:
         where = f"{self.threads} thread{'s' if self.threads > 1 else ''}" if self.device == "cpu" else self.device
@@ -57,7 +60,7 @@ def copy_gbs(device: str = "cpu", repeats: int = 5, nbytes: int = COPY_BYTES) ->
 def measure(device: str = "cpu", quick: bool = False) -> MachineSpeed:
     """The marker; ``quick`` uses smaller sizes (a smoke run: less stable figures)."""
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    size, nbytes = (1024, 32 * 2**20) if quick else (MATMUL_SIZE, COPY_BYTES)
+    size, bf16_size, nbytes = (1024, 256, 32 * 2**20) if quick else (MATMUL_SIZE, BF16_MATMUL_SIZE, COPY_BYTES)
     return MachineSpeed(matmul_gflops(device, size=size), copy_gbs(device, nbytes=nbytes),
                         torch.get_num_threads(), load, device,
-                        bf16_matmul_gflops=matmul_gflops(device, size=size, dtype=torch.bfloat16))
+                        bf16_matmul_gflops=matmul_gflops(device, size=bf16_size, dtype=torch.bfloat16))
