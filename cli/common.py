@@ -42,12 +42,18 @@ def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:
     if value is None:
         return None
     from egoflow import pretrained
+    from egoflow_base.files import file_problem
 
     if value.startswith(pretrained.PREFIX):
+        try:
+            pretrained.get(value[len(pretrained.PREFIX):])
+        except pretrained.PretrainedError as err:
+            raise typer.BadParameter(str(err)) from None
         return value
     path = Path(value)
-    if not path.is_file():
-        raise typer.BadParameter(f"{value}: no such file (or give pretrained:NAME; see `egoflow pretrained`)")
+    problem = file_problem(path)
+    if problem:
+        raise typer.BadParameter(f"{value}: {problem} (or give pretrained:NAME; see `egoflow pretrained`)")
     return path
 
 
@@ -133,11 +139,13 @@ def preset(kind: str):
     def check(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
+        from egoflow_base.files import file_problem
         from egoflow_base.presets import EXPERIMENTS, experiment_name, has_preset, preset_source, unknown_preset
 
         if preset_source(kind, value) == value:  # a path
-            if not Path(value).is_file():
-                raise typer.BadParameter(f"{value}: no such file")
+            problem = file_problem(value)
+            if problem:
+                raise typer.BadParameter(f"{value}: {problem}")
         elif not has_preset(kind, value):
             raise typer.BadParameter(unknown_preset(kind, value))
         elif kind == EXPERIMENTS and experiment_name(value) != value:

@@ -21,6 +21,7 @@ from typing import Any
 import torch
 
 from egoflow_base.errors import EgoflowError
+from egoflow_base.files import file_problem
 from egoflow import pretrained
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a
@@ -54,9 +55,13 @@ def save_checkpoint(checkpoint: dict, path: str | os.PathLike) -> None:
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: bool = False) -> dict:
     """The checkpoint at ``path`` as a dict. ``trust=True`` allows arbitrary pickled objects
     (``weights_only=False``): only for files whose origin you trust. ``pretrained:NAME`` names a shipped model."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise CheckpointError(f"checkpoint {path!r}: expected a file path or pretrained:NAME, "
+                              f"not a {type(path).__name__}")
     path = pretrained.resolve(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+    problem = file_problem(path)
+    if problem:
+        raise CheckpointError(f"{path}: {'no such checkpoint file' if problem == 'no such file' else problem}")
     with open(path, "rb") as file:
         head = file.read(4)
     # torch's own error for another kind of file is a bare KeyError or EOFError
@@ -86,7 +91,8 @@ def _describe(path: Path, exc: BaseException, trust: bool) -> str:
 
 
 def check_weights_fit(module: torch.nn.Module, state: dict, path: Path, what: str) -> None:
-    """Every tensor of ``state`` has its place in ``module`` and the shape there, and none is missing."""
+    """Every tensor of ``state`` has its place in ``module`` and the shape there, none is missing, and every
+    value is finite: a NaN weight (a diverged run, a damaged file) would only show later as NaN metrics."""
     own = module.state_dict()
     problems = [f"missing {k}" for k in own if k not in state]
     problems += [f"unexpected {k}" for k in state if k not in own]
@@ -95,3 +101,9 @@ def check_weights_fit(module: torch.nn.Module, state: dict, path: Path, what: st
     if problems:
         raise CheckpointError(f"{path}: weights do not fit {what}: " + "; ".join(problems[:8])
                               + (f" (+{len(problems) - 8} more)" if len(problems) > 8 else ""))
+    bad = [k for k, v in state.items()
+           if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise CheckpointError(f"{path}: {len(bad)} weight tensor(s) hold NaN or infinite values ("
+                              + ", ".join(bad[:4]) + (", ..." if len(bad) > 4 else "")
+                              + "): the run that saved it diverged, or the file is damaged")

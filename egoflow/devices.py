@@ -15,7 +15,7 @@ def check_device(value: str | torch.device) -> torch.device:
     """``value`` (cpu, cuda, cuda:1, mps) as a device this machine has; otherwise a one-line DeviceError."""
     try:
         device = torch.device(value)
-    except (RuntimeError, ValueError):
+    except (RuntimeError, ValueError, TypeError):  # TypeError: not a string at all (None, 1.5)
         raise DeviceError(f"{str(value)!r}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
     if device.type == "cuda":
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
@@ -27,4 +27,7 @@ def check_device(value: str | torch.device) -> torch.device:
         raise DeviceError(f"{str(value)!r}: this machine has no MPS device")
     elif device.type not in ("cpu", "cuda", "mps"):
         raise DeviceError(f"{str(value)!r}: egoflow runs on cpu, cuda or mps")
+    # torch numbers the CPU and MPS as one device each: cpu:9 parses, but a checkpoint mapped there fails
+    if device.type in ("cpu", "mps") and device.index not in (None, 0):
+        raise DeviceError(f"{str(value)!r}: there is one {device.type} device ({device.type} or {device.type}:0)")
     return device

@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 from egoflow_base.errors import ConfigError
+from egoflow_base.files import file_problem
 
 
 def configs_root() -> Traversable:
@@ -99,6 +100,15 @@ def _resource(kind: str, name: str) -> Traversable:
     return configs_root().joinpath(RECIPES, f"{name}.yaml")
 
 
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start} is not UTF-8); save it as UTF-8") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
 def _parse(text: str, where: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
@@ -127,9 +137,10 @@ def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
     name = str(name_or_path)
     if _is_path(name, kind):
         path = Path(name)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such file")
-        return _parse(path.read_text(), str(path))
+        problem = file_problem(path)
+        if problem:
+            raise ConfigError(f"{path}: {problem}")
+        return _parse(_read_text(path), str(path))
     resource = _resource(kind, name)
     if not resource.is_file():
         raise ConfigError(unknown_preset(kind, name))
@@ -137,7 +148,13 @@ def load_preset(kind: str, name_or_path: str | Path) -> dict[str, Any]:
 
 
 def unknown_preset(kind: str, name: str) -> str:
-    """The message for a preset name that names nothing here."""
+    """The message for a preset name that names nothing here. A folder or a file without a YAML suffix is
+    said to be one, since only a name with a ``/`` or a ``.yaml`` suffix is read as a path."""
+    if Path(name).is_dir():
+        return f"{name}: is a folder, not a YAML file (and no {kind} preset has that name)"
+    if Path(name).exists():
+        return f"{name}: not a .yaml / .yml file name, so read as a {kind} preset name, which is unknown " \
+               f"(rename it NAME.yaml, or give ./{name} if it is YAML)"
     if kind == EXPERIMENTS and experiment_name(name).startswith(f"{STUDIES}/") \
             and not configs_root().joinpath(STUDIES).is_dir():
         return (f"{name!r} is the study config {experiment_name(name)}, which is read from a source checkout's "

@@ -9,6 +9,7 @@ import h5py
 import numpy as np
 
 from data_prep.errors import DataFormatError
+from egoflow_base.files import file_problem
 from data_prep.store.schema import (
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
@@ -27,8 +28,9 @@ def open_hdf5(path: str | os.PathLike) -> h5py.File:
     path = Path(path)
     if path.is_dir():
         raise DataFormatError(path, "is a folder, not an HDF5 file")
-    if not path.is_file():
-        raise DataFormatError(path, "no such file")
+    problem = file_problem(path)
+    if problem:
+        raise DataFormatError(path, problem)
     try:
         return h5py.File(path, "r")
     except OSError as exc:
