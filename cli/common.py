@@ -9,6 +9,7 @@ from typing import NoReturn, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 # Outside a terminal (CI, pipes) rich would wrap tables at 80 columns; use a wider fallback.
 _width = shutil.get_terminal_size((140, 24)).columns
@@ -24,8 +25,9 @@ def note(line: str) -> None:
 
 
 def fail(message: str, code: int = 1) -> NoReturn:
-    """Print a one-line error (no traceback) and exit non-zero."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """Print a one-line error (no traceback) and exit non-zero. The message is plain text: a ``[lo, hi]``
+    in it, or a file name with brackets, is printed as it is, not read as rich markup."""
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 

@@ -1,7 +1,7 @@
 """Strict typed configuration models: what a preset or a user's YAML (egoflow_base.presets) is validated as.
 
 Every typed section derives from :class:`StrictModel`: an unknown or misspelt key is an error that names
-its full path and the closest valid key, and every validation problem becomes a one-line
+its full path and the closest valid key, no float may be infinite or NaN, and every validation problem becomes a one-line
 :class:`ConfigError` naming the path of the value.
 """
 
@@ -19,7 +19,8 @@ from egoflow_base.errors import ConfigError
 class StrictModel(BaseModel):
     """A configuration section: unknown keys are errors that suggest the closest valid key."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan: pydantic's floats take .inf and .nan, which no configuration value means
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @model_validator(mode="before")
     @classmethod

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.markup import escape
 from rich.table import Table
 
 from cli.common import console, err_console, fail
@@ -31,11 +32,11 @@ def main(
     _print_summary(report)
     if not report.ok:
         for problem in report.problems[:max_problems]:
-            console.print(f"[red]problem:[/] {problem}", highlight=False, soft_wrap=True)
+            console.print(f"[red]problem:[/] {escape(problem)}", highlight=False, soft_wrap=True)
         if len(report.problems) > max_problems:
             console.print(f"… and {len(report.problems) - max_problems} more", highlight=False)
         fail(f"{file}: {len(report.problems)} problem(s) found")
-    console.print(f"[green]ok:[/] {file}: {report.pairs} pairs, no problems", highlight=False, soft_wrap=True)
+    console.print(f"[green]ok:[/] {escape(str(file))}: {report.pairs} pairs, no problems", highlight=False, soft_wrap=True)
 
 
 def _stats(stats: Stats, fmt: str) -> str:

@@ -116,6 +116,10 @@ def _plain(value: Any) -> Any:
 # --- the validated model table (a model preset YAML) --------------------------------------------------
 
 Widths = Annotated[list[PositiveInt], Field(min_length=1)]
+# Pose refinement steps K: the paper evaluates up to 30; each step is a network pass, so a typo such as
+# 100000000 would run for days. Every K (config, `fit`/`test`/`predict --iters`, the API) is held to this.
+MAX_ITERS = 100
+Iters = Annotated[int, Field(ge=1, le=MAX_ITERS)]
 
 
 class CorrTable(StrictModel):
@@ -182,8 +186,8 @@ class ModelTable(StrictModel):
 
     name: str = "custom"
     variant: Variant = "decomposed"
-    iters_train: PositiveInt = 1
-    iters_eval: PositiveInt = 1
+    iters_train: Iters = 1
+    iters_eval: Iters = 1
     lattice_mode: Literal["exact", "reference"] = "exact"
     flow: FlowTable
     pose: Optional[PoseTable] = None

@@ -63,8 +63,12 @@ class RefineConfig(StrictModel):
     @model_validator(mode="after")
     def _check(self) -> "RefineConfig":
         r = self.random_iters
-        if r is not None and not (len(r) == 2 and 1 <= r[0] <= r[1]):
-            raise problem("random_iters", f"expected null or [lo, hi] with 1 <= lo <= hi, got {r}")
+        if r is not None:
+            from egoflow.models.config import MAX_ITERS  # late: the models package pulls in torch
+
+            if not (len(r) == 2 and 1 <= r[0] <= r[1] <= MAX_ITERS):
+                raise problem("random_iters", f"expected null or [lo, hi] with 1 <= lo <= hi <= {MAX_ITERS}, "
+                                              f"got {r}")
         return self
 
 
@@ -199,7 +203,13 @@ def load_experiment(config_file: str | Path, _chain: tuple[str, ...] = ()) -> tu
         raise ConfigError(f"{source}: extends: expected an experiment name or a YAML path, got {parent!r}")
     if preset_source("experiments", parent) == parent and source == str(config_file):  # a path beside a file
         parent = str(Path(config_file).parent / parent)
-    base, sources = load_experiment(parent, _chain + (source,))
+    try:
+        base, sources = load_experiment(parent, _chain + (source,))
+    except ConfigError as err:
+        if "extends: a cycle" in str(err):  # already names the whole chain
+            raise
+        # the parent's own message names the parent; the user has to know which file pointed there
+        raise ConfigError(f"{source}: extends: {err}") from None
     return _merge_config(base, loaded), sources + [source]
 
 
