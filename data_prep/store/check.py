@@ -17,7 +17,6 @@ from data_prep.store.schema import (
     FRAME,
     INCOMPLETE_GROUP,
     KNOWN_DATASETS,
-    MISSING_FLOW,
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
     REQUIRED_DATASETS,
@@ -25,12 +24,8 @@ from data_prep.store.schema import (
     REQUIRED_PAIR_ATTRS,
     SCHEMA,
     SCHEMA_VERSION,
+    array_problems,
     attr_value,
-    cloud_problems,
-    image_size_problems,
-    mask_problems,
-    pose_problems,
-    proj_problems,
 )
 
 
@@ -151,36 +146,24 @@ def _pair_problems(group: h5py.Group, mask_counts: dict[str, int]) -> list[str]:
     problems = [f"dataset {name!r} is missing" for name in REQUIRED_DATASETS
                 if not isinstance(group.get(name), h5py.Dataset)]
     problems += [f"attribute {name!r} is missing" for name in REQUIRED_PAIR_ATTRS if name not in group.attrs]
-    rows = None
-    if isinstance(group.get("pc1"), h5py.Dataset):
-        pc1 = _array(group["pc1"], problems)
-        problems += cloud_problems("pc1", pc1)
-        rows = pc1.shape[0] if pc1.ndim == 2 else None
-    if isinstance(group.get("flow"), h5py.Dataset):
-        problems += cloud_problems("flow", _array(group["flow"], problems), rows=rows)
-    elif "pc2" not in group:
-        problems.append(MISSING_FLOW)
-    if "pc2" in group:
-        problems += cloud_problems("pc2", _array(group["pc2"], problems))
-    if "pose" in group:
-        problems += pose_problems(_array(group["pose"], problems))
+    read = lambda name: _array(group[name], problems) if name in group else None  # noqa: E731
+    pc1 = read("pc1") if isinstance(group.get("pc1"), h5py.Dataset) else None
+    # a group named "flow" counts as no flow, so a pair without pc2 is also told that it lacks it
+    flow = read("flow") if isinstance(group.get("flow"), h5py.Dataset) else None
+    masks = {}
+    for name in group:
+        if name not in REQUIRED_DATASETS + OPTIONAL_DATASETS:
+            mask_counts[name] = mask_counts.get(name, 0) + 1
+            masks[name] = read(name)
+    attr = lambda name: np.asarray(group.attrs[name]) if name in group.attrs else None  # noqa: E731
+    problems += array_problems(pc1, flow, read("pc2"), read("pose"), attr("proj"), attr("image_size"), masks)
     # the camera is optional, but a pair stores both of its attributes or neither
     problems += [f"attribute {name!r} is missing" for name in CAMERA_PAIR_ATTRS
                  if name not in group.attrs and any(other in group.attrs for other in CAMERA_PAIR_ATTRS)]
-    if "proj" in group.attrs:
-        problems += proj_problems(np.asarray(group.attrs["proj"]))
-    if "image_size" in group.attrs:
-        problems += image_size_problems(np.asarray(group.attrs["image_size"]))
     if "source" in group.attrs:
         source = attr_value(group.attrs["source"])
         if not (isinstance(source, str) and source):
             problems.append(f"attribute 'source' is {source!r}, expected a non-empty string")
-    for name in group:
-        if name in REQUIRED_DATASETS + OPTIONAL_DATASETS:
-            continue
-        mask_counts[name] = mask_counts.get(name, 0) + 1
-        if rows is not None:
-            problems += mask_problems(name, _array(group[name], problems), rows)
     return problems
 
 

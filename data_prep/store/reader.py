@@ -19,6 +19,7 @@ from data_prep.store.schema import (
     SCHEMA,
     SCHEMA_VERSION,
     PairRecord,
+    array_problems,
     attr_value,
 )
 
@@ -101,27 +102,36 @@ class PairStore:
         if missing:
             raise DataFormatError(self.path, f"pair {pair_id!r} lacks {', '.join(missing)}")
         try:
-            return self._record(pair_id, group)
+            arrays = self._arrays(group)
         except OSError as exc:  # e.g. a corrupt chunk or a compression filter this HDF5 lacks
             raise DataFormatError(self.path, f"pair {pair_id!r} cannot be read ({exc})") from None
-
-    @staticmethod
-    def _record(pair_id: str, group: h5py.Group) -> PairRecord:
-        known = set(REQUIRED_DATASETS + OPTIONAL_DATASETS)
+        # the checks of `prep check`, so no command scores, trains on or predicts a pair it would report
+        problems = array_problems(**arrays)
+        if (arrays["proj"] is None) != (arrays["image_size"] is None):
+            problems.append("proj and image_size are stored together or not at all")
+        if problems:
+            more = f" (+{len(problems) - 3} more)" if len(problems) > 3 else ""
+            raise DataFormatError(self.path, f"pair {pair_id}: {'; '.join(problems[:3])}{more} "
+                                             f"(`egoflow prep check {self.path}` lists every problem)")
         extra = set(REQUIRED_PAIR_ATTRS + CAMERA_PAIR_ATTRS)
-        camera = "proj" in group.attrs
+        camera = arrays["proj"] is not None
         return PairRecord(
-            pair_id=pair_id,
-            pc1=group["pc1"][()],
-            flow=group["flow"][()] if "flow" in group else None,
-            source=attr_value(group.attrs["source"]),
-            proj=np.asarray(group.attrs["proj"], dtype=np.float64) if camera else None,
-            image_size=tuple(int(v) for v in group.attrs["image_size"]) if camera else None,
-            pc2=group["pc2"][()] if "pc2" in group else None,
-            pose=group["pose"][()] if "pose" in group else None,
-            masks={name: group[name][()] for name in group if name not in known},
+            pair_id=pair_id, pc1=arrays["pc1"], flow=arrays["flow"], source=attr_value(group.attrs["source"]),
+            proj=arrays["proj"] if camera else None,
+            image_size=tuple(int(v) for v in arrays["image_size"]) if camera else None,
+            pc2=arrays["pc2"], pose=arrays["pose"], masks=arrays["masks"],
             attrs={name: attr_value(v) for name, v in group.attrs.items() if name not in extra},
         )
+
+    @staticmethod
+    def _arrays(group: h5py.Group) -> dict:
+        """A pair's arrays as stored (None: absent), the keywords of :func:`array_problems`."""
+        known = set(REQUIRED_DATASETS + OPTIONAL_DATASETS)
+        read = lambda name: np.asarray(group[name][()]) if name in group else None  # noqa: E731
+        attr = lambda name: np.asarray(group.attrs[name]) if name in group.attrs else None  # noqa: E731
+        return {"pc1": read("pc1"), "flow": read("flow"), "pc2": read("pc2"), "pose": read("pose"),
+                "proj": attr("proj"), "image_size": attr("image_size"),
+                "masks": {name: read(name) for name in group if name not in known}}
 
     def close(self) -> None:
         if self._file is not None:

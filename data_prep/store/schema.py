@@ -34,6 +34,10 @@ FILE_ATTRS = ("schema", "schema_version", "dataset", "split", "frame", "created_
 # exact synthetic motion: all orthonormal to ~1e-12. 1e-6 leaves room for float64 round-off
 # of any honest pipeline and still catches a wrong rotation (a float32 round trip gives ~1e-7).
 ROTATION_TOL = 1e-6
+# No coordinate or flow component of a stored cloud lies beyond this many metres (scene units for
+# FlyingThings3D): every converter keeps points nearer than tens of metres, and a value such as 1e30 is
+# no measurement (its square overflows float32 in the lattice and the losses, and every metric is NaN).
+COORDINATE_LIMIT = 1e6
 
 
 @dataclass
@@ -76,8 +80,28 @@ def all_finite(array: np.ndarray) -> bool:
     return bool(np.isfinite(flat).all())
 
 
+def coordinate_problems(name: str, array: np.ndarray) -> list[str]:
+    """Rows of an (N, C) float cloud with a non-finite value or one beyond ±COORDINATE_LIMIT. The common
+    case costs one BLAS pass: a finite sum of squares within COORDINATE_LIMIT² bounds every value (see
+    all_finite); only a cloud that fails it pays for the exact row-wise test."""
+    flat = array.reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        energy = np.dot(flat, flat)
+    if np.isfinite(energy) and energy <= COORDINATE_LIMIT ** 2:
+        return []
+    rows = array.reshape(len(array), -1)
+    finite = np.isfinite(rows).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        far = finite & (np.abs(rows) > COORDINATE_LIMIT).any(axis=1)
+    problems = [f"{name} has {np.count_nonzero(~finite)} non-finite row(s)"] if not finite.all() else []
+    if far.any():
+        problems.append(f"{name} has {np.count_nonzero(far)} row(s) with a value beyond ±{COORDINATE_LIMIT:g} "
+                        f"(first: row {int(np.argmax(far))}); coordinates are metres")
+    return problems
+
+
 def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> list[str]:
-    """Problems of an (N, 3) float32 cloud (N >= 1, or exactly `rows`), finite everywhere."""
+    """Problems of an (N, 3) float32 cloud (N >= 1, or exactly `rows`), finite and within COORDINATE_LIMIT."""
     if array.dtype != POINT_DTYPE:
         return [f"{name} has dtype {array.dtype}, expected float32"]
     if array.ndim != 2 or array.shape[1] != 3:
@@ -86,10 +110,7 @@ def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> 
         return [f"{name} has {array.shape[0]} rows, expected {rows} (one per pc1 point)"]
     if array.shape[0] == 0:
         return [f"{name} is empty"]
-    if all_finite(array):
-        return []
-    bad = int(np.count_nonzero(~np.isfinite(array).all(axis=1)))
-    return [f"{name} has {bad} non-finite row(s)"] if bad else []
+    return coordinate_problems(name, array)
 
 
 def pose_problems(pose: np.ndarray, tol: float = ROTATION_TOL) -> list[str]:
@@ -147,33 +168,48 @@ MISSING_FLOW = "dataset 'flow' is missing (a pair without flow must store pc2)"
 RESERVED_NAMES = frozenset(REQUIRED_DATASETS + OPTIONAL_DATASETS + REQUIRED_PAIR_ATTRS + CAMERA_PAIR_ATTRS)
 
 
+def array_problems(pc1: np.ndarray | None, flow: np.ndarray | None, pc2: np.ndarray | None,
+                   pose: np.ndarray | None, proj: np.ndarray | None = None, image_size: np.ndarray | None = None,
+                   masks: dict[str, np.ndarray] | None = None) -> list[str]:
+    """Everything wrong with one pair's arrays (None: not stored). The one check of a pair's values: the
+    writer runs it before a pair is stored, ``prep check`` on every stored pair, and the reader on every
+    pair it returns, so ``test``, ``fit`` and ``predict --data`` refuse exactly what ``prep check`` reports."""
+    problems = cloud_problems("pc1", pc1) if pc1 is not None else []
+    rows = pc1.shape[0] if pc1 is not None and pc1.ndim == 2 else None
+    if flow is not None:
+        problems += cloud_problems("flow", flow, rows=rows)
+    elif pc2 is None:
+        problems.append(MISSING_FLOW)
+    if pc2 is not None:
+        problems += cloud_problems("pc2", pc2)
+    if pose is not None:
+        problems += pose_problems(pose)
+    if proj is not None:
+        problems += proj_problems(proj)
+    if image_size is not None:
+        problems += image_size_problems(image_size)
+    if rows is not None:
+        for name, mask in (masks or {}).items():
+            problems += mask_problems(name, mask, rows)
+    return problems
+
+
 def record_problems(record: PairRecord) -> list[str]:
     """Everything wrong with a record as given (dtypes exact; the writer first casts floating arrays)."""
     problems = pair_id_problems(record.pair_id)
-    pc1 = np.asarray(record.pc1)
-    problems += cloud_problems("pc1", pc1)
-    rows = pc1.shape[0] if pc1.ndim == 2 else None
-    if record.flow is not None:
-        problems += cloud_problems("flow", np.asarray(record.flow), rows=rows)
-    elif record.pc2 is None:
-        problems.append(MISSING_FLOW)
-    if record.pc2 is not None:
-        problems += cloud_problems("pc2", np.asarray(record.pc2))
-    if record.pose is not None:
-        problems += pose_problems(np.asarray(record.pose))
-    if (record.proj is None) != (record.image_size is None):
-        problems.append("proj and image_size are stored together or not at all")
-    if record.proj is not None:
-        problems += proj_problems(np.asarray(record.proj))
-    if record.image_size is not None:
-        problems += image_size_problems(np.asarray(record.image_size))
-    if not isinstance(record.source, str) or not record.source:
-        problems.append(f"source {record.source!r} is not a non-empty string")
+    optional = lambda value: None if value is None else np.asarray(value)  # noqa: E731
+    masks = {}
     for name, mask in record.masks.items():
         if name in RESERVED_NAMES or pair_id_problems(name):
             problems.append(f"mask name {name!r} is reserved or not a plain name")
-        elif rows is not None:
-            problems += mask_problems(name, np.asarray(mask), rows)
+        else:
+            masks[name] = np.asarray(mask)
+    problems += array_problems(np.asarray(record.pc1), optional(record.flow), optional(record.pc2),
+                               optional(record.pose), optional(record.proj), optional(record.image_size), masks)
+    if (record.proj is None) != (record.image_size is None):
+        problems.append("proj and image_size are stored together or not at all")
+    if not isinstance(record.source, str) or not record.source:
+        problems.append(f"source {record.source!r} is not a non-empty string")
     for name, value in record.attrs.items():
         if name in RESERVED_NAMES:
             problems.append(f"attribute name {name!r} is reserved")
