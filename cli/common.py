@@ -79,6 +79,15 @@ def positive(value: Optional[float]) -> Optional[float]:
     return value
 
 
+def iteration_count(value: Optional[int]) -> Optional[int]:
+    """``--iters`` of ``predict``: 0 (no refinement) up to the bound every K is held to."""
+    from egoflow.models.config import MAX_ITERS  # late: the models package pulls in torch
+
+    if value is not None and not 0 <= value <= MAX_ITERS:
+        raise typer.BadParameter(f"{value}: expected 0 to {MAX_ITERS} pose refinement steps")
+    return value
+
+
 def parse_points(text: str) -> Optional[int]:
     """``--points``: a positive count, or ``all`` (every point: None)."""
     if text.strip().lower() == "all":

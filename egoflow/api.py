@@ -21,6 +21,9 @@ import torch
 
 from egoflow_base.errors import EgoflowError
 from data_prep.camera import CV_TO_HPL, flip_matrix
+from data_prep.io.point_files import transposed_problem
+from data_prep.store.schema import coordinate_problems
+from egoflow.models.config import MAX_ITERS
 
 # p_hpl = A @ p_frame; each A is a rotation (det +1), so Aᵀ maps back.
 HPL_FROM = {
@@ -75,7 +78,8 @@ def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trus
     """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
     package, resolved by :func:`egoflow.checkpoints.load_checkpoint`); ``trust=True`` allows checkpoints
     that need arbitrary unpickling. A ``device`` this machine does not have is a one-line DeviceError, a
-    ``precision`` (egoflow.precision.INFERENCE_PRECISIONS) it cannot run a PrecisionError."""
+    ``precision`` (egoflow.precision.INFERENCE_PRECISIONS) it cannot run a PrecisionError, and a
+    ``checkpoint`` that is no path (None) or no file (a folder) a one-line CheckpointError."""
     from egoflow.devices import check_device
     from egoflow.precision import check_precision
 
@@ -92,13 +96,29 @@ def as_points(cloud: Cloud, name: str) -> np.ndarray:
     array = np.asarray(cloud)
     if array.dtype.kind not in "iuf" or array.ndim != 2 or array.shape[1] < 3:
         raise PredictionInputError(f"{name}: shape {array.shape} ({array.dtype}), expected (N, 3) or (N, >=3) numbers")
+    transposed = transposed_problem(array.shape)
+    if transposed:
+        raise PredictionInputError(f"{name}: {transposed}")
     points = np.ascontiguousarray(array[:, :3], dtype=np.float32)
     if len(points) < MIN_POINTS:
         raise PredictionInputError(f"{name}: {len(points)} point(s); the model needs at least {MIN_POINTS}")
     bad = int(np.count_nonzero(~np.isfinite(points).all(axis=1)))
     if bad:
         raise PredictionInputError(f"{name}: {bad} point(s) with non-finite coordinates")
+    far = coordinate_problems(name, points)  # the same bound as a stored pair's
+    if far:
+        raise PredictionInputError(far[0])
     return points
+
+
+def _whole_number(value: object, name: str, low: int, high: int | None = None) -> int:
+    """An integer argument within [low, high]; a float, string or bool is refused, not truncated."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise PredictionInputError(f"{name}={value!r}: expected a whole number")
+    if value < low or (high is not None and value > high):
+        bound = f"from {low} to {high}" if high is not None else f"of {low} or more"
+        raise PredictionInputError(f"{name}={value}: expected a whole number {bound}")
+    return int(value)
 
 
 def _hpl_matrix(frame: str) -> np.ndarray:
@@ -136,17 +156,17 @@ class EgoFlowModel:
         self.decomposed = getattr(network, "pose_net", None) is not None
 
     def predict(self, pc1: Cloud, pc2: Cloud, *, iters: Optional[int] = None, frame: str = "hpl",
-                points: Optional[int] = None, seed: int = 0) -> FlowPrediction:
-        """Scene flow of pc1's points towards pc2. ``points`` None: every point of both clouds;
+                points: Union[int, str, None] = None, seed: int = 0) -> FlowPrediction:
+        """Scene flow of pc1's points towards pc2. ``points`` None or "all": every point of both clouds;
         N: N points of each cloud drawn independently (all of a cloud that has fewer), as
         ``egoflow test`` samples; ``seed`` fixes the draw."""
         from egoflow.data.dataset import draw_indices
 
-        if points is not None and points < MIN_POINTS:
-            raise PredictionInputError(f"points={points}: the model needs at least {MIN_POINTS}")
-        k = self.default_iters if iters is None else int(iters)
-        if k < 0:
-            raise PredictionInputError(f"iters={k}: expected 0 or more refinement steps")
+        if points is not None and points != "all":  # "all" as `egoflow predict --points all`
+            points = _whole_number(points, "points", MIN_POINTS)
+        else:
+            points = None
+        k = self.default_iters if iters is None else _whole_number(iters, "iters", 0, MAX_ITERS)
         first, second = as_points(pc1, "pc1"), as_points(pc2, "pc2")
         g = torch.Generator().manual_seed(seed)
         rows1 = draw_indices(len(first), points, g).numpy()

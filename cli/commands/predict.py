@@ -9,8 +9,8 @@ import numpy as np
 import typer
 
 from cli.choices import Frame, InferencePrecision
-from cli.common import check_precision_option, checkpoint_path, console, fail, output_file, parse_points, \
-    torch_device
+from cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
+    parse_points, torch_device
 from cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
@@ -33,7 +33,8 @@ def main(
     points: str = typer.Option("all", callback=parse_points, metavar="all|N",
                                help="all: every point of PC1 and PC2; N: N points of each, drawn as the protocol "
                                     "does (all of a cloud with fewer)."),
-    iters: Optional[int] = typer.Option(None, min=0, help="Pose refinement steps K (default: the model's)."),
+    iters: Optional[int] = typer.Option(None, callback=iteration_count,
+                                        help="Pose refinement steps K, 0 to 100 (default: the model's)."),
     seed: int = typer.Option(0, help="Seed of the --points draw."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device, e.g. cpu or cuda."),
     precision: InferencePrecision = typer.Option(InferencePrecision.single,

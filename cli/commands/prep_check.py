@@ -15,8 +15,18 @@ from data_prep.store import ROTATION_TOL, CheckReport, Stats, check_store
 from data_prep.store.check import Quantiles
 
 
+def _pair_file(value: Path) -> Path:
+    """FILE: an existing regular file, refused before any work (exit 2) otherwise."""
+    from egoflow_base.files import file_problem
+
+    problem = file_problem(value)
+    if problem:
+        raise typer.BadParameter(f"{value}: {'is a folder, not an HDF5 file' if value.is_dir() else problem}")
+    return value
+
+
 def main(
-    file: Path = typer.Argument(..., help="HDF5 pair file (schema egoflow.pairs v1), e.g. OUT/train.h5."),
+    file: Path = typer.Argument(..., callback=_pair_file, help="HDF5 pair file (schema egoflow.pairs v1), e.g. OUT/train.h5."),
     max_problems: int = typer.Option(20, min=1, help="Problems listed in full; the rest are counted."),
 ) -> None:
     progress = Progress(TextColumn("checking {task.description}"), BarColumn(), MofNCompleteColumn(),

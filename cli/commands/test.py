@@ -22,9 +22,12 @@ PUBLISHED_POINTS = DataConfig.model_fields["eval_num_points"].default
 
 def parse_iters(items: List[str]) -> List[int]:
     """``--iters 1,5,10`` and ``--iters 1 --iters 5`` (click options take one value each, so no ``--iters 1 5``)."""
+    from egoflow.models.config import MAX_ITERS  # late: the models package pulls in torch
+
     parts = [k.strip() for item in items for k in item.split(",") if k.strip()]
-    if not all(k.isdigit() and int(k) >= 1 for k in parts):
-        raise typer.BadParameter(f"{','.join(items)!r}: expected integers K >= 1, e.g. --iters 1,5,10")
+    if not all(k.isdigit() and 1 <= int(k) <= MAX_ITERS for k in parts):
+        raise typer.BadParameter(f"{','.join(items)!r}: expected integers K from 1 to {MAX_ITERS}, e.g. "
+                                 "--iters 1,5,10")
     return [int(k) for k in parts]
 
 
@@ -35,7 +38,7 @@ def main(
     data: List[Path] = typer.Option(..., "--data", exists=True, dir_okay=False,
                                     help="Test pair file(s) (schema-v1 HDF5); repeat for several."),
     iters: List[str] = typer.Option([], "--iters", callback=parse_iters, metavar="K[,K...]",
-                                    help="Inference iterations K; several give the iterations table: "
+                                    help="Inference iterations K (1 to 100); several give the iterations table: "
                                          "--iters 1,5,10,20,30 (or --iters 1 --iters 5 ...)."),
     baseline: Optional[Baseline] = typer.Option(None, help="Evaluate a baseline instead of a checkpoint."),
     points: str = typer.Option(str(PUBLISHED_POINTS), callback=parse_points, metavar="N|all",

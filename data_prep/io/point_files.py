@@ -1,7 +1,8 @@
 """Point clouds from the files people hold: .npy, .ply, .pcd and KITTI Velodyne .bin.
 
 ``read_point_file`` returns the (N, 3) float32 x, y, z of any of them (extra columns such as
-intensity are dropped) and refuses an unreadable, empty, mis-shaped or non-finite file with a
+intensity are dropped) and refuses an unreadable, empty, mis-shaped (or transposed), non-finite or
+out-of-bound (``COORDINATE_LIMIT``) file with a
 ``DataFormatError`` naming it. PLY and PCD go through well-kept libraries (plyfile, pypcd4), which
 are imported only when such a file is read. ``write_ply`` writes points with per-vertex values.
 """
@@ -16,6 +17,7 @@ import numpy as np
 
 from data_prep.errors import DataFormatError
 from data_prep.io.files import PathLike, check_finite, require_file, write_atomic
+from data_prep.store.schema import coordinate_problems
 
 POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
 # A KITTI Velodyne scan is a flat float32 file of (x, y, z, reflectance) rows.
@@ -27,9 +29,24 @@ def load_npy(path: PathLike) -> np.ndarray:
     path = Path(path)
     require_file(path)
     try:
-        return np.load(path, allow_pickle=False)
+        array = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as err:
         raise DataFormatError(path, f"not a readable .npy array ({err})") from None
+    if isinstance(array, np.lib.npyio.NpzFile):  # np.load reads by content, not by name
+        names = ", ".join(array.files) or "none"
+        array.close()
+        raise DataFormatError(path, f"a .npz archive (arrays: {names}), not a .npy array; save one cloud with "
+                                    "np.save")
+    return array
+
+
+def transposed_problem(shape: tuple[int, ...]) -> str | None:
+    """Why an (N, C) array looks like a cloud stored as (C, N): 3 or 4 rows (x, y, z and perhaps an
+    intensity) and more columns than rows. Read as it is, it would be 3 or 4 points of N values each."""
+    if len(shape) == 2 and shape[0] in (3, 4) and shape[1] > shape[0]:
+        return (f"shape {shape} looks transposed ({shape[0]} rows of {shape[1]} values): a cloud is one point "
+                f"per row, (N, 3) or (N, >=3); save array.T")
+    return None
 
 
 def _xyz_columns(path: Path, array: np.ndarray) -> np.ndarray:
@@ -37,6 +54,9 @@ def _xyz_columns(path: Path, array: np.ndarray) -> np.ndarray:
         raise DataFormatError(path, f"dtype {array.dtype}, expected numbers")
     if array.ndim != 2 or array.shape[1] < 3:
         raise DataFormatError(path, f"shape {array.shape}, expected (N, 3) or (N, >=3) with x, y, z first")
+    transposed = transposed_problem(array.shape)
+    if transposed:
+        raise DataFormatError(path, transposed)
     return array[:, :3]
 
 
@@ -103,6 +123,9 @@ def read_point_file(path: PathLike) -> np.ndarray:
     if len(points) == 0:
         raise DataFormatError(path, "holds no points")
     check_finite(path, points, "coordinate")
+    far = coordinate_problems("the cloud", points)
+    if far:
+        raise DataFormatError(path, far[0])
     return points
 
 
