@@ -503,7 +503,8 @@ def test_predict_on_a_bad_pair_file_does_not_load_the_model(checkpoint, tmp_path
 
 def test_prep_check_of_a_folder_says_it_is_a_folder(tmp_path):
     result = runner.invoke(app, ["prep", "check", str(tmp_path)])
-    assert result.exit_code == 1 and _error_line(result) == f"error: {tmp_path}: is a folder, not an HDF5 file"
+    assert result.exit_code == 2
+    assert _error_line(result) == f"Error: Invalid value for 'FILE': {tmp_path}: is a folder, not an HDF5 file"
 
 
 def test_hplflownet_float64_cloud_names_the_dtype_and_leaves_no_folder(tmp_path):

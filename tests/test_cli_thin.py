@@ -87,8 +87,12 @@ def test_points_and_iters_parsing():
         with pytest.raises(typer.BadParameter, match="positive number of points or 'all'"):
             parse_points(bad)
     assert parse_iters(["1,5,10", "20"]) == [1, 5, 10, 20] and parse_iters([]) == []
-    with pytest.raises(typer.BadParameter, match="expected integers K >= 1"):
-        parse_iters(["1,0"])
+    from egoflow.models.config import MAX_ITERS
+
+    for bad in (["1,0"], [str(MAX_ITERS + 1)], ["5", "100000000"]):
+        with pytest.raises(typer.BadParameter, match=f"expected integers K from 1 to {MAX_ITERS}"):
+            parse_iters(bad)
+    assert parse_iters([str(MAX_ITERS)]) == [MAX_ITERS]
 
 
 def test_test_passes_points_and_seed_on(write_pairs, tmp_path, monkeypatch):

@@ -313,3 +313,120 @@ def test_a_model_override_merges_into_its_section_key_by_key(tmp_path):
     assert {k: v for k, v in model["pose"].items() if k != "dropout"} == \
         {k: v for k, v in tiny["pose"].items() if k != "dropout"}  # the rest of the section is tiny's
     assert model["iters_train"] == 5 and model["flow"] == tiny["flow"]
+
+
+# --- non-finite numbers, bounds, unreadable files ------------------------------------------------------
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan")])
+@pytest.mark.parametrize("section", [
+    {"train": {"lr": None}}, {"train": {"gradient_clip": None}}, {"train": {"divergence_factor": None}},
+    {"train": {"loss_weights": {"rigid": None}}}, {"train": {"lr_decay": {"factor": None}}},
+    {"data": {"max_depth": None}}, {"data": {"augment": {"rotation_deg": None}}},
+    {"train": {"refine": {"gamma": None}}},
+])
+def test_every_non_finite_float_is_refused_with_its_path(section, value):
+    # `.inf` passed every field whose only bound is a lower one (lr > 0); the schema itself refuses it now
+    raw, path = {}, []
+    node, source = raw, section
+    while True:
+        (key, inner), = source.items()
+        path.append(key)
+        if inner is None:
+            node[key] = value
+            break
+        node = node.setdefault(key, {})
+        source = inner
+    message = _error(raw)
+    assert message.startswith(".".join(path) + ": Input should be a finite number")
+
+
+def test_non_finite_yaml_numbers_in_a_model_table_are_refused(tmp_path):
+    table = load_preset("model", "tiny")
+    table["pose"]["dropout"] = float("nan")
+    with pytest.raises(ConfigError, match=r"pose\.dropout: Input should be a finite number"):
+        load_model_config(table, where="t.yaml")
+
+
+def test_refinement_counts_are_bounded():
+    from egoflow.models.config import MAX_ITERS
+
+    for overrides in ({"iters_eval": MAX_ITERS + 1}, {"iters_train": 10 ** 8}):
+        with pytest.raises(ConfigError, match=f"iters_.*less than or equal to {MAX_ITERS}"):
+            resolve_run_config(model="tiny", model_overrides=overrides)
+    assert resolve_run_config(model="tiny", model_overrides={"iters_eval": MAX_ITERS})["model"]["iters_eval"] \
+        == MAX_ITERS
+    assert _error({"train": {"refine": {"random_iters": [1, MAX_ITERS + 1]}}}).startswith(
+        f"train.refine.random_iters: expected null or [lo, hi] with 1 <= lo <= hi <= {MAX_ITERS}")
+
+
+def test_a_config_file_that_is_not_utf8_or_no_file_is_one_line(tmp_path):
+    latin = tmp_path / "latin.yaml"
+    latin.write_bytes("train:\n  lr: 0.001  # café\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match=r"latin\.yaml: not UTF-8 text \(byte 25 "):
+        resolve_run_config(str(latin))
+    binary = tmp_path / "blob.yaml"
+    binary.write_bytes(b"\xff\xfe\x00\x01")
+    with pytest.raises(ConfigError, match=r"blob\.yaml: not UTF-8 text \(byte 0"):
+        load_preset("experiments", str(binary))
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(ConfigError, match=r"sub: is a folder, not a file"):
+        load_preset("experiments", f"{tmp_path}/sub/")
+    with pytest.raises(ConfigError, match="/dev/null: not a regular file"):
+        load_preset("experiments", "/dev/null")
+
+
+def test_a_folder_named_like_a_preset_is_named_as_a_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "myexp").mkdir()
+    (tmp_path / "notes").write_text("train: {}\n")
+    with pytest.raises(ConfigError, match="myexp: is a folder, not a YAML file"):
+        resolve_run_config("myexp")
+    with pytest.raises(ConfigError, match=r"notes: not a \.yaml / \.yml file name"):
+        load_preset("experiments", "notes")
+    with pytest.raises(ConfigError, match="unknown experiments preset 'nothing-here'"):
+        load_preset("experiments", "nothing-here")
+
+
+def test_extends_errors_name_the_file_that_holds_the_extends(tmp_path):
+    a, b, c = tmp_path / "a.yaml", tmp_path / "b.yaml", tmp_path / "c.yaml"
+    _write(a, {"extends": "b.yaml"})
+    _write(b, {"extends": "missing.yaml"})
+    with pytest.raises(ConfigError) as info:
+        resolve_run_config(str(a))
+    assert str(info.value) == f"{a}: extends: {b}: extends: {tmp_path / 'missing.yaml'}: no such file"
+    _write(b, {"extends": "c.yaml"})
+    c.write_text("train: [unclosed\n")
+    with pytest.raises(ConfigError, match=rf"^{b}: extends: {c}: not valid YAML"):
+        resolve_run_config(str(b))
+    c.write_bytes(b"train:\n  lr: \xe9\n")
+    with pytest.raises(ConfigError, match=rf"^{a}: extends: {b}: extends: {c}: not UTF-8 text"):
+        resolve_run_config(str(a))
+
+
+@pytest.mark.parametrize("document, words", [
+    ({"train": {"lr": float("inf")}}, "train.lr: Input should be a finite number"),
+    ({"train": {"refine": {"random_iters": [3, 1]}}}, "expected null or [lo, hi] with 1 <= lo <= hi"),
+])
+def test_fit_prints_a_config_error_whole(tmp_path, write_pairs, document, words):
+    # "[lo, hi]" is rich markup syntax: the error line must show it as it is
+    from cli.app import app
+
+    data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)
+    path = _write(tmp_path / "exp.yaml", document)
+    result = CliRunner().invoke(app, ["fit", "--data", str(data), "--config", str(path), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert words in result.output and str(path) in result.output
+    assert not (tmp_path / "run").exists()
+
+
+def test_fit_config_that_is_a_folder_exits_2(tmp_path, write_pairs, monkeypatch):
+    from cli.app import app
+
+    monkeypatch.chdir(tmp_path)
+    data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)
+    (tmp_path / "exps").mkdir()
+    for value in ("exps", "exps/"):
+        result = CliRunner().invoke(app, ["fit", "--data", str(data), "--config", value, "--out", "run"])
+        assert result.exit_code == 2 and "Invalid value for '--config'" in result.output
+        assert "is a folder" in result.output and "unknown" not in result.output
+    assert not (tmp_path / "run").exists()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -130,14 +133,25 @@ def test_partial_file_reports_half_written_pairs(tmp_path):
     assert result.exit_code == 1 and "half-written pairs" in result.output
 
 
-@pytest.mark.parametrize("content, words", [(None, "no such file"), ("plain text", "not a readable HDF5 file")])
-def test_unreadable_file_is_a_one_line_error(tmp_path, content, words):
+def test_unreadable_file_is_a_one_line_error(tmp_path):
     path = tmp_path / "training.h5"
-    if content is not None:
-        path.write_text(content)
+    path.write_text("plain text")
     result = check(path)
     assert result.exit_code == 1
-    assert words in result.output and str(path) in result.output and "Traceback" not in result.output
+    assert "not a readable HDF5 file" in result.output and str(path) in result.output
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("kind, words", [("missing", "no such file"), ("folder", "is a folder, not an HDF5 file"),
+                                         ("device", "not a regular file"), ("fifo", "not a regular file")])
+def test_a_path_that_is_no_file_is_refused_before_any_work(tmp_path, kind, words):
+    path = {"missing": tmp_path / "training.h5", "folder": tmp_path, "device": Path("/dev/null"),
+            "fifo": tmp_path / "pipe.h5"}[kind]
+    if kind == "fifo":
+        os.mkfifo(path)  # opening it to read would wait for a writer forever
+    result = check(path)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert f"Invalid value for 'FILE': {path}: {words}" in result.output
 
 
 def test_interrupted_writer_file_is_not_mistaken_for_a_finished_one(tmp_path):
@@ -145,7 +159,7 @@ def test_interrupted_writer_file_is_not_mistaken_for_a_finished_one(tmp_path):
     with pytest.raises(RuntimeError):
         with PairWriter(path, dataset="kitti", split="training", created_by="t"):
             raise RuntimeError("interrupted")
-    assert check(path).exit_code == 1                  # no final file
+    assert check(path).exit_code == 2                  # no final file
     assert check(partial_path(path)).exit_code == 1    # the partial one has no pairs
 
 

@@ -26,7 +26,7 @@ def _pair_file(value: Path) -> Path:
 
 
 def main(
-    file: Path = typer.Argument(..., callback=_pair_file, help="HDF5 pair file (schema egoflow.pairs v1), e.g. OUT/train.h5."),
+    file: Path = typer.Argument(..., callback=_pair_file, metavar="FILE", help="HDF5 pair file (schema egoflow.pairs v1), e.g. OUT/train.h5."),
     max_problems: int = typer.Option(20, min=1, help="Problems listed in full; the rest are counted."),
 ) -> None:
     progress = Progress(TextColumn("checking {task.description}"), BarColumn(), MofNCompleteColumn(),
