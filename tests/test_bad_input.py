@@ -443,6 +443,9 @@ def clouds(tmp_path):
     ("test", ["--limit", "0"], "--limit"), ("test", ["--iters", "0"], "--iters"),
     ("predict", ["--device", "bogus"], "--device"), ("predict", ["--out", "{tmp}/folder.npz"], "--out"),
     ("predict", ["--out", "{tmp}/notes.txt/p.npz"], "--out"), ("predict", ["--points", "2"], "--points"),
+    ("test", ["--device", "cpu:9"], "--device"), ("predict", ["--device", "cpu:1"], "--device"),
+    ("test", ["--iters", "5,101"], "--iters"), ("predict", ["--iters", "100000000"], "--iters"),
+    ("predict", ["--iters", "-1"], "--iters"),
 ])
 def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_path, monkeypatch, command, args,
                                                option):
@@ -581,4 +584,133 @@ def test_import_checkpoint_of_an_egoflow_checkpoint_says_so(checkpoint, tmp_path
     out = tmp_path / "again.ckpt"
     result = runner.invoke(app, ["import-checkpoint", str(checkpoint), str(out), "--model", "tiny"])
     assert result.exit_code == 1 and "already an egoflow checkpoint" in _error_line(result)
+    assert not out.exists()
+
+
+# --- a checkpoint argument that names nothing to load ------------------------------------------------------
+
+@pytest.mark.parametrize("command", ["test", "predict"])
+@pytest.mark.parametrize("given, words", [("pretrained:nosuch", "pretrained:nosuch: no such shipped model"),
+                                          ("/dev/null", "/dev/null: not a regular file"),
+                                          ("{tmp}", "is a folder, not a file")])
+def test_a_checkpoint_argument_that_is_no_checkpoint_file_exits_2(pairs, clouds, tmp_path, command, given, words):
+    given = given.format(tmp=tmp_path)
+    base = ["test", given, "--data", str(pairs), "--out", str(tmp_path / "t")] if command == "test" else \
+        ["predict", given, *map(str, clouds), "--out", str(tmp_path / "p.npz")]
+    result = runner.invoke(app, base)
+    assert result.exit_code == 2, result.output
+    line = _error_line(result)
+    assert "Invalid value for" in line and words in line
+    assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists()
+
+
+def test_a_checkpoint_with_non_finite_weights_is_named_by_every_reader(checkpoint, pairs, clouds, tmp_path):
+    saved = torch.load(checkpoint, weights_only=True)
+    names = [k for k, v in saved["state_dict"].items() if v.is_floating_point()]
+    saved["state_dict"][names[0]] = torch.full_like(saved["state_dict"][names[0]], float("nan"))
+    saved["state_dict"][names[-1]] = saved["state_dict"][names[-1]].clone().fill_(float("inf"))
+    broken = tmp_path / "diverged.ckpt"
+    torch.save(saved, broken)
+    runs = {
+        "test": ["test", str(broken), "--data", str(pairs), "--points", "64", "--out", str(tmp_path / "t")],
+        "predict": ["predict", str(broken), *map(str, clouds), "--out", str(tmp_path / "p.npz")],
+        "fit --init": FIT + ["--data", str(pairs), "--init", str(broken), "--out", str(tmp_path / "run")],
+    }
+    for command, args in runs.items():
+        result = runner.invoke(app, args)
+        assert result.exit_code == 1, (command, result.output)
+        line = _error_line(result)
+        assert line.startswith(f"error: {broken}: 2 weight tensor(s) hold NaN or infinite values"), (command, line)
+        assert names[0] in line
+    assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists() and not (tmp_path / "run").exists()
+
+
+# --- a pair whose arrays prep check reports is refused by every command that reads pairs -----------------
+
+def _replace(group, name, value):
+    del group[name]
+    group[name] = value
+
+
+def _break_pair(kind: str):
+    """A change to one stored pair, made with h5py as a foreign tool would, and the problem prep check names."""
+    def scaled_pose(g):
+        pose = g["pose"][()]
+        pose[:3, :3] *= 1.01
+        _replace(g, "pose", pose)
+
+    def set_value(name, row, value, dtype=np.float32):
+        def change(g):
+            array = g[name][()].astype(dtype)
+            array[row] = value
+            _replace(g, name, array)
+        return change
+
+    return {
+        "short flow": (lambda g: _replace(g, "flow", g["flow"][:-5]), "flow has 295 rows, expected 300"),
+        "two-column pc1": (lambda g: _replace(g, "pc1", g["pc1"][:, :2]), "pc1 has shape (300, 2), expected (N, 3)"),
+        "NaN pose": (set_value("pose", (0, 3), np.nan, np.float64), "pose has non-finite values"),
+        "3x3 pose": (lambda g: _replace(g, "pose", np.eye(3)), "pose has shape (3, 3), expected (4, 4)"),
+        "no rotation": (scaled_pose, "pose rotation is not orthonormal"),
+        "1e30 coordinate": (set_value("pc1", 7, 1e30), "pc1 has 1 row(s) with a value beyond ±1e+06"),
+        "1e7 flow": (set_value("flow", 3, [1e7, 0, 0]), "flow has 1 row(s) with a value beyond ±1e+06"),
+        "NaN flow": (set_value("flow", slice(None), np.nan), "flow has 300 non-finite row(s)"),
+        "inf pc2": (lambda g: g.create_dataset("pc2", data=np.full((50, 3), np.inf, np.float32)),
+                    "pc2 has 50 non-finite row(s)"),
+        "float64 pc1": (lambda g: _replace(g, "pc1", g["pc1"][()].astype(np.float64)),
+                        "pc1 has dtype float64, expected float32"),
+        "short mask": (lambda g: g.create_dataset("static", data=np.ones(10, bool)),
+                       "mask 'static' has shape (10,), expected (300,)"),
+    }[kind]
+
+
+BAD_PAIRS = ["short flow", "two-column pc1", "NaN pose", "3x3 pose", "no rotation", "1e30 coordinate", "1e7 flow",
+             "NaN flow", "inf pc2", "float64 pc1", "short mask"]
+
+
+@pytest.fixture(scope="module")
+def posed_pairs(tmp_path_factory, write_pairs):
+    return write_pairs(tmp_path_factory.mktemp("posed") / "pairs.h5", pairs=4, points=300)
+
+
+def _with_bad_pair(posed_pairs, tmp_path, kind: str, index: int):
+    import h5py
+
+    path = tmp_path / "bad.h5"
+    shutil.copy(posed_pairs, path)
+    change, words = _break_pair(kind)
+    with h5py.File(path, "r+") as f:
+        change(f["pairs"][f"{index:07d}"])
+    return path, f"pair {index:07d}: ", words
+
+
+@pytest.mark.parametrize("index", [0, 2], ids=["first pair", "third pair"])
+@pytest.mark.parametrize("kind", BAD_PAIRS)
+def test_test_refuses_the_pair_prep_check_reports(checkpoint, posed_pairs, tmp_path, kind, index):
+    path, pair, words = _with_bad_pair(posed_pairs, tmp_path, kind, index)
+    checked = runner.invoke(app, ["prep", "check", str(path)])
+    assert checked.exit_code == 1 and f"problem: {pair}{words}" in checked.output, checked.output
+    result = runner.invoke(app, ["test", str(checkpoint), "--data", str(path), "--points", "64",
+                                 "--out", str(tmp_path / "t")])
+    assert result.exit_code == 1, result.output
+    assert _error_line(result).startswith(f"error: {path}: {pair}{words}")
+    assert not (tmp_path / "t").exists()
+
+
+@pytest.mark.parametrize("kind", ["short flow", "3x3 pose", "1e30 coordinate", "NaN flow"])
+def test_predict_data_refuses_a_bad_pair_and_writes_nothing(checkpoint, posed_pairs, tmp_path, kind):
+    path, pair, words = _with_bad_pair(posed_pairs, tmp_path, kind, 1)
+    result = runner.invoke(app, ["predict", str(checkpoint), "--data", str(path), "--out", str(tmp_path / "p.h5")])
+    assert result.exit_code == 1, result.output
+    assert _error_line(result).startswith(f"error: {path}: {pair}{words}")
+    assert not (tmp_path / "p.h5").exists()
+
+
+@pytest.mark.parametrize("kind", ["short flow", "3x3 pose", "NaN pose", "two-column pc1"])
+def test_fit_refuses_a_bad_pair_and_leaves_no_run_folder(posed_pairs, tmp_path, kind):
+    path, pair, words = _with_bad_pair(posed_pairs, tmp_path, kind, 0)
+    out = tmp_path / "run"
+    result = runner.invoke(app, FIT + ["--data", str(path), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert _error_line(result).startswith(f"error: {path}: {pair}{words}")
     assert not out.exists()
