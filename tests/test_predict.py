@@ -61,6 +61,21 @@ def test_every_input_format_round_trips(tmp_path):
         np.testing.assert_allclose(points, xyz, rtol=1e-6, atol=1e-6, err_msg=name)
 
 
+def _npz_bytes() -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    np.savez(buffer, points=np.zeros((5, 3), np.float32))
+    return buffer.getvalue()
+
+
+def test_a_small_square_or_wide_cloud_is_not_taken_for_a_transposed_one(tmp_path):
+    # 3 points of x, y, z (3, 3) and 3 points with an intensity (3, 4) are clouds as they are
+    for shape in [(3, 3), (4, 4), (5, 4), (60, 3)]:
+        np.save(tmp_path / "c.npy", np.ones(shape, np.float32))
+        assert read_point_file(tmp_path / "c.npy").shape == (shape[0], 3)
+
+
 @pytest.mark.parametrize("name,write,words", [
     ("empty.npy", lambda p: np.save(p, np.zeros((0, 3), np.float32)), "holds no points"),
     ("flat.npy", lambda p: np.save(p, np.zeros(9, np.float32)), "expected (N, 3)"),
@@ -71,6 +86,12 @@ def test_every_input_format_round_trips(tmp_path):
     ("junk.ply", lambda p: p.write_text("ply\nformat nonsense\n"), "not a readable PLY"),
     ("junk.pcd", lambda p: p.write_text("garbage\n"), "not a readable PCD"),
     ("cloud.xyz", lambda p: p.write_text("1 2 3\n"), "unknown point-cloud format"),
+    ("rows.npy", lambda p: np.save(p, np.zeros((3, 50), np.float32)), "shape (3, 50) looks transposed"),
+    ("rows4.npy", lambda p: np.save(p, np.zeros((4, 50), np.float32)), "shape (4, 50) looks transposed"),
+    ("archive.npy", lambda p: p.write_bytes(_npz_bytes()), "a .npz archive (arrays: points), not a .npy array"),
+    ("far.npy", lambda p: np.save(p, np.array([[0, 0, 1], [1e30, 0, 1], [1, 1, 1]], np.float32)),
+     "1 row(s) with a value beyond ±1e+06"),
+    ("far.bin", lambda p: np.array([[0, 0, 1, 0], [1, 1, -2e6, 0]], "<f4").tofile(p), "beyond ±1e+06"),
 ])
 def test_bad_point_files_name_the_file(tmp_path, name, write, words):
     path = tmp_path / name
@@ -139,6 +160,9 @@ def test_imported_checkpoint_layout_predicts_the_same(checkpoint, tmp_path):
     (np.zeros((2, 3), np.float32), "at least 3"),
     (np.zeros((5, 2), np.float32), "expected (N, 3)"),
     (np.array([[0, 0, 1], [np.inf, 0, 1], [1, 1, 1]], np.float32), "non-finite"),
+    (np.zeros((3, 400), np.float32), "looks transposed"),
+    (torch.zeros(3, 10), "looks transposed"),
+    (np.array([[0, 0, 1], [0, 1e30, 1], [1, 1, 1]], np.float32), "beyond ±1e.06"),
 ])
 def test_api_refuses_clouds_the_model_cannot_take(checkpoint, pc1, words):
     with pytest.raises(PredictionInputError, match=words.replace("(", r"\(").replace(")", r"\)")):
@@ -235,11 +259,57 @@ def test_the_frame_choices_of_the_cli_are_the_apis():
 
 
 @pytest.mark.parametrize("device, words", [("bogus", "not a torch device"), ("cuda:7", "CUDA device"),
-                                           ("meta", "egoflow runs on cpu, cuda or mps")])
+                                           ("meta", "egoflow runs on cpu, cuda or mps"),
+                                           ("cpu:9", "one cpu device"), ("cpu:1", "one cpu device"),
+                                           (None, "not a torch device")])
 def test_load_model_refuses_a_device_this_machine_lacks_before_reading_the_checkpoint(tmp_path, device, words):
     from egoflow.devices import DeviceError
 
     if device == "cuda:7" and torch.cuda.device_count() > 7:
         pytest.skip("this machine has a cuda:7")
-    with pytest.raises(DeviceError, match=f"'{device}': .*{words}"):
+    with pytest.raises(DeviceError, match=f"'{device}': .*{words}"):  # None: the API called with device=None
         load_model(tmp_path / "never-read.ckpt", device=device)
+
+
+@pytest.mark.parametrize("given, words", [
+    (None, "checkpoint None: expected a file path or pretrained:NAME, not a NoneType"),
+    (3.5, "expected a file path or pretrained:NAME, not a float"),
+    ("{tmp}", "{tmp}: is a folder, not a file"),
+    ("/dev/null", "/dev/null: not a regular file"),
+    ("{tmp}/missing.ckpt", "missing.ckpt: no such checkpoint file"),
+    ("pretrained:nosuch", "pretrained:nosuch: no such shipped model"),
+])
+def test_load_model_of_no_checkpoint_file_is_an_egoflow_error(tmp_path, given, words):
+    from egoflow_base.errors import EgoflowError
+
+    given = given.format(tmp=tmp_path) if isinstance(given, str) else given
+    with pytest.raises(EgoflowError) as info:
+        load_model(given)
+    assert words.format(tmp=tmp_path) in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("options, words", [
+    ({"points": 10.5}, "points=10.5: expected a whole number"), ({"points": "most"}, "points='most'"),
+    ({"points": True}, "points=True"), ({"points": 2}, "points=2: expected a whole number of 3 or more"),
+    ({"iters": 2.5}, "iters=2.5: expected a whole number"), ({"iters": -1}, "from 0 to 100"),
+    ({"iters": 10 ** 8}, "iters=100000000: expected a whole number from 0 to 100"),
+])
+def test_api_predict_refuses_counts_that_are_no_whole_number_in_range(checkpoint, options, words):
+    pc1, pc2 = _scene(n=50)
+    with pytest.raises(PredictionInputError, match=words.replace("(", r"\(")):
+        load_model(checkpoint).predict(pc1, pc2, **options)
+
+
+def test_api_predict_points_all_and_numpy_integers(checkpoint):
+    pc1, pc2 = _scene(n=50)
+    model = load_model(checkpoint)
+    every = model.predict(pc1, pc2, points="all")
+    np.testing.assert_array_equal(every.flow, model.predict(pc1, pc2).flow)
+    assert len(every.flow) == 50 and len(model.predict(pc1, pc2, points=np.int64(20), iters=np.int32(1)).flow) == 20
+
+
+def test_the_iters_bound_in_the_help_is_max_iters():
+    from egoflow.models.config import MAX_ITERS
+
+    for command in ("predict", "test"):
+        assert f"to {MAX_ITERS}" in " ".join(runner.invoke(app, [command, "--help"]).output.split())
