@@ -264,3 +264,12 @@ def test_egoflow_test_in_bf16_scores_near_float32(write_pairs, tmp_path):
     for metric in ("EPE3D", "ROE", "RLE"):
         full, half = means["32-true"][metric], means["bf16-mixed"][metric]
         assert half != full and abs(half - full) <= LAYER_TOLERANCE * full, (metric, half, full)
+
+
+def test_as_dtype_makes_no_call_for_a_tensor_of_that_type():
+    from egoflow.layers.sparse import as_dtype
+
+    x = torch.randn(4, 3)
+    assert as_dtype(x, torch.float32) is x  # no ATen call: the lattice ops make thousands a step
+    y = as_dtype(x, torch.bfloat16)
+    assert y.dtype == torch.bfloat16 and torch.equal(y, x.to(torch.bfloat16))

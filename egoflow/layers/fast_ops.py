@@ -22,8 +22,8 @@ from typing import Optional
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse import SparseOperator, cached, operator_dtype, point_operators, sparse_times_dense, \
-    tap_operator
+from egoflow.layers.sparse import SparseOperator, as_dtype, cached, operator_dtype, point_operators, \
+    sparse_times_dense, tap_operator
 from egoflow.precision import matmul_dtype
 
 
@@ -31,13 +31,13 @@ def splat(features: Tensor, barycentric: Tensor, offsets: Tensor, num_vertices: 
           eps: float) -> Tensor:
     dtype = torch.promote_types(features.dtype, barycentric.dtype)
     plain, normalised = point_operators(barycentric, offsets, num_vertices, dtype, eps)
-    return (normalised if normalize else plain).t(features.to(dtype))
+    return (normalised if normalize else plain).t(as_dtype(features, dtype))
 
 
 def slice_features(table: Tensor, barycentric: Tensor, offsets: Tensor) -> Tensor:
     dtype = torch.promote_types(table.dtype, barycentric.dtype)
     plain, _ = point_operators(barycentric, offsets, table.shape[0], dtype, _SLICE_EPS)
-    return plain @ table.to(dtype)
+    return plain @ as_dtype(table, dtype)
 
 
 # The slice matrix does not depend on eps; one value shared with splat's default keeps one cache entry.
@@ -54,7 +54,8 @@ def blur_multiply_first(table: Tensor, neighbors: Tensor, weight: Tensor, bias: 
     """``out[h] = bias + sum_t table[nb[h, t]] @ W_t`` as ``M @ (table @ [W_0 ... W_T])``."""
     taps, _, out_channels = weight.shape
     dtype = torch.promote_types(table.dtype, weight.dtype)
-    per_tap = (table.to(dtype) @ tap_weights(weight.to(dtype))).reshape(table.shape[0] * taps, out_channels)
+    per_tap = as_dtype(table, dtype) @ tap_weights(as_dtype(weight, dtype))
+    per_tap = per_tap.reshape(table.shape[0] * taps, out_channels)
     out = tap_operator(neighbors, table.shape[0], dtype) @ per_tap
     return out if bias is None else out + bias
 
@@ -80,7 +81,7 @@ class _Gather(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad: Tensor):
-        return sparse_times_dense(ctx.op.transpose, grad).to(ctx.dtype), None, None
+        return as_dtype(sparse_times_dense(ctx.op.transpose, grad), ctx.dtype), None, None
 
 
 def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
@@ -89,7 +90,8 @@ def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional
     dtype = torch.promote_types(table.dtype, weight.dtype)
     rows, source, counts = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))
     product = matmul_dtype(table.device, dtype)  # under autocast: gather and multiply in the half type
-    table, weight = table.to(product), weight.to(product)
+    if table.dtype != product or weight.dtype != product:
+        table, weight = table.to(product), weight.to(product)
     gathered = _Gather.apply(table, source, _selection(source, table.shape[0], table.dtype))
     out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)  # the taps summed in ``dtype``
     if bias is not None:

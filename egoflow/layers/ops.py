@@ -120,7 +120,8 @@ def _blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optiona
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
     product = matmul_dtype(table.device, dtype)  # under autocast: gather and multiply in the half type
-    table, weight = table.to(product), weight.to(product)
+    if table.dtype != product or weight.dtype != product:
+        table, weight = table.to(product), weight.to(product)
     out = table.new_zeros((num_vertices, weight.shape[2]), dtype=dtype)  # the taps summed in ``dtype``
     if bias is not None:
         out.add_(bias)

@@ -41,6 +41,12 @@ def operator_dtype(dtype: torch.dtype) -> torch.dtype:
     return torch.float32 if dtype in (torch.bfloat16, torch.float16) else dtype
 
 
+def as_dtype(x: Tensor, dtype: torch.dtype) -> Tensor:
+    """``x.to(dtype)`` without the call where ``x`` has it already: a no-op ``.to()`` is still an ATen call,
+    and the lattice ops make thousands a step."""
+    return x if x.dtype == dtype else x.to(dtype)
+
+
 def _index_dtype(size: int) -> torch.dtype:
     return torch.int32 if size <= _INT32_LIMIT else torch.int64
 
@@ -49,7 +55,7 @@ def _csr(crow: Tensor, col: Tensor, values: Tensor, shape: tuple[int, int]) -> T
     # int32 indices where they fit: the CPU's CSR product is 1.4-1.7x faster with them on the lattice's
     # narrow tables (and cuSPARSE's native index type); built once per matrix, reused by every product.
     index = _index_dtype(max(col.numel(), *shape))
-    crow, col = crow.to(index), col.to(index)
+    crow, col = as_dtype(crow, index), as_dtype(col, index)
     with warnings.catch_warnings():  # "CSR support is in beta": we rely only on csr @ dense
         warnings.simplefilter("ignore", UserWarning)
         return torch.sparse_csr_tensor(crow, col, values, size=shape, check_invariants=False)
@@ -143,7 +149,7 @@ def sparse_times_dense(matrix: Tensor, dense: Tensor) -> Tensor:
     ignores what the uninitialised table held, NaNs included (tested). Other devices get zeros, which cost
     them one cheap pass, and the out-of-place call. The product runs in the matrix's type, outside autocast
     (a table of a half type is cast to it first): the result has the matrix's type."""
-    dense = dense.to(matrix.dtype).contiguous()
+    dense = as_dtype(dense, matrix.dtype).contiguous()
     shape = (matrix.shape[0], dense.shape[1])
     if dense.device.type == "cpu":
         return dense.new_empty(shape).addmm_(matrix, dense, beta=0)
@@ -162,7 +168,7 @@ class _Product(torch.autograd.Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None
         op = ctx.op
-        return sparse_times_dense(op.matrix if ctx.transposed else op.transpose, grad).to(ctx.dtype), None, None
+        return as_dtype(sparse_times_dense(op.matrix if ctx.transposed else op.transpose, grad), ctx.dtype), None, None
 
 
 def cached(owner: Tensor, key: tuple, build: Callable[[], T], depends_on: Optional[Tensor] = None) -> T:
