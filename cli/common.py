@@ -63,7 +63,7 @@ def compression_name(text: Optional[str]) -> Optional[str]:
     """``--compression``: checked by the store's own parser (none, lzf, gzip or gzip1..9, optionally +shuffle)."""
     if text is None:
         return None
-    from data_prep.store import parse_compression
+    from data_prep.store.compression import parse_compression
 
     try:
         parse_compression(text)

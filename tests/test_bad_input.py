@@ -16,7 +16,8 @@ import yaml
 from typer.testing import CliRunner
 
 from cli.app import app
-from data_prep.store import PairRecord, PairWriter
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter
 from egoflow.checkpoints import load_checkpoint
 
 runner = CliRunner()

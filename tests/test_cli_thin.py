@@ -17,7 +17,7 @@ from cli.app import app
 from cli.choices import Mode, Variant
 from cli.commands.test import parse_iters
 from cli.common import parse_points
-from data_prep.synthetic import render_kitti_tree
+from data_prep.synthetic.kitti_tree import render_kitti_tree
 from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 
 runner = CliRunner()

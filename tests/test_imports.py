@@ -128,3 +128,52 @@ def test_data_prep_and_base_import_no_egoflow():
         edges = sorted(f"{a} -> {b}" for a, targets in graph.items() if a.split(".")[0] == layer
                        for b in targets if b.split(".")[0] in forbidden)
         assert not edges, f"{layer} imports {', '.join(forbidden)}:\n" + "\n".join(edges)
+
+
+# What a package's __init__.py may hold besides its docstring: only the top package's version and its
+# lazily imported front door, `from egoflow import load_model` (docs/guide/evaluation.md).
+INIT_EXTRAS = {"egoflow": {"__version__", "__all__", "__getattr__"}}
+# Packages whose __init__ still re-exports names of their modules.
+REEXPORTING = {"egoflow.data", "egoflow.lattice", "egoflow.layers", "egoflow.models", "egoflow.pretrained"}
+
+
+def _init_contents(path: Path) -> set[str]:
+    """What an __init__.py defines or imports beyond its docstring and ``from __future__`` imports."""
+    body = ast.parse(path.read_text(), str(path)).body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]
+    names = set()
+    for node in body:
+        if isinstance(node, ast.ImportFrom) and node.module == "__future__":
+            continue
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            names |= {alias.asname or alias.name for alias in node.names}
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names |= {t.id for t in targets if isinstance(t, ast.Name)}
+        else:
+            names.add(ast.dump(node)[:60])
+    return names
+
+
+def test_package_inits_hold_only_their_docstring():
+    """One convention: code lives in named modules and everyone imports a name from the module that
+    defines it; an __init__.py documents its package and re-exports nothing."""
+    offending = {}
+    for name, (path, is_package) in _modules().items():
+        if is_package and name not in REEXPORTING:
+            extra = _init_contents(path) - INIT_EXTRAS.get(name, set())
+            if extra:
+                offending[name] = sorted(extra)
+    assert not offending, "__init__.py files that define or import names:\n" + "\n".join(
+        f"{name}: {', '.join(names)}" for name, names in sorted(offending.items()))
+
+
+def test_the_init_check_sees_a_reexport(tmp_path):
+    init = tmp_path / "__init__.py"
+    init.write_text('"""Docs."""\n\nfrom __future__ import annotations\n\nfrom pkg.mod import thing\nLIMIT = 3\n')
+    assert _init_contents(init) == {"thing", "LIMIT"}
+    init.write_text('"""Docs only."""\n')
+    assert _init_contents(init) == set()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from data_prep.errors import DataFormatError
-from data_prep.io import read_flo, write_flo
+from data_prep.io.flo import read_flo, write_flo
 
 RNG = np.random.default_rng(1)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from data_prep.errors import DataFormatError
-from data_prep.io import read_pfm, write_pfm
+from data_prep.io.pfm import read_pfm, write_pfm
 
 RNG = np.random.default_rng(0)
 

@@ -13,18 +13,9 @@ import png
 import pytest
 
 from data_prep.errors import DataFormatError
-from data_prep.io import (
-    read_kitti_disparity,
-    read_kitti_flow,
-    read_obj_map,
-    read_occlusion,
-    read_rgb,
-    write_kitti_disparity,
-    write_kitti_flow,
-    write_obj_map,
-    write_occlusion,
-    write_rgb,
-)
+from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow, write_kitti_disparity, write_kitti_flow
+from data_prep.io.label_png import read_obj_map, read_occlusion, write_obj_map, write_occlusion
+from data_prep.io.rgb_png import read_rgb, write_rgb
 
 RNG = np.random.default_rng(2)
 H, W = 7, 11

@@ -17,7 +17,8 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from data_prep.io.point_files import write_ply
-from data_prep.store import PairRecord, PairWriter
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter
 
 runner = CliRunner()
 pytestmark = pytest.mark.usefixtures("one_thread")

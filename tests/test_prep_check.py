@@ -11,7 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
-from data_prep.store import PairRecord, PairWriter, partial_path
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter, partial_path
 
 runner = CliRunner()
 

@@ -26,8 +26,8 @@ from data_prep.kitti.rigid_fit import kabsch, robust_rigid_fit
 from data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
 from data_prep.kitti.selection import select_scenes
 from data_prep.rigid import rotation_angle_deg
-from data_prep.store import check_store
-from data_prep.synthetic import render_kitti_tree
+from data_prep.store.check import check_store
+from data_prep.synthetic.kitti_tree import render_kitti_tree
 
 runner = CliRunner()
 P_RECT_02 = np.array([[721.5377, 0.0, 609.5593, 44.85728],

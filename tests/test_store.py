@@ -10,17 +10,11 @@ import numpy as np
 import pytest
 
 from data_prep.errors import DataFormatError
-from data_prep.store import (
-    DEFAULT_COMPRESSION,
-    NO_COMPRESSION,
-    SCHEMA,
-    SCHEMA_VERSION,
-    PairRecord,
-    PairStore,
-    PairWriter,
-    check_store,
-    partial_path,
-)
+from data_prep.store.check import check_store
+from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION
+from data_prep.store.reader import PairStore
+from data_prep.store.schema import SCHEMA, SCHEMA_VERSION, PairRecord
+from data_prep.store.writer import PairWriter, partial_path
 
 WRITER = dict(dataset="synthetic", split="train", created_by="egoflow 0.1.0 pytest")
 

@@ -11,21 +11,18 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
-from data_prep.io import (
-    read_calib_cam_to_cam,
-    read_camera_data,
-    read_flo,
-    read_kitti_disparity,
-    read_kitti_flow,
-    read_obj_map,
-    read_occlusion,
-    read_pfm,
-    read_rgb,
-    read_train_mapping,
-    read_unused_files,
-)
+from data_prep.io.calib import read_calib_cam_to_cam
+from data_prep.io.camera_data import read_camera_data
+from data_prep.io.flo import read_flo
+from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
+from data_prep.io.label_png import read_obj_map, read_occlusion
+from data_prep.io.pfm import read_pfm
+from data_prep.io.rgb_png import read_rgb
+from data_prep.io.train_mapping import read_train_mapping
+from data_prep.io.unused_files import read_unused_files
 from data_prep.rigid import rotation_angle_deg
-from data_prep.store import PairStore, check_store
+from data_prep.store.check import check_store
+from data_prep.store.reader import PairStore
 from data_prep.synthetic.camera import FT3D_FULL, Intrinsics
 from data_prep.synthetic.flying_objects import (
     CAMERA_ROTATION_DEG,

@@ -12,7 +12,7 @@ import torch
 from typer.testing import CliRunner
 
 from cli.app import app
-from data_prep.store import PairStore
+from data_prep.store.reader import PairStore
 from egoflow.checkpoints import load_checkpoint
 from egoflow.data import PairDataset, collate_pairs
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
@@ -209,7 +209,8 @@ def test_gradient_norms_of_both_networks_are_logged(pairs):
 
 
 def _write_unlabelled(path, pairs=2, points=600):
-    from data_prep.store import PairRecord, PairWriter
+    from data_prep.store.schema import PairRecord
+    from data_prep.store.writer import PairWriter
 
     rng = np.random.default_rng(5)
     with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:

@@ -11,8 +11,8 @@ from rich.table import Table
 
 from cli.common import console, err_console, fail
 from data_prep.errors import DataFormatError
-from data_prep.store import ROTATION_TOL, CheckReport, Stats, check_store
-from data_prep.store.check import Quantiles
+from data_prep.store.check import CheckReport, Stats, check_store, Quantiles
+from data_prep.store.schema import ROTATION_TOL
 
 
 def _pair_file(value: Path) -> Path:

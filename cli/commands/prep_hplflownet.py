@@ -14,7 +14,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from cli.common import command_line, compression_name, console, err_console, fail, note
 from cli.outputs import PAIR_FILES, Output, check_outputs
 from data_prep.store.output_set import OutputInterrupted
-from data_prep.hplflownet import HplOptions, SplitReport, convert_hplflownet
+from data_prep.hplflownet.convert import HplOptions, SplitReport, convert_hplflownet
 from data_prep.hplflownet.layout import DATASETS
 
 Dataset = Enum("Dataset", [(name, name) for name in DATASETS], type=str)

@@ -17,7 +17,9 @@ import numpy as np
 from data_prep.camera import Intrinsics, backproject_hpl
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
-from data_prep.io import read_flo, read_occlusion, read_pfm
+from data_prep.io.flo import read_flo
+from data_prep.io.label_png import read_occlusion
+from data_prep.io.pfm import read_pfm
 
 
 @dataclass

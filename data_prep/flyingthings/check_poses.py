@@ -16,7 +16,7 @@ import numpy as np
 from data_prep.flyingthings.index import SubsetIndex
 from data_prep.flyingthings.plan import pose_frames
 from data_prep.flyingthings.poses import pose_alternatives, rig_errors
-from data_prep.store import PairStore
+from data_prep.store.reader import PairStore
 
 
 @dataclass

@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 
 from data_prep.errors import DataFormatError
-from data_prep.store import PairStore
+from data_prep.store.reader import PairStore
 
 _SHARD_NAME = re.compile(r"^(?P<split>\w+)\.shard-(?P<k>\d+)-of-(?P<n>\d+)\.h5$")
 # File attributes that may differ between a shard and the merged file.

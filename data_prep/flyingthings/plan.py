@@ -25,7 +25,7 @@ from data_prep.flyingthings.index import (
     subset_future_indices,
 )
 from data_prep.flyingthings.poses import relative_pose_hpl
-from data_prep.io import UnusedEntry
+from data_prep.io.unused_files import UnusedEntry
 
 PAIRINGS = ("exact", "paper")
 

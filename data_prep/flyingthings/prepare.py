@@ -45,7 +45,7 @@ class DatasetPreset(StrictModel):
     @field_validator("compression")
     @classmethod
     def _codec(cls, text: str) -> str:
-        from data_prep.store import parse_compression
+        from data_prep.store.compression import parse_compression
 
         parse_compression(text)  # its ValueError names the accepted codecs
         return text
@@ -88,7 +88,7 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
     from data_prep.flyingthings.convert import convert_split
     from data_prep.flyingthings.merge import shard_files
     from data_prep.flyingthings.plan import plan_split
-    from data_prep.io import read_unused_files
+    from data_prep.io.unused_files import read_unused_files
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -1,5 +1,4 @@
-"""HPLFlowNet's preprocessed FlyingThings3D and KITTI folders -> HDF5 pairs (`egoflow prep hplflownet`)."""
+"""HPLFlowNet's preprocessed FlyingThings3D and KITTI folders -> HDF5 pairs (`egoflow prep hplflownet`).
 
-from data_prep.hplflownet.convert import HplOptions, SplitReport, convert_hplflownet
-
-__all__ = ["HplOptions", "SplitReport", "convert_hplflownet"]
+:mod:`.convert` the driver (``convert_hplflownet``).
+"""

@@ -23,14 +23,15 @@ from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.hplflownet.layout import FULL_COUNTS, PairFolder, expected_layout, pair_folders, splits_of
 from data_prep.hplflownet.read import Camera, CloudBuffers, KittiRule, flyingthings_record, kitti_record
-from data_prep.io import read_calib_cam_to_cam
+from data_prep.io.calib import read_calib_cam_to_cam
 from data_prep.kitti.convert import _image_size
 from data_prep.kitti.layout import find_calib_dir
 from data_prep.kitti.scenes import KEPT_SCENES
 from data_prep.kitti.selection import select_scenes
-from data_prep.store import PairRecord, PairWriter, parse_compression
+from data_prep.store.compression import parse_compression
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter, file_attributes
 from data_prep.store.output_set import OutputSet
-from data_prep.store.writer import file_attributes
 
 SOURCE_FORMAT = "hplflownet"
 # FlyingThings3D's processed clouds come from the subset's 960x540 frames and camera (docs/DATA_SPEC.md §A3).

@@ -21,8 +21,7 @@ from data_prep.errors import DataFormatError
 from data_prep.hplflownet.layout import PairFolder
 from data_prep.io.point_files import load_npy, require_file
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
-from data_prep.store import PairRecord
-from data_prep.store.schema import all_finite, pose_problems
+from data_prep.store.schema import PairRecord, all_finite, pose_problems
 
 MAX_DEPTH_M = 35.0
 # Rt_rel.npy is float32: an honest rotation is orthonormal to ~1e-7 there, a wrong matrix is off by

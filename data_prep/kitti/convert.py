@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io import read_calib_cam_to_cam, read_kitti_disparity, read_kitti_flow, read_obj_map
+from data_prep.io.calib import read_calib_cam_to_cam
+from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
+from data_prep.io.label_png import read_obj_map
 from data_prep.kitti import ground
 from data_prep.kitti.backproject import (MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points,
                                         select_rows)
@@ -30,9 +32,10 @@ from data_prep.kitti.report import KittiReport, SceneSummary
 from data_prep.kitti.rigid_fit import robust_rigid_fit
 from data_prep.kitti.scenes import scene_id
 from data_prep.kitti.selection import Selection, select_scenes
-from data_prep.store import PairRecord, PairWriter, parse_compression
+from data_prep.store.compression import parse_compression
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter, file_attributes
 from data_prep.store.output_set import OutputSet
-from data_prep.store.writer import file_attributes
 
 DATASET = "kitti"
 SPLIT = "training"

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from data_prep.errors import DataFormatError
-from data_prep.io import kept_scene_indices, read_train_mapping
+from data_prep.io.train_mapping import kept_scene_indices, read_train_mapping
 from data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
 
 

@@ -23,16 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io import (
-    CameraFrame,
-    UnusedEntry,
-    write_camera_data,
-    write_flo,
-    write_occlusion,
-    write_pfm,
-    write_rgb,
-    write_unused_files,
-)
+from data_prep.io.camera_data import CameraFrame, write_camera_data
+from data_prep.io.flo import write_flo
+from data_prep.io.label_png import write_occlusion
+from data_prep.io.pfm import write_pfm
+from data_prep.io.rgb_png import write_rgb
+from data_prep.io.unused_files import UnusedEntry, write_unused_files
 from data_prep.synthetic.camera import FT3D_FULL, FT3D_SMALL, Intrinsics
 from data_prep.synthetic.layouts import Scene
 from data_prep.synthetic.poses import relative_pose_hpl, right_camera

@@ -14,13 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io import (
-    write_calib_cam_to_cam,
-    write_kitti_disparity,
-    write_kitti_flow,
-    write_obj_map,
-    write_rgb,
-)
+from data_prep.io.calib import write_calib_cam_to_cam
+from data_prep.io.kitti_png import write_kitti_disparity, write_kitti_flow
+from data_prep.io.label_png import write_obj_map
+from data_prep.io.rgb_png import write_rgb
 from data_prep.io.files import write_atomic
 from data_prep.synthetic.camera import KITTI_FULL, KITTI_SMALL, Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.store import PairRecord, PairWriter
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter, file_attributes
 from data_prep.store.output_set import OutputSet
-from data_prep.store.writer import file_attributes
 from data_prep.synthetic.camera import Intrinsics
 from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
 from data_prep.synthetic.layouts import Scene

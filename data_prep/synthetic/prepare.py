@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.store import open_pair_file
+from data_prep.store.reader import open_pair_file
 from data_prep.synthetic.flyingthings_tree import FlyingThingsTruth, render_flyingthings_tree
 from data_prep.synthetic.kitti_tree import KittiTruth, render_kitti_tree
 from data_prep.synthetic.pairs import write_synthetic_pairs

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_prep.store import PairStore, PairWriter
+from data_prep.store.reader import PairStore
+from data_prep.store.writer import PairWriter
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.store import _pair

@@ -24,7 +24,9 @@ from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
 from data_prep.flyingthings.memory import keep_freed_memory
 from data_prep.flyingthings.plan import PairTask, SplitPlan
-from data_prep.io import write_flo, write_occlusion, write_pfm
+from data_prep.io.flo import write_flo
+from data_prep.io.label_png import write_occlusion
+from data_prep.io.pfm import write_pfm
 from egoflow.bench.memory import peak_in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.timing import median_time

@@ -18,7 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.camera import backproject_hpl
-from data_prep.store import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression, PairRecord, PairStore, PairWriter
+from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression
+from data_prep.store.reader import PairStore
+from data_prep.store.schema import PairRecord
+from data_prep.store.writer import PairWriter
 from egoflow.bench.report import BenchRow
 from egoflow.bench.timing import median_time
 

@@ -22,7 +22,7 @@ from torch.utils.data import Dataset
 
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
-from data_prep.store import PairStore
+from data_prep.store.reader import PairStore
 from egoflow.data.augment import AugmentConfig, augment
 
 
