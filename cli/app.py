@@ -11,7 +11,7 @@ from typer.core import TyperGroup
 from egoflow_base.errors import EgoflowError
 from cli.common import fail
 from egoflow import __version__
-from egoflow.allocator import keep_freed_memory
+from egoflow.allocator import keep_freed_memory_if_asked
 
 from cli.commands import (
     bench,
@@ -94,7 +94,7 @@ def _root(
     version: Optional[bool] = typer.Option(None, "--version", callback=_version, is_eager=True,
                                            help="Print the version and exit."),
 ) -> None:
-    keep_freed_memory()  # only with EGOFLOW_CPU_ALLOCATOR=keep: once per process, before any work
+    keep_freed_memory_if_asked()  # only with EGOFLOW_CPU_ALLOCATOR=keep: once per process, before any work
 
 
 def main() -> None:

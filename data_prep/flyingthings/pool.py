@@ -23,7 +23,7 @@ import numpy as np
 from data_prep.errors import DataFormatError
 from data_prep.flyingthings.backproject import Cloud, backproject, read_raw_pair
 from data_prep.camera import Intrinsics
-from data_prep.flyingthings.memory import keep_freed_memory
+from egoflow_base.allocator import keep_freed_memory
 
 
 @dataclass
@@ -47,13 +47,18 @@ class Computed:
             block.unlink()
 
 
+# Freed heap a worker keeps: glibc's defaults fault in ~2300 pages per 960x540 pair, a third of the
+# back-projection time. A pair peaks near 40 MiB (docs/performance.md) and each of the --workers
+# processes keeps its own, so less than a training process keeps (egoflow/allocator.py).
+WORKER_TRIM_THRESHOLD = 512 << 20
+
 _state: tuple[Path, Intrinsics, float, str] | None = None
 
 
 def _init(split_dir: Path, camera: Intrinsics, max_depth: float, prefix: str) -> None:
     global _state
     _state = (split_dir, camera, max_depth, prefix)
-    keep_freed_memory()
+    keep_freed_memory(WORKER_TRIM_THRESHOLD)
 
 
 def compute(split_dir: Path, camera: Intrinsics, max_depth: float, index: int) -> Cloud:
@@ -117,7 +122,7 @@ def computed_pairs(split_dir: Path, camera: Intrinsics, max_depth: float, indice
     """Results in the order of ``indices``, from ``workers`` processes (0: computed here).
     The caller releases each result after writing it."""
     if workers <= 0 or not indices:
-        keep_freed_memory()
+        keep_freed_memory(WORKER_TRIM_THRESHOLD)
         for index in indices:
             yield _outcome(index, lambda: Computed(index, compute(split_dir, camera, max_depth, index)))
         return

@@ -22,7 +22,8 @@ from data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
 from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
-from data_prep.flyingthings.memory import keep_freed_memory
+from data_prep.flyingthings.pool import WORKER_TRIM_THRESHOLD
+from egoflow_base.allocator import keep_freed_memory
 from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io.flo import write_flo
 from data_prep.io.label_png import write_occlusion
@@ -94,7 +95,7 @@ def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int
 
 
 def pair_step(split_dir: Path, camera: Intrinsics):
-    keep_freed_memory()  # as in the converter's workers
+    keep_freed_memory(WORKER_TRIM_THRESHOLD)  # as in the converter's workers
     return lambda: backproject(read_raw_pair(split_dir, 0), camera, 35.0)
 
 
@@ -106,7 +107,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     with tempfile.TemporaryDirectory(prefix="egoflow-bench-ft3d-") as tmp:
         plan = make_split(Path(tmp) / "subset" / "train", pairs, camera)
         out = Path(tmp) / "out"
-        keep_freed_memory()  # as in the converter's workers
+        keep_freed_memory(WORKER_TRIM_THRESHOLD)  # as in the converter's workers
         memory = peak_in_fresh_process(pair_step, plan.split_dir, camera)
         cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
         timing = median_time(lambda: backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0), max(repeats, 3))

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import torch
 
-from egoflow.allocator import keep_freed_memory
+from egoflow.allocator import keep_freed_memory_if_asked
 from egoflow.bench.memory import PeakMemory, in_fresh_process
 from egoflow.bench.report import BenchRow
 from egoflow.bench.timing import median_time
@@ -142,7 +142,7 @@ def matmul_share(step, device: str) -> float:
 
 def _compare(case: tuple, device: str, repeats: int) -> dict:
     """In this (fresh) process: both paths alternating, median step of each, losses, matmul shares."""
-    keep_freed_memory()
+    keep_freed_memory_if_asked()
     data = training_batch(case[1], case[2], device)
     steps = {name: _in_mode(name, training_step(case, device, data), device) for name in STEPS}
     losses = {name: step() for name, step in steps.items()}  # the warm-up steps: same seed, same batch
@@ -163,7 +163,7 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
 
 
 def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
-    keep_freed_memory()
+    keep_freed_memory_if_asked()
     data = training_batch(case[1], case[2], device)
     step = _in_mode(implementation, training_step(case, device, data), device)
     with PeakMemory(device) as memory:
@@ -176,7 +176,7 @@ def _fast_steps(case: tuple, device: str, setting: str, steps: int) -> dict:
     ``default`` is glibc's own whatever ``EGOFLOW_CPU_ALLOCATOR`` says: the fresh process forks from a server
     that never applied the setting."""
     if setting == "keep":
-        keep_freed_memory(force=True)
+        keep_freed_memory_if_asked(force=True)
     step = _in_mode("fast", training_step(case, device, training_batch(case[1], case[2], device)))
     timing = median_time(step, steps, device)
     return {"wall": timing.wall_s, "cpu": timing.cpu_s}
@@ -199,7 +199,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     from egoflow.layers.ops import use_reference_ops
     from egoflow.training.evaluation_run import TestOptions, run_tests
 
-    keep_freed_memory()
+    keep_freed_memory_if_asked()
     reported = {name: [] for name in STEPS}  # the s/pair `egoflow test` itself reports
     command = {name: [] for name in STEPS}   # the whole call, per pair
     epe = {}
