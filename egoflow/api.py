@@ -59,11 +59,11 @@ class FlowPrediction:
 def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool) -> tuple[torch.nn.Module, int]:
     """The network of a training checkpoint (``egoflow fit``, shipped models) or of an
     ``egoflow import-checkpoint`` file, in eval mode, and its default K; the file is read once."""
-    from egoflow.checkpoints import load_checkpoint
+    from egoflow.checkpoint_io import load_checkpoint
 
     payload = load_checkpoint(checkpoint, map_location="cpu", trust=trust)
     if "hyper_parameters" not in payload and "egoflow_config" in payload:
-        from egoflow.checkpoint_import import imported_network
+        from egoflow.published_import import imported_network
 
         network = imported_network(payload, checkpoint)
         return network.eval().to(device), network.config.iters_eval
@@ -76,7 +76,7 @@ def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool)
 def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False,
                precision: str = "32-true") -> EgoFlowModel:
     """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
-    package, resolved by :func:`egoflow.checkpoints.load_checkpoint`); ``trust=True`` allows checkpoints
+    package, resolved by :func:`egoflow.checkpoint_io.load_checkpoint`); ``trust=True`` allows checkpoints
     that need arbitrary unpickling. A ``device`` this machine does not have is a one-line DeviceError, a
     ``precision`` (egoflow.precision.INFERENCE_PRECISIONS) it cannot run a PrecisionError, and a
     ``checkpoint`` that is no path (None) or no file (a folder) a one-line CheckpointError."""

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from data_prep.store.schema import PairRecord
 from data_prep.store.writer import PairWriter
-from egoflow.checkpoints import load_checkpoint
+from egoflow.checkpoint_io import load_checkpoint
 
 runner = CliRunner()
 pytestmark = pytest.mark.usefixtures("one_thread")

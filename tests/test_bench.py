@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from egoflow.bench import machine
-from egoflow.bench.memory import PeakMemory, in_fresh_process
-from egoflow.bench.report import BenchRow, print_rows
+from egoflow.bench.peak_memory import PeakMemory, in_fresh_process
+from egoflow.bench.rows import BenchRow, print_rows
 from egoflow.bench.timing import median_time
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs /proc/self/clear_refs")

@@ -7,7 +7,7 @@ import torch
 from typer.testing import CliRunner
 
 from cli.app import app
-from egoflow.checkpoint_import import load_imported
+from egoflow.published_import import load_imported
 from egoflow.lattice import build_lattice
 from egoflow.models import lattice_scales
 

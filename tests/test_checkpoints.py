@@ -7,7 +7,7 @@ import torch
 from typer.testing import CliRunner
 
 from cli.app import app
-from egoflow.checkpoints import CheckpointError, load_checkpoint
+from egoflow.checkpoint_io import CheckpointError, load_checkpoint
 
 runner = CliRunner()
 

@@ -167,12 +167,12 @@ def test_bench_names_are_a_choice():
 def test_every_user_facing_error_is_an_egoflow_error():
     """cli/app.py catches EgoflowError alone: each error a user can cause must derive from it."""
     from data_prep.errors import DataFormatError
-    from egoflow.checkpoint_import import CheckpointImportError
-    from egoflow.checkpoints import CheckpointError
+    from egoflow.published_import import CheckpointImportError
+    from egoflow.checkpoint_io import CheckpointError
     from egoflow_base.errors import ConfigError
     from egoflow.data.dataset import UnlabelledDataError
     from egoflow.lattice.packing import LatticeRangeError
-    from egoflow.layers.reference_keys import ReferenceStateDictError
+    from egoflow.layers.published_weights import ReferenceStateDictError
     from egoflow.training.module import NonFiniteLossError
     from egoflow.training.run import TrainingError
     from egoflow.training.run_folder import RunFolderError

@@ -10,8 +10,8 @@ from torch.autograd import gradcheck
 
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur, slice_features, splat
-from egoflow.layers import sparse
-from egoflow.layers.ops import reference_ops_enabled, use_reference_ops
+from egoflow.layers.fast import operators
+from egoflow.layers.lattice_ops import naive_ops_selected, use_naive_ops
 
 from random_lattices import TAPS, random_cloud, random_scale, random_table
 
@@ -25,7 +25,7 @@ def both(fn, *inputs):
     results = []
     for reference in (False, True):
         leaves = [x.detach().clone().requires_grad_() for x in inputs]
-        with use_reference_ops(reference):
+        with use_naive_ops(reference):
             out = fn(*leaves)
         probe = torch.randn(out.shape, generator=torch.Generator().manual_seed(1), dtype=out.dtype).to(out.device)
         grads = torch.autograd.grad((out * probe).sum(), leaves)
@@ -130,7 +130,7 @@ def test_gradcheck_fast_ops(device):
     lattice_table = torch.randn(n, 2, generator=gen, dtype=torch.float64).to(device).requires_grad_()
     weight = torch.randn(TAPS, 2, 3, generator=gen, dtype=torch.float64).to(device).requires_grad_()
     bias = torch.randn(3, generator=gen, dtype=torch.float64).to(device).requires_grad_()
-    assert not reference_ops_enabled()
+    assert not naive_ops_selected()
     assert gradcheck(lambda f: splat(f, cloud.barycentric, cloud.offsets, 4), (features,))
     assert gradcheck(lambda t: slice_features(t, cloud.barycentric, cloud.offsets), (table,))
     for method in ("multiply_first", "by_tap"):
@@ -167,14 +167,14 @@ def test_tap_matrix_and_its_transpose_are_exact(kind):
         sources = 11
     # A lattice's tables get their transpose by a scatter; the random one's breaks the bound: a sort.
     present = (neighbors >= 0).double()
-    bounded = sparse._bounded_transpose(neighbors, sources, present)
+    bounded = operators._bounded_transpose(neighbors, sources, present)
     assert (bounded is not None) == (kind != "random")
-    by_ops = sparse._bounded_transpose_by_ops(neighbors, sources, present)  # the other devices' path
+    by_ops = operators._bounded_transpose_by_ops(neighbors, sources, present)  # the other devices' path
     assert (by_ops is None) == (bounded is None)
     if bounded is not None:
         for part in ("crow_indices", "col_indices", "values"):
             assert torch.equal(getattr(bounded, part)(), getattr(by_ops, part)()), part
-    op = sparse.tap_operator(neighbors, sources, torch.float64)
+    op = operators.tap_operator(neighbors, sources, torch.float64)
     expected = dense_taps(neighbors, sources)
     torch.testing.assert_close(op.matrix.to_dense(), expected, rtol=0, atol=0)
     torch.testing.assert_close(op.transpose.to_dense(), expected.T, rtol=0, atol=0)
@@ -188,7 +188,7 @@ def test_sparse_times_dense_ignores_what_its_fresh_output_held(device):
     zeros)."""
     gen = torch.Generator().manual_seed(4)
     neighbors = random_table(30, TAPS, 30, gen).to(device)
-    op = sparse.tap_operator(neighbors, 30, torch.float32)
+    op = operators.tap_operator(neighbors, 30, torch.float32)
     dense = torch.randn(30 * TAPS, 5, generator=gen).to(device)
     expected = op.matrix.to_dense() @ dense
     if device == "cpu":
@@ -199,11 +199,11 @@ def test_sparse_times_dense_ignores_what_its_fresh_output_held(device):
         grad = torch.randn(30, 5, generator=gen)
         poisoned = torch.full((sources.shape[0], 5), float("nan"))
         torch.testing.assert_close(poisoned.addmm_(sources, grad, beta=0), sources.to_dense() @ grad)
-    torch.testing.assert_close(sparse.sparse_times_dense(op.matrix, dense), expected)
+    torch.testing.assert_close(operators.sparse_times_dense(op.matrix, dense), expected)
 
 
 def test_csr_indices_widen_to_int64_beyond_int32():
-    assert sparse._index_dtype(2**31 - 1) == torch.int32 and sparse._index_dtype(2**31) == torch.int64
+    assert operators._index_dtype(2**31 - 1) == torch.int32 and operators._index_dtype(2**31) == torch.int64
 
 
 def test_a_table_changed_in_place_gets_new_matrices():
@@ -212,25 +212,25 @@ def test_a_table_changed_in_place_gets_new_matrices():
     table = torch.randn(10, 2, generator=gen, dtype=torch.float64)
     weight = torch.randn(TAPS, 2, 2, generator=gen, dtype=torch.float64)
     blur(table, neighbors, weight, method="multiply_first")
-    first = sparse.tap_operator(neighbors, 10, torch.float64)
-    assert sparse.tap_operator(neighbors, 10, torch.float64) is first  # built once, reused
+    first = operators.tap_operator(neighbors, 10, torch.float64)
+    assert operators.tap_operator(neighbors, 10, torch.float64) is first  # built once, reused
     neighbors[:, 1:] = -1  # only the vertex itself is left
     torch.testing.assert_close(blur(table, neighbors, weight, method="multiply_first"), table @ weight[0])
-    assert sparse.tap_operator(neighbors, 10, torch.float64) is not first
+    assert operators.tap_operator(neighbors, 10, torch.float64) is not first
 
 
 def test_the_switch_selects_the_plain_kernels(monkeypatch):
     gen = torch.Generator().manual_seed(8)
     cloud = random_cloud(10, 5, gen, "cpu")
     features = torch.randn(10, 2, generator=gen, dtype=torch.float64)
-    with use_reference_ops():
-        assert reference_ops_enabled()
+    with use_naive_ops():
+        assert naive_ops_selected()
         splat(features, cloud.barycentric, cloud.offsets, 5)
-        assert not hasattr(cloud.offsets, sparse._CACHE_ATTRIBUTE)  # no sparse matrix was built
-        with use_reference_ops(False):
+        assert not hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)  # no sparse matrix was built
+        with use_naive_ops(False):
             splat(features, cloud.barycentric, cloud.offsets, 5)
-            assert hasattr(cloud.offsets, sparse._CACHE_ATTRIBUTE)
-    assert not reference_ops_enabled()
+            assert hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)
+    assert not naive_ops_selected()
 
 
 def test_a_model_under_inference_mode_gives_the_reference_flow():
@@ -242,7 +242,7 @@ def test_a_model_under_inference_mode_gives_the_reference_flow():
     pc2 = pc1 + 0.05
     flows = []
     for reference in (False, True):
-        with torch.inference_mode(), use_reference_ops(reference):  # inference tensors: no version counter
+        with torch.inference_mode(), use_naive_ops(reference):  # inference tensors: no version counter
             flows.append(model(pc1, pc2).flow)
     torch.testing.assert_close(flows[0], flows[1], rtol=1e-5, atol=1e-6)
 
@@ -267,7 +267,7 @@ def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, t
         module.train()
         optimizer = torch.optim.Adam(module.parameters(), lr=1e-3)
         losses = []
-        with use_reference_ops(reference):
+        with use_naive_ops(reference):
             for step in range(5):
                 torch.manual_seed(100 + step)  # the same dropout masks on both paths
                 optimizer.zero_grad()
@@ -287,8 +287,8 @@ def test_the_compiled_column_sort_gives_the_sorted_transpose(dtype):
     rows = torch.arange(300).repeat_interleave(2)
     cols = torch.randint(0, 50, (600,), generator=gen) * 3  # two of every three columns empty
     values = torch.rand(600, generator=gen, dtype=dtype)
-    compiled = sparse.SparseOperator.from_rows(rows, cols, values, (300, 150)).transpose
-    by_sort = sparse.SparseOperator.from_rows(rows, cols, values, (300, 150), sparse._stable_order(cols, 150)).transpose
+    compiled = operators.SparseOperator.from_rows(rows, cols, values, (300, 150)).transpose
+    by_sort = operators.SparseOperator.from_rows(rows, cols, values, (300, 150), operators._stable_order(cols, 150)).transpose
     for part in ("crow_indices", "col_indices", "values"):
         assert torch.equal(getattr(compiled, part)(), getattr(by_sort, part)()), part
 
@@ -300,14 +300,14 @@ def test_compiled_operator_builds_match_the_tensor_ops(dtype):
     scale = lattice_cloud("cpu", points=40)[0]
     cloud = scale.pc1
     weights = cloud.barycentric.detach().to(dtype).reshape(-1)
-    compiled = sparse._point_operators_compiled(cloud.offsets, weights, cloud.num_vertices, 1e-5)
-    by_ops = sparse._point_operators_by_ops(cloud.offsets, weights, cloud.num_vertices, 1e-5)
+    compiled = operators._point_operators_compiled(cloud.offsets, weights, cloud.num_vertices, 1e-5)
+    by_ops = operators._point_operators_by_ops(cloud.offsets, weights, cloud.num_vertices, 1e-5)
     for a, b in zip(compiled, by_ops):
         for x, y in ((a.matrix, b.matrix), (a.transpose, b.transpose)):
             for part in ("crow_indices", "col_indices", "values"):
                 assert torch.equal(getattr(x, part)(), getattr(y, part)()), part
     for neighbors in (cloud.blur_neighbors, scale.correlation_patches()[1]):
-        index = sparse._index_dtype(neighbors.numel() * 100)
-        cols, values = sparse.tap_columns(neighbors.numpy(), sparse._NUMPY_INDEX[index], sparse._NUMPY_FLOAT[dtype])
-        expected = sparse._tap_columns_by_ops(neighbors, index, dtype)
+        index = operators._index_dtype(neighbors.numel() * 100)
+        cols, values = operators.tap_columns(neighbors.numpy(), operators._NUMPY_INDEX[index], operators._NUMPY_FLOAT[dtype])
+        expected = operators._tap_columns_by_ops(neighbors, index, dtype)
         assert torch.equal(torch.from_numpy(cols), expected[0]) and torch.equal(torch.from_numpy(values), expected[1])

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from egoflow import geometry, metrics
-from egoflow.checkpoint_import import load_reference_flow, load_reference_model, load_reference_pose
+from egoflow.published_import import load_reference_flow, load_reference_model, load_reference_pose
 from egoflow.lattice import (ScaleTable, build_lattice, elevate, elevation_matrix, enclosing_simplex, expected_std,
                              neighbor_offsets)
 from egoflow.lattice.simplex import reference_next_points
@@ -24,7 +24,7 @@ from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, reference_widths, splat
 from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
 from egoflow.models.config import load_model_config
-from egoflow.models.reference_layout import flow_reference_modules, pose_reference_modules
+from egoflow.models.published_layout import flow_reference_modules, pose_reference_modules
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

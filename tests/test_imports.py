@@ -108,7 +108,7 @@ def _circle(graph: dict[str, set[str]], component: set[str]) -> list[str]:
 def test_the_graph_is_read():
     graph = import_graph()
     assert "egoflow_base.errors" in graph["data_prep.errors"]
-    assert "egoflow.checkpoints" in graph["egoflow.training.run"]
+    assert "egoflow.checkpoint_io" in graph["egoflow.training.run"]
     assert "cli.common" in graph["cli.commands.predict"]
 
 

@@ -14,7 +14,7 @@ from egoflow import geometry
 from egoflow.models import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean, vertex_moments
 from egoflow.models.config import load_model_config
-from egoflow.models.reference_layout import (flow_reference_modules, flow_reference_shapes, pose_reference_shapes,
+from egoflow.models.published_layout import (flow_reference_modules, flow_reference_shapes, pose_reference_shapes,
                                              reference_state_dict_shapes)
 
 pytestmark = pytest.mark.usefixtures("one_thread")

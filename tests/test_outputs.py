@@ -311,7 +311,7 @@ def test_a_checkpoint_is_renamed_into_place_from_its_own_folder(tmp_path, monkey
 
 
 def test_a_failed_checkpoint_write_leaves_the_old_one_whole(tmp_path, monkeypatch):
-    from egoflow.checkpoints import save_checkpoint
+    from egoflow.checkpoint_io import save_checkpoint
 
     path = tmp_path / "last.ckpt"
     save_checkpoint({"global_step": 1}, path)

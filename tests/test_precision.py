@@ -16,7 +16,7 @@ from cli.app import app
 from cli.choices import InferencePrecision, Precision
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur
-from egoflow.layers.ops import use_reference_ops
+from egoflow.layers.lattice_ops import use_naive_ops
 from egoflow.precision import INFERENCE_PRECISIONS, PRECISIONS, autocast, precision_problem
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -55,7 +55,7 @@ def _run(fn, inputs, module, precision: str, reference: bool, device: str):
     """``fn(*inputs)`` and the gradients of a fixed projection of it w.r.t. the inputs and ``module``'s weights."""
     leaves = [x.detach().clone().requires_grad_() for x in inputs]
     params = list(module.parameters()) if module is not None else []
-    with use_reference_ops(reference), autocast(precision, torch.device(device).type):
+    with use_naive_ops(reference), autocast(precision, torch.device(device).type):
         out = fn(*leaves)
     probe = torch.randn(out.shape, generator=torch.Generator().manual_seed(1)).to(device)
     grads = torch.autograd.grad((out.float() * probe).sum(), leaves + params, allow_unused=True)
@@ -136,7 +136,7 @@ def _batch(points: int = 256, seed: int = 0) -> dict:
 def _step(module, batch: dict, precision: str, reference: bool):
     module.zero_grad(set_to_none=True)
     torch.manual_seed(7)  # the same dropout masks in every run
-    with use_reference_ops(reference), autocast(precision, "cpu"):
+    with use_naive_ops(reference), autocast(precision, "cpu"):
         terms = module._losses(batch)
     terms["total"].backward()
     grads = {name: p.grad.clone() for name, p in module.named_parameters() if p.grad is not None}
@@ -267,7 +267,7 @@ def test_egoflow_test_in_bf16_scores_near_float32(write_pairs, tmp_path):
 
 
 def test_as_dtype_makes_no_call_for_a_tensor_of_that_type():
-    from egoflow.layers.sparse import as_dtype
+    from egoflow.layers.fast.operators import as_dtype
 
     x = torch.randn(4, 3)
     assert as_dtype(x, torch.float32) is x  # no ATen call: the lattice ops make thousands a step

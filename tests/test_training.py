@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from data_prep.store.reader import PairStore
-from egoflow.checkpoints import load_checkpoint
+from egoflow.checkpoint_io import load_checkpoint
 from egoflow.data import PairDataset, collate_pairs
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config

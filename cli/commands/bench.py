@@ -23,7 +23,7 @@ def main(
     quick: bool = typer.Option(False, help="Smaller inputs, for a smoke run."),
     json_out: Optional[Path] = typer.Option(None, "--json", dir_okay=False, callback=output_file, help="Also write the rows to this JSON file."),
 ) -> None:
-    from egoflow.bench.report import print_rows
+    from egoflow.bench.rows import print_rows
 
     if json_out is not None:
         check_outputs([Output("--json", json_out)])

@@ -27,7 +27,7 @@ def main(
                                           help="Allow arbitrary pickled objects in SOURCE (only for files you "
                                                "trust: unpickling can run code)."),
 ) -> None:
-    from egoflow.checkpoint_import import import_published
+    from egoflow.published_import import import_published
 
     check_outputs([Output("OUTPUT", output)], [source, model if model.endswith((".yaml", ".yml")) else None])
 

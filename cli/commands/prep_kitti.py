@@ -16,7 +16,7 @@ from data_prep.store.output_set import OutputInterrupted
 from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
 from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
 from data_prep.kitti.ground import PUBLISHED_GROUND_Y
-from data_prep.kitti.report import KittiReport
+from data_prep.kitti.summary import KittiReport
 
 
 def main(

@@ -28,7 +28,7 @@ from data_prep.kitti import ground
 from data_prep.kitti.backproject import (MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points,
                                         select_rows)
 from data_prep.kitti.layout import ScenePaths, discover_scenes, find_calib_dir, training_dir
-from data_prep.kitti.report import KittiReport, SceneSummary
+from data_prep.kitti.summary import KittiReport, SceneSummary
 from data_prep.kitti.rigid_fit import robust_rigid_fit
 from data_prep.kitti.scenes import scene_id
 from data_prep.kitti.selection import Selection, select_scenes

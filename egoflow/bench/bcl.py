@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from egoflow.bench.memory import peak_in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import peak_in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 from egoflow.lattice.types import CloudLattice, LatticeScale
 from egoflow.layers import CorrBCL, UpBCL

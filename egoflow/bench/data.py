@@ -15,8 +15,8 @@ import torch
 
 from data_prep.store.reader import PairStore
 from data_prep.store.writer import PairWriter
-from egoflow.bench.memory import peak_in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import peak_in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.store import _pair
 from egoflow.bench.timing import median_time
 from egoflow.data.augment import AugmentConfig

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from egoflow.bench.memory import peak_in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import peak_in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 from egoflow.lattice import PAPER_SCALES, build_lattice
 

@@ -20,8 +20,8 @@ import resource
 import torch
 
 from egoflow.bench.machine import MATMUL_SIZE, matmul_gflops
-from egoflow.bench.memory import in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 
 REFERENCE = "reference HPLFlowNet, docs/LATTICE_NOTES.md, 2-core CPU, 2 threads"

@@ -28,8 +28,8 @@ from data_prep.flyingthings.plan import PairTask, SplitPlan
 from data_prep.io.flo import write_flo
 from data_prep.io.label_png import write_occlusion
 from data_prep.io.pfm import write_pfm
-from egoflow.bench.memory import peak_in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import peak_in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 
 REFERENCE_MS_PER_PAIR = 75.6

@@ -19,7 +19,7 @@ import numpy as np
 
 from data_prep.hplflownet.convert import HplOptions, convert_hplflownet
 from data_prep.hplflownet.layout import pair_folders
-from egoflow.bench.report import BenchRow
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 
 BASELINE = "bare np.load of the same files, same run"

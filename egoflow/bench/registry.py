@@ -32,7 +32,7 @@ def resolve(name: str) -> list[str]:
 class BenchResult:
     name: str
     machine: object  # egoflow.bench.machine.MachineSpeed of this run
-    rows: list       # egoflow.bench.report.BenchRow
+    rows: list       # egoflow.bench.rows.BenchRow
 
     def to_json(self) -> dict:
         from egoflow.bench.machine import REFERENCE_MARKER

@@ -22,7 +22,7 @@ from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION, Com
 from data_prep.store.reader import PairStore
 from data_prep.store.schema import PairRecord
 from data_prep.store.writer import PairWriter
-from egoflow.bench.report import BenchRow
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 
 CANDIDATES = [

@@ -1,11 +1,13 @@
 """`egoflow bench train`: one optimiser step (forward, both losses' passes, backward, Adam) of the
-training module, fast lattice ops against the plain reference ops measured in the same run.
+training module, fast lattice ops against the plain (naive) ops measured in the same run.
 
 Rows: tiny 4 x 512 hybrid K = 5, small 4 x 2048 hybrid K = 5, paper widths 1 x 8192 full
 K = 1; ``quick`` runs tiny 2 x 128 hybrid K = 2 only (a smoke run). Input: FlyingThings3D-like
 synthetic pairs (``egoflow prep synthetic --scenes flyingthings``, seed 7), sampled as training
 samples (``PairDataset``), float32, training mode (dropout on, the same masks for both paths).
-The baseline is the same step under :func:`egoflow.layers.ops.use_reference_ops`: the plain kernels.
+The baseline is the same step under :func:`egoflow.layers.lattice_ops.use_naive_ops` (the naive kernels) on a
+model whose config asks for sorted lattice tables (``lattice_tables: sorted``, the other devices' path); the
+`egoflow test` rows' plain path builds its lattices as the checkpoint's config says.
 A third step, the fast one under ``bf16-mixed`` autocast (:mod:`egoflow.precision`), runs in the same
 process and is set against the float32 fast step.
 
@@ -31,8 +33,8 @@ from pathlib import Path
 import torch
 
 from egoflow.allocator import keep_freed_memory_if_asked
-from egoflow.bench.memory import PeakMemory, in_fresh_process
-from egoflow.bench.report import BenchRow
+from egoflow.bench.peak_memory import PeakMemory, in_fresh_process
+from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 
 SEED = 7  # the pairs of `egoflow prep synthetic --scenes flyingthings --seed 7`
@@ -49,6 +51,7 @@ MATMUL_OPS = {"aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm", "aten::bad
               "aten::_sparse_csr_mm", "aten::_sparse_mm"}
 IMPLEMENTATIONS = ("fast", "reference")
 STEPS = (*IMPLEMENTATIONS, "bf16")  # bf16: the fast step under bf16-mixed autocast (the fast ops)
+LATTICE_TABLES = {"fast": "auto", "reference": "sorted", "bf16": "auto"}  # the model config's, per step
 ALLOCATOR_SETTINGS = ("keep", "default")
 
 
@@ -65,15 +68,16 @@ def training_batch(batch: int, points: int, device: str) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in samples.items()}
 
 
-def training_step(case: tuple, device: str, batch_data: dict):
-    """A training module of the case and its step (seeded per call, so dropout draws the same masks)."""
+def training_step(case: tuple, device: str, batch_data: dict, lattice_tables: str = "auto"):
+    """A training module of the case and its step (seeded per call, so dropout draws the same masks);
+    ``lattice_tables``: the model config's."""
     from egoflow.training.config import resolve_run_config
     from egoflow.training.module import EgoFlowModule
 
     preset, batch, _, mode, k = case
     torch.manual_seed(0)
     config = resolve_run_config(model=preset, train={"mode": mode, "batch_size": batch, "seed": 0},
-                                model_overrides={"iters_train": k, "iters_eval": k})
+                                model_overrides={"iters_train": k, "iters_eval": k, "lattice_tables": lattice_tables})
     module = EgoFlowModule(config).to(device)
     module.train()
     optimizer = torch.optim.Adam(module.parameters(), lr=1e-4)
@@ -91,13 +95,13 @@ def training_step(case: tuple, device: str, batch_data: dict):
 
 
 def _in_mode(implementation: str, step, device: str = "cpu"):
-    from egoflow.layers.ops import use_reference_ops
+    from egoflow.layers.lattice_ops import use_naive_ops
     from egoflow.precision import autocast
 
     precision = "bf16-mixed" if implementation == "bf16" else "32-true"
 
     def run():
-        with use_reference_ops(implementation == "reference"), autocast(precision, torch.device(device).type):
+        with use_naive_ops(implementation == "reference"), autocast(precision, torch.device(device).type):
             return step()
     return run
 
@@ -144,7 +148,7 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
     """In this (fresh) process: both paths alternating, median step of each, losses, matmul shares."""
     keep_freed_memory_if_asked()
     data = training_batch(case[1], case[2], device)
-    steps = {name: _in_mode(name, training_step(case, device, data), device) for name in STEPS}
+    steps = {name: _in_mode(name, training_step(case, device, data, LATTICE_TABLES[name]), device) for name in STEPS}
     losses = {name: step() for name, step in steps.items()}  # the warm-up steps: same seed, same batch
     walls = {name: [] for name in STEPS}
     cpus = {name: [] for name in STEPS}
@@ -165,7 +169,7 @@ def _compare(case: tuple, device: str, repeats: int) -> dict:
 def _first_step_peak(case: tuple, device: str, implementation: str) -> float:
     keep_freed_memory_if_asked()
     data = training_batch(case[1], case[2], device)
-    step = _in_mode(implementation, training_step(case, device, data), device)
+    step = _in_mode(implementation, training_step(case, device, data, LATTICE_TABLES[implementation]), device)
     with PeakMemory(device) as memory:
         step()
     return memory.above_start_mib
@@ -196,7 +200,7 @@ def _allocator_compare(case: tuple, device: str, rounds: int, steps: int) -> dic
 def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     """`egoflow test` of the shipped tiny checkpoint on the same pairs, both paths alternating: s/pair."""
     from data_prep.synthetic.pairs import write_synthetic_pairs
-    from egoflow.layers.ops import use_reference_ops
+    from egoflow.layers.lattice_ops import use_naive_ops
     from egoflow.training.evaluation_run import TestOptions, run_tests
 
     keep_freed_memory_if_asked()
@@ -209,7 +213,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
             for name in STEPS:
                 opts = TestOptions(data=[Path(tmp) / "data" / "train.h5"], out=Path(tmp) / name, points=points,
                                    device=device, renders=0, precision="bf16-mixed" if name == "bf16" else "32-true")
-                with use_reference_ops(name == "reference"):
+                with use_naive_ops(name == "reference"):
                     start = time.perf_counter()
                     result = run_tests(opts, EVAL_CHECKPOINT)[0]  # load_checkpoint resolves pretrained:NAME
                     elapsed = time.perf_counter() - start

@@ -2,8 +2,9 @@
 
 from egoflow.layers.bcl import DownBCL, TapStack, UpBCL
 from egoflow.layers.corr import CorrBCL
-from egoflow.layers.ops import blur, gather_rows, slice_features, splat
-from egoflow.layers.reference_keys import ReferenceStateDictError, reference_widths
+from egoflow.layers.lattice_ops import blur, slice_features, splat
+from egoflow.layers.lattice_ops_naive import gather_rows
+from egoflow.layers.published_weights import ReferenceStateDictError, reference_widths
 
 __all__ = ["CorrBCL", "DownBCL", "ReferenceStateDictError", "TapStack", "UpBCL",
            "blur", "gather_rows", "reference_widths", "slice_features", "splat"]

@@ -10,8 +10,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from egoflow.lattice.types import CloudLattice
-from egoflow.layers.ops import blur, slice_features, splat
-from egoflow.layers.reference_keys import load_reference, reference_stack_shapes
+from egoflow.layers.lattice_ops import blur, slice_features, splat
+from egoflow.layers.published_weights import load_reference, reference_stack_shapes
 
 
 class TapStack(nn.Module):

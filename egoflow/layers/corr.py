@@ -8,10 +8,11 @@ import torch
 from torch import Tensor, nn
 
 from egoflow.lattice.types import LatticeScale
-from egoflow.layers import fast_ops
 from egoflow.layers.bcl import TapStack
-from egoflow.layers.ops import gather_rows, reference_ops_enabled, splat
-from egoflow.layers.reference_keys import load_reference
+from egoflow.layers.fast import kernels as fast
+from egoflow.layers.lattice_ops import choose, splat
+from egoflow.layers.lattice_ops_naive import gather_rows
+from egoflow.layers.published_weights import load_reference
 
 
 class CorrBCL(nn.Module):
@@ -36,7 +37,7 @@ class CorrBCL(nn.Module):
         self.displacement = TapStack(corr_widths[-1], out_widths, taps=displacement_taps, leaky_slope=leaky_slope)
 
     def patch_correlation(self, table1: Tensor, feat2: Tensor, pc1_index: Tensor, pc2_index: Tensor) -> Tensor:
-        """Patch stage for some pc1 vertices: ``(n, T_patch)``, ``(n, T_disp, T_patch)`` -> ``(n, T_disp, corr_widths[-1])``."""
+        """Patch stage for some pc1 vertices (the naive kernel of the correlation): ``(n, T_patch)``, ``(n, T_disp, T_patch)`` -> ``(n, T_disp, corr_widths[-1])``."""
         stack = self.patch
         patch_taps, _, width = stack.tap_weight.shape
         n, displacement_taps = pc2_index.shape[:2]
@@ -64,10 +65,10 @@ class CorrBCL(nn.Module):
         if prev is not None:
             splatted = splat(prev, scale.pc1.barycentric, scale.pc1.offsets, feat1.shape[0])
             table1 = torch.cat([splatted, feat1], dim=1)
-        if self.chunk_size is None and not reference_ops_enabled():
+        if choose("auto", "correlation", chunked=self.chunk_size is not None) == "fast":
             patch = self.patch
-            y = fast_ops.correlation_patch(table1, feat2, scale.corr_pc1, *scale.correlation_patches(),
-                                           patch.tap_weight, patch.tap_bias)
+            y = fast.correlation_patch(table1, feat2, scale.corr_pc1, *scale.correlation_patches(),
+                                       patch.tap_weight, patch.tap_bias)
             return self.displacement.forward_gathered(patch.finish(y))
         pc1_parts, pc2_parts = [scale.corr_pc1], [scale.corr_pc2]
         if self.chunk_size is not None:

@@ -2,7 +2,7 @@
 
 One row per lattice scale (finest first) gives the scale factor, the DownBCL widths, the UpBCL
 widths and, where the scale has a correlation, the CorrBCL widths. The networks are built by
-iterating over these rows, and :mod:`egoflow.models.reference_layout` derives from the same table
+iterating over these rows, and :mod:`egoflow.models.published_layout` derives from the same table
 the reference's state-dict names and shapes (for checkpoint import and its checks).
 """
 
@@ -23,6 +23,9 @@ POSE_OUTPUTS = 6                 # translation (3) + Euler sxyz (3)
 POOLING_MOMENTS = LATTICE_DIM    # first moments per channel of "moments" pooling: one per coordinate
 
 Variant = Literal["total", "decomposed"]
+# How a model numbers its lattice keys (egoflow.lattice.build.TABLES): "auto" hashed on the CPU, sorted
+# elsewhere; "hashed" (CPU only) or "sorted" everywhere. Every choice builds the same lattice.
+LatticeTables = Literal["auto", "hashed", "sorted"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,7 @@ class ModelConfig:
     lattice_mode: str
     flow: FlowNetWidths
     pose: Optional[PoseNetWidths] = None
+    lattice_tables: LatticeTables = "auto"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (lists, no tuples: what a checkpoint stores); :func:`load_model_config`
@@ -189,6 +193,7 @@ class ModelTable(StrictModel):
     iters_train: Iters = 1
     iters_eval: Iters = 1
     lattice_mode: Literal["exact", "reference"] = "exact"
+    lattice_tables: LatticeTables = "auto"
     flow: FlowTable
     pose: Optional[PoseTable] = None
 
@@ -206,7 +211,7 @@ class ModelTable(StrictModel):
         """The frozen tables the networks are built from."""
         return ModelConfig(name=self.name, variant=self.variant, iters_train=self.iters_train,
                            iters_eval=self.iters_eval, lattice_mode=self.lattice_mode, flow=self.flow.widths(),
-                           pose=self.pose.widths() if self.pose else None)
+                           pose=self.pose.widths() if self.pose else None, lattice_tables=self.lattice_tables)
 
 
 def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",

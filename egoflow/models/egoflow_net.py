@@ -23,7 +23,6 @@ from egoflow import geometry
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.lattice.build import CloudPyramid, build_cloud_lattice, join_lattices, lattice_dtype
 from egoflow.lattice.types import LatticePyramid
-from egoflow.layers.ops import reference_ops_enabled
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
 from egoflow.models.config import ModelConfig
@@ -64,11 +63,6 @@ def lattice_scales(cfg: ModelConfig) -> ScaleTable:
     pose_corr = len(cfg.pose.scales) - 1 if cfg.pose is not None and cfg.variant == "decomposed" else -1
     return ScaleTable(tuple(ScaleSpec(r.factor, 1, *((1, 1) if r.corr is not None or s == pose_corr else (-1, -1)))
                             for s, r in enumerate(cfg.flow.scales)))
-
-
-def _lattice_tables() -> str:
-    # The plain reference path (egoflow.layers.ops.use_reference_ops) builds its lattices with sorted tables.
-    return "sorted" if reference_ops_enabled() else "auto"
 
 
 def _flat(clouds: Clouds) -> Tensor:
@@ -133,13 +127,13 @@ class EgoFlowNet(nn.Module):
     def build_lattice(self, pc1: Clouds, pc2: Clouds, num_scales: Optional[int] = None, *,
                       position_gradient: bool = False) -> LatticePyramid:
         return build_lattice(pc1, pc2, self.scales, mode=self.config.lattice_mode, num_scales=num_scales,
-                             position_gradient=position_gradient, tables=_lattice_tables())
+                             position_gradient=position_gradient, tables=self.config.lattice_tables)
 
     def build_cloud(self, cloud: Clouds, num_scales: Optional[int] = None, *, position_gradient: bool = False,
                     dtype: Optional[torch.dtype] = None) -> CloudPyramid:
         """One cloud's lattice at this model's scales, to join with the other's (``egoflow.lattice.build``)."""
         return build_cloud_lattice(cloud, self.scales, mode=self.config.lattice_mode, num_scales=num_scales,
-                                   position_gradient=position_gradient, dtype=dtype, tables=_lattice_tables())
+                                   position_gradient=position_gradient, dtype=dtype, tables=self.config.lattice_tables)
 
     def forward(self, pc1: Clouds, pc2: Clouds, *, iters: Optional[int] = None,
                 pyramid: Optional[LatticePyramid] = None, detach_between_steps: bool = False,

@@ -50,7 +50,7 @@ def get(name: str) -> ShippedModel:
 def resolve(checkpoint: str | Path) -> Path:
     """``pretrained:NAME`` -> the shipped file; any other value is a path, returned as it is.
 
-    Called by :func:`egoflow.checkpoints.load_checkpoint` alone, so a name is resolved where it is read."""
+    Called by :func:`egoflow.checkpoint_io.load_checkpoint` alone, so a name is resolved where it is read."""
     text = str(checkpoint)
     if text.startswith(PREFIX):
         return get(text[len(PREFIX):]).checkpoint

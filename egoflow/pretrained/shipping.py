@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
 from egoflow import pretrained
-from egoflow.checkpoints import load_checkpoint, save_checkpoint
+from egoflow.checkpoint_io import load_checkpoint, save_checkpoint
 from egoflow.training.config import resolve_run_config
 from egoflow_base.errors import ConfigError
 

@@ -39,7 +39,7 @@ class TestOptions:
     save_predictions: bool = False      # predictions.h5 beside metrics.json
     refinement_check: bool = False      # one step on aligned / ±0.3 m offset pairs (egoflow.training.refinement)
     check_pairs: int = 20               # pairs the refinement check uses
-    trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoints)
+    trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoint_io)
     precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
 
 

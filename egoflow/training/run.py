@@ -22,7 +22,7 @@ from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.io.files import write_atomic
 from egoflow import pretrained
-from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
+from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.data import PairDataModule, PairDataset
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import SamplingConfig, UnlabelledDataError

@@ -1,6 +1,6 @@
 """Compiled loops (numba) that build the lattice's sparse operators from CPU tables in one pass each.
 
-``egoflow.layers.sparse`` builds the same arrays in tensor ops on any device; on small tables their
+``egoflow.layers.fast.operators`` builds the same arrays in tensor ops on any device; on small tables their
 fixed cost per op dominates a CPU training step, so CPU tables take these loops instead. Same arrays,
 tested against the tensor ops.
 """
@@ -31,7 +31,7 @@ def bounded_transpose_rows(neighbors: np.ndarray, num_sources: int, index_dtype,
                            ) -> tuple[np.ndarray, np.ndarray] | None:
     """The rows (0 where empty) and 0/1 entries of the transposed tap matrix, one slot per (source, tap):
     slot ``s·T + t`` holds the row reaching source s at tap t; None if two rows reach one (the table breaks
-    the bound, ``egoflow.layers.sparse._bounded_transpose``)."""
+    the bound, ``egoflow.layers.fast.operators._bounded_transpose``)."""
     size = num_sources * neighbors.shape[1]
     rows = np.zeros(size, dtype=index_dtype)
     filled = np.zeros(size, dtype=value_dtype)
@@ -55,7 +55,7 @@ def _tap_columns(neighbors, cols, values):
 
 
 def tap_columns(neighbors: np.ndarray, index_dtype, value_dtype) -> tuple[np.ndarray, np.ndarray]:
-    """The tap matrix's columns ``max(nb, 0)·T + t`` and its 0/1 entries (``egoflow.layers.sparse.tap_operator``)."""
+    """The tap matrix's columns ``max(nb, 0)·T + t`` and its 0/1 entries (``egoflow.layers.fast.operators.tap_operator``)."""
     cols = np.empty(neighbors.shape, dtype=index_dtype)
     values = np.empty(neighbors.shape, dtype=value_dtype)
     _tap_columns(neighbors, cols, values)
@@ -76,7 +76,7 @@ def _column_order(cols, num_cols, crow_t, order):
 
 def column_order(cols: np.ndarray, num_cols: int, index_dtype) -> tuple[np.ndarray, np.ndarray]:
     """The transpose's row pointers (entries per column, summed) and the entries in stable column order, for a
-    matrix whose entries have columns ``cols`` (``egoflow.layers.sparse.SparseOperator.from_rows``)."""
+    matrix whose entries have columns ``cols`` (``egoflow.layers.fast.operators.SparseOperator.from_rows``)."""
     crow_t = np.zeros(num_cols + 1, dtype=index_dtype)
     order = np.empty(cols.size, dtype=np.int64)
     _column_order(cols, num_cols, crow_t, order)
@@ -109,7 +109,7 @@ def _point_tables(offsets, weights, num_vertices, eps, crow_t, rows_t, weights_t
 def point_tables(offsets: np.ndarray, weights: np.ndarray, num_vertices: int, eps: float, index_dtype):
     """The slice matrix's entries normalised by each vertex's ``(sum of weights + eps)``, and both matrices'
     transposes as CSR arrays (row pointers, columns, plain and normalised entries), by a counting sort of
-    the entries by vertex (``egoflow.layers.sparse.point_operators``)."""
+    the entries by vertex (``egoflow.layers.fast.operators.point_operators``)."""
     size = weights.size
     crow_t = np.empty(num_vertices + 1, dtype=index_dtype)
     rows_t = np.empty(size, dtype=index_dtype)

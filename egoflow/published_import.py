@@ -1,7 +1,7 @@
 """Published checkpoints (laoreja HPLFlowNet, the paper's HPLFlowPoseNet) onto our modules.
 
 The reference layout is derived from our architecture table
-(:func:`egoflow.models.reference_layout.reference_state_dict_shapes`), so the whole checkpoint is checked
+(:func:`egoflow.models.published_layout.reference_state_dict_shapes`), so the whole checkpoint is checked
 at once and every missing, unexpected and mis-shaped key is reported together before anything
 is loaded. Each lattice layer converts its own weights (``load_reference_state_dict``).
 """
@@ -15,9 +15,9 @@ from typing import Mapping, Optional
 import torch
 from torch import Tensor, nn
 
-from egoflow.checkpoints import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
+from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.models.config import ModelConfig, load_model_config
-from egoflow.models.reference_layout import flow_reference_modules, pose_reference_modules, reference_state_dict_shapes
+from egoflow.models.published_layout import flow_reference_modules, pose_reference_modules, reference_state_dict_shapes
 
 DATA_PARALLEL_PREFIX = "module."
 POSE_PREFIX = "pose_net."

@@ -1,5 +1,6 @@
-"""The fast kernels of the lattice ops: the same values as the plain ones of ``egoflow.layers.ops``,
-computed as cached sparse products (``egoflow.layers.sparse``) with dense matmuls around them.
+"""The fast kernels of the lattice ops: the same values as their naive twins of
+``egoflow.layers.lattice_ops_naive``, computed as cached sparse products (``egoflow.layers.fast.operators``)
+with dense matmuls around them.
 
 Two changes of order, both exact in real arithmetic:
 
@@ -22,7 +23,7 @@ from typing import Optional
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse import SparseOperator, as_dtype, cached, operator_dtype, point_operators, \
+from egoflow.layers.fast.operators import SparseOperator, as_dtype, cached, operator_dtype, point_operators, \
     sparse_times_dense, tap_operator
 from egoflow.precision import matmul_dtype
 
@@ -85,7 +86,7 @@ class _Gather(torch.autograd.Function):
 
 
 def blur_by_tap(table: Tensor, neighbors: Tensor, weight: Tensor, bias: Optional[Tensor]) -> Tensor:
-    """The plain ``by_tap`` kernel (one matmul per tap over present neighbours) with a product backward."""
+    """The naive ``by_tap`` kernel (one matmul per tap over present neighbours) with a product backward."""
     num_vertices = neighbors.shape[0]
     dtype = torch.promote_types(table.dtype, weight.dtype)
     rows, source, counts = cached(neighbors, ("present by tap",), lambda: _present_by_tap(neighbors))

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from egoflow.layers.sparse_kernels import bounded_transpose_rows, column_order, point_tables, tap_columns
+from egoflow.layers.fast.loops import bounded_transpose_rows, column_order, point_tables, tap_columns
 from egoflow.precision import float32_region
 
 _CACHE_ATTRIBUTE = "_egoflow_sparse_operators"
@@ -30,7 +30,7 @@ _NUMPY_FLOAT = {torch.float32: np.float32, torch.float64: np.float64}  # the com
 
 
 def _compiled(table: Tensor, dtype: torch.dtype) -> bool:
-    """Whether the compiled loops (``egoflow.layers.sparse_kernels``) build this table's matrices: CPU
+    """Whether the compiled loops (``egoflow.layers.fast.loops``) build this table's matrices: CPU
     tables of their float types; every other goes through tensor ops."""
     return table.device.type == "cpu" and dtype in _NUMPY_FLOAT
 
