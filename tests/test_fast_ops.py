@@ -11,7 +11,9 @@ from torch.autograd import gradcheck
 from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
 from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur, slice_features, splat
 from egoflow.layers.fast import operators
-from egoflow.layers.lattice_ops import naive_ops_selected, use_naive_ops
+from egoflow.layers import lattice_ops_naive
+from egoflow.layers.fast import kernels
+from egoflow.layers.lattice_ops import choose, naive_ops_selected, use_naive_ops
 
 from random_lattices import TAPS, random_cloud, random_scale, random_table
 
@@ -231,6 +233,85 @@ def test_the_switch_selects_the_plain_kernels(monkeypatch):
             splat(features, cloud.barycentric, cloud.offsets, 5)
             assert hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)
     assert not naive_ops_selected()
+
+
+def test_each_fast_kernel_matches_its_naive_twin(device):
+    """The kernels themselves, called directly: fast against the oracle module, values and gradients."""
+    gen = torch.Generator().manual_seed(11)
+    cloud = random_cloud(40, 16, gen, device)
+    neighbors = random_table(16, TAPS, 16, gen).to(device)
+    features = torch.randn(40, 3, generator=gen, dtype=torch.float64).to(device)
+    table = torch.randn(16, 3, generator=gen, dtype=torch.float64).to(device)
+    weight = torch.randn(TAPS, 3, 4, generator=gen, dtype=torch.float64).to(device)
+    bias = torch.randn(4, generator=gen, dtype=torch.float64).to(device)
+    twins = [
+        (lambda f: kernels.splat(f, cloud.barycentric, cloud.offsets, 16, True, lattice_ops_naive.DENSITY_EPS),
+         lambda f: lattice_ops_naive.splat(f, cloud.barycentric, cloud.offsets, 16), (features,)),
+        (lambda t: kernels.slice_features(t, cloud.barycentric, cloud.offsets),
+         lambda t: lattice_ops_naive.slice_features(t, cloud.barycentric, cloud.offsets), (table,)),
+        (lambda t, w, b: kernels.blur_multiply_first(t, neighbors, w, b),
+         lambda t, w, b: lattice_ops_naive.blur_dense(t, neighbors, w, b), (table, weight, bias)),
+        (lambda t, w, b: kernels.blur_by_tap(t, neighbors, w, b),
+         lambda t, w, b: lattice_ops_naive.blur_by_tap(t, neighbors, w, b), (table, weight, bias)),
+    ]
+    for fast_fn, naive_fn, inputs in twins:
+        results = []
+        for fn in (fast_fn, naive_fn):
+            leaves = [x.detach().clone().requires_grad_() for x in inputs]
+            out = fn(*leaves)
+            probe = torch.randn(out.shape, generator=torch.Generator().manual_seed(1), dtype=out.dtype).to(out.device)
+            results.append((out.detach(), torch.autograd.grad((out * probe).sum(), leaves)))
+        assert_same(results)
+
+
+def test_the_implementation_argument_picks_the_kernels_whatever_the_switch_says():
+    gen = torch.Generator().manual_seed(12)
+    features = torch.randn(10, 2, generator=gen, dtype=torch.float64)
+    neighbors = random_table(6, TAPS, 6, gen)
+    weight = torch.randn(TAPS, 2, 3, generator=gen, dtype=torch.float64)
+    for switch in (False, True):
+        with use_naive_ops(switch):
+            cloud = random_cloud(10, 6, gen, "cpu")
+            splat(features, cloud.barycentric, cloud.offsets, 6, implementation="naive")
+            assert not hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)
+            splat(features, cloud.barycentric, cloud.offsets, 6, implementation="fast")
+            assert hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)
+            table = torch.randn(6, 2, generator=gen, dtype=torch.float64)
+            fresh = neighbors.clone()
+            blur(table, fresh, weight, method="multiply_first", implementation="naive")
+            assert not hasattr(fresh, operators._CACHE_ATTRIBUTE)
+            blur(table, fresh, weight, method="multiply_first", implementation="fast")
+            assert hasattr(fresh, operators._CACHE_ATTRIBUTE)
+
+
+def test_calls_the_fast_kernels_cannot_take_go_naive_under_auto_and_are_refused_under_fast():
+    gen = torch.Generator().manual_seed(13)
+    cloud = random_cloud(12, 6, gen, "cpu")
+    features = torch.randn(12, 2, generator=gen, dtype=torch.float64)
+    table = torch.randn(6, 2, generator=gen, dtype=torch.float64)
+    barycentric = cloud.barycentric.detach().clone().requires_grad_()
+    assert choose("auto", "splat", barycentric=barycentric) == "naive"
+    assert choose("auto", "blur", chunked=True) == "naive"
+    assert choose("auto", "splat", barycentric=cloud.barycentric) == "fast"
+    for op in (lambda b: splat(features, b, cloud.offsets, 6), lambda b: slice_features(table, b, cloud.offsets)):
+        grad_auto, = torch.autograd.grad(op(barycentric).sum(), barycentric)
+        assert not hasattr(cloud.offsets, operators._CACHE_ATTRIBUTE)  # the naive kernels ran
+        expected = barycentric.detach().clone().requires_grad_()
+        with use_naive_ops():
+            grad_naive, = torch.autograd.grad(op(expected).sum(), expected)
+        torch.testing.assert_close(grad_auto, grad_naive)
+    with pytest.raises(ValueError, match="barycentric"):
+        splat(features, barycentric, cloud.offsets, 6, implementation="fast")
+    with pytest.raises(ValueError, match="barycentric"):
+        slice_features(table, barycentric, cloud.offsets, implementation="fast")
+    neighbors = random_table(6, TAPS, 6, gen)
+    weight = torch.randn(TAPS, 2, 3, generator=gen, dtype=torch.float64)
+    with pytest.raises(ValueError, match="chunked"):
+        blur(table, neighbors, weight, chunk_size=2, implementation="fast")
+    torch.testing.assert_close(blur(table, neighbors, weight, chunk_size=2),
+                               blur(table, neighbors, weight, implementation="naive"))
+    with pytest.raises(ValueError, match="implementation"):
+        blur(table, neighbors, weight, implementation="sparse")
 
 
 def test_a_model_under_inference_mode_gives_the_reference_flow():

@@ -80,6 +80,8 @@ def test_config_errors_name_the_problem(tmp_path):
         load_model_config("tiny", variant="rigid")
     with pytest.raises(ConfigError, match="iters_eval"):
         load_model_config("tiny", iters_eval=0)
+    with pytest.raises(ConfigError, match="lattice_tables"):
+        load_model_config("tiny", lattice_tables="binary")
     bad = tmp_path / "bad.yaml"
     bad.write_text("flow: [unclosed")
     with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
@@ -87,8 +89,29 @@ def test_config_errors_name_the_problem(tmp_path):
 
 
 def test_config_round_trips_through_plain_data():
-    cfg = load_model_config("paper")
-    assert load_model_config(cfg.to_dict()) == cfg
+    for cfg in (load_model_config("paper"), load_model_config("tiny", lattice_tables="sorted")):
+        assert load_model_config(cfg.to_dict()) == cfg
+
+
+def test_the_model_config_picks_the_lattice_tables_and_the_ops_switch_does_not():
+    from egoflow.lattice import hashing
+    from egoflow.layers.lattice_ops import use_naive_ops
+
+    pc1 = torch.rand(2, 64, 3, generator=torch.Generator().manual_seed(3)) * 4
+    flows = {}
+    for tables in ("auto", "hashed", "sorted"):
+        torch.manual_seed(0)
+        model = build_model("tiny", lattice_tables=tables).eval()
+        assert model.config.lattice_tables == tables
+        for naive in (False, True):
+            with use_naive_ops(naive):
+                pyramid = model.build_cloud(pc1)
+            assert isinstance(pyramid.tables[0], hashing.KeyTable) == (tables != "sorted")  # CPU: auto = hashed
+        with torch.no_grad():
+            flows[tables] = model(pc1, pc1 + 0.05).flow
+    assert build_model("tiny").config.lattice_tables == "auto"  # the default
+    torch.testing.assert_close(flows["hashed"], flows["sorted"], rtol=0, atol=0)
+    torch.testing.assert_close(flows["auto"], flows["sorted"], rtol=0, atol=0)
 
 
 # --- architecture table -------------------------------------------------------------------------
