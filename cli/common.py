@@ -43,13 +43,13 @@ def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:
     passed on as it is: the checkpoint reader resolves the name."""
     if value is None:
         return None
-    from egoflow import pretrained
+    from egoflow.pretrained import catalogue
     from egoflow_base.files import file_problem
 
-    if value.startswith(pretrained.PREFIX):
+    if value.startswith(catalogue.PREFIX):
         try:
-            pretrained.get(value[len(pretrained.PREFIX):])
-        except pretrained.PretrainedError as err:
+            catalogue.get(value[len(catalogue.PREFIX):])
+        except catalogue.PretrainedError as err:
             raise typer.BadParameter(str(err)) from None
         return value
     path = Path(value)

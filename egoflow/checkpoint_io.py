@@ -22,7 +22,7 @@ import torch
 
 from egoflow_base.errors import EgoflowError
 from egoflow_base.files import file_problem
-from egoflow import pretrained
+from egoflow.pretrained import catalogue
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a
 # trusted pickle naming a class that no longer exists); anything else is a bug and keeps its traceback
@@ -58,7 +58,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: b
     if not isinstance(path, (str, os.PathLike)):
         raise CheckpointError(f"checkpoint {path!r}: expected a file path or pretrained:NAME, "
                               f"not a {type(path).__name__}")
-    path = pretrained.resolve(path)
+    path = catalogue.resolve(path)
     problem = file_problem(path)
     if problem:
         raise CheckpointError(f"{path}: {'no such checkpoint file' if problem == 'no such file' else problem}")

@@ -98,7 +98,7 @@ def _load_lattice_layers(module: nn.Module, sd: Mapping[str, Tensor], names: dic
 
 
 def load_reference_flow(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
-    """Reference HPLFlowNet weights (prefix removed) into an :class:`~egoflow.models.HPLFlowNet`."""
+    """Reference HPLFlowNet weights (prefix removed) into an :class:`~egoflow.models.hplflownet.HPLFlowNet`."""
     w = net.widths
     _load_linear_stack(list(net.point_mlp.layers), sd,
                        [f"conv1.{i}.composed_module.0" for i in range(len(w.point_mlp))])
@@ -108,7 +108,7 @@ def load_reference_flow(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
 
 
 def load_reference_pose(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
-    """Reference PoseNet weights (prefix removed) into a :class:`~egoflow.models.PoseNet`."""
+    """Reference PoseNet weights (prefix removed) into a :class:`~egoflow.models.posenet.PoseNet`."""
     w = net.widths
     _load_linear_stack(list(net.point_mlp.layers), sd,
                        [f"conv_block.{i}.composed_module.0" for i in range(len(w.point_mlp))])
@@ -117,7 +117,7 @@ def load_reference_pose(net: nn.Module, sd: Mapping[str, Tensor]) -> None:
 
 
 def load_reference_model(model: nn.Module, sd: Mapping[str, Tensor], source: str = "state_dict") -> None:
-    """A whole reference checkpoint's state dict into an :class:`~egoflow.models.EgoFlowNet`, strictly."""
+    """A whole reference checkpoint's state dict into an :class:`~egoflow.models.egoflow_net.EgoFlowNet`, strictly."""
     sd = strip_data_parallel(sd)
     check_reference_layout(sd, model.config, source)
     load_reference_flow(model.flow_net, {k: v for k, v in sd.items() if not k.startswith(POSE_PREFIX)})
@@ -145,7 +145,7 @@ def import_checkpoint(source: Path, output: Path, cfg: ModelConfig, *, trusted: 
     written to a temporary file and renamed into place, so a failure leaves no partial file.
     ``state_dict``: the source's state dict, if already read.
     """
-    from egoflow.models import EgoFlowNet  # the networks are only needed once the layout checks out
+    from egoflow.models.egoflow_net import EgoFlowNet  # the networks are only needed once the layout checks out
 
     if state_dict is None:
         state_dict = read_reference_checkpoint(source, trusted=trusted)
@@ -182,13 +182,14 @@ def resolve_variant(sd: Mapping[str, Tensor], requested: Optional[str], source: 
 
 
 def load_imported(path: Path, *, map_location: str = "cpu") -> nn.Module:
-    """An :class:`~egoflow.models.EgoFlowNet` from a checkpoint written by :func:`import_checkpoint`."""
+    """An :class:`~egoflow.models.egoflow_net.EgoFlowNet` from a checkpoint written by :func:`import_checkpoint`."""
     return imported_network(load_checkpoint(path, map_location=map_location), path)
 
 
 def imported_network(payload: dict, path: str | os.PathLike) -> nn.Module:
-    """The :class:`~egoflow.models.EgoFlowNet` of an already read :func:`import_checkpoint` file ``path``."""
-    from egoflow.models import EgoFlowNet
+    """The :class:`~egoflow.models.egoflow_net.EgoFlowNet` of an already read :func:`import_checkpoint` file
+    ``path``."""
+    from egoflow.models.egoflow_net import EgoFlowNet
 
     if "state_dict" not in payload or "egoflow_config" not in payload:
         raise CheckpointError(f"{path}: not an egoflow checkpoint (expected 'state_dict' and 'egoflow_config')")

@@ -9,8 +9,10 @@ from torch.autograd import gradcheck
 from torch.func import functional_call
 
 from egoflow.lattice.types import CloudLattice, LatticeScale
-from egoflow.layers import (CorrBCL, DownBCL, ReferenceStateDictError, UpBCL, blur, reference_widths,
-                            slice_features, splat)
+from egoflow.layers.bcl import DownBCL, UpBCL
+from egoflow.layers.corr import CorrBCL
+from egoflow.layers.lattice_ops import blur, slice_features, splat
+from egoflow.layers.published_weights import ReferenceStateDictError, reference_widths
 
 from random_lattices import TAPS, random_cloud, random_scale, random_table
 

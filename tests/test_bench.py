@@ -119,9 +119,9 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
     assert demo.exit_code == 0, demo.output
     assert "egoflow demo:" in demo.output
     from cli.commands.demo import DEFAULT_MODEL
-    from egoflow import pretrained
+    from egoflow.pretrained import catalogue
 
-    shipped = DEFAULT_MODEL in pretrained.names()
+    shipped = DEFAULT_MODEL in catalogue.names()
     # the demo's own run fine-tunes the shipped model when there is one
     assert (f"--init pretrained:{DEFAULT_MODEL}" in demo.output) == shipped
     rows = ("egoflow", "icp", "zero") + (("shipped",) if shipped else ())

@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from egoflow.published_import import load_imported
-from egoflow.lattice import build_lattice
-from egoflow.models import lattice_scales
+from egoflow.lattice.build import build_lattice
+from egoflow.models.egoflow_net import lattice_scales
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 runner = CliRunner()

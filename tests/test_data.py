@@ -3,9 +3,9 @@
 import pytest
 import torch
 
-from egoflow.data import PairDataModule, PairDataset, collate_pairs
+from egoflow.data.datamodule import PairDataModule
+from egoflow.data.dataset import PairDataset, collate_pairs, SamplingConfig
 from egoflow.data.augment import AugmentConfig
-from egoflow.data.dataset import SamplingConfig
 
 
 def test_samples_have_the_requested_size_and_respect_depth(tmp_path, write_pairs):

@@ -8,12 +8,13 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
-from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur, slice_features, splat
-from egoflow.layers.fast import operators
+from egoflow.lattice.build import build_lattice
+from egoflow.lattice.scales import ScaleSpec, ScaleTable
+from egoflow.layers.bcl import DownBCL, UpBCL
+from egoflow.layers.corr import CorrBCL
+from egoflow.layers.lattice_ops import blur, slice_features, splat, choose, naive_ops_selected, use_naive_ops
+from egoflow.layers.fast import operators, kernels
 from egoflow.layers import lattice_ops_naive
-from egoflow.layers.fast import kernels
-from egoflow.layers.lattice_ops import choose, naive_ops_selected, use_naive_ops
 
 from random_lattices import TAPS, random_cloud, random_scale, random_table
 
@@ -315,7 +316,7 @@ def test_calls_the_fast_kernels_cannot_take_go_naive_under_auto_and_are_refused_
 
 
 def test_a_model_under_inference_mode_gives_the_reference_flow():
-    from egoflow.models import build_model
+    from egoflow.models.egoflow_net import build_model
 
     torch.manual_seed(9)
     model = build_model("tiny").eval()
@@ -331,7 +332,7 @@ def test_a_model_under_inference_mode_gives_the_reference_flow():
 # ---------------------------------------------------------------- training: the same losses with both paths
 
 def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, tmp_path):
-    from egoflow.data import PairDataset, collate_pairs
+    from egoflow.data.dataset import PairDataset, collate_pairs
     from egoflow.data.dataset import SamplingConfig
     from egoflow.training.config import resolve_run_config
     from egoflow.training.module import EgoFlowModule

@@ -17,12 +17,18 @@ import torch
 
 from egoflow import geometry, metrics
 from egoflow.published_import import load_reference_flow, load_reference_model, load_reference_pose
-from egoflow.lattice import (ScaleTable, build_lattice, elevate, elevation_matrix, enclosing_simplex, expected_std,
-                             neighbor_offsets)
-from egoflow.lattice.simplex import reference_next_points
+from egoflow.lattice.build import build_lattice
+from egoflow.lattice.offsets import neighbor_offsets
+from egoflow.lattice.scales import ScaleTable
+from egoflow.lattice.simplex import elevate, elevation_matrix, enclosing_simplex, expected_std, reference_next_points
 from egoflow.lattice.types import CloudLattice, LatticePyramid, LatticeScale
-from egoflow.layers import CorrBCL, DownBCL, UpBCL, reference_widths, splat
-from egoflow.models import EgoFlowNet, HPLFlowNet, PoseNet, lattice_scales
+from egoflow.layers.bcl import DownBCL, UpBCL
+from egoflow.layers.corr import CorrBCL
+from egoflow.layers.lattice_ops import splat
+from egoflow.layers.published_weights import reference_widths
+from egoflow.models.egoflow_net import EgoFlowNet, lattice_scales
+from egoflow.models.hplflownet import HPLFlowNet
+from egoflow.models.posenet import PoseNet
 from egoflow.models.config import load_model_config
 from egoflow.models.published_layout import flow_reference_modules, pose_reference_modules
 

@@ -133,8 +133,6 @@ def test_data_prep_and_base_import_no_egoflow():
 # What a package's __init__.py may hold besides its docstring: only the top package's version and its
 # lazily imported front door, `from egoflow import load_model` (docs/guide/evaluation.md).
 INIT_EXTRAS = {"egoflow": {"__version__", "__all__", "__getattr__"}}
-# Packages whose __init__ still re-exports names of their modules.
-REEXPORTING = {"egoflow.data", "egoflow.lattice", "egoflow.layers", "egoflow.models", "egoflow.pretrained"}
 
 
 def _init_contents(path: Path) -> set[str]:
@@ -163,7 +161,7 @@ def test_package_inits_hold_only_their_docstring():
     defines it; an __init__.py documents its package and re-exports nothing."""
     offending = {}
     for name, (path, is_package) in _modules().items():
-        if is_package and name not in REEXPORTING:
+        if is_package:
             extra = _init_contents(path) - INIT_EXTRAS.get(name, set())
             if extra:
                 offending[name] = sorted(extra)

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from egoflow.lattice import (
-    PAPER_SCALES, KeyPacker, LatticeRangeError, ScaleSpec, ScaleTable, build_lattice, elevate,
-    elevation_matrix, enclosing_simplex, expected_std, neighbor_offsets, num_taps,
-)
+from egoflow.lattice.build import build_lattice
+from egoflow.lattice.offsets import neighbor_offsets, num_taps
+from egoflow.lattice.packing import KeyPacker, LatticeRangeError
+from egoflow.lattice.scales import PAPER_SCALES, ScaleSpec, ScaleTable
+from egoflow.lattice.simplex import elevate, elevation_matrix, enclosing_simplex, expected_std
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -11,7 +11,7 @@ import torch
 from egoflow_base.errors import ConfigError
 from egoflow_base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
-from egoflow.models import EgoFlowNet, build_model
+from egoflow.models.egoflow_net import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean, vertex_moments
 from egoflow.models.config import load_model_config
 from egoflow.models.published_layout import (flow_reference_modules, flow_reference_shapes, pose_reference_shapes,

@@ -14,9 +14,11 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from cli.choices import InferencePrecision, Precision
-from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
-from egoflow.layers import CorrBCL, DownBCL, UpBCL, blur
-from egoflow.layers.lattice_ops import use_naive_ops
+from egoflow.lattice.build import build_lattice
+from egoflow.lattice.scales import ScaleSpec, ScaleTable
+from egoflow.layers.bcl import DownBCL, UpBCL
+from egoflow.layers.corr import CorrBCL
+from egoflow.layers.lattice_ops import blur, use_naive_ops
 from egoflow.precision import INFERENCE_PRECISIONS, PRECISIONS, autocast, precision_problem
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -9,7 +9,7 @@ import torch
 from typer.testing import CliRunner
 
 from cli.app import app
-from egoflow import pretrained
+from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, load_checkpoint
 from egoflow.pretrained.shipping import ship, stage_summary
 from egoflow.training.config import resolve_run_config
@@ -23,7 +23,7 @@ def shelf(tmp_path, monkeypatch):
     """An empty folder of shipped models instead of the package's own."""
     folder = tmp_path / "shelf"
     folder.mkdir()
-    monkeypatch.setattr(pretrained, "_folder", lambda: folder)
+    monkeypatch.setattr(catalogue, "folder", lambda: folder)
     return folder
 
 
@@ -48,14 +48,14 @@ def _run_dir(tmp_path, **model_overrides):
 def test_ship_resolve_and_list(tmp_path, shelf):
     run, module = _run_dir(tmp_path)
     shipped = ship(run, "toy", "ft-hybrid-k5-conv", "40 toy pairs", "10 toy pairs")
-    assert pretrained.names() == ["toy"]
-    assert pretrained.resolve("pretrained:toy") == shelf / "toy.ckpt" == shipped.checkpoint
-    assert pretrained.resolve("some/file.ckpt").as_posix() == "some/file.ckpt"
+    assert catalogue.names() == ["toy"]
+    assert catalogue.resolve("pretrained:toy") == shelf / "toy.ckpt" == shipped.checkpoint
+    assert catalogue.resolve("some/file.ckpt").as_posix() == "some/file.ckpt"
     ckpt = load_checkpoint("pretrained:toy")  # the one safe reader understands the prefix
     assert "optimizer_states" not in ckpt and ckpt["global_step"] == 7
     for key, value in module.state_dict().items():
         torch.testing.assert_close(ckpt["state_dict"][key], value)
-    card = pretrained.get("toy").card
+    card = catalogue.get("toy").card
     assert card["metrics"]["EPE3D"] == 0.5 and card["trained_on"] == "40 toy pairs" and card["mode"] == "hybrid"
     assert card["evaluations"] == [{"protocol": {"points": 64, "seed": 0, "iters": 2, "sampling": None},
                                     "metrics": {"EPE3D": 0.5, "ROE": 1.0}}] and card["baselines"] == {}
@@ -84,9 +84,9 @@ def _lines_at(columns: int, *args: str) -> list[str]:
 def test_the_list_reads_in_a_narrow_terminal(columns):
     lines = _lines_at(columns)
     assert lines and max(len(line) for line in lines) <= columns
-    for name in pretrained.names():  # each name whole on one line, its headline EPE3D beside it
+    for name in catalogue.names():  # each name whole on one line, its headline EPE3D beside it
         row = next(line for line in lines if name in line)
-        assert f"{pretrained.get(name).card['metrics']['EPE3D']:.3f}" in row
+        assert f"{catalogue.get(name).card['metrics']['EPE3D']:.3f}" in row
     header = next(line for line in lines if "what it is" in line)
     assert "EPE3D [m]" in header  # the unit survives (not read as markup)
     words = [cell.strip() for line in lines for cell in line.split("│")[1:-1] if cell.strip()]
@@ -166,19 +166,19 @@ def test_card_names_the_parts_whose_widths_are_not_the_presets(tmp_path, shelf):
 
 
 def test_unknown_names_are_one_line_errors(shelf):
-    with pytest.raises(pretrained.PretrainedError, match="pretrained:nope: no such shipped model"):
-        pretrained.resolve("pretrained:nope")
+    with pytest.raises(catalogue.PretrainedError, match="pretrained:nope: no such shipped model"):
+        catalogue.resolve("pretrained:nope")
     with pytest.raises(CheckpointError):
         load_checkpoint(shelf / "missing.ckpt")
     result = runner.invoke(app, ["test", "pretrained:nope", "--data", str(shelf)])
     assert result.exit_code != 0
 
 
-@pytest.mark.parametrize("name", pretrained.names())
+@pytest.mark.parametrize("name", catalogue.names())
 def test_every_shipped_model_loads_offline_and_is_small(name):
     from egoflow.training.run import load_module
 
-    shipped = pretrained.get(name)
+    shipped = catalogue.get(name)
     assert shipped.checkpoint.stat().st_size <= 5 * 1024 * 1024
     module = load_module(f"pretrained:{name}")
     out = module(torch.rand(1, 128, 3) * 5, torch.rand(1, 128, 3) * 5)

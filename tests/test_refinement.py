@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from egoflow import geometry, losses
-from egoflow.data import PairDataset
-from egoflow.data.dataset import SamplingConfig
+from egoflow.data.dataset import PairDataset, SamplingConfig
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule, draw_iterations, init_pose_net
 from egoflow.training.refinement import refinement_check, step_rows

@@ -14,8 +14,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from data_prep.store.reader import PairStore
 from egoflow.checkpoint_io import load_checkpoint
-from egoflow.data import PairDataset, collate_pairs
-from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
+from egoflow.data.dataset import PairDataset, collate_pairs, SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
 from egoflow.training.evaluate import evaluate
 from egoflow.training.module import DivergenceError, DivergenceGuard, EgoFlowModule, NonFiniteLossError, \

@@ -56,7 +56,7 @@ def main(
                                                       "32-true or bf16-mixed (the demo runs on the CPU)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start afresh in an existing --out."),
 ) -> None:
-    from egoflow import pretrained
+    from egoflow.pretrained import catalogue
 
     check_precision_option(precision.value, "cpu")  # the demo trains and tests on the CPU
 
@@ -64,7 +64,7 @@ def main(
     check_outputs([Output("--out", out, folder=True)])
     if out.exists() and any(out.iterdir()) and not overwrite:
         fail(f"{out}: exists and is not empty; pass --overwrite or choose another --out")
-    shipped = pretrained.get(model) if model in pretrained.names() else None
+    shipped = catalogue.get(model) if model in catalogue.names() else None
     config = shipped.card["config_name"] if shipped else "ft-hybrid-k5-conv"
     flag = ["--overwrite"] if overwrite else []
     _run(ctx, ["prep", "synthetic", str(data), "--scenes", "flyingthings", "--pairs", str(pairs),

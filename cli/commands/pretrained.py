@@ -57,15 +57,15 @@ def main(names_only: bool = typer.Option(False, "--names", help="Only the names,
                                    "metric (one line per model, as wide as it needs)."),
          as_json: bool = typer.Option(False, "--json", help="Every shipped model's whole card (its NAME.json) "
                                       "as one JSON list.")) -> None:
-    from egoflow import pretrained
+    from egoflow.pretrained import catalogue
 
     if sum((names_only, wide, as_json)) > 1:
         raise typer.BadParameter("give at most one of --names, --wide and --json", param_hint="'--wide'")
     if names_only:
-        for name in pretrained.names():
+        for name in catalogue.names():
             typer.echo(name)
         return
-    cards = [{"name": name, **pretrained.get(name).card} for name in pretrained.names()]
+    cards = [{"name": name, **catalogue.get(name).card} for name in catalogue.names()]
     if as_json:
         typer.echo(json.dumps(cards, indent=2))
     elif wide:

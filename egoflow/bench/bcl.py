@@ -23,7 +23,8 @@ from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 from egoflow.lattice.types import CloudLattice, LatticeScale
-from egoflow.layers import CorrBCL, UpBCL
+from egoflow.layers.bcl import UpBCL
+from egoflow.layers.corr import CorrBCL
 
 REFERENCE_FORWARD_S = 2.99  # bcn1_ forward of the published code, docs/LATTICE_NOTES.md (2-core CPU, 2 threads, another day)
 IN_CHANNELS, WIDTHS, TAPS = 580, (1024, 1024), 15

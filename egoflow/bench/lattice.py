@@ -16,7 +16,8 @@ import torch
 from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
-from egoflow.lattice import PAPER_SCALES, build_lattice
+from egoflow.lattice.build import build_lattice
+from egoflow.lattice.scales import PAPER_SCALES
 
 REFERENCE_MS = {1: 826.0, 2: 830.0}
 REFERENCE_NAME = "reference generator, docs/LATTICE_NOTES.md, 2-core CPU"

@@ -42,7 +42,7 @@ def _peak_gib(device: str) -> float:
 def _case(case: dict) -> tuple[float, float]:
     """One measurement in this (fresh) process: (median seconds, peak GiB of the whole process)."""
     from egoflow.bench.lattice import street_scene
-    from egoflow.models import build_model
+    from egoflow.models.egoflow_net import build_model
 
     device, repeats = case["device"], case["repeats"]
     torch.manual_seed(0)
@@ -84,7 +84,7 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
     reps = min(repeats, 3) if device == "cpu" else repeats
     rows = []
 
-    from egoflow.models import build_model
+    from egoflow.models.egoflow_net import build_model
 
     counts = build_model(preset).parameter_counts()
     for part, n in counts.items():

@@ -58,7 +58,7 @@ ALLOCATOR_SETTINGS = ("keep", "default")
 def training_batch(batch: int, points: int, device: str) -> dict:
     """``batch`` FlyingThings3D-like pairs, ``points`` points each, as the training loader gives them."""
     from data_prep.synthetic.pairs import write_synthetic_pairs
-    from egoflow.data import PairDataset, collate_pairs
+    from egoflow.data.dataset import PairDataset, collate_pairs
     from egoflow.data.dataset import SamplingConfig
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -20,12 +20,12 @@ import torch
 from torch import Tensor, nn
 
 from egoflow import geometry
-from egoflow.lattice import ScaleSpec, ScaleTable, build_lattice
-from egoflow.lattice.build import CloudPyramid, build_cloud_lattice, join_lattices, lattice_dtype
+from egoflow.lattice.build import build_lattice, CloudPyramid, build_cloud_lattice, join_lattices, lattice_dtype
+from egoflow.lattice.scales import ScaleSpec, ScaleTable
 from egoflow.lattice.types import LatticePyramid
 from egoflow.models.hplflownet import HPLFlowNet
 from egoflow.models.posenet import PoseNet
-from egoflow.models.config import ModelConfig
+from egoflow.models.config import ModelConfig, load_model_config
 from egoflow.precision import float32_region, full_precision
 
 Clouds = Union[Tensor, Sequence[Tensor]]  # (B, N, 3), or B clouds (N_b, 3) of any sizes
@@ -218,3 +218,8 @@ class EgoFlowNet(nn.Module):
 def _sizes(pyramid: LatticePyramid) -> list[tuple[int, int]]:
     """Total vertex counts (pc1, pc2) per scale, over the batch."""
     return [(s.pc1.num_vertices, s.pc2.num_vertices) for s in pyramid.scales]
+
+
+def build_model(name_or_path="paper", **overrides) -> EgoFlowNet:
+    """An EgoFlowNet from a model preset name, YAML path or dict (:func:`egoflow.models.config.load_model_config`)."""
+    return EgoFlowNet(load_model_config(name_or_path, **overrides))

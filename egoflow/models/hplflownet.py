@@ -11,7 +11,8 @@ import torch
 from torch import Tensor, nn
 
 from egoflow.lattice.types import LatticePyramid
-from egoflow.layers import CorrBCL, DownBCL, UpBCL
+from egoflow.layers.bcl import DownBCL, UpBCL
+from egoflow.layers.corr import CorrBCL
 from egoflow.models.mlp import PointMLP
 from egoflow.models.config import LATTICE_DIM, FlowNetWidths
 

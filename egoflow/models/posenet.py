@@ -14,7 +14,8 @@ import torch
 from torch import Tensor, nn
 
 from egoflow.lattice.types import CloudLattice, LatticePyramid
-from egoflow.layers import CorrBCL, DownBCL
+from egoflow.layers.bcl import DownBCL
+from egoflow.layers.corr import CorrBCL
 from egoflow.models.mlp import PointMLP
 from egoflow.models.config import LATTICE_DIM, POSE_OUTPUTS, PoseNetWidths
 from egoflow.precision import full_precision

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
-from egoflow import pretrained
+from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import load_checkpoint, save_checkpoint
 from egoflow.training.config import resolve_run_config
 from egoflow_base.errors import ConfigError
@@ -59,7 +59,7 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
          folder: Path | None = None, *, tests: Sequence[str] = ("test",),
          baselines: Optional[Mapping[str, Sequence[Path]]] = None,
          wall_minutes: Optional[float] = None,
-         earlier_stages: Sequence[Mapping] = ()) -> pretrained.ShippedModel:
+         earlier_stages: Sequence[Mapping] = ()) -> catalogue.ShippedModel:
     """Package ``run_dir`` (an ``egoflow fit`` folder) as shipped model ``name``: the last checkpoint's
     weights and resolved config only (no optimiser state), and its card.
 
@@ -70,7 +70,7 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     training time that Lightning's timer (``fit --max-minutes``) kept in the checkpoint, across resumes.
     ``earlier_stages``: for a run started with ``fit --init``, the runs it was initialised from, first
     first, each a :func:`stage_summary`; the card then lists them and sums the budget."""
-    folder = Path(folder) if folder is not None else pretrained._folder()
+    folder = Path(folder) if folder is not None else catalogue.folder()
     ckpt = load_checkpoint(run_dir / "checkpoints" / "last.ckpt")
     evaluations = [_evaluation(run_dir / test / "metrics.json") for test in tests]
     config = ckpt["hyper_parameters"]["config"]
@@ -101,4 +101,4 @@ def ship(run_dir: Path, name: str, config_name: str, trained_on: str, evaluated_
     if widths:  # the width table itself, for a reader without the config
         card["widths"] = {part: {key: model[part][key] for key in WIDTH_KEYS if key in model[part]} for part in widths}
     target.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
-    return pretrained.ShippedModel(name, target, card)
+    return catalogue.ShippedModel(name, target, card)

@@ -55,7 +55,7 @@ class EvaluationResult:
 
 def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
              total: Optional[int] = None, progress: bool = True, keep: Optional[int] = 0) -> EvaluationResult:
-    """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.PairDataset` yields, unbatched).
+    """Run ``predictor`` over ``samples`` (dicts as :class:`egoflow.data.dataset.PairDataset` yields, unbatched).
 
     ``keep``: how many of the first pairs' predictions to keep in ``result.predictions`` (None = all)."""
     acc, step_table = metrics.MetricAccumulator(), StepTable()

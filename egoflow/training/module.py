@@ -64,7 +64,7 @@ class EgoFlowModule(L.LightningModule):
     def __init__(self, config: dict[str, Any]):
         super().__init__()
         self.save_hyperparameters({"config": config})
-        from egoflow.models import build_model  # late import: the model registry pulls in the lattice code
+        from egoflow.models.egoflow_net import build_model  # late import: the model registry pulls in the lattice code
 
         self.config = config
         self.model = build_model(config["model"])

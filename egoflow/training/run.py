@@ -21,11 +21,11 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.io.files import write_atomic
-from egoflow import pretrained
+from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
-from egoflow.data import PairDataModule, PairDataset
+from egoflow.data.datamodule import PairDataModule
+from egoflow.data.dataset import PairDataset, SamplingConfig, UnlabelledDataError
 from egoflow.data.augment import AugmentConfig
-from egoflow.data.dataset import SamplingConfig, UnlabelledDataError
 from egoflow.precision import accelerator_device_type, check_precision
 from egoflow.training.config import stored_run_config
 from egoflow.training.module import EgoFlowModule
@@ -291,7 +291,7 @@ def record_init(config: dict, init: Optional[str | Path]) -> Optional[str | Path
         t["init_sha256"] = None  # the config's digest, if any, is of the checkpoint it named
     if init is None:
         return None
-    path = pretrained.resolve(init)
+    path = catalogue.resolve(init)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file (train.init)")
     digest = file_sha256(path)
