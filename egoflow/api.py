@@ -56,23 +56,6 @@ class FlowPrediction:
     decomposed: bool            # False: a total-flow model (no pose; ego_flow is zero)
 
 
-def _load_network(checkpoint: Union[str, os.PathLike], device: str, trust: bool) -> tuple[torch.nn.Module, int]:
-    """The network of a training checkpoint (``egoflow fit``, shipped models) or of an
-    ``egoflow import-checkpoint`` file, in eval mode, and its default K; the file is read once."""
-    from egoflow.checkpoint_io import load_checkpoint
-
-    payload = load_checkpoint(checkpoint, map_location="cpu", trust=trust)
-    if "hyper_parameters" not in payload and "egoflow_config" in payload:
-        from egoflow.published_import import imported_network
-
-        network = imported_network(payload, checkpoint)
-        return network.eval().to(device), network.config.iters_eval
-    from egoflow.training.run import trained_module
-
-    module = trained_module(payload, checkpoint, map_location=device)
-    return module.model, int(module.config["model"]["iters_eval"])
-
-
 def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trust: bool = False,
                precision: str = "32-true") -> EgoFlowModel:
     """A model ready to predict from a checkpoint path or ``pretrained:NAME`` (a model shipped in the
@@ -81,12 +64,13 @@ def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trus
     ``precision`` (egoflow.precision.INFERENCE_PRECISIONS) it cannot run a PrecisionError, and a
     ``checkpoint`` that is no path (None) or no file (a folder) a one-line CheckpointError."""
     from egoflow.devices import check_device
+    from egoflow.evaluation.loading import load_network
     from egoflow.precision import check_precision
 
     check_device(device)
     check_precision(precision, torch.device(device).type)
-    network, default_iters = _load_network(checkpoint, device, trust)
-    return EgoFlowModel(network, default_iters, device, source=str(checkpoint), precision=precision)
+    loaded = load_network(checkpoint, map_location=device, trust=trust)
+    return EgoFlowModel(loaded.network, loaded.iters_eval, device, source=str(checkpoint), precision=precision)
 
 
 def as_points(cloud: Cloud, name: str) -> np.ndarray:

@@ -16,7 +16,7 @@ SUFFIXES = (".npz", ".ply", ".h5")
 
 
 def write_predictions(result, path: Path) -> None:
-    """The kept predictions of an :class:`~egoflow.training.evaluate.EvaluationResult` as an .h5 file:
+    """The kept predictions of an :class:`~egoflow.evaluation.harness.EvaluationResult` as an .h5 file:
     ``/pairs/<id>/{pc1, flow_pred[, pose_pred]}`` (the evaluated points, HPL frame), written atomically."""
     write_prediction_pairs(result.name, ((pair_id, p.pc1, p.flow, p.pose) for pair_id, p in result.predictions.items()),
                            path)

@@ -96,7 +96,7 @@ def test_points_and_iters_parsing():
 
 
 def test_test_passes_points_and_seed_on(write_pairs, tmp_path, monkeypatch):
-    import egoflow.training.evaluation_run as testing
+    import egoflow.evaluation.suite as testing
 
     data = write_pairs(tmp_path / "pairs.h5", pairs=2, points=300)
     given = []

@@ -175,3 +175,35 @@ def test_the_init_check_sees_a_reexport(tmp_path):
     assert _init_contents(init) == {"thing", "LIMIT"}
     init.write_text('"""Docs only."""\n')
     assert _init_contents(init) == set()
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The graph with each subpackage and each top-level module of a package taken as one node
+    (``egoflow.evaluation.suite`` -> ``egoflow.evaluation``, ``egoflow.api`` stays itself)."""
+    node = lambda module: ".".join(module.split(".")[:2])  # noqa: E731
+    packages: dict[str, set[str]] = {}
+    for source, targets in graph.items():
+        packages.setdefault(node(source), set()).update(node(t) for t in targets if node(t) != node(source))
+    for targets in list(packages.values()):
+        for target in targets:
+            packages.setdefault(target, set())
+    return packages
+
+
+def test_the_package_graph_joins_a_package_s_modules():
+    graph = {"egoflow.evaluation.suite": {"egoflow.evaluation.harness", "egoflow.metrics"},
+             "egoflow.evaluation.harness": set(), "egoflow.metrics": set(), "egoflow.training.run": {"egoflow.metrics"}}
+    assert package_graph(graph) == {"egoflow.evaluation": {"egoflow.metrics"}, "egoflow.metrics": set(),
+                                    "egoflow.training": {"egoflow.metrics"}}
+    assert cycles(package_graph({"p.a.x": {"p.b.y"}, "p.b.y": {"p.a.z"}, "p.a.z": set()})) == [["p.a", "p.b", "p.a"]]
+
+
+def test_no_import_runs_back_up_between_egoflow_packages():
+    packages = {name: targets for name, targets in package_graph(import_graph()).items()
+                if name.split(".")[0] == "egoflow"}
+    found = cycles({name: targets & packages.keys() for name, targets in packages.items()})
+    assert not found, "packages importing each other:\n" + "\n".join(" -> ".join(circle) for circle in found)
+    # evaluation stays below training: `test`, `predict` and `load_model` load a network without it
+    assert "egoflow.training" in packages["egoflow.bench"] and "egoflow.evaluation" in packages["egoflow.training"]
+    assert not {"egoflow.training", "egoflow.bench", "egoflow.api"} & packages["egoflow.evaluation"]
+    assert "egoflow.training" not in packages["egoflow.api"]

@@ -63,10 +63,10 @@ def checkpoint(tmp_path_factory, tiny_checkpoint):
 @pytest.fixture
 def no_model(monkeypatch):
     import egoflow.api
-    import egoflow.training.evaluation_run
+    import egoflow.evaluation.suite
 
     monkeypatch.setattr(egoflow.api, "load_model", lambda *a, **k: pytest.fail("the model was loaded"))
-    monkeypatch.setattr(egoflow.training.evaluation_run, "load_module", lambda *a, **k: pytest.fail("loaded"))
+    monkeypatch.setattr(egoflow.evaluation.suite, "load_network", lambda *a, **k: pytest.fail("loaded"))
 
 
 # --- an output never replaces an input --------------------------------------------------------------------
@@ -256,7 +256,7 @@ BAD_PAIRS = [("pc2", (10, 2)), ("pc1", (300, 2)), ("pc2", (10,))]
 
 @pytest.mark.parametrize("name, shape", BAD_PAIRS)
 def test_iterating_a_data_set_fails_at_a_bad_pair(tmp_path, name, shape):
-    from egoflow.training.run import eval_dataset
+    from egoflow.evaluation.loading import eval_dataset
     from egoflow_base.errors import EgoflowError
 
     dataset = eval_dataset([_with_bad_pair(tmp_path / "bad.h5", 5, name, shape)], 64)

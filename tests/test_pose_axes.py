@@ -1,4 +1,4 @@
-"""`python -m egoflow.training.pose_axes`: per-axis ego-motion errors against zero motion."""
+"""`python -m egoflow.evaluation.pose_axes`: per-axis ego-motion errors against zero motion."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from egoflow.data.dataset import PairDataset, SamplingConfig
-from egoflow.training import pose_axes
+from egoflow.evaluation import pose_axes
 
 
 def _samples(path):

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from cli.app import app
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, load_checkpoint
-from egoflow.pretrained.shipping import ship, stage_summary
+from egoflow.training.shipping import ship, stage_summary
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from egoflow.training.evaluate import plot_qualitative, robust_limits
+from egoflow.evaluation.harness import plot_qualitative, robust_limits
 
 
 def _scene_and_far_wall(rng, near=950, far=50):

@@ -16,7 +16,7 @@ from data_prep.store.reader import PairStore
 from egoflow.checkpoint_io import load_checkpoint
 from egoflow.data.dataset import PairDataset, collate_pairs, SamplingConfig, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
-from egoflow.training.evaluate import evaluate
+from egoflow.evaluation.harness import evaluate
 from egoflow.training.module import DivergenceError, DivergenceGuard, EgoFlowModule, NonFiniteLossError, \
     step_decay_factor
 

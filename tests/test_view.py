@@ -15,8 +15,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.app import app
-from egoflow.training.evaluate import Prediction
-from egoflow.training.pair_view import BLUE, GREEN, RED, pair_page
+from egoflow.evaluation.harness import Prediction
+from egoflow.evaluation.pair_view import BLUE, GREEN, RED, pair_page
 
 runner = CliRunner()
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

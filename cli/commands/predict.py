@@ -63,7 +63,7 @@ def main(
         raise typer.BadParameter(f"{points}: the model needs at least {MIN_POINTS} points per cloud",
                                  param_hint="'--points'")
     if data is not None:
-        from egoflow.training.run import eval_dataset
+        from egoflow.evaluation.loading import eval_dataset
 
         dataset = eval_dataset([data], None, seed=seed)  # the file is checked before the model is loaded
         _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value),

@@ -62,7 +62,7 @@ def main(
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
 ) -> None:
-    from egoflow.training.evaluation_run import OUTPUT_ENTRIES, TestOptions, run_tests
+    from egoflow.evaluation.suite import OUTPUT_ENTRIES, TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)

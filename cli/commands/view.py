@@ -29,7 +29,7 @@ def main(
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
 ) -> None:
-    from egoflow.training.pair_view import ViewOptions, write_views
+    from egoflow.evaluation.pair_view import ViewOptions, write_views
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)

@@ -201,7 +201,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     """`egoflow test` of the shipped tiny checkpoint on the same pairs, both paths alternating: s/pair."""
     from data_prep.synthetic.pairs import write_synthetic_pairs
     from egoflow.layers.lattice_ops import use_naive_ops
-    from egoflow.training.evaluation_run import TestOptions, run_tests
+    from egoflow.evaluation.suite import TestOptions, run_tests
 
     keep_freed_memory_if_asked()
     reported = {name: [] for name in STEPS}  # the s/pair `egoflow test` itself reports

@@ -1,1 +1,1 @@
-"""Training and evaluation: the LightningModule (the science) and its run-folder plumbing."""
+"""Training: the LightningModule (the science), the run configuration, `fit` and its run folders."""

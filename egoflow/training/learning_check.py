@@ -18,9 +18,10 @@ from typing import Optional
 from data_prep.io.files import write_atomic
 from egoflow.precision import INFERENCE_PRECISIONS
 from egoflow.training.config import resolve_run_config, validate_run_config
-from egoflow.training.evaluate import evaluate
-from egoflow.training.evaluation_run import baseline_predictor, module_predictor
-from egoflow.training.run import TrainerOptions, eval_dataset, fit, load_module
+from egoflow.evaluation.harness import evaluate
+from egoflow.evaluation.loading import eval_dataset, load_network
+from egoflow.evaluation.suite import baseline_predictor, network_predictor
+from egoflow.training.run import TrainerOptions, fit
 
 # The rigid errors must fall below this share of zero motion's (EPE3D too for a total-flow model).
 DEFAULT_THRESHOLD = 0.5
@@ -83,15 +84,15 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     options = TrainerOptions(accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
                              num_nodes=trainer.num_nodes, extra={**trainer.extra, "overfit_batches": batches})
     checkpoint = fit(cfg, [data], [], out_dir, options, overwrite=overwrite)
-    module = load_module(checkpoint)
+    loaded = load_network(checkpoint)
     pairs = batches * int(cfg["train"]["batch_size"])
     dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
                            seed=int(cfg["data"]["eval_seed"]), limit=pairs)
     # scored as trained: under the run's autocast, if any (a 64-true run's checkpoint loads as float32)
     scoring = cfg["train"]["precision"] if cfg["train"]["precision"] in INFERENCE_PRECISIONS else "32-true"
-    trained = evaluate("trained", module_predictor(module, None, scoring), dataset, progress=False).means
+    trained = evaluate("trained", network_predictor(loaded, None, scoring), dataset, progress=False).means
     zero = evaluate("zero motion", baseline_predictor("zero"), dataset, progress=False).means
-    rigid = tuple(m for m in ("ROE", "RLE") if m in trained and module.decomposed)
+    rigid = tuple(m for m in ("ROE", "RLE") if m in trained and loaded.decomposed)
     result = LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
                                  threshold=threshold, checkpoint=checkpoint)
     summary = {"pairs": result.pairs, "steps": int(cfg["train"]["max_steps"]), "threshold": threshold,

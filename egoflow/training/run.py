@@ -346,11 +346,3 @@ def trained_module(ckpt: dict, path: str | Path, map_location: str = "cpu") -> E
     module.load_state_dict(ckpt["state_dict"])
     return module.eval().to(map_location)
 
-
-def eval_dataset(paths: Sequence[Path], num_points: Optional[int], max_depth: float = 35.0, seed: int = 0,
-                 limit: Optional[int] = None) -> PairDataset:
-    ds = PairDataset(paths, SamplingConfig(num_points=num_points, max_depth=max_depth, seed=seed), train=False)
-    if limit is not None:
-        ds.index = ds.index[:limit]
-    return ds
-

@@ -19,7 +19,7 @@ evaluations:
 baselines:
   icp: [--data, "{out}/data/val.h5", --points, "512"]
   zero: [--data, "{out}/data/val.h5", --points, "512"]
-report: [egoflow.training.report, "{out}"]
+report: [egoflow.evaluation.study_report, "{out}"]
 rows:   # a budget check, not an equal-budget row: does twice the budget learn the ego-motion?
   hybrid-k5-600steps: {row: hybrid-k5, continue: hybrid-k5, max_steps: 600}
   self-k5-600steps: {row: self-k5, continue: self-k5, max_steps: 600}

@@ -17,5 +17,5 @@ evaluations:
 baselines:
   icp: [--data, "{out}/data/val.h5", --points, "2048"]
   zero: [--data, "{out}/data/val.h5", --points, "2048"]
-report: [egoflow.training.report, "{out}"]
+report: [egoflow.evaluation.study_report, "{out}"]
 default: [full-k1, full-k5, full-total, hybrid-k1, hybrid-k5, hybrid-total, self-k1, self-k5, self-total]

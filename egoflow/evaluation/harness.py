@@ -24,7 +24,7 @@ from data_prep.io.files import save_figure, write_atomic
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.data.dataset import UnlabelledDataError
-from egoflow.training.refinement import StepTable, step_rows
+from egoflow.evaluation.step_diagnostics import StepTable, step_rows
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
 METRIC_ORDER = tuple(METRIC_LABELS)

@@ -12,8 +12,8 @@ from egoflow import geometry, losses
 from egoflow.data.dataset import PairDataset, SamplingConfig
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule, draw_iterations, init_pose_net
-from egoflow.training.refinement import refinement_check, step_rows
-from egoflow.training import evaluation_run as testing
+from egoflow.evaluation.step_diagnostics import refinement_check, step_rows
+from egoflow.evaluation import suite as testing
 
 POINTS = 96
 

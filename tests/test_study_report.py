@@ -1,11 +1,11 @@
-"""`python -m egoflow.training.report`: the study's tables from evaluation folders."""
+"""`python -m egoflow.evaluation.study_report`: the study's tables from evaluation folders."""
 
 import csv
 import json
 
 import pytest
 
-from egoflow.training import report
+from egoflow.evaluation import study_report as report
 
 
 def _evaluation(folder, epe3d, rle=0.3, losses=None):

@@ -3,7 +3,7 @@
 RLE and ROE are norms over the three axes; this splits them. For each axis of the translation (m) and of the
 Euler angles (sxyz, degrees) it reports the model's mean absolute error, zero motion's (the ground truth's
 mean absolute value), their ratio, and the correlation of prediction and ground truth over the pairs.
-``python -m egoflow.training.pose_axes CHECKPOINT DATA.h5 [--points 512] [--pairs 100]`` prints the table.
+``python -m egoflow.evaluation.pose_axes CHECKPOINT DATA.h5 [--points 512] [--pairs 100]`` prints the table.
 """
 
 from __future__ import annotations
@@ -70,21 +70,25 @@ def markdown(rows: list[AxisError]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import egoflow
     from egoflow.data.dataset import PairDataset, SamplingConfig
+    from egoflow.evaluation.loading import load_network
 
-    parser = argparse.ArgumentParser(prog="python -m egoflow.training.pose_axes", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m egoflow.evaluation.pose_axes", description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", help="a checkpoint path or pretrained:NAME")
     parser.add_argument("data", help="a schema-v1 pair file with poses")
     parser.add_argument("--points", type=int, default=512, help="points per cloud, drawn as `egoflow test` draws them")
     parser.add_argument("--pairs", type=int, default=100, help="the first N pairs of DATA")
     args = parser.parse_args(argv)
 
-    model = egoflow.load_model(args.checkpoint)
+    network = load_network(args.checkpoint).network
     pairs = PairDataset([args.data], SamplingConfig(num_points=args.points), train=False)
     count = min(args.pairs, len(pairs))
+
+    def predict(pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return network(torch.from_numpy(pc1)[None], torch.from_numpy(pc2)[None]).pose[0].double().numpy()
     try:
-        rows = axis_errors(lambda pc1, pc2: model.predict(pc1, pc2).pose, (pairs[i] for i in range(count)))
+        rows = axis_errors(predict, (pairs[i] for i in range(count)))
     except ValueError as error:
         raise SystemExit(f"{args.data}: {error}") from None
     print(f"{args.checkpoint} on {count} pairs of {args.data}, {args.points} points")

@@ -20,9 +20,9 @@ from egoflow.baselines import icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.precision import autocast, check_precision
 from egoflow.prediction_files import write_predictions
-from egoflow.training.evaluate import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
-from egoflow.training.refinement import plot_residual_vs_step, refinement_check
-from egoflow.training.run import eval_dataset, load_module
+from egoflow.evaluation.harness import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
+from egoflow.evaluation.loading import LoadedNetwork, eval_dataset, load_network
+from egoflow.evaluation.step_diagnostics import plot_residual_vs_step, refinement_check
 
 
 @dataclass
@@ -37,30 +37,31 @@ class TestOptions:
     limit: Optional[int] = None         # evaluate only the first pairs
     renders: int = 2                    # qualitative pictures of the first pairs
     save_predictions: bool = False      # predictions.h5 beside metrics.json
-    refinement_check: bool = False      # one step on aligned / ±0.3 m offset pairs (egoflow.training.refinement)
+    refinement_check: bool = False      # one step on aligned / ±0.3 m offset pairs (egoflow.evaluation.step_diagnostics)
     check_pairs: int = 20               # pairs the refinement check uses
     trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoint_io)
     precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
 
 
-def module_predictor(module, iters: Optional[int], precision: str = "32-true"):
-    """``precision``: one of egoflow.precision.INFERENCE_PRECISIONS (a ``-mixed`` one runs the model under
+def network_predictor(loaded: LoadedNetwork, iters: Optional[int], precision: str = "32-true"):
+    """A harness predictor of a checkpoint's network at K = ``iters`` (None: the model's own K).
+    ``precision``: one of egoflow.precision.INFERENCE_PRECISIONS (a ``-mixed`` one runs the model under
     autocast; its outputs are float32 either way)."""
-    decomposed = module.decomposed
+    network, decomposed = loaded.network, loaded.decomposed
 
     def predict(pc1, pc2):
         with autocast(precision, pc1.device.type):
-            out = module(pc1, pc2, iters=iters)
+            out = network(pc1, pc2, iters=iters)
         if not decomposed:
             return out.flow, None
         return out.flow, out.pose, out.iteration_poses
     return predict
 
 
-def _one_step_of_module(module, precision: str):
+def _one_step_of(loaded: LoadedNetwork, precision: str):
     def step(pc1, pc2):
         with autocast(precision, pc1.device.type):
-            return module(pc1, pc2, iters=1).iteration_poses[0]
+            return loaded.network(pc1, pc2, iters=1).iteration_poses[0]
     return step
 
 
@@ -96,14 +97,14 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         runs.append((baseline, baseline_predictor(baseline, opts.seed), opts.out, None))
         source = _baseline_source(baseline, opts.seed)
     else:
-        module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
-        default_k = module.config["model"]["iters_eval"]
+        loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
+        default_k = loaded.iters_eval
         for k in iters:
-            name = f"K={k if k is not None else default_k}" if module.decomposed else "total"
+            name = f"K={k if k is not None else default_k}" if loaded.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name, module_predictor(module, k, opts.precision), sub, k if k is not None else default_k))
-        source = {"checkpoint": str(checkpoint), "model": module.config["model"]["name"],
-                  "variant": module.config["model"]["variant"], "precision": opts.precision}
+            runs.append((name, network_predictor(loaded, k, opts.precision), sub, k if k is not None else default_k))
+        source = {"checkpoint": str(checkpoint), "model": loaded.model["name"], "variant": loaded.model["variant"],
+                  "precision": opts.precision}
     # The protocol travels with the numbers: a rerun with these settings scores the same points.
     protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
                 "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,
@@ -111,8 +112,8 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     results = [evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
                         keep=None if opts.save_predictions else opts.renders) for name, predictor, _, _ in runs]
     check = None
-    if opts.refinement_check and baseline is None and module.decomposed:
-        check = refinement_check(_one_step_of_module(module, opts.precision), itertools.islice(dataset, opts.check_pairs),
+    if opts.refinement_check and baseline is None and loaded.decomposed:
+        check = refinement_check(_one_step_of(loaded, opts.precision), itertools.islice(dataset, opts.check_pairs),
                                  device=opts.device)
     # Every file is written into a staging folder beside the earlier evaluation's, then the two are
     # swapped as a set: --out never mixes the outputs of two evaluations.

@@ -22,9 +22,9 @@ from data_prep.io.files import write_atomic
 from egoflow import metrics
 from egoflow.geometry import matrix_to_euler
 from egoflow.metric_labels import METRIC_LABELS
-from egoflow.training.evaluate import Prediction, evaluate, robust_limits
-from egoflow.training.evaluation_run import baseline_predictor, module_predictor
-from egoflow.training.run import eval_dataset, load_module
+from egoflow.evaluation.harness import Prediction, evaluate, robust_limits
+from egoflow.evaluation.loading import eval_dataset, load_network
+from egoflow.evaluation.suite import baseline_predictor, network_predictor
 
 # matplotlib's tab colours, as in the renders
 BLUE, GREEN, RED, GREY, PURPLE = "#1f77b4", "#2ca02c", "#d62728", "#7f7f7f", "#9467bd"
@@ -50,10 +50,10 @@ def write_views(opts: ViewOptions, checkpoint: Optional[str | Path] = None,
     if baseline is not None:
         name, predictor, source = baseline, baseline_predictor(baseline, opts.seed), f"baseline {baseline}"
     else:
-        module = load_module(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
-        k = opts.iters if opts.iters is not None else module.config["model"]["iters_eval"]
-        name = f"K={k}" if module.decomposed else "total"
-        predictor, source = module_predictor(module, opts.iters), f"{checkpoint} ({name})"
+        loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
+        k = opts.iters if opts.iters is not None else loaded.iters_eval
+        name = f"K={k}" if loaded.decomposed else "total"
+        predictor, source = network_predictor(loaded, opts.iters), f"{checkpoint} ({name})"
     result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset), keep=None)
     sampling = "every point" if opts.points is None else f"{opts.points} points per cloud"
     protocol = f"{opts.data}, {sampling}, seed {opts.seed}, depth below {opts.max_depth:g} m"

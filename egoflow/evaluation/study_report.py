@@ -1,10 +1,10 @@
 """Collect the `metrics.json` of several evaluation folders into one Markdown table and one histogram.
 
-``python -m egoflow.training.report RUNS_DIR`` reads RUNS_DIR/*/test/metrics.json (trained runs) and
+``python -m egoflow.evaluation.study_report RUNS_DIR`` reads RUNS_DIR/*/test/metrics.json (trained runs) and
 RUNS_DIR/*/metrics.json (baselines), writes RUNS_DIR/table.md and RUNS_DIR/epe3d_histograms.png, and where
 the run names follow the studies' ``MODE-COLUMN[-seedN]`` rows (configs/studies/) also Table 4's grid over seeds
 (RUNS_DIR/table4.md), the per-seed spread (RUNS_DIR/seeds.md) and one loss-curve panel per mode.
-``python -m egoflow.training.report --by-motion RUN/test ZERO/ [RLE|ROE|EPE3D]`` prints a model's error by the size
+``python -m egoflow.evaluation.study_report --by-motion RUN/test ZERO/ [RLE|ROE|EPE3D]`` prints a model's error by the size
 of the pairs' true motion (:func:`by_motion_size`).
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.io.files import save_figure, write_atomic
-from egoflow.training.evaluate import METRIC_ORDER, EvaluationResult, plot_error_histogram
+from egoflow.evaluation.harness import METRIC_ORDER, EvaluationResult, plot_error_histogram
 
 
 def _load(folder: Path, name: str) -> EvaluationResult | None:
@@ -320,7 +320,7 @@ def by_motion_size(evaluation: Path, zero: Path, metric: str = "RLE", groups: in
 def main(root: Path, evaluation: str = "test") -> None:
     """The tables and figures of a study folder; ``evaluation``: which of each run's evaluation folders the
     tables read (``test-8192``: tables named ``table_test-8192.md`` etc., beside those of ``test``)."""
-    from egoflow.training.refinement import plot_residual_vs_step
+    from egoflow.evaluation.step_diagnostics import plot_residual_vs_step
 
     results = collect(root, evaluation)
     if not results:
@@ -356,5 +356,5 @@ if __name__ == "__main__":
     elif len(sys.argv) in (2, 3) and not sys.argv[1].startswith("--"):
         main(Path(sys.argv[1]), *sys.argv[2:])
     else:
-        raise SystemExit("usage: python -m egoflow.training.report STUDY_FOLDER [EVALUATION_FOLDER=test]\n"
-                         "       python -m egoflow.training.report --by-motion EVALUATION ZERO_EVALUATION [METRIC=RLE]")
+        raise SystemExit("usage: python -m egoflow.evaluation.study_report STUDY_FOLDER [EVALUATION_FOLDER=test]\n"
+                         "       python -m egoflow.evaluation.study_report --by-motion EVALUATION ZERO_EVALUATION [METRIC=RLE]")

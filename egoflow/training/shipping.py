@@ -8,7 +8,7 @@ from typing import Mapping, Optional, Sequence
 
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import load_checkpoint, save_checkpoint
-from egoflow.training.config import resolve_run_config
+from egoflow.models.config import load_model_config
 from egoflow_base.errors import ConfigError
 
 PROTOCOL_KEYS = ("points", "seed", "iters", "sampling")
@@ -18,7 +18,7 @@ WIDTH_KEYS = ("point_mlp", "scales", "fc", "head")  # a network part's width tab
 def _widths_of_its_own(model: dict) -> list[str]:
     """The parts (``flow``, ``pose``) of a resolved model config whose width table is not its preset's."""
     try:
-        preset = resolve_run_config(model=model["name"])["model"]
+        preset = load_model_config(model["name"]).to_dict()
     except ConfigError:  # a model of its own name: no preset to compare with
         return []
     return [part for part in ("flow", "pose") if isinstance(model.get(part), dict)
