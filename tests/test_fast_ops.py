@@ -353,7 +353,7 @@ def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, t
             for step in range(5):
                 torch.manual_seed(100 + step)  # the same dropout masks on both paths
                 optimizer.zero_grad()
-                total = module._losses(batch)["total"]
+                total = module.loss_terms(batch)["total"]
                 total.backward()
                 optimizer.step()
                 losses.append(total.item())

@@ -207,3 +207,87 @@ def test_no_import_runs_back_up_between_egoflow_packages():
     assert "egoflow.training" in packages["egoflow.bench"] and "egoflow.evaluation" in packages["egoflow.training"]
     assert not {"egoflow.training", "egoflow.bench", "egoflow.api"} & packages["egoflow.evaluation"]
     assert "egoflow.training" not in packages["egoflow.api"]
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_uses(modules: dict[str, tuple[Path, bool]] | None = None) -> list[str]:
+    """Where a module reaches into another module's ``_private`` names: ``from x import _y``, ``x._y`` on
+    a name an import bound (a module, a class, a function of ours), and ``obj._y`` where ``_y`` is a
+    private function, method or class that only other modules define (a private method of an instance)."""
+    modules = _modules() if modules is None else modules
+    trees = {name: ast.parse(path.read_text(), str(path)) for name, (path, _) in modules.items()}
+    defined: dict[str, set[str]] = {}
+    for name, tree in trees.items():
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and _private(node.name):
+                defined.setdefault(node.name, set()).add(name)
+    found = set()
+    for name, tree in trees.items():
+        package = name if modules[name][1] else name.rpartition(".")[0]
+        bound = {}  # a local name -> the dotted name of ours it stands for
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    if _known(alias.name, modules):
+                        top = alias.name.split(".")[0]  # `import a.b` binds a
+                        bound[alias.asname or top] = alias.name if alias.asname else top
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module
+                if not source or not _known(source, modules):
+                    continue
+                for alias in node.names:
+                    if _private(alias.name) and _known(f"{source}.{alias.name}", modules) != name:
+                        found.add(f"{name}: from {source} import {alias.name}")
+                    bound[alias.asname or alias.name] = f"{source}.{alias.name}"
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+                continue
+            chain, base = [], node.value
+            while isinstance(base, ast.Attribute):
+                chain.append(base.attr)
+                base = base.value
+            if isinstance(base, ast.Name) and base.id in bound:
+                owner = ".".join([bound[base.id], *reversed(chain)])
+                if _known(owner, modules) != name:
+                    found.add(f"{name}: {owner}.{node.attr}")
+            elif node.attr in defined and name not in defined[node.attr] and not (
+                    isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                owners = ", ".join(sorted(defined[node.attr]))
+                found.add(f"{name}: {ast.unparse(node)} ({node.attr} is private to {owners})")
+    return sorted(found)
+
+
+def test_no_module_uses_another_modules_private_names():
+    """What another module (the benchmarks too) needs is public, with a docstring, in the module that owns it."""
+    found = private_uses()
+    assert not found, "private names used outside their module:\n" + "\n".join(found)
+
+
+def test_the_private_name_check_sees_each_kind_of_reach(tmp_path):
+    (tmp_path / "pkg").mkdir()
+    files = {
+        "pkg/__init__.py": '"""Docs."""\n',
+        "pkg/owner.py": ("def _helper():\n    pass\n\n\nclass Thing:\n"
+                         "    def _step(self):\n        return self._state\n"),
+        "pkg/by_name.py": "from pkg.owner import _helper\n",
+        "pkg/by_module.py": "from pkg import owner\n\nowner._helper()\n",
+        "pkg/by_instance.py": "from pkg.owner import Thing\n\nThing()._step()\n",
+        "pkg/fine.py": ("from pkg.owner import Thing\n\n\nclass Mine:\n"
+                        "    def _own(self):\n        return Thing(), self._own\n"),
+    }
+    for rel, text in files.items():
+        (tmp_path / rel).write_text(text)
+    modules = {rel[:-3].replace("/", ".").removesuffix(".__init__"): (tmp_path / rel, "__init__" in rel)
+               for rel in files}  # as _modules() names them
+    assert private_uses(modules) == [
+        "pkg.by_instance: Thing()._step (_step is private to pkg.owner)",
+        "pkg.by_module: pkg.owner._helper",
+        "pkg.by_name: from pkg.owner import _helper",
+    ]

@@ -139,7 +139,7 @@ def _step(module, batch: dict, precision: str, reference: bool):
     module.zero_grad(set_to_none=True)
     torch.manual_seed(7)  # the same dropout masks in every run
     with use_naive_ops(reference), autocast(precision, "cpu"):
-        terms = module._losses(batch)
+        terms = module.loss_terms(batch)
     terms["total"].backward()
     grads = {name: p.grad.clone() for name, p in module.named_parameters() if p.grad is not None}
     return {k: float(v.detach()) for k, v in terms.items()}, grads

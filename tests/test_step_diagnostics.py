@@ -90,10 +90,10 @@ def test_training_uses_the_drawn_iterations(monkeypatch, tmp_path, write_pairs):
     ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
     batch = {k: torch.stack([ds[0][k], ds[1][k]]) for k in ds[0] if k != "pair_id"} | {"pair_id": ["a", "b"]}
     module.train()
-    module._losses(batch)
+    module.loss_terms(batch)
     assert seen and 1 <= seen[0] <= 3
     module.eval()
-    module._losses(batch)
+    module.loss_terms(batch)
     assert seen[-1] is None  # evaluation uses iters_eval
 
 

@@ -50,7 +50,7 @@ def test_each_mode_reduces_its_loss_on_a_fixed_batch(pairs, mode, variant):
     module.eval()  # no dropout: the comparison is about the optimisation, not the noise
     history = []
     for _ in range(6):
-        terms = module._losses(batch)
+        terms = module.loss_terms(batch)
         optimizer.zero_grad()
         terms["total"].backward()
         optimizer.step()
@@ -202,7 +202,7 @@ def test_gradient_norms_of_both_networks_are_logged(pairs):
     module = EgoFlowModule(_config("full"))
     logged = {}
     module.log = lambda name, value, **kw: logged.__setitem__(name, float(value))
-    module._losses(_batch(pairs))["total"].backward()
+    module.loss_terms(_batch(pairs))["total"].backward()
     module.on_before_optimizer_step(None)
     assert set(logged) == {"train/grad_norm_flow", "train/grad_norm_pose"} and min(logged.values()) > 0
 
@@ -227,10 +227,10 @@ def test_unlabelled_pairs_train_in_self_mode_only(tmp_path):
     ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
     batch = collate_pairs([ds[0], ds[1]])
     assert not batch["has_flow"].any()
-    terms = EgoFlowModule(_config("self"))._losses(batch)
+    terms = EgoFlowModule(_config("self")).loss_terms(batch)
     assert set(terms) == {"forward_backward", "nearest_neighbour", "total"} and torch.isfinite(terms["total"])
     with pytest.raises(UnlabelledDataError, match="--mode self"):
-        EgoFlowModule(_config("hybrid"))._losses(batch)
+        EgoFlowModule(_config("hybrid")).loss_terms(batch)
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(path), "--out", str(tmp_path / "t")])
     assert result.exit_code != 0 and "no ground-truth flow" in result.output
 

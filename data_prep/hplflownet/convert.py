@@ -23,8 +23,7 @@ from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
 from data_prep.hplflownet.layout import FULL_COUNTS, PairFolder, expected_layout, pair_folders, splits_of
 from data_prep.hplflownet.read import Camera, CloudBuffers, KittiRule, flyingthings_record, kitti_record
-from data_prep.io.calib import read_calib_cam_to_cam
-from data_prep.kitti.convert import _image_size
+from data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
 from data_prep.kitti.layout import find_calib_dir
 from data_prep.kitti.scenes import KEPT_SCENES
 from data_prep.kitti.selection import select_scenes
@@ -154,7 +153,7 @@ def _cameras(options: HplOptions) -> Callable[[PairFolder], Camera | None]:
     def camera(folder: PairFolder) -> Camera:
         path = folder_of_calib / f"{folder.pair_id}.txt"
         calib = read_calib_cam_to_cam(path, keys=("P_rect_02", "S_rect_02"))
-        return Camera(calib["P_rect_02"], _image_size(path, calib["S_rect_02"]))
+        return Camera(calib["P_rect_02"], rectified_image_size(path, calib["S_rect_02"]))
     return camera
 
 

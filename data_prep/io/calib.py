@@ -49,6 +49,15 @@ def _parse_values(path: PathLike, key: str, number: int, text: str) -> np.ndarra
     return values.reshape(shape)
 
 
+def rectified_image_size(path: PathLike, s_rect: np.ndarray) -> tuple[int, int]:
+    """(H, W) from a read S_rect_02 = (W, H), which must be whole positive numbers (else a DataFormatError
+    naming ``path``, the calib file)."""
+    width, height = (float(v) for v in s_rect)
+    if width != round(width) or height != round(height) or width < 1 or height < 1:
+        raise DataFormatError(path, f"S_rect_02 = {width:g} {height:g} is not a whole image size (W H)")
+    return int(height), int(width)
+
+
 def write_calib_cam_to_cam(path: PathLike, entries: Mapping[str, str | np.ndarray]) -> None:
     """Write "KEY: v v v" lines in order: arrays flattened row-major as "%.6e", strings verbatim."""
     lines = []

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from data_prep.errors import DataFormatError
-from data_prep.io.calib import read_calib_cam_to_cam
+from data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
 from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
 from data_prep.io.label_png import read_obj_map
 from data_prep.kitti import ground
@@ -107,7 +107,7 @@ def convert_scene(paths: ScenePaths, options: KittiOptions) -> SceneResult:
     camera = RectifiedCamera.from_projection(calib["P_rect_02"], paths.calib)
     disp0, valid0 = read_kitti_disparity(paths.disp0)
     size = disp0.shape
-    if _image_size(paths.calib, calib["S_rect_02"]) != size:
+    if rectified_image_size(paths.calib, calib["S_rect_02"]) != size:
         raise DataFormatError(paths.calib, f"S_rect_02 = {calib['S_rect_02'][0]:g} {calib['S_rect_02'][1]:g} "
                                            f"(W H), but {paths.disp0.name} is {size[1]}x{size[0]}")
     disp1, valid1 = read_kitti_disparity(paths.disp1, expected_shape=size)
@@ -140,14 +140,6 @@ def convert_scene(paths: ScenePaths, options: KittiOptions) -> SceneResult:
     record = PairRecord(name, pc1, flow3, source=name, proj=calib["P_rect_02"],
                         image_size=size, pose=pose, masks=masks, attrs=attrs)
     return SceneResult(summary, record)
-
-
-def _image_size(path: Path, s_rect: np.ndarray) -> tuple[int, int]:
-    """(H, W) from S_rect_02 = (W, H), which must be whole positive numbers."""
-    width, height = (float(v) for v in s_rect)
-    if width != round(width) or height != round(height) or width < 1 or height < 1:
-        raise DataFormatError(path, f"S_rect_02 = {width:g} {height:g} is not a whole image size (W H)")
-    return int(height), int(width)
 
 
 def _fit_pose(p1: np.ndarray, p2: np.ndarray, summary: SceneSummary, seed: int) -> tuple[np.ndarray | None, dict]:

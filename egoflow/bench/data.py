@@ -17,7 +17,7 @@ from data_prep.store.reader import PairStore
 from data_prep.store.writer import PairWriter
 from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
-from egoflow.bench.store import _pair
+from egoflow.bench.store import synthetic_record
 from egoflow.bench.timing import median_time
 from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import PairDataset, SamplingConfig
@@ -53,7 +53,7 @@ def _run(repeats: int, quick: bool) -> list[BenchRow]:
     with tempfile.TemporaryDirectory() as tmp:
         for kind, kitti in (("FlyingThings3D-like", False), ("KITTI-like", True)):
             path = Path(tmp) / f"{kind}.h5"
-            record = _pair(rng, "0000000", kitti=kitti)
+            record = synthetic_record(rng, "0000000", kitti=kitti)
             with PairWriter(path, dataset="synthetic", split="bench", created_by="egoflow bench data") as writer:
                 writer.write(record)
             store = PairStore(path)

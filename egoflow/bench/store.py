@@ -57,7 +57,9 @@ def _depth_scene(rng: np.random.Generator, height: int, width: int, f: float, cy
     return depth, objects
 
 
-def _pair(rng, pair_id: str, *, kitti: bool) -> PairRecord:
+def synthetic_record(rng, pair_id: str, *, kitti: bool) -> PairRecord:
+    """A KITTI-like (1242x375, with a road and 16-bit disparity steps) or FlyingThings3D-like (960x540) pair:
+    a backdrop and eight boxes, each moving on its own, as the store and data benchmarks write them."""
     height, width, f = (375, 1242, 721.5) if kitti else (540, 960, 1050.0)
     cx, cy, baseline = (width - 1) / 2, (height - 1) / 2, (0.54 if kitti else 1.0)
     depth, objects = _depth_scene(rng, height, width, f, cy, road=kitti)
@@ -110,8 +112,8 @@ def _measure(records: list[PairRecord], compression: Compression, folder: Path, 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
     """Rows per cloud kind and candidate: MB per pair and read ms per pair, each against uncompressed."""
     rng = np.random.default_rng(0)
-    kinds = {"FlyingThings3D-like": [_pair(rng, f"{i:07d}", kitti=False) for i in range(1 if quick else 3)],
-             "KITTI-like": [_pair(rng, f"{i:06d}", kitti=True) for i in range(2 if quick else 8)]}
+    kinds = {"FlyingThings3D-like": [synthetic_record(rng, f"{i:07d}", kitti=False) for i in range(1 if quick else 3)],
+             "KITTI-like": [synthetic_record(rng, f"{i:06d}", kitti=True) for i in range(2 if quick else 8)]}
     candidates = CANDIDATES[:3] if quick else CANDIDATES
     rows: list[BenchRow] = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -87,7 +87,7 @@ def training_step(case: tuple, device: str, batch_data: dict, lattice_tables: st
         torch.manual_seed(calls[0])
         calls[0] += 1
         optimizer.zero_grad(set_to_none=True)
-        total = module._losses(batch_data)["total"]
+        total = module.loss_terms(batch_data)["total"]
         total.backward()
         optimizer.step()
         return float(total.detach())

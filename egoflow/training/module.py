@@ -94,7 +94,9 @@ class EgoFlowModule(L.LightningModule):
         return draw_iterations(bounds, int(self.config["train"]["seed"]), self.global_step)
 
     # --- losses --------------------------------------------------------------------------------
-    def _losses(self, batch: dict, w: Optional[losses.LossWeights] = None) -> dict[str, Tensor]:
+    def loss_terms(self, batch: dict, w: Optional[losses.LossWeights] = None) -> dict[str, Tensor]:
+        """The loss terms of one batch under weights ``w`` (the run's own by default) and their weighted sum
+        as ``"total"``: what a training step minimises, for the benchmarks and tests that run a step."""
         w = w or self.weights
         if w.supervised and not bool(batch["has_flow"].all()):
             missing = [p for p, f in zip(batch["pair_id"], batch["has_flow"]) if not f]
@@ -145,7 +147,7 @@ class EgoFlowModule(L.LightningModule):
         return losses.anchor_points(warped, nearest)
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
-        terms = self._losses(batch)
+        terms = self.loss_terms(batch)
         # Decided on the loss averaged over DDP ranks, so every rank stops at the same step.
         total = float(self.trainer.strategy.reduce(terms["total"].detach(), reduce_op="mean")) \
             if self._trainer is not None else float(terms["total"].detach())
@@ -190,7 +192,7 @@ class EgoFlowModule(L.LightningModule):
         if not bool(batch["has_flow"].all()):  # unlabelled validation pairs: the self-supervised losses only
             unsupervised = losses.LossWeights(0, 0, 0, self.weights.forward_backward or 1.0,
                                               self.weights.nearest_neighbour or 1.0)
-            for name, value in self._losses(batch, unsupervised).items():
+            for name, value in self.loss_terms(batch, unsupervised).items():
                 self.log(f"val/loss_{name}", value, batch_size=batch["pc1"].shape[0], sync_dist=True)
             return
         out = self(batch["pc1"], batch["pc2"])
