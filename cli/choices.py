@@ -82,3 +82,11 @@ class InferencePrecision(str, Enum):
 def value(choice: Enum | None) -> str | None:
     """The plain string of an optional choice."""
     return None if choice is None else choice.value
+
+
+class PoseRefinement(str, Enum):
+    """Refine the predicted ego-motion with ICP on the points judged static (docs/guide/evaluation.md):
+    ``icp`` keeps the model's flow on the other points, ``icp-recompute`` gives them the refined rigid flow
+    plus the model's non-rigid flow."""
+    icp = "icp"
+    icp_recompute = "icp-recompute"

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Optional, Union
+from typing import TYPE_CHECKING, Optional, Union
 
 import numpy as np
 import torch
@@ -24,6 +24,10 @@ from data_prep.camera import CV_TO_HPL, flip_matrix
 from data_prep.io.point_files import transposed_problem
 from data_prep.store.schema import coordinate_problems
 from egoflow.models.config import MAX_ITERS
+
+if TYPE_CHECKING:
+    from egoflow.pose_refinement import PoseRefinementSettings
+    from egoflow.test_time import AdaptationSettings
 
 # p_hpl = A @ p_frame; each A is a rotation (det +1), so Aᵀ maps back.
 HPL_FROM = {
@@ -140,10 +144,13 @@ class EgoFlowModel:
         self.decomposed = getattr(network, "pose_net", None) is not None
 
     def predict(self, pc1: Cloud, pc2: Cloud, *, iters: Optional[int] = None, frame: str = "hpl",
-                points: Union[int, str, None] = None, seed: int = 0) -> FlowPrediction:
+                points: Union[int, str, None] = None, seed: int = 0, adapt: Optional["AdaptationSettings"] = None,
+                refine_pose: Optional["PoseRefinementSettings"] = None) -> FlowPrediction:
         """Scene flow of pc1's points towards pc2. ``points`` None or "all": every point of both clouds;
         N: N points of each cloud drawn independently (all of a cloud that has fewer), as
-        ``egoflow test`` samples; ``seed`` fixes the draw."""
+        ``egoflow test`` samples; ``seed`` fixes the draw. ``adapt``: fine-tune a copy of the network on
+        this pair first (egoflow.test_time); ``refine_pose``: ICP from the predicted pose on the points
+        judged static (egoflow.pose_refinement). The loaded network itself is never changed."""
         from egoflow.data.dataset import draw_indices
 
         if points is not None and points != "all":  # "all" as `egoflow predict --points all`
@@ -151,6 +158,8 @@ class EgoFlowModel:
         else:
             points = None
         k = self.default_iters if iters is None else _whole_number(iters, "iters", 0, MAX_ITERS)
+        if refine_pose is not None and not self.decomposed:
+            raise PredictionInputError(f"{self.source}: a total-flow model predicts no ego-motion to refine")
         first, second = as_points(pc1, "pc1"), as_points(pc2, "pc2")
         g = torch.Generator().manual_seed(seed)
         rows1 = draw_indices(len(first), points, g).numpy()
@@ -158,12 +167,25 @@ class EgoFlowModel:
         hpl1, hpl2 = to_hpl(first[rows1], frame), to_hpl(second[rows2], frame)
         from egoflow.precision import autocast
 
+        x1, x2 = torch.from_numpy(hpl1)[None].to(self.device), torch.from_numpy(hpl2)[None].to(self.device)
+        network = self.network
+        if adapt is not None:  # in float32: the adaptation's gradients, then the prediction at self.precision
+            from dataclasses import replace
+
+            from egoflow.test_time import adapt as adapted_copy
+
+            network = adapted_copy(network, x1, x2, replace(adapt, iters=k))
         with torch.no_grad(), autocast(self.precision, torch.device(self.device).type):
-            out = self.network(torch.from_numpy(hpl1)[None].to(self.device),
-                               torch.from_numpy(hpl2)[None].to(self.device), iters=k)
+            out = network(x1, x2, iters=k)
         flow = out.flow[0].cpu().numpy()
         nonrigid = out.flow_nonrigid[0].cpu().numpy()
         pose = out.pose[0].detach().cpu().double().numpy()
+        if refine_pose is not None:
+            from egoflow.pose_refinement import refine_pose_icp, rigid_flow
+
+            refined, pose, _ = refine_pose_icp(hpl1, hpl2, flow, nonrigid, pose, refine_pose)
+            flow = refined.astype(np.float32)
+            nonrigid = (refined - rigid_flow(hpl1.astype(np.float64), pose)).astype(np.float32)
         return FlowPrediction(flow=from_hpl(flow, frame), ego_flow=from_hpl(flow - nonrigid, frame),
                               nonrigid_flow=from_hpl(nonrigid, frame), pose=pose_from_hpl(pose, frame),
                               iters=k if self.decomposed else 0, frame=frame, indices=rows1.astype(np.int64),

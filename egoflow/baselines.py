@@ -29,16 +29,23 @@ def zero_flow(pc1: Tensor, pc2: Tensor) -> BaselineOutput:
     return BaselineOutput(flow=torch.zeros_like(pc1), pose=torch.eye(4).expand(pc1.shape[0], 4, 4).clone())
 
 
+def icp_pose(source: np.ndarray, target: np.ndarray, cfg: ICPConfig = ICPConfig(),
+             init: np.ndarray | None = None) -> np.ndarray:
+    """(4, 4) float64 rigid motion T with target ≈ T·source, point-to-point ICP (small_gicp) from ``init``
+    (identity by default); source (N, 3), target (M, 3)."""
+    result = small_gicp.align(
+        np.ascontiguousarray(target, dtype=np.float64), np.ascontiguousarray(source, dtype=np.float64),
+        init_T_target_source=np.eye(4) if init is None else np.asarray(init, dtype=np.float64),
+        registration_type="ICP", downsampling_resolution=cfg.downsampling_resolution,
+        max_correspondence_distance=cfg.max_correspondence_distance,
+        max_iterations=cfg.max_iterations, num_threads=cfg.num_threads)
+    return np.asarray(result.T_target_source)
+
+
 def icp_flow(pc1: Tensor, pc2: Tensor, cfg: ICPConfig = ICPConfig()) -> BaselineOutput:
     """Point-to-point ICP (small_gicp) of pc1 onto pc2 per sample; the flow is the rigid motion of pc1."""
-    poses = []
-    for a, b in zip(pc1.detach().cpu().double().numpy(), pc2.detach().cpu().double().numpy()):
-        result = small_gicp.align(
-            b, a, registration_type="ICP",
-            downsampling_resolution=cfg.downsampling_resolution,
-            max_correspondence_distance=cfg.max_correspondence_distance,
-            max_iterations=cfg.max_iterations, num_threads=cfg.num_threads)
-        poses.append(np.asarray(result.T_target_source))
+    poses = [icp_pose(a, b, cfg) for a, b in zip(pc1.detach().cpu().double().numpy(),
+                                                  pc2.detach().cpu().double().numpy())]
     pose = torch.from_numpy(np.stack(poses)).to(pc1.dtype)
     moved = pc1 @ pose[:, :3, :3].transpose(1, 2).to(pc1.device) + pose[:, None, :3, 3].to(pc1.device)
     return BaselineOutput(flow=moved - pc1, pose=pose.to(pc1.device))

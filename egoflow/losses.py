@@ -6,7 +6,7 @@ Every term is a mean over points per sample, then a mean over the batch. Clouds 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 from torch import Tensor
@@ -74,6 +74,18 @@ def anchor_points(warped: Tensor, nearest: Tensor) -> Tensor:
 def cycle_loss(pc1: Tensor, anchor: Tensor, backward_flow: Tensor) -> Tensor:
     """L_fb: mean distance between x1 and x̃1 = x2* + d̂_backward at the end of the forward-backward cycle."""
     return torch.linalg.vector_norm(pc1 - (anchor + backward_flow), dim=-1).mean()
+
+
+def self_supervised_terms(pc1: Tensor, pc2: Tensor, flow: Tensor,
+                          backward_flow: Callable[[Tensor], Tensor]) -> dict[str, Tensor]:
+    """L_nn and L_fb of the forward flow ``flow`` of pc1 towards pc2; ``backward_flow(anchor)`` predicts the
+    flow from the anchor points x2* back to pc1 (the cycle's second pass). Nothing but the two clouds and
+    the model's own predictions enters: no ground truth."""
+    warped = pc1 + flow
+    nearest = nearest_neighbours(warped, pc2)
+    anchor = anchor_points(warped, nearest)
+    return {"nearest_neighbour": nearest_neighbour_loss(warped, nearest),
+            "forward_backward": cycle_loss(pc1, anchor, backward_flow(anchor))}
 
 
 def refinement_step_weights(k: int, kind: str, gamma: float) -> list[float]:

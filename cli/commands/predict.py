@@ -8,9 +8,11 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.choices import Frame, InferencePrecision
+from cli.choices import Frame, InferencePrecision, PoseRefinement
 from cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
     parse_points, torch_device
+from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
+                                   static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
@@ -42,6 +44,10 @@ def main(
                                                       "(CPU, bfloat16 GPUs), 16-mixed (CUDA)."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
+    adapt: Optional[int] = adapt_option(),
+    adapt_lr: Optional[float] = adapt_lr_option(),
+    refine_pose: Optional[PoseRefinement] = refine_option(),
+    static_fraction: Optional[float] = static_fraction_option(),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
@@ -52,7 +58,9 @@ def main(
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
+    adaptation, refinement = inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
     check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
+    options = {"iters": iters, "seed": seed, "adapt": adaptation, "refine_pose": refinement}
 
     import torch
 
@@ -67,8 +75,7 @@ def main(
 
         dataset = eval_dataset([data], None, seed=seed)  # the file is checked before the model is loaded
         _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value),
-                           dataset, data, out,
-                           points, iters, seed)
+                           dataset, data, out, points, options)
         return
     from data_prep.io.point_files import read_point_file
     from data_prep.rigid import rotation_angle_and_translation
@@ -76,7 +83,7 @@ def main(
 
     clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]  # before the model loads
     model = load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value)
-    result = model.predict(*clouds, iters=iters, frame=frame, points=points, seed=seed)
+    result = model.predict(*clouds, frame=frame, points=points, **options)
     write_prediction(out, clouds[0][result.indices], result, name=f"{model.source} {pc1.name} -> {pc2.name}",
                      pair_id=pc1.stem)
     speed = np.linalg.norm(result.flow, axis=1)
@@ -88,10 +95,10 @@ def main(
                   + f"; frame {frame}", soft_wrap=True, highlight=False)
 
 
-def _predict_pair_file(model, dataset, data: Path, out: Path, points, iters, seed: int) -> None:
+def _predict_pair_file(model, dataset, data: Path, out: Path, points, options: dict) -> None:
     def pairs():
         for sample in dataset:
-            result = model.predict(sample["pc1"], sample["pc2"], iters=iters, points=points, seed=seed)
+            result = model.predict(sample["pc1"], sample["pc2"], points=points, **options)
             cloud = sample["pc1"].numpy()[result.indices]
             yield sample["pair_id"], cloud, result.flow, result.pose if result.decomposed else None
 

@@ -9,9 +9,11 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import Baseline, InferencePrecision, value
+from cli.choices import Baseline, InferencePrecision, PoseRefinement, value
 from cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
     torch_device
+from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
+                                   static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.training.config import DataConfig
@@ -61,18 +63,27 @@ def main(
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
+    adapt: Optional[int] = adapt_option(),
+    adapt_lr: Optional[float] = adapt_lr_option(),
+    refine_pose: Optional[PoseRefinement] = refine_option(),
+    static_fraction: Optional[float] = static_fraction_option(),
 ) -> None:
     from egoflow.evaluation.suite import OUTPUT_ENTRIES, TestOptions, run_tests
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
+    for given, flag in ((adapt, "--adapt"), (refine_pose, "--refine-pose")):
+        if given is not None and baseline is not None:
+            raise typer.BadParameter("applies to a CHECKPOINT's model, not to --baseline", param_hint=f"'{flag}'")
+    adaptation, refinement = inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
     check_outputs([Output("--out", out, folder=True, entries=OUTPUT_ENTRIES)], [checkpoint, *data])
     import torch
 
     check_precision_option(precision.value, torch.device(device).type)
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
-                       refinement_check=refinement_check, precision=precision.value)
+                       refinement_check=refinement_check, precision=precision.value, adapt=adaptation,
+                       refine_pose=refinement)
     results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline))
     table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
     table.add_column("run")

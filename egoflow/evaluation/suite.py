@@ -19,10 +19,12 @@ from data_prep.io.files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.precision import autocast, check_precision
+from egoflow.pose_refinement import PoseRefinementError, PoseRefinementSettings, refined_predictor
 from egoflow.prediction_files import write_predictions
 from egoflow.evaluation.harness import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.evaluation.loading import LoadedNetwork, eval_dataset, load_network
 from egoflow.evaluation.step_diagnostics import plot_residual_vs_step, refinement_check
+from egoflow.test_time import AdaptationSettings, adapted_predictor
 
 
 @dataclass
@@ -41,6 +43,8 @@ class TestOptions:
     check_pairs: int = 20               # pairs the refinement check uses
     trust_checkpoint: bool = False      # allow arbitrary unpickling of the checkpoint (egoflow.checkpoint_io)
     precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
+    adapt: Optional[AdaptationSettings] = None            # test-time self-supervision (egoflow.test_time)
+    refine_pose: Optional[PoseRefinementSettings] = None  # ICP from the predicted pose (egoflow.pose_refinement)
 
 
 def network_predictor(loaded: LoadedNetwork, iters: Optional[int], precision: str = "32-true"):
@@ -63,6 +67,25 @@ def _one_step_of(loaded: LoadedNetwork, precision: str):
         with autocast(precision, pc1.device.type):
             return loaded.network(pc1, pc2, iters=1).iteration_poses[0]
     return step
+
+
+def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts: TestOptions):
+    """The network's predictor with the inference options of ``opts``: adaptation on each pair, then ICP on
+    the (adapted) prediction. Both run inside the predictor, so the harness's time per pair includes them."""
+    predictor = network_predictor(loaded, iters, opts.precision) if opts.adapt is None else \
+        adapted_predictor(loaded.network, dataclasses.replace(opts.adapt, iters=iters), loaded.decomposed,
+                          opts.precision)
+    return predictor if opts.refine_pose is None else refined_predictor(predictor, opts.refine_pose)
+
+
+def inference_label(opts: TestOptions) -> str:
+    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0001, per pair), icp keep q=0.3"."""
+    parts = []
+    if opts.adapt is not None:
+        parts.append(f"adapt {opts.adapt.steps} (lr {opts.adapt.lr:g}, per pair)")
+    if opts.refine_pose is not None:
+        parts.append(f"icp {opts.refine_pose.residual} q={opts.refine_pose.static_fraction:g}")
+    return "".join(", " + p for p in parts)
 
 
 NSFP_BASELINES = ("nsfp", "nsfp-fast")
@@ -99,12 +122,18 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
         default_k = loaded.iters_eval
+        if opts.refine_pose is not None and not loaded.decomposed:
+            raise PoseRefinementError(f"{checkpoint}: a total-flow model predicts no ego-motion for "
+                                      "--refine-pose to refine")
         for k in iters:
             name = f"K={k if k is not None else default_k}" if loaded.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name, network_predictor(loaded, k, opts.precision), sub, k if k is not None else default_k))
+            runs.append((name + inference_label(opts), inference_predictor(loaded, k, opts), sub,
+                         k if k is not None else default_k))
         source = {"checkpoint": str(checkpoint), "model": loaded.model["name"], "variant": loaded.model["variant"],
-                  "precision": opts.precision}
+                  "precision": opts.precision,
+                  "adaptation": None if opts.adapt is None else opts.adapt.as_dict(),
+                  "pose_refinement": None if opts.refine_pose is None else opts.refine_pose.as_dict()}
     # The protocol travels with the numbers: a rerun with these settings scores the same points.
     protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
                 "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,

@@ -1,0 +1,70 @@
+"""The inference options `egoflow test` and `egoflow predict` share: test-time self-supervision (--adapt) and
+the ICP-refined ego-motion (--refine-pose); their defaults live in egoflow (docs/guide/evaluation.md)."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from cli.choices import PoseRefinement
+
+ADAPT_HELP = ("Test-time self-supervision: fine-tune a copy of the model for STEPS Adam steps on each pair with "
+              "the self-supervised losses only (L_nn + L_fb; no ground truth), weights reset for every pair.")
+ADAPT_LR_HELP = "Learning rate of --adapt (default: the one chosen on synthetic pairs, 1e-4)."
+REFINE_HELP = ("Refine the predicted ego-motion with ICP started from it, on the points judged static (the "
+               "--static-fraction with the smallest predicted non-rigid flow); those take the refined rigid "
+               "flow. icp: the other points keep the model's flow; icp-recompute: they get the refined rigid "
+               "flow plus the model's non-rigid flow.")
+STATIC_HELP = "Share of points --refine-pose judges static (default: chosen on synthetic pairs, 0.3)."
+
+
+def _positive(value: Optional[float]) -> Optional[float]:
+    if value is not None and not value > 0:
+        raise typer.BadParameter(f"{value}: expected a number > 0")
+    return value
+
+
+def _share(value: Optional[float]) -> Optional[float]:
+    if value is not None and not 0 < value <= 1:
+        raise typer.BadParameter(f"{value}: expected a share in (0, 1]")
+    return value
+
+
+def adapt_option():
+    return typer.Option(None, "--adapt", min=1, metavar="STEPS", help=ADAPT_HELP)
+
+
+def adapt_lr_option():
+    return typer.Option(None, "--adapt-lr", callback=_positive, help=ADAPT_LR_HELP)
+
+
+def refine_option():
+    return typer.Option(None, "--refine-pose", help=REFINE_HELP)
+
+
+def static_fraction_option():
+    return typer.Option(None, "--static-fraction", callback=_share, help=STATIC_HELP)
+
+
+def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: Optional[PoseRefinement],
+                       static_fraction: Optional[float]):
+    """(AdaptationSettings or None, PoseRefinementSettings or None); a tuning option without its option is
+    refused (exit 2)."""
+    if adapt is None and adapt_lr is not None:
+        raise typer.BadParameter("needs --adapt STEPS", param_hint="'--adapt-lr'")
+    if refine is None and static_fraction is not None:
+        raise typer.BadParameter("needs --refine-pose", param_hint="'--static-fraction'")
+    adaptation = refinement = None
+    if adapt is not None:
+        from egoflow.test_time import DEFAULT_LR, AdaptationSettings
+
+        adaptation = AdaptationSettings(steps=adapt, lr=DEFAULT_LR if adapt_lr is None else adapt_lr)
+    if refine is not None:
+        from egoflow.pose_refinement import PoseRefinementSettings
+
+        defaults = PoseRefinementSettings()
+        refinement = PoseRefinementSettings(
+            static_fraction=defaults.static_fraction if static_fraction is None else static_fraction,
+            residual="recompute" if refine is PoseRefinement.icp_recompute else "keep")
+    return adaptation, refinement

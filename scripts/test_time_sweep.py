@@ -1,0 +1,100 @@
+"""The synthetic measurements that chose the settings of `--adapt` and `--refine-pose icp`
+(docs/guide/evaluation.md): the shipped model on synthetic pairs whose seed no shipped model was trained or
+studied on, never on real pairs.
+
+    python -m cli.app prep synthetic /tmp/syn41 --scenes flyingthings --pairs 12 --seed 41
+    python scripts/test_time_sweep.py adapt /tmp/syn41/train.h5 --lrs 1e-5,3e-5,1e-4,3e-4 --steps 10,30
+    python scripts/test_time_sweep.py refine /tmp/syn41/train.h5 --fractions 0.1,0.2,0.3,0.5,0.7,0.9 \
+        --correspondence 0.2,0.5
+
+Each prints one Markdown row per setting: the harness's mean metrics over the pairs and the seconds per pair.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+
+from egoflow import metrics
+from egoflow.metric_labels import METRIC_LABELS
+from egoflow.pose_refinement import REFINEMENT_ICP, PoseRefinementSettings, refined_predictor
+from egoflow.test_time import adaptation_steps
+from egoflow.evaluation.harness import evaluate
+from egoflow.evaluation.loading import eval_dataset, load_network
+from egoflow.evaluation.suite import network_predictor
+
+COLUMNS = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "ROE", "RLE")
+
+
+def _row(name: str, means: dict, seconds: float) -> str:
+    return f"| {name} | " + " | ".join(f"{means[k]:.4f}" for k in COLUMNS) + f" | {seconds:.2f} |"
+
+
+def sweep_adaptation(args, loaded, dataset) -> None:
+    lrs = [float(x) for x in args.lrs.split(",")]
+    checkpoints = sorted(int(x) for x in args.steps.split(","))
+    header = "| lr, steps | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS) + " | s / pair |"
+    print(header)
+    print("|" + "---|" * (len(COLUMNS) + 2), flush=True)
+    base = evaluate("none", network_predictor(loaded, None), dataset, progress=False)
+    print(_row("no adaptation", base.means, base.seconds_per_pair), flush=True)
+    for lr in lrs:
+        accumulators = {s: metrics.MetricAccumulator() for s in checkpoints}
+        seconds = {s: 0.0 for s in checkpoints}
+        for sample in dataset:
+            pc1, pc2 = sample["pc1"][None], sample["pc2"][None]
+            start = time.perf_counter()
+            for step, (adapted, _) in enumerate(adaptation_steps(loaded.network, pc1, pc2, lr), start=1):
+                if step in accumulators:
+                    with torch.no_grad():
+                        out = adapted(pc1, pc2)
+                    seconds[step] += time.perf_counter() - start
+                    accumulators[step].add(metrics.pair_metrics(pc1[0], out.flow[0], sample["flow"],
+                                                                pose_pred=out.pose[0], pose_gt=sample["pose"]))
+                if step >= checkpoints[-1]:
+                    break
+        for step in checkpoints:
+            # The seconds to step s include the prediction at every earlier checkpoint: an upper bound.
+            print(_row(f"{lr:g}, {step}", accumulators[step].means(), seconds[step] / len(dataset)), flush=True)
+
+
+def sweep_refinement(args, loaded, dataset) -> None:
+    print("| static fraction, residual, ICP max. correspondence | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS) + " | s / pair |")
+    print("|" + "---|" * (len(COLUMNS) + 2), flush=True)
+    base = network_predictor(loaded, None)
+    result = evaluate("none", base, dataset, progress=False)
+    print(_row("no refinement", result.means, result.seconds_per_pair), flush=True)
+    for distance in (float(x) for x in args.correspondence.split(",")):
+        icp = dataclasses.replace(REFINEMENT_ICP, max_correspondence_distance=distance)
+        for fraction in (float(x) for x in args.fractions.split(",")):
+            for residual in ("keep", "recompute"):
+                settings = PoseRefinementSettings(static_fraction=fraction, residual=residual, icp=icp)
+                result = evaluate("icp", refined_predictor(base, settings), dataset, progress=False)
+                print(_row(f"{fraction:g}, {residual}, {distance:g} m", result.means, result.seconds_per_pair),
+                      flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=("adapt", "refine"))
+    parser.add_argument("data", type=Path)
+    parser.add_argument("--checkpoint", default="pretrained:ft-hybrid-tiny")
+    parser.add_argument("--points", type=int, default=8192)
+    parser.add_argument("--limit", type=int, default=10)
+    parser.add_argument("--lrs", default="1e-5,3e-5,1e-4,3e-4")
+    parser.add_argument("--steps", default="10,30")
+    parser.add_argument("--fractions", default="0.5,0.7,0.9")
+    parser.add_argument("--correspondence", default="0.5", help="ICP's maximum correspondence distances (m)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    loaded = load_network(args.checkpoint)
+    dataset = eval_dataset([args.data], args.points, seed=0, limit=args.limit)
+    (sweep_adaptation if args.what == "adapt" else sweep_refinement)(args, loaded, dataset)
+
+
+if __name__ == "__main__":
+    main()
