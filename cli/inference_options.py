@@ -11,7 +11,7 @@ from cli.choices import PoseRefinement
 
 ADAPT_HELP = ("Test-time self-supervision: fine-tune a copy of the model for STEPS Adam steps on each pair with "
               "the self-supervised losses only (L_nn + L_fb; no ground truth), weights reset for every pair.")
-ADAPT_LR_HELP = "Learning rate of --adapt (default: the one chosen on synthetic pairs, 1e-4)."
+ADAPT_LR_HELP = "Learning rate of --adapt (default: the one chosen on synthetic pairs, 3e-4)."
 REFINE_HELP = ("Refine the predicted ego-motion with ICP started from it, on the points judged static (the "
                "--static-fraction with the smallest predicted non-rigid flow); those take the refined rigid "
                "flow. icp: the other points keep the model's flow; icp-recompute: they get the refined rigid "

@@ -20,7 +20,7 @@ from egoflow import losses
 from egoflow.precision import autocast
 
 # Chosen on synthetic FlyingThings3D-like pairs (docs/guide/evaluation.md, "Test-time self-supervision").
-DEFAULT_LR = 1e-4
+DEFAULT_LR = 3e-4
 RESET = "pair"  # weights return to the caller's for every pair
 
 

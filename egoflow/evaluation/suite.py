@@ -79,7 +79,7 @@ def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts: TestO
 
 
 def inference_label(opts: TestOptions) -> str:
-    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0001, per pair), icp keep q=0.3"."""
+    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0003, per pair), icp keep q=0.3"."""
     parts = []
     if opts.adapt is not None:
         parts.append(f"adapt {opts.adapt.steps} (lr {opts.adapt.lr:g}, per pair)")
