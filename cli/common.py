@@ -79,13 +79,42 @@ def positive(value: Optional[float]) -> Optional[float]:
     return value
 
 
-def iteration_count(value: Optional[int]) -> Optional[int]:
-    """``--iters`` of ``predict``: 0 (no refinement) up to the bound every K is held to."""
-    from egoflow.models.config import MAX_ITERS  # late: the models package pulls in torch
+def _iteration_bound(lowest: int):
+    def check(value: Optional[int]) -> Optional[int]:
+        from egoflow.models.config import MAX_ITERS  # late: the models package pulls in torch
 
-    if value is not None and not 0 <= value <= MAX_ITERS:
-        raise typer.BadParameter(f"{value}: expected 0 to {MAX_ITERS} pose refinement steps")
-    return value
+        if value is not None and not lowest <= value <= MAX_ITERS:
+            raise typer.BadParameter(f"{value}: expected {lowest} to {MAX_ITERS} pose refinement steps")
+        return value
+    return check
+
+
+# ``--iters`` of ``predict`` (0: no refinement) and every other K option (``view``, ``import-checkpoint``),
+# held to the bound the configuration schema holds K to, so no K option reaches the schema as a file error.
+iteration_count = _iteration_bound(0)
+refinement_count = _iteration_bound(1)
+
+
+def check_config_options(sections: dict[str, dict], option_of_key: dict[str, str]) -> None:
+    """Each option alone against the configuration schema, so a bad value names its option and exits 2
+    before any work (the same value from a --config file is that file's problem, exit 1).
+
+    ``sections``: ``{"train" | "data" | "model": {key: value or None}}``; ``option_of_key`` names the options
+    that are not their key with dashes (``num_points``: ``--points``)."""
+    from egoflow_base.errors import ConfigError
+    from egoflow.training.config import validate_run_config
+
+    for section, values in sections.items():
+        for key, given in values.items():
+            if given is None:
+                continue
+            raw = {} if section == "model" else {section: {key: given}}
+            try:
+                validate_run_config(raw, "command line", {key: given} if section == "model" else None)
+            except ConfigError as err:
+                message = str(err).removeprefix(f"command line: {section}.{key}: ")
+                option = option_of_key.get(key, "--" + key.replace("_", "-"))
+                raise typer.BadParameter(message, param_hint=f"'{option}'") from None
 
 
 def parse_points(text: str) -> Optional[int]:

@@ -465,6 +465,28 @@ def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_pa
     assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists()
 
 
+@pytest.mark.parametrize("command, args, option", [
+    ("check-learning", ["--iters", "1000"], "--iters"), ("check-learning", ["--iters", "101"], "--iters"),
+    ("check-learning", ["--points", "0"], "--points"), ("check-learning", ["--lr", "nan"], "--lr"),
+    ("view", ["--iters", "101"], "--iters"), ("view", ["--iters", "0"], "--iters"),
+    ("import-checkpoint", ["--iters-train", "101"], "--iters-train"),
+    ("import-checkpoint", ["--iters-eval", "1000"], "--iters-eval"),
+    ("fit", ["--iters", "101"], "--iters"), ("fit", ["--iters-eval", "1000"], "--iters-eval"),
+])
+def test_every_refinement_count_option_is_bounded_as_an_option(checkpoint, pairs, tmp_path, command, args, option):
+    """A K (or other number) outside what the schema allows is the option's problem (exit 2, named), in
+    every command that takes one, never a configuration error of the command line (exit 1)."""
+    out = tmp_path / "out"
+    base = {"check-learning": ["check-learning", "--data", str(pairs), "--out", str(out)],
+            "view": ["view", str(checkpoint), "--data", str(pairs), "--out", str(out)],
+            "import-checkpoint": ["import-checkpoint", str(checkpoint), str(out), "--model", "tiny"],
+            "fit": FIT + ["--data", str(pairs), "--out", str(out)]}[command]
+    result = runner.invoke(app, base + args)
+    assert result.exit_code == 2, result.output
+    assert f"Invalid value for '{option}'" in _error_line(result)
+    assert not out.exists()
+
+
 def test_test_without_checkpoint_or_baseline_exits_2(pairs, tmp_path):
     result = runner.invoke(app, ["test", "--data", str(pairs), "--out", str(tmp_path / "t")])
     assert result.exit_code == 2 and "--baseline" in _error_line(result)

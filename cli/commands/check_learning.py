@@ -10,7 +10,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import Mode, Precision, Variant, value
-from cli.common import check_precision_option, check_trainer_flags, console, fail, output_folder, preset
+from cli.common import check_config_options, check_precision_option, check_trainer_flags, console, fail, \
+    output_folder, preset
 from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 
@@ -56,11 +57,12 @@ def main(
 
     check_precision_option(value(precision), accelerator_device_type(accelerator))
     steps = steps or DEFAULT_STEPS
-    cfg = check_run_config(
-        config, steps=steps, train={"mode": value(mode), "batch_size": batch_size, "lr": lr, "seed": seed,
-                              "precision": value(precision)},
-        data={"num_points": points}, model=model,
-        model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
+    train = {"mode": value(mode), "batch_size": batch_size, "lr": lr, "seed": seed, "precision": value(precision)}
+    check_config_options({"train": {**train, "max_steps": steps}, "data": {"num_points": points},
+                          "model": {"variant": value(variant), "iters_train": iters}},
+                         {"num_points": "--points", "iters_train": "--iters", "max_steps": "--steps"})
+    cfg = check_run_config(config, steps=steps, train=train, data={"num_points": points}, model=model,
+                           model_overrides={"variant": value(variant), "iters_train": iters, "iters_eval": iters})
     console.print(f"[bold]egoflow check-learning[/] {batches} batch(es) of {cfg['train']['batch_size']} from "
                   f"{escape(shown(data))}, mode={cfg['train']['mode']} model={cfg['model']['name']} "
                   f"K={cfg['model']['iters_train']}, {steps} steps -> {escape(shown(out))}", soft_wrap=True, highlight=False)

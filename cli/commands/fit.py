@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 
 from cli.choices import Mode, Precision, Variant, value
-from cli.common import check_precision_option, check_trainer_flags, checkpoint_path, console, fail, note, \
+from cli.common import check_config_options, check_precision_option, check_trainer_flags, checkpoint_path, console, fail, note, \
     output_folder, positive, preset
 from cli.outputs import Output, check_outputs, shown
 
@@ -30,25 +30,6 @@ def _devices(value: str):
         return text  # Lightning reads "0,2" as the device indices
     raise typer.BadParameter(f"{value!r}: expected a number of devices >= 1, 'auto', -1 (all) or indices "
                              "like 0,2", param_hint="'--devices'")
-
-
-def _check_options(sections: dict[str, dict]) -> None:
-    """Each option alone against the configuration schema, so a bad value names its option and exits 2
-    before any work (the same value from a --config file is that file's problem, exit 1)."""
-    from egoflow_base.errors import ConfigError
-    from egoflow.training.config import validate_run_config
-
-    for section, values in sections.items():
-        for key, given in values.items():
-            if given is None:
-                continue
-            raw = {} if section == "model" else {section: {key: given}}
-            try:
-                validate_run_config(raw, "command line", {key: given} if section == "model" else None)
-            except ConfigError as err:
-                message = str(err).removeprefix(f"command line: {section}.{key}: ")
-                option = _OPTION_OF_KEY.get(key, "--" + key.replace("_", "-"))
-                raise typer.BadParameter(message, param_hint=f"'{option}'") from None
 
 
 def main(
@@ -118,7 +99,7 @@ def main(
         train_options["refine"] = {"lattice_gradient": lattice_gradient}
     data_options = {"num_points": points, "stride": stride, "num_workers": workers}
     model_options = {"variant": value(variant), "iters_train": iters, "iters_eval": iters_eval}
-    _check_options({"train": train_options, "data": data_options, "model": model_options})
+    check_config_options({"train": train_options, "data": data_options, "model": model_options}, _OPTION_OF_KEY)
     check_trainer_flags(accelerator, strategy)
     from egoflow.precision import accelerator_device_type, precision_problem
 

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from cli.choices import Variant, value
-from cli.common import console, output_file, preset
+from cli.common import console, output_file, preset, refinement_count
 from cli.outputs import Output, check_outputs, shown
 
 
@@ -21,8 +21,8 @@ def main(
     model: str = typer.Option("paper", callback=preset("model"), help="Model preset (paper, w8, small, tiny) or a model YAML path: the widths."),
     variant: Optional[Variant] = typer.Option(None, help="total (HPLFlowNet alone) or decomposed (with "
                                                          "pose_net.*); default: what the checkpoint holds."),
-    iters_train: Optional[int] = typer.Option(None, min=1, help="Pose iterations K for training (default: preset)."),
-    iters_eval: Optional[int] = typer.Option(None, min=1, help="Pose iterations K at inference (default: preset)."),
+    iters_train: Optional[int] = typer.Option(None, callback=refinement_count, help="Pose iterations K for training (default: preset)."),
+    iters_eval: Optional[int] = typer.Option(None, callback=refinement_count, help="Pose iterations K at inference (default: preset)."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint", "--trusted",
                                           help="Allow arbitrary pickled objects in SOURCE (only for files you "
                                                "trust: unpickling can run code)."),
