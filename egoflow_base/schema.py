@@ -8,7 +8,8 @@ its full path and the closest valid key, no float may be infinite or NaN, and ev
 from __future__ import annotations
 
 import difflib
-from typing import Any, TypeVar
+import types
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
@@ -16,8 +17,20 @@ from pydantic_core import PydanticCustomError
 from egoflow_base.errors import ConfigError
 
 
+def _takes_bool(annotation: Any) -> bool:
+    """Whether a field of this type means a true/false value (``bool``, ``Optional[bool]``, ``Any``)."""
+    if annotation is bool or annotation is Any:
+        return True
+    if get_origin(annotation) is Annotated:
+        return _takes_bool(get_args(annotation)[0])
+    if get_origin(annotation) in (Union, types.UnionType):
+        return any(_takes_bool(arg) for arg in get_args(annotation))
+    return False
+
+
 class StrictModel(BaseModel):
-    """A configuration section: unknown keys are errors that suggest the closest valid key."""
+    """A configuration section: unknown keys are errors that suggest the closest valid key, and a true/false
+    where a number or a name is due is refused (pydantic would read ``epochs: true`` as 1 epoch)."""
 
     # allow_inf_nan: pydantic's floats take .inf and .nan, which no configuration value means
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -32,6 +45,10 @@ class StrictModel(BaseModel):
                     raise PydanticCustomError("unknown_key", "unknown key",
                                               {"key": str(key), "close": closest_key(str(key), fields),
                                                "valid": ", ".join(fields)})
+                value = data[key]
+                if isinstance(value, bool) and not _takes_bool(cls.model_fields[key].annotation):
+                    raise problem(str(key), f"expected {_kind(cls.model_fields[key].annotation)}, not true/false "
+                                            f"(got {value!r})")
         return data
 
 
@@ -47,6 +64,13 @@ def closest_key(key: str, valid: list[str]) -> str:
         return close[0]
     abbreviated = [v for v in valid if "_" in key + v and (_initials(key) == v or _initials(v) == key)]
     return abbreviated[0] if abbreviated else ""
+
+
+def _kind(annotation: Any) -> str:
+    """``a number`` or ``a value``: what a field of this type holds, in words."""
+    if get_origin(annotation) in (Annotated, Union, types.UnionType):
+        return _kind(next(arg for arg in get_args(annotation) if arg is not type(None)))
+    return "a number" if annotation in (int, float) else "a value"
 
 
 def problem(at: str, message: str) -> PydanticCustomError:

@@ -76,6 +76,28 @@ def test_wrong_types_and_values_give_one_line_naming_the_path():
     assert both.startswith("train.lr: ") and "; train.batch_size: " in both
 
 
+@pytest.mark.parametrize("raw, path", [
+    ({"train": {"epochs": True}}, "train.epochs"), ({"train": {"lr": False}}, "train.lr"),
+    ({"data": {"num_points": True}}, "data.num_points"), ({"data": {"augment": {"shift": True}}}, "data.augment.shift"),
+    ({"train": {"gradient_clip": True}}, "train.gradient_clip"), ({"train": {"mode": True}}, "train.mode"),
+    ({"train": {"refine": {"gamma": False}}}, "train.refine.gamma"),
+])
+def test_true_or_false_where_a_number_or_name_is_due_is_refused(raw, path):
+    # pydantic alone reads `epochs: true` as 1 epoch
+    assert _error(raw).startswith(f"{path}: expected a ")
+    assert "not true/false" in _error(raw)
+
+
+def test_true_or_false_is_refused_in_a_model_table_and_kept_where_it_is_due(tmp_path):
+    table = load_preset("model", "tiny")
+    table["iters_eval"] = True
+    with pytest.raises(ConfigError, match=r"^t\.yaml: iters_eval: expected a number, not true/false"):
+        load_model_config(table, where="t.yaml")
+    flags = validate_run_config({"train": {"refine": {"detach_between_steps": True, "lattice_gradient": True}}})
+    assert flags["train"]["refine"]["detach_between_steps"] is True
+    assert flags["train"]["refine"]["lattice_gradient"] is True
+
+
 def test_yaml_1_1_exponents_without_a_dot_are_still_numbers():
     # PyYAML reads `lr: 5e-3` as the string "5e-3"; the schema turns it into the number it means.
     raw = yaml.safe_load("train: {lr: 5e-3}")
