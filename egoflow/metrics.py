@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from data_prep.camera import CV_TO_HPL
+from egoflow_base.errors import EgoflowError
 
 # Thresholds of the protocol (metres, pixels and fractions).
 STRICT_EPE, STRICT_REL = 0.05, 0.05
@@ -97,6 +98,11 @@ def pair_metrics(
     return {k: float(v) for k, v in out.items()}
 
 
+class NonFiniteMetricError(EgoflowError, ValueError):
+    """A pair's metric came out NaN or infinite (a prediction that is not finite): a mean over pairs would
+    hide it, so the pair and the metric are named instead."""
+
+
 @dataclass
 class MetricAccumulator:
     """Mean over pairs of per-pair metrics; a metric absent for some pairs averages over the pairs that have it."""
@@ -104,10 +110,14 @@ class MetricAccumulator:
     sums: dict[str, float] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
 
-    def add(self, metrics: dict[str, float]) -> None:
+    def add(self, metrics: dict[str, float], pair: str = "a pair") -> None:
+        """``pair`` names the pair in the error (``FILE: pair ID``) when a metric is not finite."""
+        bad = {key: value for key, value in metrics.items() if not math.isfinite(value)}
+        if bad:
+            shown = ", ".join(f"{key} ({value})" for key, value in bad.items())
+            raise NonFiniteMetricError(f"{pair}: metric {shown} is not finite: the prediction holds NaN or "
+                                       "infinity")
         for key, value in metrics.items():
-            if not math.isfinite(value):
-                raise ValueError(f"metric {key} is not finite ({value})")
             self.sums[key] = self.sums.get(key, 0.0) + value
             self.counts[key] = self.counts.get(key, 0) + 1
 

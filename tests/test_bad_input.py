@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import re
 import shutil
 
 import lightning.pytorch  # noqa: F401  (its log handler binds the stderr of its import: this process's, not
@@ -472,8 +473,9 @@ def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_pa
     ("import-checkpoint", ["--iters-train", "101"], "--iters-train"),
     ("import-checkpoint", ["--iters-eval", "1000"], "--iters-eval"),
     ("fit", ["--iters", "101"], "--iters"), ("fit", ["--iters-eval", "1000"], "--iters-eval"),
+    ("check-learning", ["--points", "1000000000"], "--points"), ("fit", ["--points", str(2 ** 20 + 1)], "--points"),
 ])
-def test_every_refinement_count_option_is_bounded_as_an_option(checkpoint, pairs, tmp_path, command, args, option):
+def test_every_k_and_training_point_count_is_bounded_as_an_option(checkpoint, pairs, tmp_path, command, args, option):
     """A K (or other number) outside what the schema allows is the option's problem (exit 2, named), in
     every command that takes one, never a configuration error of the command line (exit 1)."""
     out = tmp_path / "out"
@@ -737,3 +739,43 @@ def test_fit_refuses_a_bad_pair_and_leaves_no_run_folder(posed_pairs, tmp_path, 
     assert result.exit_code == 1, result.output
     assert _error_line(result).startswith(f"error: {path}: {pair}{words}")
     assert not out.exists()
+
+
+# --- scoring: a metric that is not finite, a limit that leaves nothing -------------------------------------
+
+@pytest.mark.parametrize("index", [0, 2], ids=["first pair", "third pair"])
+@pytest.mark.parametrize("broken, metric", [("flow", "EPE3D"), ("pose", "ROE")])
+def test_a_non_finite_metric_names_the_file_the_pair_and_the_metric(posed_pairs, index, broken, metric):
+    """A prediction holding NaN yields metrics that are NaN; they are one EgoflowError naming the pair and
+    the metric, not a bare ValueError (and never a mean that hides them)."""
+    from egoflow.metrics import NonFiniteMetricError
+    from egoflow.evaluation.harness import evaluate
+    from egoflow.evaluation.loading import eval_dataset
+    from egoflow_base.errors import EgoflowError
+
+    dataset = eval_dataset([posed_pairs], 64)
+    calls = []
+
+    def nan_at_index(pc1, pc2):
+        flow, pose = torch.zeros_like(pc1), torch.eye(4, dtype=torch.float32)[None]
+        if len(calls) == index:
+            flow, pose = (flow * float("nan"), pose) if broken == "flow" else (flow, pose * float("nan"))
+        calls.append(1)
+        return flow, pose
+
+    with pytest.raises(NonFiniteMetricError) as caught:
+        evaluate("K=1", nan_at_index, dataset, progress=False)
+    assert isinstance(caught.value, EgoflowError)
+    message = str(caught.value)
+    assert message.startswith(f"{dataset.pair_name(index)}: metric ") and metric in message, message
+    assert "\n" not in message and len(calls) == index + 1
+
+
+@pytest.mark.parametrize("limit", [0, -3])
+def test_a_limit_that_leaves_no_pair_names_the_file(posed_pairs, limit):
+    from data_prep.errors import DataFormatError
+    from egoflow.evaluation.loading import eval_dataset
+
+    with pytest.raises(DataFormatError, match=rf"^{re.escape(str(posed_pairs))}: a limit of {limit} pairs leaves "
+                                              "nothing to evaluate$"):
+        eval_dataset([posed_pairs], 64, limit=limit)

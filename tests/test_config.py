@@ -369,6 +369,16 @@ def test_non_finite_yaml_numbers_in_a_model_table_are_refused(tmp_path):
         load_model_config(table, where="t.yaml")
 
 
+def test_training_point_counts_are_bounded():
+    # training repeats points of a smaller cloud up to num_points: 10**9 would fill memory before a step
+    from egoflow.training.config import MAX_TRAIN_POINTS
+
+    assert _error({"data": {"num_points": MAX_TRAIN_POINTS + 1}}).startswith(
+        f"data.num_points: Input should be less than or equal to {MAX_TRAIN_POINTS}")
+    assert _error({"data": {"num_points": 10 ** 9}}).startswith("data.num_points: ")
+    assert validate_run_config({"data": {"num_points": MAX_TRAIN_POINTS}})["data"]["num_points"] == MAX_TRAIN_POINTS
+
+
 def test_refinement_counts_are_bounded():
     from egoflow.models.config import MAX_ITERS
 

@@ -63,10 +63,13 @@ class PairDataset(Dataset):
                 raise
             except (IndexError, ValueError, RuntimeError) as err:  # numpy's and torch's shape errors: arrays
                 # of this pair that the sampling cannot use
-                store_i, pair_id = self.index[i]
-                raise DataFormatError(self.stores[store_i].path,
-                                      f"pair {pair_id} (pair {i} of {len(self)}): cannot be read as a sample "
-                                      f"({err})") from err
+                raise DataFormatError(None, f"{self.pair_name(i)} (pair {i} of {len(self)}): cannot be read as a "
+                                            f"sample ({err})") from err
+
+    def pair_name(self, i: int) -> str:
+        """``FILE: pair ID`` of sample ``i``, as errors about one pair name it."""
+        store_i, pair_id = self.index[i]
+        return f"{self.stores[store_i].path}: pair {pair_id}"
 
     def _generator(self, i: int) -> torch.Generator | None:
         # Training draws from the global torch RNG, which `seed_everything(workers=True)` seeds per worker and

@@ -20,10 +20,11 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import Tensor
 
+from data_prep.errors import DataFormatError
 from data_prep.io.files import save_figure, write_atomic
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
-from egoflow.data.dataset import UnlabelledDataError
+from egoflow.data.dataset import PairDataset, UnlabelledDataError
 from egoflow.evaluation.step_diagnostics import StepTable, step_rows
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
@@ -63,7 +64,9 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
     columns = (TextColumn(f"[bold]{name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=True) as bar:
         task = bar.add_task(name, total=total)
-        for sample in samples:
+        for index, sample in enumerate(samples):
+            # FILE: pair ID where the samples come from files, for an error about this pair
+            pair = samples.pair_name(index) if isinstance(samples, PairDataset) else f"{name}: pair {sample['pair_id']}"
             if not bool(sample.get("has_flow", True)):
                 raise UnlabelledDataError(f"{name}: pair {sample['pair_id']} has no ground-truth flow to evaluate "
                                           "against")
@@ -82,7 +85,7 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
                 pc1[0], flow[0], flow_gt, proj=sample["proj"].to(device) if bool(sample["has_proj"]) else None,
                 pose_pred=pose[0] if has_pose else None,
                 pose_gt=sample["pose"].to(device) if has_pose else None)
-            acc.add(row)
+            acc.add(row, pair)
             if steps and has_pose:
                 step_table.add(step_rows([s[0] for s in steps[0]], sample["pose"].to(device)))
             errors.append(torch.linalg.vector_norm(flow[0] - flow_gt, dim=-1).cpu().numpy())
@@ -94,7 +97,7 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
                     sample["pose"].double().numpy() if bool(sample["has_pose"]) else None)
             bar.advance(task)
     if not rows:
-        raise ValueError(f"{name}: nothing to evaluate (empty data set)")
+        raise DataFormatError(None, f"{name}: nothing to evaluate (no pairs)")
     return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows), kept,
                             step_table.rows() if step_table.pairs else [])
 

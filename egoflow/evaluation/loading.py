@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from data_prep.errors import DataFormatError
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint
 from egoflow.data.dataset import PairDataset, SamplingConfig
 from egoflow.models.config import load_model_config
@@ -73,6 +74,8 @@ def network_state(module_state: dict) -> dict:
 def eval_dataset(paths: Sequence[Path], num_points: Optional[int], max_depth: float = 35.0, seed: int = 0,
                  limit: Optional[int] = None) -> PairDataset:
     """The evaluated pairs: ``num_points`` per cloud drawn independently with ``seed`` (None: every point)."""
+    if limit is not None and limit < 1:
+        raise DataFormatError(", ".join(map(str, paths)), f"a limit of {limit} pairs leaves nothing to evaluate")
     ds = PairDataset(paths, SamplingConfig(num_points=num_points, max_depth=max_depth, seed=seed), train=False)
     if limit is not None:
         ds.index = ds.index[:limit]

@@ -121,8 +121,13 @@ class AugmentSchema(StrictModel):
         return self
 
 
+# Training draws num_points per cloud, repeating points of a smaller cloud so that batches stack: a typo such
+# as 1000000000 would fill memory before the first step. The paper trains on 8192; a whole frame holds ~300k.
+MAX_TRAIN_POINTS = 2 ** 20
+
+
 class DataConfig(StrictModel):
-    num_points: PositiveInt = 8192
+    num_points: Annotated[int, Field(gt=0, le=MAX_TRAIN_POINTS)] = 8192
     eval_num_points: Optional[PositiveInt] = 8192
     eval_seed: int = 0
     max_depth: PositiveFloat = 35.0
