@@ -136,6 +136,17 @@ def test_test_never_replaces_an_input_among_its_outputs(checkpoint, pairs, tmp_p
     assert _snapshot(tmp_path) == before
 
 
+def test_view_never_replaces_an_input_among_its_pages(checkpoint, pairs, tmp_path, monkeypatch):
+    _no_work(monkeypatch)
+    out = tmp_path / "pages"
+    out.mkdir()
+    data = shutil.copy(pairs, out / "view_0000000.html")  # the name of the first pair's page
+    before = _snapshot(tmp_path)
+    result = runner.invoke(app, ["view", str(checkpoint), "--data", str(data), "--out", str(out)])
+    assert result.exit_code == 2 and "never replaces an input" in _error_line(result)
+    assert _snapshot(tmp_path) == before
+
+
 def test_fit_overwrite_never_replaces_its_data_or_init(pairs, checkpoint, tmp_path):
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
@@ -171,12 +182,14 @@ def test_prep_and_import_never_replace_an_input(checkpoint, tmp_path):
 def _no_work(monkeypatch):
     import cli.commands.bench
     import egoflow.training.learning_check
+    import egoflow.training.pair_view
     import egoflow.training.run
 
     monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
     monkeypatch.setattr(egoflow.training.learning_check, "run_learning_check",
                         lambda *a, **k: pytest.fail("training started"))
     monkeypatch.setattr(cli.commands.bench, "run_benchmarks", lambda *a, **k: pytest.fail("bench started"))
+    monkeypatch.setattr(egoflow.training.pair_view, "write_views", lambda *a, **k: pytest.fail("view started"))
 
 
 def _commands(checkpoint, pairs, tmp_path, out):
@@ -192,11 +205,12 @@ def _commands(checkpoint, pairs, tmp_path, out):
         "check-learning": ["check-learning", "--data", str(pairs), "--steps", "1", "--out", f"{out}/check"],
         "bench --json": ["bench", "lattice", "--quick", "--repeats", "1", "--json", f"{out}/rows.json"],
         "demo": ["demo", "--out", f"{out}/demo"],
+        "view": ["view", str(checkpoint), "--data", str(pairs), "--out", f"{out}/view"],
     }
 
 
 @pytest.mark.parametrize("command", ["predict", "predict --data", "test", "fit", "prep synthetic",
-                                     "import-checkpoint", "check-learning", "bench --json", "demo"])
+                                     "import-checkpoint", "check-learning", "bench --json", "demo", "view"])
 def test_an_out_that_cannot_be_written_is_one_line_before_any_work(checkpoint, pairs, tmp_path, no_model,
                                                                    monkeypatch, command):
     _no_work(monkeypatch)
@@ -218,7 +232,7 @@ def test_a_read_only_folder_is_refused(checkpoint, pairs, tmp_path, no_model):
 
 
 @pytest.mark.parametrize("command", ["predict", "test", "fit", "prep synthetic", "import-checkpoint",
-                                     "check-learning", "demo"])
+                                     "check-learning", "demo", "view"])
 def test_a_name_that_is_not_utf8_is_refused_before_any_work(checkpoint, pairs, tmp_path, no_model, monkeypatch,
                                                             command):
     _no_work(monkeypatch)

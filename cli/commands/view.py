@@ -10,6 +10,7 @@ import typer
 from cli.choices import Baseline, value
 from cli.common import checkpoint_path, console, fail, output_folder, parse_points, refinement_count, torch_device
 from cli.commands.test import PUBLISHED_POINTS
+from cli.outputs import Output, check_outputs
 
 
 def main(
@@ -33,6 +34,7 @@ def main(
 
     if (checkpoint is None) == (baseline is None):
         fail("give either a CHECKPOINT or --baseline " + "|".join(b.value for b in Baseline), code=2)
+    check_outputs([Output("--out", out, folder=True, entries=("view_*.html",))], [checkpoint, data])
     opts = ViewOptions(data=data, out=out, pairs=pairs, points=points, seed=seed, device=device, iters=iters,
                        trust_checkpoint=trust_checkpoint)
     pages = write_views(opts, checkpoint, baseline=value(baseline))
