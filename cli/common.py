@@ -117,6 +117,15 @@ def check_config_options(sections: dict[str, dict], option_of_key: dict[str, str
                 raise typer.BadParameter(message, param_hint=f"'{option}'") from None
 
 
+def seed_number(value: Optional[int]) -> Optional[int]:
+    """``--seed``: within the range every seed is held to (0 to 2**32 - 1)."""
+    from egoflow_base.schema import MAX_SEED
+
+    if value is not None and not 0 <= value <= MAX_SEED:
+        raise typer.BadParameter(f"{value}: expected a seed from 0 to {MAX_SEED}")
+    return value
+
+
 def parse_points(text: str) -> Optional[int]:
     """``--points``: a positive count, or ``all`` (every point: None)."""
     if text.strip().lower() == "all":

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from egoflow_base.errors import EgoflowError
+from egoflow_base.schema import MAX_SEED
 from data_prep.camera import CV_TO_HPL, flip_matrix
 from data_prep.io.point_files import transposed_problem
 from data_prep.store.schema import coordinate_problems
@@ -160,6 +161,7 @@ class EgoFlowModel:
         k = self.default_iters if iters is None else _whole_number(iters, "iters", 0, MAX_ITERS)
         if refine_pose is not None and not self.decomposed:
             raise PredictionInputError(f"{self.source}: a total-flow model predicts no ego-motion to refine")
+        seed = _whole_number(seed, "seed", 0, MAX_SEED)
         first, second = as_points(pc1, "pc1"), as_points(pc2, "pc2")
         g = torch.Generator().manual_seed(seed)
         rows1 = draw_indices(len(first), points, g).numpy()

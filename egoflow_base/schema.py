@@ -11,7 +11,7 @@ import difflib
 import types
 from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from egoflow_base.errors import ConfigError
@@ -26,6 +26,12 @@ def _takes_bool(annotation: Any) -> bool:
     if get_origin(annotation) in (Union, types.UnionType):
         return any(_takes_bool(arg) for arg in get_args(annotation))
     return False
+
+
+# Every seed (a config's, `--seed` of every command, the API's): numpy's and Lightning's range, so a seed
+# is never refused deep inside a run, nor one wrapped into another.
+MAX_SEED = 2 ** 32 - 1
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 
 
 class StrictModel(BaseModel):

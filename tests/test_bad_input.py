@@ -447,7 +447,8 @@ def clouds(tmp_path):
     ("predict", ["--out", "{tmp}/notes.txt/p.npz"], "--out"), ("predict", ["--points", "2"], "--points"),
     ("test", ["--device", "cpu:9"], "--device"), ("predict", ["--device", "cpu:1"], "--device"),
     ("test", ["--iters", "5,101"], "--iters"), ("predict", ["--iters", "100000000"], "--iters"),
-    ("predict", ["--iters", "-1"], "--iters"),
+    ("predict", ["--iters", "-1"], "--iters"), ("test", ["--seed", "-1"], "--seed"),
+    ("predict", ["--seed", str(2 ** 32)], "--seed"),
 ])
 def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_path, monkeypatch, command, args,
                                                option):
@@ -474,8 +475,10 @@ def test_test_and_predict_option_errors_exit_2(checkpoint, pairs, clouds, tmp_pa
     ("import-checkpoint", ["--iters-eval", "1000"], "--iters-eval"),
     ("fit", ["--iters", "101"], "--iters"), ("fit", ["--iters-eval", "1000"], "--iters-eval"),
     ("check-learning", ["--points", "1000000000"], "--points"), ("fit", ["--points", str(2 ** 20 + 1)], "--points"),
+    ("fit", ["--seed", "-1"], "--seed"), ("check-learning", ["--seed", str(2 ** 40)], "--seed"),
+    ("view", ["--seed", str(2 ** 70)], "--seed"),
 ])
-def test_every_k_and_training_point_count_is_bounded_as_an_option(checkpoint, pairs, tmp_path, command, args, option):
+def test_every_k_seed_and_training_point_count_is_bounded_as_an_option(checkpoint, pairs, tmp_path, command, args, option):
     """A K (or other number) outside what the schema allows is the option's problem (exit 2, named), in
     every command that takes one, never a configuration error of the command line (exit 1)."""
     out = tmp_path / "out"

@@ -379,6 +379,14 @@ def test_training_point_counts_are_bounded():
     assert validate_run_config({"data": {"num_points": MAX_TRAIN_POINTS}})["data"]["num_points"] == MAX_TRAIN_POINTS
 
 
+@pytest.mark.parametrize("raw, path", [({"train": {"seed": -1}}, "train.seed"),
+                                       ({"data": {"eval_seed": 2 ** 32}}, "data.eval_seed")])
+def test_seeds_are_held_to_the_range_numpy_and_lightning_take(raw, path):
+    # Lightning's seed_everything raises a bare ValueError for them once the run has started
+    assert _error(raw).startswith(f"{path}: Input should be ")
+    assert validate_run_config({"train": {"seed": 2 ** 32 - 1}})["train"]["seed"] == 2 ** 32 - 1
+
+
 def test_refinement_counts_are_bounded():
     from egoflow.models.config import MAX_ITERS
 

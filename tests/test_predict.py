@@ -293,6 +293,8 @@ def test_load_model_of_no_checkpoint_file_is_an_egoflow_error(tmp_path, given, w
     ({"points": True}, "points=True"), ({"points": 2}, "points=2: expected a whole number of 3 or more"),
     ({"iters": 2.5}, "iters=2.5: expected a whole number"), ({"iters": -1}, "from 0 to 100"),
     ({"iters": 10 ** 8}, "iters=100000000: expected a whole number from 0 to 100"),
+    ({"seed": "x"}, "seed='x': expected a whole number"), ({"seed": 2 ** 70}, "seed=1180591620717411303424: expected"),
+    ({"seed": -1}, "seed=-1: expected a whole number from 0 to 4294967295"),
 ])
 def test_api_predict_refuses_counts_that_are_no_whole_number_in_range(checkpoint, options, words):
     pc1, pc2 = _scene(n=50)

@@ -21,6 +21,7 @@ from cli.choices import InferencePrecision
 from cli.common import check_precision_option, console, fail, output_folder
 from cli.outputs import Output, check_outputs
 from egoflow.training.config import MAX_TRAIN_POINTS
+from egoflow_base.schema import MAX_SEED
 
 def _run(ctx: typer.Context, args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
@@ -50,7 +51,8 @@ def main(
     minutes: float = typer.Option(1.5, min=0.05, help="Training time budget of the demo's own run."),
     pairs: int = typer.Option(40, min=12, help="FlyingThings3D-like pairs to render (20 % held out)."),
     points: int = typer.Option(512, min=64, max=MAX_TRAIN_POINTS, help="Points per cloud in training and testing."),
-    seed: int = typer.Option(0, help="Added to the scene seed, and the seed of training."),
+    seed: int = typer.Option(0, min=0, max=MAX_SEED - DATA_SEED, help="Added to the scene seed, and the seed of "
+                              "training."),
     model: str = typer.Option(DEFAULT_MODEL, help="Shipped model to evaluate (see `egoflow pretrained`)."),
     precision: InferencePrecision = typer.Option(InferencePrecision.single,
                                                  help="Numeric precision of the fine-tuning and the tests: "

@@ -10,7 +10,7 @@ import typer
 
 from cli.choices import Frame, InferencePrecision, PoseRefinement
 from cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
-    parse_points, torch_device
+    parse_points, seed_number, torch_device
 from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
                                    static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
@@ -37,7 +37,7 @@ def main(
                                     "does (all of a cloud with fewer)."),
     iters: Optional[int] = typer.Option(None, callback=iteration_count,
                                         help="Pose refinement steps K, 0 to 100 (default: the model's)."),
-    seed: int = typer.Option(0, help="Seed of the --points draw."),
+    seed: int = typer.Option(0, callback=seed_number, help="Seed of the --points draw."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device, e.g. cpu or cuda."),
     precision: InferencePrecision = typer.Option(InferencePrecision.single,
                                                  help="32-true, or the float32 weights under autocast: bf16-mixed "

@@ -17,7 +17,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from cli.choices import RawFormat, Scenes, Size
-from cli.common import command_line, console, err_console, fail, note
+from cli.common import command_line, console, err_console, fail, note, seed_number
 from cli.outputs import Output, check_outputs, shown
 from data_prep.errors import DataFormatError
 from data_prep.rigid import rotation_angle_and_translation
@@ -31,7 +31,7 @@ def main(
     pairs: Optional[int] = typer.Option(None, min=1, help=f"HDF5: pairs in all (default {DEFAULT_PAIRS}). "
                                         "--raw flyingthings: at least this many into_future pairs (extra scenes "
                                         "beyond the fixture's 11). --raw kitti: scenes (default 3)."),
-    seed: int = typer.Option(0, help="Random seed; the same seed gives the same data."),
+    seed: int = typer.Option(0, callback=seed_number, help="Random seed; the same seed gives the same data."),
     scenes: Scenes = typer.Option(Scenes.street, help="street: ground, walls, a few moving boxes, gentle ego-motion; "
                                   "flyingthings: 10-25 flying boxes, spheres and cylinders in a room, camera "
                                   "motion drawn like FlyingThings3D's (HDF5 pairs and --raw flyingthings)."),

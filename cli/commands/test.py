@@ -11,7 +11,7 @@ from rich.table import Table
 
 from cli.choices import Baseline, InferencePrecision, PoseRefinement, value
 from cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
-    torch_device
+    seed_number, torch_device
 from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
                                    static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
@@ -47,7 +47,8 @@ def main(
                                help=f"Points per cloud, pc1 and pc2 drawn independently after the depth cut "
                                     f"({PUBLISHED_POINTS}: the published protocol); 'all': every point "
                                     f"(not the published protocol)."),
-    seed: int = typer.Option(0, help="Seed of the evaluation sampling (a rerun scores the same points)."),
+    seed: int = typer.Option(0, callback=seed_number,
+                             help="Seed of the evaluation sampling (a rerun scores the same points)."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device."),
     precision: InferencePrecision = typer.Option(InferencePrecision.single,
                                                  help="32-true, or the float32 weights under autocast: bf16-mixed "

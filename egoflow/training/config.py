@@ -19,7 +19,7 @@ from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Pos
 
 from egoflow_base.errors import ConfigError
 from egoflow_base.presets import deep_merge, load_preset, preset_source
-from egoflow_base.schema import StrictModel, problem, validate
+from egoflow_base.schema import Seed, StrictModel, problem, validate
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
@@ -80,7 +80,7 @@ class TrainConfig(StrictModel):
     epochs: PositiveInt = 85
     max_steps: int = -1
     batch_size: PositiveInt = 1
-    seed: int = 0
+    seed: Seed = 0
     precision: Precision = "32-true"
     gradient_clip: Optional[PositiveFloat] = None
     divergence_factor: Optional[Annotated[float, Field(gt=1)]] = 10.0   # null: no divergence guard
@@ -129,7 +129,7 @@ MAX_TRAIN_POINTS = 2 ** 20
 class DataConfig(StrictModel):
     num_points: Annotated[int, Field(gt=0, le=MAX_TRAIN_POINTS)] = 8192
     eval_num_points: Optional[PositiveInt] = 8192
-    eval_seed: int = 0
+    eval_seed: Seed = 0
     max_depth: PositiveFloat = 35.0
     stride: PositiveInt = 4
     num_workers: NonNegativeInt = 2
