@@ -403,3 +403,35 @@ def test_a_failed_test_leaves_the_earlier_evaluation_as_it_was(pairs, tmp_path):
                                  "--out", str(out)])
     assert result.exit_code == 1, result.output
     assert _snapshot(out) == before
+
+
+@pytest.mark.parametrize("when", ["while writing", "while swapping"])
+def test_an_interrupted_test_leaves_the_earlier_evaluation_as_it_was(pairs, tmp_path, monkeypatch, when):
+    import egoflow.training.evaluation_run as evaluation_run
+
+    out = tmp_path / "report"
+    assert runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--points", "64",
+                               "--out", str(out)]).exit_code == 0
+    (out / "notes.txt").write_text("mine")
+    before = _snapshot(out)
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    if when == "while writing":  # the reports are staged, the figures not yet
+        monkeypatch.setattr(evaluation_run, "plot_error_histogram", interrupt)
+    else:  # the earlier entries are set aside one by one: Ctrl-C after the first
+        real, calls = os.replace, []
+
+        def replace_then_interrupt(src, dst):
+            calls.append(src)
+            if len(calls) == 2:
+                raise KeyboardInterrupt
+            return real(src, dst)
+
+        monkeypatch.setattr(evaluation_run.os, "replace", replace_then_interrupt)
+    result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--points", "32",
+                                 "--seed", "1", "--out", str(out)])
+    monkeypatch.undo()
+    assert result.exit_code != 0
+    assert _snapshot(out) == before
