@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from pathlib import Path
 
 import h5py
 import lightning.pytorch  # noqa: F401  (binds its log handler to this process's stderr; see test_bad_input)
@@ -181,15 +182,15 @@ def test_prep_and_import_never_replace_an_input(checkpoint, tmp_path):
 
 def _no_work(monkeypatch):
     import cli.commands.bench
+    import egoflow.evaluation.pair_view
     import egoflow.training.learning_check
-    import egoflow.training.pair_view
     import egoflow.training.run
 
     monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
     monkeypatch.setattr(egoflow.training.learning_check, "run_learning_check",
                         lambda *a, **k: pytest.fail("training started"))
     monkeypatch.setattr(cli.commands.bench, "run_benchmarks", lambda *a, **k: pytest.fail("bench started"))
-    monkeypatch.setattr(egoflow.training.pair_view, "write_views", lambda *a, **k: pytest.fail("view started"))
+    monkeypatch.setattr(egoflow.evaluation.pair_view, "write_views", lambda *a, **k: pytest.fail("view started"))
 
 
 def _commands(checkpoint, pairs, tmp_path, out):
@@ -407,7 +408,7 @@ def test_a_failed_test_leaves_the_earlier_evaluation_as_it_was(pairs, tmp_path):
 
 @pytest.mark.parametrize("when", ["while writing", "while swapping"])
 def test_an_interrupted_test_leaves_the_earlier_evaluation_as_it_was(pairs, tmp_path, monkeypatch, when):
-    import egoflow.training.evaluation_run as evaluation_run
+    import egoflow.evaluation.suite as suite
 
     out = tmp_path / "report"
     assert runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--points", "64",
@@ -419,19 +420,21 @@ def test_an_interrupted_test_leaves_the_earlier_evaluation_as_it_was(pairs, tmp_
         raise KeyboardInterrupt
 
     if when == "while writing":  # the reports are staged, the figures not yet
-        monkeypatch.setattr(evaluation_run, "plot_error_histogram", interrupt)
+        monkeypatch.setattr(suite, "plot_error_histogram", interrupt)
     else:  # the earlier entries are set aside one by one: Ctrl-C after the first
         real, calls = os.replace, []
 
         def replace_then_interrupt(src, dst):
-            calls.append(src)
-            if len(calls) == 2:
-                raise KeyboardInterrupt
+            if Path(dst).parent.name.startswith(".egoflow-test-old-"):
+                calls.append(src)
+                if len(calls) == 2:
+                    raise KeyboardInterrupt
             return real(src, dst)
 
-        monkeypatch.setattr(evaluation_run.os, "replace", replace_then_interrupt)
+        monkeypatch.setattr(os, "replace", replace_then_interrupt)
     result = runner.invoke(app, ["test", "--baseline", "zero", "--data", str(pairs), "--points", "32",
                                  "--seed", "1", "--out", str(out)])
     monkeypatch.undo()
     assert result.exit_code != 0
+    assert when == "while writing" or len(calls) == 2
     assert _snapshot(out) == before
