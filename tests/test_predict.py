@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import subprocess
 import sys
 
@@ -81,7 +82,10 @@ def test_a_small_square_or_wide_cloud_is_not_taken_for_a_transposed_one(tmp_path
     ("flat.npy", lambda p: np.save(p, np.zeros(9, np.float32)), "expected (N, 3)"),
     ("two.npy", lambda p: np.save(p, np.zeros((5, 2), np.float32)), "expected (N, 3)"),
     ("nan.npy", lambda p: np.save(p, np.array([[0, 0, 0], [np.nan, 1, 1]], np.float32)), "non-finite"),
-    ("junk.npy", lambda p: p.write_bytes(b"not numpy"), "not a readable .npy"),
+    ("junk.npy", lambda p: p.write_bytes(b"not numpy"), "not a readable .npy array: no NumPy header (the file "
+                                                         "starts b'not nu')"),
+    ("zero.npy", lambda p: p.write_bytes(b""), "not a readable .npy array: the file is empty"),
+    ("pickle.npy", lambda p: p.write_bytes(pickle.dumps([1, 2, 3])), "no NumPy header"),
     ("odd.bin", lambda p: p.write_bytes(b"\0" * 20), "not a whole number"),
     ("junk.ply", lambda p: p.write_text("ply\nformat nonsense\n"), "not a readable PLY"),
     ("junk.pcd", lambda p: p.write_text("garbage\n"), "not a readable PCD"),

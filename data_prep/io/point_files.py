@@ -24,10 +24,19 @@ POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
 VELODYNE_COLUMNS = 4
 
 
+_NPY_MAGIC, _ZIP_MAGIC = b"\x93NUMPY", b"PK\x03\x04"  # a .npy array's first bytes, a .npz archive's
+
+
 def load_npy(path: PathLike) -> np.ndarray:
     """The array of a .npy file (no pickles); an unreadable or truncated file is a DataFormatError."""
     path = Path(path)
     require_file(path)
+    with open(path, "rb") as f:
+        head = f.read(len(_NPY_MAGIC))
+    # np.load reads whatever lacks both headers as a pickle, and then blames pickling for a text file
+    if not head.startswith((_NPY_MAGIC, _ZIP_MAGIC)):
+        raise DataFormatError(path, "not a readable .npy array: the file is empty" if not head else
+                              f"not a readable .npy array: no NumPy header (the file starts {head!r})")
     try:
         array = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as err:
