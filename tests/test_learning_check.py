@@ -79,6 +79,23 @@ def test_the_command_fails_when_nothing_was_learned(probe, tmp_path):
     assert "zero motion" in result.output and (tmp_path / "r" / "logs" / "metrics.csv").exists()
 
 
+def test_a_run_in_out_is_refused_naming_only_the_options_the_command_has(probe, tmp_path):
+    """check-learning has --overwrite but no --resume: its refusal does not offer one (fit's does)."""
+    out = tmp_path / "r"
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "config.yaml").write_text("earlier: run\n")
+    result = runner.invoke(app, ["check-learning", "--data", str(probe), "--steps", "1", "--points", "64",
+                                 "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    line = " ".join(result.output.split())
+    assert f"{out}: holds another run (config.yaml, checkpoints); replace it with --overwrite" in line
+    assert "--resume" not in line
+    assert (out / "config.yaml").read_text() == "earlier: run\n" and sorted(p.name for p in out.iterdir()) == \
+        ["checkpoints", "config.yaml"]
+    fit = runner.invoke(app, ["fit", "--data", str(probe), "--model", "tiny", "--max-steps", "1", "--out", str(out)])
+    assert fit.exit_code == 1 and "continue it with --resume" in " ".join(fit.output.split())
+
+
 STEPS = 200
 
 

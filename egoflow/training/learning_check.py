@@ -83,7 +83,7 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
     cfg = learning_check_config(config)
     options = TrainerOptions(accelerator=trainer.accelerator, devices=trainer.devices, strategy=trainer.strategy,
                              num_nodes=trainer.num_nodes, extra={**trainer.extra, "overfit_batches": batches})
-    checkpoint = fit(cfg, [data], [], out_dir, options, overwrite=overwrite)
+    checkpoint = fit(cfg, [data], [], out_dir, options, overwrite=overwrite, resumable=False)
     loaded = load_network(checkpoint)
     pairs = batches * int(cfg["train"]["batch_size"])
     dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),

@@ -59,7 +59,7 @@ def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
 
 def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
         resume: Optional[Path] = None, init: Optional[Path] = None, trust_checkpoint: bool = False,
-        overwrite: bool = False, notice: Optional[Callable[[str], None]] = None) -> Path:
+        overwrite: bool = False, notice: Optional[Callable[[str], None]] = None, resumable: bool = True) -> Path:
     """Train; returns the path of the best checkpoint (the last one without validation data).
 
     Everything that can be checked is checked before ``out_dir`` is touched: the folder itself (a run
@@ -67,13 +67,15 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     :mod:`egoflow.training.run_folder`), the data, ``init`` / ``resume`` and the Trainer flags. A run
     that trains no step is an error. ``trust_checkpoint`` lets ``resume`` / ``init`` unpickle arbitrary
     objects (see :func:`load_checkpoint`). ``notice(line)`` is told of what the run leaves alone but a
-    user should know about (set-aside folders of runs that were killed)."""
+    user should know about (set-aside folders of runs that were killed). ``resumable``: whether the command
+    offers ``--resume``, so that a refusal names only the options it has."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
     t = config["train"]
     check_precision(t["precision"], accelerator_device_type(trainer.accelerator))
     # DDP starts the other ranks by running this command again: only the first process owns the folder
-    folder = RunFolder(out_dir, resume=resume, overwrite=overwrite) if _launching_process() else None
+    folder = RunFolder(out_dir, resume=resume, overwrite=overwrite, resumable=resumable) if _launching_process() \
+        else None
     if folder is not None:
         folder.check()
         for stale in folder.stale if notice is not None else ():

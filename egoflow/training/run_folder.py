@@ -68,8 +68,9 @@ def _remove(path: Path) -> None:
 class RunFolder:
     """``with RunFolder(out, resume, overwrite): train`` (after :meth:`check`, before any work)."""
 
-    def __init__(self, path: Path, resume: Optional[Path] = None, overwrite: bool = False):
+    def __init__(self, path: Path, resume: Optional[Path] = None, overwrite: bool = False, resumable: bool = True):
         self.path, self.resume, self.overwrite = Path(path), resume, overwrite
+        self.resumable = resumable  # whether the command has --resume to offer
         self.kept: Optional[Path] = None   # this run's set-aside folder, once made
         self._made: Optional[Path] = None   # the outermost folder this run created
         self._held: list[str] = []
@@ -89,9 +90,9 @@ class RunFolder:
     def _check_continues(self, held: list[str]) -> None:
         out = self.path
         if self.resume is None:
-            raise RunFolderError(f"{out}: holds another run ({', '.join(held)}); continue it with --resume "
-                                 f"{out / 'checkpoints' / 'last.ckpt'}, replace it with --overwrite, or choose "
-                                 "another --out")
+            resume = f"continue it with --resume {out / 'checkpoints' / 'last.ckpt'}, " if self.resumable else ""
+            raise RunFolderError(f"{out}: holds another run ({', '.join(held)}); {resume}replace it with "
+                                 "--overwrite, or choose another --out")
         if not _inside(self.resume, out):
             raise RunFolderError(f"{out}: holds another run than the one {self.resume} belongs to; resume into "
                                  "an empty --out, or replace that run with --overwrite")
