@@ -459,3 +459,49 @@ def test_run_folder_check_probes_the_run_folder_itself(run_copy, deny_writes, ov
     resume = None if overwrite else run_copy / "checkpoints" / "last.ckpt"
     with pytest.raises(RunFolderError, match=f"^{run_copy}: cannot write there .*nothing was changed"):
         RunFolder(run_copy, resume=resume, overwrite=overwrite).check()
+
+
+# --- a pair file another process is writing ------------------------------------------------------------------
+
+@pytest.fixture
+def held_for_writing():
+    """``hold(path)``: another process opens the HDF5 file for writing (and takes HDF5's file lock) until the
+    test ends, as a concurrent `prep` does with its `.partial`."""
+    import subprocess
+    import sys
+
+    writers = []
+
+    def hold(path: Path) -> None:
+        writer = subprocess.Popen([sys.executable, "-c", "import sys, h5py\nf = h5py.File(sys.argv[1], 'a')\n"
+                                   "print('open', flush=True)\nsys.stdin.read()", str(path)],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        writers.append(writer)
+        assert writer.stdout.readline().strip() == "open"
+
+    yield hold
+    for writer in writers:
+        writer.communicate("", timeout=30)
+
+
+@pytest.mark.parametrize("command", ["prep synthetic onto its .partial", "prep check"])
+def test_a_pair_file_another_process_writes_is_named_as_such(tmp_path, held_for_writing, command):
+    """Neither "not a readable HDF5 file" nor "pass --overwrite" (which would pull the file from under its
+    writer): the line says another process has it open, and nothing changes."""
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["prep", "synthetic", str(out), "--pairs", "4", "--points", "300"]).exit_code == 0
+    held = out / "train.h5"
+    if command == "prep check":
+        args = ["prep", "check", str(held)]
+    else:
+        held = held.rename(out / "train.h5.partial")
+        (out / "val.h5").unlink()
+        args = ["prep", "synthetic", str(out), "--pairs", "4", "--points", "300"]
+    held_for_writing(held)
+    before = _snapshot(out)
+    result = runner.invoke(app, args)
+    assert result.exit_code == 1, result.output
+    line = " ".join(result.output.split())
+    assert f"{held}: is open for writing in another process (HDF5 file lock)" in line, line
+    assert "--overwrite" not in line and "not a readable" not in line
+    assert _snapshot(out) == before

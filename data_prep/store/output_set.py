@@ -28,7 +28,7 @@ from pathlib import Path
 
 import h5py
 
-from data_prep.errors import DataFormatError
+from data_prep.errors import DataFormatError, hdf5_lock_problem
 from data_prep.io.files import probe_writable
 from data_prep.store.writer import mismatched_attr, partial_path
 
@@ -105,8 +105,8 @@ class OutputSet:
             with h5py.File(path, "r") as f:
                 differs = mismatched_attr(f.attrs, attrs)
         except OSError as exc:
-            raise DataFormatError(path, f"cannot be read to continue it ({exc}); pass --overwrite to start "
-                                        "afresh") from exc
+            raise DataFormatError(path, hdf5_lock_problem(exc) or f"cannot be read to continue it ({exc}); pass "
+                                                               "--overwrite to start afresh") from exc
         if differs is None:
             return
         key, old, value = differs

@@ -8,7 +8,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.errors import DataFormatError
+from data_prep.errors import DataFormatError, hdf5_lock_problem
 from egoflow_base.files import file_problem
 from data_prep.store.schema import (
     OPTIONAL_DATASETS,
@@ -35,7 +35,7 @@ def open_hdf5(path: str | os.PathLike) -> h5py.File:
     try:
         return h5py.File(path, "r")
     except OSError as exc:
-        raise DataFormatError(path, f"not a readable HDF5 file ({exc})") from None
+        raise DataFormatError(path, hdf5_lock_problem(exc) or f"not a readable HDF5 file ({exc})") from None
 
 
 def open_pair_file(path: str | os.PathLike) -> h5py.File:

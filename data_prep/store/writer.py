@@ -29,7 +29,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.errors import DataFormatError
+from data_prep.errors import DataFormatError, hdf5_lock_problem
 from data_prep.store.compression import DEFAULT_COMPRESSION, Compression
 from data_prep.store.schema import (
     FRAME,
@@ -101,7 +101,8 @@ class PairWriter:
         try:
             f = h5py.File(self.path, "r")
         except OSError as exc:
-            raise DataFormatError(self.path, f"cannot read ({exc}); rerun with overwrite") from exc
+            raise DataFormatError(self.path, hdf5_lock_problem(exc) or f"cannot read ({exc}); rerun with "
+                                                                       "overwrite") from exc
         with f:
             differs = mismatched_attr(f.attrs, self._attrs)
             if differs is not None:
