@@ -23,6 +23,9 @@ RELAX_EPE, RELAX_REL = 0.1, 0.1
 OUTLIER_EPE, OUTLIER_REL = 0.3, 0.1
 ACC2D_PX, ACC2D_REL = 3.0, 0.05
 GT_NORM_EPS_3D, GT_NORM_EPS_2D = 1e-4, 1e-5
+# A point is static when its true flow is the true pose's rigid flow to within this (metres).
+STATIC_TOLERANCE = 0.05
+MOTION_CLASSES = ("static", "dynamic")
 
 
 def point_errors_3d(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
@@ -46,6 +49,39 @@ def scene_flow_3d(pred: Tensor, gt: Tensor) -> dict[str, Tensor]:
         "Acc3D_relax": accurate_relax(pred, gt).double().mean(),
         "Outliers3D": ((error > OUTLIER_EPE) | (relative > OUTLIER_REL)).double().mean(),
     }
+
+
+def static_points(pc1: Tensor, flow_gt: Tensor, pose_gt: Tensor) -> Tensor:
+    """(N,) bool: the points of ``pc1`` (N, 3) whose true flow is the rigid flow (R - I)·p + t of the true
+    pose ``pose_gt`` (4, 4) to within :data:`STATIC_TOLERANCE`; the others are dynamic."""
+    pose = pose_gt.to(pc1.dtype)
+    rigid = pc1 @ (pose[:3, :3] - torch.eye(3, dtype=pc1.dtype, device=pc1.device)).T + pose[:3, 3]
+    return torch.linalg.vector_norm(flow_gt - rigid, dim=-1) < STATIC_TOLERANCE
+
+
+def motion_class_metrics(pc1: Tensor, pred: Tensor, gt: Tensor, pose_gt: Tensor) -> dict[str, float]:
+    """EPE3D and Acc3D relax over the static points of one pair, and over its dynamic points, each a mean
+    over that class's points (``EPE3D_static``, ``Acc3D_relax_static``, ``EPE3D_dynamic``, ...), as
+    floats; a class without points in this pair is left out."""
+    static = static_points(pc1, gt, pose_gt)
+    out = {}
+    for name, members in zip(MOTION_CLASSES, (static, ~static)):
+        if bool(members.any()):
+            error = torch.linalg.vector_norm(gt[members] - pred[members], dim=-1)
+            out[f"EPE3D_{name}"] = error.mean()
+            out[f"Acc3D_relax_{name}"] = accurate_relax(pred[members], gt[members]).double().mean()
+    return {k: float(v) for k, v in out.items()}
+
+
+def with_class_means(means: dict[str, float]) -> dict[str, float]:
+    """``means`` (a data set's figures) with the mean of the static and the dynamic figure of EPE3D and of
+    Acc3D relax (``EPE3D_mean_sd``, ``Acc3D_relax_mean_sd``), where the data set has both classes."""
+    out = dict(means)
+    for metric in ("EPE3D", "Acc3D_relax"):
+        parts = [means.get(f"{metric}_{name}") for name in MOTION_CLASSES]
+        if all(part is not None for part in parts):
+            out[f"{metric}_mean_sd"] = sum(parts) / len(parts)
+    return out
 
 
 def project(points: Tensor, proj: Tensor) -> Tensor:
@@ -88,7 +124,7 @@ def pair_metrics(
     pose_pred: Tensor | None = None,
     pose_gt: Tensor | None = None,
 ) -> dict[str, float]:
-    """Every metric of one pair; 2D metrics need ``proj``, ROE / RLE need both 4x4 poses."""
+    """Every metric of the protocol for one pair; 2D metrics need ``proj``, ROE / RLE need both 4x4 poses."""
     out = scene_flow_3d(flow_pred, flow_gt)
     if proj is not None:
         out |= optical_flow_2d(optical_flow(pc1, flow_pred, proj), optical_flow(pc1, flow_gt, proj))

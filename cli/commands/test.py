@@ -15,7 +15,7 @@ from cli.common import check_precision_option, checkpoint_path, console, fail, o
 from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
                                    static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
-from egoflow.metric_labels import METRIC_LABELS
+from egoflow.metric_labels import METRIC_LABELS, MOTION_CLASS_LABELS
 from egoflow.training.config import DataConfig
 
 # per cloud, as HPLFlowNet and the paper evaluate: the configuration's default evaluation size
@@ -49,6 +49,10 @@ def main(
                                     f"(not the published protocol)."),
     seed: int = typer.Option(0, callback=seed_number,
                              help="Seed of the evaluation sampling (a rerun scores the same points)."),
+    repeats: int = typer.Option(1, "--repeats", min=1, metavar="R",
+                                help="Score R independent draws of the points, with the seeds SEED, SEED+1, ...: "
+                                     "the tables and metrics.json give each metric's mean over the draws and its "
+                                     "spread (std, min, max); each draw's files go to seedS/."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device."),
     precision: InferencePrecision = typer.Option(InferencePrecision.single,
                                                  help="32-true, or the float32 weights under autocast: bf16-mixed "
@@ -77,6 +81,9 @@ def main(
         if given is not None and baseline is not None:
             raise typer.BadParameter("applies to a CHECKPOINT's model, not to --baseline", param_hint=f"'{flag}'")
     adaptation, refinement = inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    if repeats > 1 and points is None:
+        raise typer.BadParameter(f"{repeats}: with --points all every draw scores the same points",
+                                 param_hint="'--repeats'")
     check_outputs([Output("--out", out, folder=True, entries=OUTPUT_ENTRIES)], [checkpoint, *data])
     import torch
 
@@ -85,22 +92,43 @@ def main(
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check, precision=precision.value, adapt=adaptation,
                        refine_pose=refinement)
-    results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline))
-    table = Table(title=f"egoflow test ({len(results[0].per_pair)} pairs)")
+    results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline), repeats=repeats)
+    pairs = [row for row in results[0].per_pair if row.get("seed", seed) == seed]  # one draw's rows
+    draws = f", mean over {repeats} draws of the points (seeds {seed}..{seed + repeats - 1})" if repeats > 1 else ""
+    _print_table(f"egoflow test ({len(pairs)} pairs{draws})", results, METRIC_LABELS)
+    _print_table("static and dynamic points (docs/DESIGN.md, Metrics)", results, MOTION_CLASS_LABELS)
+    without_camera = sum("EPE2D" not in row for row in pairs)
+    if without_camera:
+        console.print(f"note: {without_camera} of {len(pairs)} pairs store no camera projection "
+                      "(`proj`, e.g. a KITTI import without --calib): EPE2D and Acc2D "
+                      + ("are left out." if without_camera == len(pairs) else
+                         "average over the other pairs."))
+    # a pair with a pose has static points, dynamic ones or both
+    without_pose = sum("EPE3D_static" not in row and "EPE3D_dynamic" not in row for row in pairs)
+    if without_pose:
+        console.print(f"note: {without_pose} of {len(pairs)} pairs store no ground-truth pose: the "
+                      "static and dynamic metrics " + ("are left out." if without_pose == len(pairs)
+                                                       else "average over the other pairs."))
+    console.print(f"written: {escape(shown(out))}/metrics.json, per_pair.csv, epe3d_histogram.png, "
+                  + ("seed*/ (each draw's files and renders)" if repeats > 1 else "render_*.png"),
+                  soft_wrap=True, highlight=False)
+
+
+def _print_table(title: str, results, labels: dict[str, str]) -> None:
+    """One row per run (over several draws: its mean, then rows of its std, min and max), a column per
+    metric of ``labels`` that some run has; nothing when none has any."""
+    present = [(k, label) for k, label in labels.items() if any(k in r.means for r in results)]
+    if not present:
+        return
+    table = Table(title=title)
     table.add_column("run")
-    present = [(k, label) for k, label in METRIC_LABELS.items() if any(k in r.means for r in results)]
     for _, label in present:
         table.add_column(escape(label), justify="right")  # "[m]" is not rich markup
     table.add_column("s / pair", justify="right")
     for r in results:
-        table.add_row(r.name, *[f"{r.means[k]:.4f}" if k in r.means else "-" for k, _ in present],
-                      f"{r.seconds_per_pair:.3f}")
+        table.add_row(r.name + " mean" * bool(r.spread), *[f"{r.means[k]:.4f}" if k in r.means else "-"
+                                                          for k, _ in present], f"{r.seconds_per_pair:.3f}")
+        for what in ("std", "min", "max") if r.spread else ():
+            table.add_row(f"  {what}", *[f"{r.spread[k][what]:.4f}" if k in r.spread else "-" for k, _ in present],
+                          "", style="dim")
     console.print(table)
-    without_camera = sum("EPE2D" not in row for row in results[0].per_pair)
-    if without_camera:
-        console.print(f"note: {without_camera} of {len(results[0].per_pair)} pairs store no camera projection "
-                      "(`proj`, e.g. a KITTI import without --calib): EPE2D and Acc2D "
-                      + ("are left out." if without_camera == len(results[0].per_pair) else
-                         "average over the other pairs."))
-    console.print(f"written: {escape(shown(out))}/metrics.json, per_pair.csv, epe3d_histogram.png, render_*.png",
-                  soft_wrap=True, highlight=False)

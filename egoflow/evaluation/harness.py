@@ -23,12 +23,12 @@ from torch import Tensor
 from data_prep.errors import DataFormatError
 from data_prep.io.files import save_figure, write_atomic
 from egoflow import metrics
-from egoflow.metric_labels import METRIC_LABELS
+from egoflow.metric_labels import EVALUATION_LABELS
 from egoflow.data.dataset import PairDataset, UnlabelledDataError
 from egoflow.evaluation.step_diagnostics import StepTable, step_rows
 
 Predictor = Callable[[Tensor, Tensor], tuple[Tensor, Optional[Tensor]]]
-METRIC_ORDER = tuple(METRIC_LABELS)
+METRIC_ORDER = tuple(EVALUATION_LABELS)
 
 
 @dataclass
@@ -51,7 +51,16 @@ class EvaluationResult:
     point_errors: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # all EPE3D values
     seconds_per_pair: float = 0.0
     predictions: dict = field(repr=False, default_factory=dict)  # pair_id -> Prediction, for the kept pairs
-    steps: list = field(default_factory=list)  # per-step refinement table (refinement.StepTable rows), if any
+    steps: list = field(default_factory=list)  # per-step refinement table (step_diagnostics.StepTable rows), if any
+    # over several draws of the points (egoflow.evaluation.suite.over_seeds): per metric its std, min and
+    # max over the draws, and each draw's seed and figures; per_pair then holds every draw's rows
+    spread: dict = field(default_factory=dict)
+    seeds: list = field(default_factory=list)
+
+    @property
+    def pairs(self) -> int:
+        """Pairs evaluated (in each draw)."""
+        return len(self.per_pair) // max(1, len(self.seeds))
 
 
 def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: str | torch.device = "cpu",
@@ -85,6 +94,8 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
                 pc1[0], flow[0], flow_gt, proj=sample["proj"].to(device) if bool(sample["has_proj"]) else None,
                 pose_pred=pose[0] if has_pose else None,
                 pose_gt=sample["pose"].to(device) if has_pose else None)
+            if bool(sample["has_pose"]):  # static and dynamic points need the true pose, not a predicted one
+                row |= metrics.motion_class_metrics(pc1[0], flow[0], flow_gt, sample["pose"].to(device))
             acc.add(row, pair)
             if steps and has_pose:
                 step_table.add(step_rows([s[0] for s in steps[0]], sample["pose"].to(device)))
@@ -98,7 +109,8 @@ def evaluate(name: str, predictor: Predictor, samples: Iterable[dict], device: s
             bar.advance(task)
     if not rows:
         raise DataFormatError(None, f"{name}: nothing to evaluate (no pairs)")
-    return EvaluationResult(name, acc.means(), rows, np.concatenate(errors), seconds / len(rows), kept,
+    return EvaluationResult(name, metrics.with_class_means(acc.means()), rows, np.concatenate(errors),
+                            seconds / len(rows), kept,
                             step_table.rows() if step_table.pairs else [])
 
 
@@ -109,15 +121,18 @@ def write_result(result: EvaluationResult, out_dir: Path, extra: Optional[dict] 
 
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    payload = {"name": result.name, "pairs": len(result.per_pair), "metrics": result.means,
+    payload = {"name": result.name, "pairs": result.pairs, "metrics": result.means,
                "seconds_per_pair": result.seconds_per_pair, **(extra or {})}
+    if result.spread:
+        payload |= {"spread": result.spread, "seeds": result.seeds}
     if result.steps:
         payload["refinement_steps"] = result.steps
     write_atomic(out_dir / "metrics.json", json.dumps(payload, indent=2).encode())
     errors = io.BytesIO()
     np.save(errors, result.point_errors.astype(np.float32))  # for later histograms
     write_atomic(out_dir / "point_errors.npy", errors.getvalue())
-    keys = ["pair_id"] + [k for k in METRIC_ORDER if k in result.per_pair[0]] + ["seconds"]
+    keys = (["pair_id"] + ["seed"] * bool(result.seeds)
+            + [k for k in METRIC_ORDER if any(k in row for row in result.per_pair)] + ["seconds"])
     table = io.StringIO(newline="")
     writer = csv.DictWriter(table, fieldnames=keys, extrasaction="ignore")
     writer.writeheader()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
+import numpy as np
 import torch
 
 from data_prep.io.files import write_atomic
@@ -111,14 +112,19 @@ def _baseline_source(name: str, seed: int) -> dict:
 
 
 def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
-              baseline: Optional[str] = None) -> list[EvaluationResult]:
-    """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results."""
+              baseline: Optional[str] = None, repeats: int = 1) -> list[EvaluationResult]:
+    """Evaluate, write ``metrics.json`` / ``per_pair.csv`` per run and the EPE3D histogram; return the results.
+
+    ``repeats`` R > 1 scores every run on R independent draws of the points, with the sampling seeds
+    ``opts.seed``, ``opts.seed + 1``, ...: each draw is written as a run of its own into ``seedS/`` of the
+    run's folder, and the run's folder holds their aggregate (:func:`over_seeds`)."""
+    if repeats < 1:
+        raise ValueError(f"repeats={repeats}: expected 1 or more")
     check_precision(opts.precision, torch.device(opts.device).type)
-    dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=opts.seed, limit=opts.limit)
-    runs = []  # (name, predictor, output folder, K or None)
+    runs = []  # (name, predictor of a seed, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, baseline_predictor(baseline, opts.seed), opts.out, None))
-        source = _baseline_source(baseline, opts.seed)
+        runs.append((baseline, lambda seed: baseline_predictor(baseline, seed), opts.out, None))
+        source_of = lambda seed: _baseline_source(baseline, seed)  # noqa: E731
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
         default_k = loaded.iters_eval
@@ -128,47 +134,90 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         for k in iters:
             name = f"K={k if k is not None else default_k}" if loaded.decomposed else "total"
             sub = opts.out if len(iters) == 1 else opts.out / name.replace("=", "")
-            runs.append((name + inference_label(opts), inference_predictor(loaded, k, opts), sub,
+            # a predictor of its own for each draw, as a separate run of that seed has
+            runs.append((name + inference_label(opts), lambda seed, k=k: inference_predictor(loaded, k, opts), sub,
                          k if k is not None else default_k))
         source = {"checkpoint": str(checkpoint), "model": loaded.model["name"], "variant": loaded.model["variant"],
                   "precision": opts.precision,
                   "adaptation": None if opts.adapt is None else opts.adapt.as_dict(),
                   "pose_refinement": None if opts.refine_pose is None else opts.refine_pose.as_dict()}
-    # The protocol travels with the numbers: a rerun with these settings scores the same points.
-    protocol = {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
-                "seed": opts.seed, "max_depth": opts.max_depth, "limit": opts.limit,
-                "sampling": "pc1 and pc2 drawn independently" if opts.points is not None else "every point"}
-    results = [evaluate(name, predictor, dataset, device=opts.device, total=len(dataset),
-                        keep=None if opts.save_predictions else opts.renders) for name, predictor, _, _ in runs]
+        source_of = lambda seed: source  # noqa: E731
+    seeds = [opts.seed + i for i in range(repeats)]
+    draws, first = [], None  # draws[i][j]: run j on seed i
+    for seed in seeds:
+        dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=seed, limit=opts.limit)
+        first = dataset if first is None else first
+        draws.append([evaluate(name, predictor(seed), dataset, device=opts.device, total=len(dataset),
+                               keep=None if opts.save_predictions else opts.renders)
+                      for name, predictor, _, _ in runs])
+    results = draws[0] if repeats == 1 else [over_seeds([d[j] for d in draws], seeds) for j in range(len(runs))]
     check = None
     if opts.refinement_check and baseline is None and loaded.decomposed:
-        check = refinement_check(_one_step_of(loaded, opts.precision), itertools.islice(dataset, opts.check_pairs),
+        check = refinement_check(_one_step_of(loaded, opts.precision), itertools.islice(first, opts.check_pairs),
                                  device=opts.device)
     # Every file is written into a staging folder beside the earlier evaluation's, then the two are
     # swapped as a set: --out never mixes the outputs of two evaluations.
     with staged_entries(opts.out) as stage:
-        for result, (name, _, out_dir, k) in zip(results, runs):
+        for j, (name, _, out_dir, k) in enumerate(runs):
             out_dir = stage / out_dir.relative_to(opts.out)
-            if opts.save_predictions:
-                write_predictions(result, out_dir / "predictions.h5")
-            write_result(result, out_dir, extra={**source, **protocol, "iters": k})
-            for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
-                plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
-                                 out_dir / f"render_{pair_id}.png", title=f"{name}: pair {pair_id}")
+            for seed, draw in zip(seeds, draws):
+                _write_draw(draw[j], out_dir if repeats == 1 else out_dir / f"seed{seed}", opts,
+                            {**source_of(seed), **_protocol(opts, seed), "iters": k})
+            if repeats > 1:
+                write_result(results[j], out_dir, extra={**source_of(opts.seed), **_protocol(opts, opts.seed),
+                                                         "repeats": repeats, "iters": k})
         plot_error_histogram(results, stage / "epe3d_histogram.png")
         steps = {r.name: r.steps for r in results if r.steps}
         if steps:
             plot_residual_vs_step(steps, stage / "residual_vs_step.png")
         if check is not None:
-            write_atomic(stage / "refinement_check.json", json.dumps({**source, **protocol, **check},
+            write_atomic(stage / "refinement_check.json", json.dumps({**source_of(opts.seed),
+                                                                     **_protocol(opts, opts.seed), **check},
                                                                     indent=2).encode())
     return results
+
+
+def _protocol(opts: TestOptions, seed: int) -> dict:
+    """The protocol travels with the numbers: a rerun with these settings scores the same points."""
+    return {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
+            "seed": seed, "max_depth": opts.max_depth, "limit": opts.limit,
+            "sampling": "pc1 and pc2 drawn independently" if opts.points is not None else "every point"}
+
+
+def _write_draw(result: EvaluationResult, out_dir: Path, opts: TestOptions, extra: dict) -> None:
+    """One evaluation's files: predictions, ``metrics.json``, ``per_pair.csv`` and its renders."""
+    if opts.save_predictions:
+        write_predictions(result, out_dir / "predictions.h5")
+    write_result(result, out_dir, extra=extra)
+    for pair_id, p in list(result.predictions.items())[:opts.renders]:  # the evaluated flows, not a rerun
+        plot_qualitative(torch.from_numpy(p.pc1), torch.from_numpy(p.flow), torch.from_numpy(p.flow_gt),
+                         out_dir / f"render_{pair_id}.png", title=f"{result.name}: pair {pair_id}")
+
+
+def over_seeds(draws: Sequence[EvaluationResult], seeds: Sequence[int]) -> EvaluationResult:
+    """One run scored on several draws of the points (``draws[i]`` with sampling seed ``seeds[i]``): each
+    metric's mean over the draws that have it, its spread (sample standard deviation, min and max), the
+    draws' own figures, every per-pair row tagged with its seed, and all point errors."""
+    means, spread = {}, {}
+    for key in dict.fromkeys(k for d in draws for k in d.means):
+        values = np.array([d.means[key] for d in draws if key in d.means])
+        means[key] = float(values.mean())
+        spread[key] = {"std": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+                       "min": float(values.min()), "max": float(values.max()), "draws": len(values)}
+    rows = [{"seed": seed, **row} for seed, d in zip(seeds, draws) for row in d.per_pair]
+    per_seed = [{"seed": seed, "metrics": d.means, "seconds_per_pair": d.seconds_per_pair}
+                for seed, d in zip(seeds, draws)]
+    steps = [{key: row[key] if key == "step" else float(np.mean([d.steps[i][key] for d in draws])) for key in row}
+             for i, row in enumerate(draws[0].steps)] if all(d.steps for d in draws) else []
+    return EvaluationResult(draws[0].name, means, rows, np.concatenate([d.point_errors for d in draws]),
+                            float(np.mean([d.seconds_per_pair for d in draws])), {}, steps,
+                            spread=spread, seeds=per_seed)
 
 
 # What one evaluation writes into --out (K1/, K5/ ... with several --iters): the next evaluation replaces
 # all of them as a set; any other file in the folder is kept.
 OUTPUT_ENTRIES = ("metrics.json", "per_pair.csv", "point_errors.npy", "predictions.h5", "refinement_check.json",
-                  "epe3d_histogram.png", "residual_vs_step.png", "render_*.png", "K[0-9]*", "total")
+                  "epe3d_histogram.png", "residual_vs_step.png", "render_*.png", "K[0-9]*", "total", "seed[0-9]*")
 
 
 @contextmanager
