@@ -71,11 +71,13 @@ def load_model(checkpoint: Union[str, os.PathLike], *, device: str = "cpu", trus
     from egoflow.devices import check_device
     from egoflow.evaluation.loading import load_network
     from egoflow.precision import check_precision
+    from egoflow.data.config import evaluation_max_depth
 
     check_device(device)
     check_precision(precision, torch.device(device).type)
     loaded = load_network(checkpoint, map_location=device, trust=trust)
-    return EgoFlowModel(loaded.network, loaded.iters_eval, device, source=str(checkpoint), precision=precision)
+    return EgoFlowModel(loaded.network, loaded.iters_eval, device, source=str(checkpoint), precision=precision,
+                        max_depth=evaluation_max_depth(loaded.stored))
 
 
 def as_points(cloud: Cloud, name: str) -> np.ndarray:
@@ -136,10 +138,11 @@ class EgoFlowModel:
     """A loaded network with the frame conversions and the protocol's point sampling around it."""
 
     def __init__(self, network: torch.nn.Module, default_iters: int, device: str = "cpu", source: str = "",
-                 precision: str = "32-true"):
+                 precision: str = "32-true", *, max_depth: float):
         self.network = network.eval()
         self.precision = precision  # a -mixed one: the network runs under autocast, its outputs float32
         self.default_iters = default_iters
+        self.max_depth = max_depth      # the depth cut `egoflow test` scores this model at (m)
         self.device = device
         self.source = source
         self.decomposed = getattr(network, "pose_net", None) is not None

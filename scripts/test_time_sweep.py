@@ -24,6 +24,7 @@ from egoflow.metric_labels import METRIC_LABELS
 from egoflow.pose_refinement import REFINEMENT_ICP, PoseRefinementSettings, refined_predictor
 from egoflow.test_time import adaptation_steps
 from egoflow.evaluation.harness import evaluate
+from egoflow.data.config import evaluation_max_depth
 from egoflow.evaluation.loading import eval_dataset, load_network
 from egoflow.evaluation.suite import network_predictor
 
@@ -92,7 +93,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     loaded = load_network(args.checkpoint)
-    dataset = eval_dataset([args.data], args.points, seed=0, limit=args.limit)
+    dataset = eval_dataset([args.data], args.points, evaluation_max_depth(None), seed=0, limit=args.limit)
     (sweep_adaptation if args.what == "adapt" else sweep_refinement)(args, loaded, dataset)
 
 

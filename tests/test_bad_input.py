@@ -754,9 +754,10 @@ def test_a_non_finite_metric_names_the_file_the_pair_and_the_metric(posed_pairs,
     from egoflow.metrics import NonFiniteMetricError
     from egoflow.evaluation.harness import evaluate
     from egoflow.evaluation.loading import eval_dataset
+    from egoflow_base.protocol import MAX_DEPTH_M
     from egoflow_base.errors import EgoflowError
 
-    dataset = eval_dataset([posed_pairs], 64)
+    dataset = eval_dataset([posed_pairs], 64, MAX_DEPTH_M, seed=0)
     calls = []
 
     def nan_at_index(pc1, pc2):
@@ -778,7 +779,8 @@ def test_a_non_finite_metric_names_the_file_the_pair_and_the_metric(posed_pairs,
 def test_a_limit_that_leaves_no_pair_names_the_file(posed_pairs, limit):
     from data_prep.errors import DataFormatError
     from egoflow.evaluation.loading import eval_dataset
+    from egoflow_base.protocol import MAX_DEPTH_M
 
     with pytest.raises(DataFormatError, match=rf"^{re.escape(str(posed_pairs))}: a limit of {limit} pairs leaves "
                                               "nothing to evaluate$"):
-        eval_dataset([posed_pairs], 64, limit=limit)
+        eval_dataset([posed_pairs], 64, MAX_DEPTH_M, seed=0, limit=limit)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import re
 import shutil
 import typing
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,11 +16,15 @@ from typer.testing import CliRunner
 
 from egoflow_base.errors import ConfigError, EgoflowError
 from egoflow_base.presets import configs_root, load_preset, preset_names
+from egoflow_base.protocol import MAX_DEPTH_M
 from egoflow_base.schema import closest_key
 from egoflow.lattice.build import MODES as LATTICE_MODES
-from egoflow.models.config import ModelTable, load_model_config
-from egoflow.training.config import (AugmentSchema, LossWeightOverrides, RunConfig, resolve_run_config,
-                                     stored_run_config, validate_run_config)
+from egoflow.models.config import ModelConfig, load_model_config
+from egoflow.data.config import AugmentSchema, DataConfig
+from egoflow.training.config import (LossWeightOverrides, RunConfig, resolve_run_config, stored_run_config,
+                                     validate_run_config)
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _error(raw: dict) -> str:
@@ -155,19 +162,56 @@ def test_data_evaluation_keys():
 
 # --- defaults, merging, presets --------------------------------------------------------------------------
 
-def test_the_documented_defaults_equal_the_schema():
-    # configs/train/default.yaml is documentation; the schema is the one source of the defaults.
-    assert load_preset("train", "default") == RunConfig().model_dump()
+def _defaults_outside_the_schema(path: Path) -> list[str]:
+    """Class fields and function parameters of ``path`` named as a ``data`` key of the schema and given a default."""
+    names = set(DataConfig.model_fields) | set(AugmentSchema.model_fields)
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ClassDef):
+            found += [f"{node.name}.{s.target.id}" for s in node.body if isinstance(s, ast.AnnAssign)
+                      and s.value is not None and isinstance(s.target, ast.Name) and s.target.id in names]
+        elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            args = node.args.posonlyargs + node.args.args
+            given = list(zip(args[len(args) - len(node.args.defaults):], node.args.defaults))
+            given += [(a, d) for a, d in zip(node.args.kwonlyargs, node.args.kw_defaults) if d is not None]
+            found += [f"{node.name}({a.arg}=)" for a, _ in given if a.arg in names]
+    return [f"{path.relative_to(REPO)}: {where}" for where in found]
+
+
+def test_the_run_defaults_exist_once_in_the_schema():
+    from egoflow.data.dataset import SamplingConfig
+
+    # The sampling the data section feeds is built from it field by field: no default of its own.
+    assert all(f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+               for f in dataclasses.fields(SamplingConfig))
+    assert [f.name for f in dataclasses.fields(SamplingConfig) if f.name in DataConfig.model_fields] == \
+        ["num_points", "max_depth", "stride", "augment"]
+    # Nothing in egoflow/ repeats a data-section default (augmentation, points, depth, stride, seeds).
+    schema = REPO / "egoflow" / "data" / "config.py"   # the data section of the run schema
+    assert _defaults_outside_the_schema(schema)  # the scan sees the schema's own
+    repeated = [line for path in sorted((REPO / "egoflow").rglob("*.py")) if path != schema
+                for line in _defaults_outside_the_schema(path)]
+    assert not repeated, "defaults repeated outside egoflow/data/config.py:\n" + "\n".join(repeated)
+
+
+def test_the_depth_cut_is_written_once():
+    # egoflow_base.protocol is the one place (prep, below egoflow, shares it); the schema's default is it.
+    assert DataConfig().max_depth == MAX_DEPTH_M
+    literals = sorted({str(path.relative_to(REPO)) for package in ("egoflow_base", "egoflow", "data_prep", "cli")
+                       for path in (REPO / package).rglob("*.py")
+                       for node in ast.walk(ast.parse(path.read_text(), str(path)))
+                       if isinstance(node, ast.Constant) and type(node.value) is float and node.value == MAX_DEPTH_M})
+    assert literals == ["egoflow_base/protocol.py"]
+    in_configs = [str(p.relative_to(REPO)) for p in sorted((REPO / "configs").rglob("*.yaml"))
+                  if re.search(r"^\s*max_depth:", p.read_text(), re.M)]
+    assert not in_configs, f"the depth cut repeated in {in_configs}: leave it to the schema's default"
 
 
 def test_schema_field_sets_match_the_dataclasses_they_feed():
-    from egoflow.data.augment import AugmentConfig
     from egoflow.losses import LossWeights
 
-    assert [f.name for f in dataclasses.fields(AugmentConfig)] == list(AugmentSchema.model_fields)
     assert {f.name for f in dataclasses.fields(LossWeights)} == set(LossWeightOverrides.model_fields)
-    assert dataclasses.asdict(AugmentConfig()) == AugmentSchema().model_dump()
-    assert typing.get_args(ModelTable.model_fields["lattice_mode"].annotation) == LATTICE_MODES
+    assert typing.get_args(ModelConfig.model_fields["lattice_mode"].annotation) == LATTICE_MODES
 
 
 def test_overrides_merge_key_by_key_over_the_defaults():
@@ -246,6 +290,25 @@ def test_every_shipped_experiment_and_model_preset_validates():
     assert {"paper", "w8", "tiny"} <= set(preset_names("model"))
     for name in preset_names("model"):
         assert load_model_config(name).name == name
+
+
+def test_model_presets_take_their_scale_factors_from_the_lattice_once(tmp_path):
+    lattice = [row["scale_factor"] for row in load_preset("lattice", "paper")["scales"]]
+    for name in preset_names("model"):
+        raw = load_preset("model", name)
+        assert raw["lattice"] == "paper"
+        assert not any("factor" in row for section in ("flow", "pose") for row in raw[section]["scales"])
+        model = load_model_config(name)
+        assert list(model.scale_factors) == lattice
+        assert [r.factor for r in model.pose.scales] == lattice[:len(model.pose.scales)]
+    # A row's own factor stays; a pose row follows its flow row; a lattice of another length is refused.
+    raw = load_preset("model", "tiny")
+    raw["flow"]["scales"][0]["factor"] = 4.0
+    assert load_model_config(raw).scale_factors[:2] == (4.0, 2.0)
+    assert load_model_config(raw).pose.scales[0].factor == 4.0
+    short = _write(tmp_path / "short.yaml", {"scales": [{"scale_factor": 1.0, "blur_radius": 1}]})
+    with pytest.raises(ConfigError, match=r"^model config: flow\.scales: 7 scales, but .*short\.yaml lists 1"):
+        load_model_config({**load_preset("model", "tiny"), "lattice": str(short)})
 
 
 def test_model_presets_by_name_and_by_path(tmp_path):
@@ -371,7 +434,7 @@ def test_non_finite_yaml_numbers_in_a_model_table_are_refused(tmp_path):
 
 def test_training_point_counts_are_bounded():
     # training repeats points of a smaller cloud up to num_points: 10**9 would fill memory before a step
-    from egoflow.training.config import MAX_TRAIN_POINTS
+    from egoflow.data.config import MAX_TRAIN_POINTS
 
     assert _error({"data": {"num_points": MAX_TRAIN_POINTS + 1}}).startswith(
         f"data.num_points: Input should be less than or equal to {MAX_TRAIN_POINTS}")

@@ -333,12 +333,12 @@ def test_a_model_under_inference_mode_gives_the_reference_flow():
 
 def test_five_training_steps_give_the_same_losses_with_both_paths(write_pairs, tmp_path):
     from egoflow.data.dataset import PairDataset, collate_pairs
-    from egoflow.data.dataset import SamplingConfig
+    from sampling import sampling
     from egoflow.training.config import resolve_run_config
     from egoflow.training.module import EgoFlowModule
 
     path = write_pairs(tmp_path / "pairs.h5", pairs=2, points=300)
-    dataset = PairDataset([path], SamplingConfig(num_points=96), train=False)
+    dataset = PairDataset([path], sampling(num_points=96), train=False)
     batch = collate_pairs([dataset[0], dataset[1]])
     config = resolve_run_config(model="tiny", train={"mode": "hybrid", "batch_size": 2, "seed": 0},
                                 model_overrides={"iters_train": 2, "iters_eval": 2})

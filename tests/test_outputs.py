@@ -273,8 +273,9 @@ BAD_PAIRS = [("pc2", (10, 2)), ("pc1", (300, 2)), ("pc2", (10,))]
 def test_iterating_a_data_set_fails_at_a_bad_pair(tmp_path, name, shape):
     from egoflow.evaluation.loading import eval_dataset
     from egoflow_base.errors import EgoflowError
+    from egoflow_base.protocol import MAX_DEPTH_M
 
-    dataset = eval_dataset([_with_bad_pair(tmp_path / "bad.h5", 5, name, shape)], 64)
+    dataset = eval_dataset([_with_bad_pair(tmp_path / "bad.h5", 5, name, shape)], 64, MAX_DEPTH_M, seed=0)
     seen = []
     with pytest.raises(EgoflowError, match="0000005") as err:
         for sample in dataset:

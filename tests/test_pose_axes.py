@@ -5,12 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from egoflow.data.dataset import PairDataset, SamplingConfig
+from egoflow.data.dataset import PairDataset
 from egoflow.evaluation import pose_axes
+
+from sampling import sampling
 
 
 def _samples(path):
-    pairs = PairDataset([path], SamplingConfig(num_points=64), train=False)
+    pairs = PairDataset([path], sampling(num_points=64), train=False)
     return [pairs[i] for i in range(len(pairs))]
 
 

@@ -8,12 +8,15 @@ import math
 import pytest
 import torch
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from egoflow import geometry, losses
-from egoflow.data.dataset import PairDataset, SamplingConfig
+from egoflow.data.dataset import PairDataset
 from egoflow.training.config import resolve_run_config
 from egoflow.training.module import EgoFlowModule, draw_iterations, init_pose_net
 from egoflow.evaluation.step_diagnostics import refinement_check, step_rows
 from egoflow.evaluation import suite as testing
+
+from sampling import sampling
 
 POINTS = 96
 
@@ -87,7 +90,7 @@ def test_training_uses_the_drawn_iterations(monkeypatch, tmp_path, write_pairs):
     forward = module.model.forward
     monkeypatch.setattr(module.model, "forward", lambda *a, **k: seen.append(k["iters"]) or forward(*a, **k))
     path = write_pairs(tmp_path / "a.h5", pairs=2, points=600)
-    ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
+    ds = PairDataset([path], sampling(num_points=POINTS), train=False)
     batch = {k: torch.stack([ds[0][k], ds[1][k]]) for k in ds[0] if k != "pair_id"} | {"pair_id": ["a", "b"]}
     module.train()
     module.loss_terms(batch)
@@ -149,6 +152,22 @@ def test_refinement_check_scores_an_oracle_and_a_still_step():
     still = refinement_check(lambda pc1, pc2: torch.eye(4)[None], _aligned_samples())
     assert still["offset_fraction_undone"] == pytest.approx(0.0, abs=1e-6)
     assert still["offset_residual_m"] == pytest.approx(0.3, abs=1e-5)
+
+
+@pytest.mark.parametrize("max_depth", [12.0, 20.0])
+def test_egoflow_test_cuts_at_the_checkpoints_depth_and_a_baseline_at_the_published_one(tmp_path, write_pairs,
+                                                                                       max_depth):
+    torch.manual_seed(0)
+    module = EgoFlowModule(resolve_run_config(model="tiny", data={"max_depth": max_depth, "num_workers": 0}))
+    ckpt = tmp_path / "model.ckpt"
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": {"config": module.config}}, ckpt)
+    data = write_pairs(tmp_path / "test.h5", pairs=1, points=600)  # depths 1 to 40 m
+    for name, checkpoint, baseline, depth in (("model", ckpt, None, max_depth), ("zero", None, "zero", MAX_DEPTH_M)):
+        opts = testing.TestOptions(data=[data], out=tmp_path / name, points=None, seed=0, renders=1)
+        result = testing.run_tests(opts, checkpoint, baseline=baseline)[0]
+        assert json.loads((tmp_path / name / "metrics.json").read_text())["max_depth"] == depth
+        z = next(iter(result.predictions.values())).pc1[:, 2]
+        assert depth - 3 < z.max() < depth  # the points it scored: every one nearer than the cut
 
 
 def test_egoflow_test_writes_the_protocol_the_step_table_and_the_check(tmp_path, write_pairs):

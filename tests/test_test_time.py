@@ -17,6 +17,7 @@ from egoflow.pose_refinement import PoseRefinementSettings, refine_pose_icp, ref
 from egoflow.test_time import AdaptationSettings, adapt, adapted_predictor, self_supervised_loss
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
+from egoflow_base.protocol import MAX_DEPTH_M
 from egoflow.evaluation.suite import network_predictor
 
 runner = CliRunner()
@@ -48,7 +49,7 @@ def test_adaptation_lowers_the_self_supervised_loss_and_leaves_the_callers_weigh
     network = load_network(checkpoint).network
     before = _state(network)
     for i in (0, 1):  # two pairs: not a property of one cloud
-        pc1, pc2 = _clouds(eval_dataset([pairs], 200), i)
+        pc1, pc2 = _clouds(eval_dataset([pairs], 200, MAX_DEPTH_M, seed=0), i)
         with torch.no_grad():
             loss_before = float(self_supervised_loss(network, pc1, pc2)[0])
         adapted = adapt(network, pc1, pc2, AdaptationSettings(steps=5, lr=1e-3))
@@ -62,7 +63,7 @@ def test_adaptation_lowers_the_self_supervised_loss_and_leaves_the_callers_weigh
 
 def test_every_pair_starts_from_the_callers_weights(checkpoint, pairs):
     loaded = load_network(checkpoint)
-    dataset = eval_dataset([pairs], 200)
+    dataset = eval_dataset([pairs], 200, MAX_DEPTH_M, seed=0)
     settings = AdaptationSettings(steps=3, lr=1e-3)
     predict = adapted_predictor(loaded.network, settings)
     with torch.no_grad():
@@ -80,7 +81,7 @@ def test_ground_truth_never_reaches_the_adaptation(checkpoint, pairs):
     """The harness runs the adapting predictor under no_grad on samples whose flow and pose are the truth,
     and again on the same clouds with both poisoned: the predictions are identical."""
     loaded = load_network(checkpoint)
-    samples = list(eval_dataset([pairs], 200))
+    samples = list(eval_dataset([pairs], 200, MAX_DEPTH_M, seed=0))
     rng = np.random.default_rng(3)
     poisoned = [{**s, "flow": torch.from_numpy(rng.normal(0, 50, tuple(s["flow"].shape)).astype(np.float32)),
                  "flow_nonrigid": torch.full_like(s["flow_nonrigid"], math.nan),

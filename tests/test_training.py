@@ -14,11 +14,13 @@ from typer.testing import CliRunner
 from cli.app import app
 from data_prep.store.reader import PairStore
 from egoflow.checkpoint_io import load_checkpoint
-from egoflow.data.dataset import PairDataset, collate_pairs, SamplingConfig, UnlabelledDataError
+from egoflow.data.dataset import PairDataset, collate_pairs, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
 from egoflow.evaluation.harness import evaluate
 from egoflow.training.module import DivergenceError, DivergenceGuard, EgoFlowModule, NonFiniteLossError, \
     step_decay_factor
+
+from sampling import sampling
 
 runner = CliRunner()
 POINTS = 128
@@ -36,7 +38,7 @@ def pairs(tmp_path_factory, write_pairs):
 
 
 def _batch(path):
-    ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
+    ds = PairDataset([path], sampling(num_points=POINTS), train=False)
     return collate_pairs([ds[0], ds[1]])
 
 
@@ -108,7 +110,7 @@ def test_fit_resume_and_test_from_the_cli(pairs, tmp_path):
 def test_evaluation_of_known_predictions_gives_the_known_metrics(pairs):
     """A predictor that returns the exact rigid motion misses only the perturbed points, by 0.5 m each."""
     store = PairStore(pairs)
-    ds = PairDataset([pairs], SamplingConfig(num_points=None, max_depth=35.0), train=False)
+    ds = PairDataset([pairs], sampling(num_points=None, max_depth=35.0), train=False)
     expected = []
     for pair_id in store.ids:
         rec = store[pair_id]
@@ -224,7 +226,7 @@ def _write_unlabelled(path, pairs=2, points=600):
 
 def test_unlabelled_pairs_train_in_self_mode_only(tmp_path):
     path = _write_unlabelled(tmp_path / "unlabelled.h5")
-    ds = PairDataset([path], SamplingConfig(num_points=POINTS), train=False)
+    ds = PairDataset([path], sampling(num_points=POINTS), train=False)
     batch = collate_pairs([ds[0], ds[1]])
     assert not batch["has_flow"].any()
     terms = EgoFlowModule(_config("self")).loss_terms(batch)

@@ -20,7 +20,7 @@ from rich.table import Table
 from cli.choices import InferencePrecision
 from cli.common import check_precision_option, console, fail, output_folder
 from cli.outputs import Output, check_outputs
-from egoflow.training.config import MAX_TRAIN_POINTS
+from egoflow.data.config import MAX_TRAIN_POINTS
 from egoflow_base.schema import MAX_SEED
 
 def _run(ctx: typer.Context, args: list[str]) -> None:

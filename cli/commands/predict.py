@@ -28,7 +28,7 @@ def main(
                                                 "(as `egoflow test --save-predictions`)."),
     data: Optional[Path] = typer.Option(None, "--data", exists=True, dir_okay=False,
                                         help="Instead of PC1 PC2: every pair of this schema-v1 pair file "
-                                             "(HPL frame, depth < 35 m as `egoflow test`); --out must be .h5."),
+                                             "(HPL frame, the depth cut of `egoflow test`); --out must be .h5."),
     frame: Frame = typer.Option(Frame.hpl, help="Axes of the input clouds: hpl (x left, y up, z forward), opencv "
                                           "(x right, y down, z forward) or lidar (x forward, y left, z up). "
                                           "Outputs are in the same frame."),
@@ -71,11 +71,13 @@ def main(
         raise typer.BadParameter(f"{points}: the model needs at least {MIN_POINTS} points per cloud",
                                  param_hint="'--points'")
     if data is not None:
+        from data_prep.store.reader import PairStore
         from egoflow.evaluation.loading import eval_dataset
 
-        dataset = eval_dataset([data], None, seed=seed)  # the file is checked before the model is loaded
-        _predict_pair_file(load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value),
-                           dataset, data, out, points, options)
+        PairStore(data)  # the file is read before the model is loaded; its sampling needs the model's depth cut
+        model = load_model(checkpoint, device=device, trust=trust_checkpoint, precision=precision.value)
+        _predict_pair_file(model, eval_dataset([data], None, model.max_depth, seed=seed), data, out, points,
+                           options)
         return
     from data_prep.io.point_files import read_point_file
     from data_prep.rigid import rotation_angle_and_translation

@@ -11,6 +11,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from cli.choices import Pairing, SplitChoice
 from cli.common import command_line, compression_name, console, err_console, fail, note, positive
 from cli.outputs import PAIR_FILES, Output, check_outputs
@@ -40,7 +41,8 @@ def main(
     cx: Optional[float] = typer.Option(None, help="Override the preset's principal point x."),
     cy: Optional[float] = typer.Option(None, help="Override the preset's principal point y."),
     max_depth: Optional[float] = typer.Option(None, callback=positive,
-                                              help="Keep points with depth < this in both clouds (preset: 35)."),
+                                              help="Keep points with depth < this in both clouds (default: the "
+                                                   f"preset's, else the published {MAX_DEPTH_M:g} m)."),
     compression: Optional[str] = typer.Option(None, callback=compression_name,
                                               help="HDF5 codec: none, lzf, gzip1..9, optionally +shuffle "
                                                    "(preset: none, the fastest)."),

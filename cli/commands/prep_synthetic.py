@@ -19,6 +19,7 @@ from rich.table import Table
 from cli.choices import RawFormat, Scenes, Size
 from cli.common import command_line, console, err_console, fail, note, seed_number
 from cli.outputs import Output, check_outputs, shown
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.errors import DataFormatError
 from data_prep.rigid import rotation_angle_and_translation
 from data_prep.store.output_set import OutputInterrupted
@@ -102,7 +103,7 @@ def _flyingthings_table(truth, scenes: str, seed: int) -> Table:
         counts = truth.counts(split)
         table.add_row(split, *(str(counts[kind]) for kind in kinds))
     table.caption = (f"{len(truth.scenes)} scenes; NaN pixels in train 0000000's .flo; "
-                     f"{sum(int((f.depth > 35).sum()) for f in truth.frames.values())} pixels beyond 35 m")
+                     f"{sum(int((f.depth > MAX_DEPTH_M).sum()) for f in truth.frames.values())} pixels beyond {MAX_DEPTH_M:g} m")
     return table
 
 

@@ -16,10 +16,12 @@ from cli.inference_options import (adapt_lr_option, adapt_option, inference_sett
                                    static_fraction_option)
 from cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS, MOTION_CLASS_LABELS
-from egoflow.training.config import DataConfig
+from egoflow.data.config import DataConfig
 
-# per cloud, as HPLFlowNet and the paper evaluate: the configuration's default evaluation size
+# The published protocol, as the run schema's defaults hold it: points per cloud (HPLFlowNet and the paper) and
+# the sampling seed. The depth cut is the checkpoint's (egoflow.data.config.evaluation_max_depth).
 PUBLISHED_POINTS = DataConfig.model_fields["eval_num_points"].default
+PUBLISHED_SEED = DataConfig.model_fields["eval_seed"].default
 
 
 def parse_iters(items: List[str]) -> List[int]:
@@ -47,7 +49,7 @@ def main(
                                help=f"Points per cloud, pc1 and pc2 drawn independently after the depth cut "
                                     f"({PUBLISHED_POINTS}: the published protocol); 'all': every point "
                                     f"(not the published protocol)."),
-    seed: int = typer.Option(0, callback=seed_number,
+    seed: int = typer.Option(PUBLISHED_SEED, callback=seed_number,
                              help="Seed of the evaluation sampling (a rerun scores the same points)."),
     repeats: int = typer.Option(1, "--repeats", min=1, metavar="R",
                                 help="Score R independent draws of the points, with the seeds SEED, SEED+1, ...: "

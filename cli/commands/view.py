@@ -10,7 +10,7 @@ import typer
 from cli.choices import Baseline, value
 from cli.common import checkpoint_path, console, fail, output_folder, parse_points, refinement_count, \
     seed_number, torch_device
-from cli.commands.test import PUBLISHED_POINTS
+from cli.commands.test import PUBLISHED_POINTS, PUBLISHED_SEED
 from cli.outputs import Output, check_outputs
 
 
@@ -23,7 +23,8 @@ def main(
     pairs: int = typer.Option(2, min=1, max=1000, help="How many of the file's first pairs to view (a page each)."),
     points: str = typer.Option(str(PUBLISHED_POINTS), callback=parse_points, metavar="N|all",
                                help="Points per cloud, sampled as `egoflow test` samples them; 'all': every point."),
-    seed: int = typer.Option(0, callback=seed_number, help="Seed of the evaluation sampling (the points `egoflow test` scores)."),
+    seed: int = typer.Option(PUBLISHED_SEED, callback=seed_number,
+                             help="Seed of the evaluation sampling (the points `egoflow test` scores)."),
     iters: Optional[int] = typer.Option(None, callback=refinement_count, help="Inference iterations K (default: the model's)."),
     device: str = typer.Option("cpu", callback=torch_device, help="Torch device."),
     out: Path = typer.Option(Path("runs/view"), "--out", callback=output_folder, help="Folder for view_<pair>.html."),

@@ -5,7 +5,6 @@ camera:
   cx: 47.5
   cy: 26.5
   baseline: 1.0
-max_depth: 35.0
 # HDF5 codec of pc1/flow: none, lzf, gzip or gzip1..9, optionally +shuffle. The main process
 # compresses, so this bounds pairs/s: none is fastest (24 bytes per point, as the reference's
 # .npy clouds); lzf+shuffle saves ~35 % for ~2.6x the CPU (see `egoflow bench prep_flyingthings`).

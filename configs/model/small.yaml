@@ -6,24 +6,25 @@ variant: decomposed
 iters_train: 2
 iters_eval: 2
 lattice_mode: exact
+lattice: paper               # the scale factors of configs/lattice/paper.yaml, one per row of flow.scales
 
 flow:
   point_mlp: [8, 16]
   scales:
-    - {factor: 3.0,    down: [16], up: [32, 32]}
-    - {factor: 2.0,    down: [16], up: [16, 16]}
-    - {factor: 1.0,    down: [16], up: [16], corr: {patch: [8], out: [16]}}
-    - {factor: 0.5,    down: [16], up: [16], corr: {patch: [8], out: [16]}}
-    - {factor: 0.25,   down: [16], up: [16], corr: {patch: [8], out: [16]}}
-    - {factor: 0.125,  down: [16], up: [16], corr: {patch: [8], out: [16]}}
-    - {factor: 0.0625, down: [16], up: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16], up: [32, 32]}
+    - {down: [16], up: [16, 16]}
+    - {down: [16], up: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16], up: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16], up: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16], up: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16], up: [16], corr: {patch: [8], out: [16]}}
   head: [32]
 
 pose:
   point_mlp: [8, 16]
   scales:
-    - {factor: 3.0, down: [16]}
-    - {factor: 2.0, down: [16]}
-    - {factor: 1.0, down: [16], corr: {patch: [8], out: [16]}}
+    - {down: [16]}
+    - {down: [16]}
+    - {down: [16], corr: {patch: [8], out: [16]}}
   fc: [128, 128]
   dropout: 0.5

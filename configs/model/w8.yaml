@@ -5,24 +5,25 @@ variant: decomposed
 iters_train: 2
 iters_eval: 2
 lattice_mode: exact
+lattice: paper               # the scale factors of configs/lattice/paper.yaml, one per row of flow.scales
 
 flow:
   point_mlp: [4, 4, 8]
   scales:
-    - {factor: 3.0,    down: [8, 8], up: [128, 128]}
-    - {factor: 2.0,    down: [8, 8], up: [64, 64]}
-    - {factor: 1.0,    down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
-    - {factor: 0.5,    down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
-    - {factor: 0.25,   down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
-    - {factor: 0.125,  down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
-    - {factor: 0.0625, down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8], up: [128, 128]}
+    - {down: [8, 8], up: [64, 64]}
+    - {down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8], up: [32, 32], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8], up: [16, 16], corr: {patch: [4, 4], out: [8, 8]}}
   head: [128, 64]
 
 pose:
   point_mlp: [4, 4, 8]
   scales:
-    - {factor: 3.0, down: [8, 8]}
-    - {factor: 2.0, down: [8, 8]}
-    - {factor: 1.0, down: [8, 8], corr: {patch: [4, 4], out: [8, 8]}}
+    - {down: [8, 8]}
+    - {down: [8, 8]}
+    - {down: [8, 8], corr: {patch: [4, 4], out: [8, 8]}}
   fc: [256, 256]
   dropout: 0.5

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.errors import DataFormatError
 from data_prep.camera import Intrinsics
 from data_prep.flyingthings.merge import open_shards
@@ -37,7 +38,7 @@ DEFAULT_COMPRESSION = "none"
 @dataclass(frozen=True)
 class ConvertSettings:
     camera: Intrinsics = Intrinsics()
-    max_depth: float = 35.0
+    max_depth: float = MAX_DEPTH_M
     pairing: str = "exact"
     require_pose: bool = True
     workers: int = 1          # 0: compute in the main process

@@ -16,6 +16,7 @@ from typing import Optional
 from pydantic import PositiveFloat, field_validator
 
 from egoflow_base.presets import load_preset, preset_source
+from egoflow_base.protocol import MAX_DEPTH_M
 from egoflow_base.schema import StrictModel, validate
 from data_prep.camera import Intrinsics
 from data_prep.errors import DataFormatError
@@ -39,7 +40,7 @@ class DatasetPreset(StrictModel):
     """``configs/datasets/<name>.yaml``."""
 
     camera: CameraPreset
-    max_depth: PositiveFloat = 35.0
+    max_depth: PositiveFloat = MAX_DEPTH_M
     compression: str = DEFAULT_COMPRESSION
 
     @field_validator("compression")

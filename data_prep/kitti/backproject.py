@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.camera import backproject_hpl
 from data_prep.errors import DataFormatError
 
 PUBLISHED_BASELINE_M = 0.54  # the protocol's value; the true colour baseline is ≈ 0.5327 m
 DISPARITY_EPS = 1e-5         # the protocol adds it to every disparity before dividing
-MAX_DEPTH_M = 35.0
 
 
 @dataclass(frozen=True)

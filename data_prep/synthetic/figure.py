@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from egoflow_base.protocol import MAX_DEPTH_M  # noqa: E402
 from data_prep.io.files import save_figure  # noqa: E402
 from data_prep.rigid import rotation_angle_and_translation  # noqa: E402
 from data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
@@ -35,7 +36,7 @@ def scene_figure(out: Path, seed: int = 0, index: int = 0) -> Path:
         static = pair.masks["static"]
         depth = pair.pc1[:, 2]
         row[1].scatter(u[~static], v[~static], s=3.0, c="black")
-        shown = row[1].scatter(u, v, s=0.6, c=depth, cmap="viridis", vmin=0, vmax=35)
+        shown = row[1].scatter(u, v, s=0.6, c=depth, cmap="viridis", vmin=0, vmax=MAX_DEPTH_M)
         row[1].set_xlim(-0.5, intr.width - 0.5)
         row[1].set_ylim(intr.height - 0.5, -0.5)
         row[1].set_aspect("equal")

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.errors import DataFormatError
 from data_prep.store.schema import PairRecord
 from data_prep.store.writer import PairWriter, file_attributes
@@ -77,7 +78,7 @@ class RenderedPair:
 
 
 def render_pair(seed: int, split: str, index: int, *, scenes: str = "street", intr: Intrinsics | None = None,
-                points: int | None = None, max_depth: float = 35.0) -> RenderedPair:
+                points: int | None = None, max_depth: float = MAX_DEPTH_M) -> RenderedPair:
     """The scene of one pair and the ≤ ``points`` pixels it keeps; see ``synthetic_pair``."""
     defaults = pair_defaults(scenes)
     intr = defaults.small if intr is None else intr
@@ -102,7 +103,7 @@ def render_pair(seed: int, split: str, index: int, *, scenes: str = "street", in
 
 
 def synthetic_pair(seed: int, split: str, index: int, *, scenes: str = "street", intr: Intrinsics | None = None,
-                   points: int | None = None, max_depth: float = 35.0) -> PairRecord:
+                   points: int | None = None, max_depth: float = MAX_DEPTH_M) -> PairRecord:
     """One pair: pc1, flow (HPL frame), exact pose, and ``static`` (True off the moving objects).
 
     ``intr`` and ``points`` default to the scene kind's; fewer than ``points`` points are kept when
@@ -149,7 +150,7 @@ def too_few_pairs(pairs: int, val_fraction: float) -> str:
 
 
 def write_synthetic_pairs(out_dir: Path, *, pairs: int, seed: int, scenes: str = "street", val_fraction: float = 0.2,
-                          points: int | None = None, max_depth: float = 35.0, size: str | Intrinsics | tuple = "small",
+                          points: int | None = None, max_depth: float = MAX_DEPTH_M, size: str | Intrinsics | tuple = "small",
                           overwrite: bool = False, created_by: str = GENERATOR,
                           progress: Callable[[str, int, int], None] | None = None,
                           notice: Callable[[str], None] | None = None) -> list[Path]:

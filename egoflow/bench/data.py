@@ -19,8 +19,8 @@ from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.store import synthetic_record
 from egoflow.bench.timing import median_time
-from egoflow.data.augment import AugmentConfig
 from egoflow.data.dataset import PairDataset, SamplingConfig
+from egoflow.data.config import DataConfig
 
 
 def read_step(path: Path):
@@ -31,7 +31,10 @@ def read_step(path: Path):
 
 def sample_step(path: Path, points: int, augment: bool):
     torch.set_num_threads(1)
-    cfg = SamplingConfig(num_points=points, augment=AugmentConfig() if augment else None)
+    data = DataConfig(num_points=points) if augment else DataConfig(num_points=points, augment=None)
+    # one pair read again and again: every pair (stride 1), the decomposed model's rigid augmentation
+    cfg = SamplingConfig(num_points=data.num_points, max_depth=data.max_depth, stride=1, augment=data.augment,
+                         keep_rigid=True, seed=0)
     dataset = PairDataset([path], cfg, train=True)
     return lambda: dataset[0]
 

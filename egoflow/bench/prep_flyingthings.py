@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
 from data_prep.flyingthings.backproject import backproject, read_raw_pair
 from data_prep.flyingthings.convert import ConvertSettings, convert_split
@@ -96,7 +97,7 @@ def _convert(plan: SplitPlan, out: Path, settings: ConvertSettings, repeats: int
 
 def pair_step(split_dir: Path, camera: Intrinsics):
     keep_freed_memory(WORKER_TRIM_THRESHOLD)  # as in the converter's workers
-    return lambda: backproject(read_raw_pair(split_dir, 0), camera, 35.0)
+    return lambda: backproject(read_raw_pair(split_dir, 0), camera, MAX_DEPTH_M)
 
 
 def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[BenchRow]:
@@ -109,8 +110,8 @@ def run(device: str = "cpu", repeats: int = 10, quick: bool = False) -> list[Ben
         out = Path(tmp) / "out"
         keep_freed_memory(WORKER_TRIM_THRESHOLD)  # as in the converter's workers
         memory = peak_in_fresh_process(pair_step, plan.split_dir, camera)
-        cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0)
-        timing = median_time(lambda: backproject(read_raw_pair(plan.split_dir, 0), camera, 35.0), max(repeats, 3))
+        cloud = backproject(read_raw_pair(plan.split_dir, 0), camera, MAX_DEPTH_M)
+        timing = median_time(lambda: backproject(read_raw_pair(plan.split_dir, 0), camera, MAX_DEPTH_M), max(repeats, 3))
         # CPU time is less disturbed than wall time when other work shares the cores.
         rows.append(BenchRow("read + back-project one 960x540 pair, one process", timing.wall_ms, "ms",
                              reference=REFERENCE_MS_PER_PAIR, reference_name=REFERENCE_NAME,

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from egoflow_base.protocol import MAX_DEPTH_M
 from data_prep.camera import backproject_hpl
 from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression
 from data_prep.store.reader import PairStore
@@ -75,7 +76,7 @@ def synthetic_record(rng, pair_id: str, *, kitti: bool) -> PairRecord:
     moving = rng.normal(0, 0.5, (9, 3))
     moving[0] = 0
     flow = motion + moving[objects]
-    keep = z < 35.0
+    keep = z < MAX_DEPTH_M
     keep &= (pc1[..., 1] >= -1.4) if kitti else (np.hypot(np.sin(u / 37.0), np.cos(v / 23.0)) > 0.75)
     if kitti:  # semi-dense LiDAR-based disparity: lower image part only, with gaps
         keep &= (v > 0.4 * height) & (np.sin(u / 5.0 + v / 3.0) > -0.2)

@@ -58,12 +58,14 @@ ALLOCATOR_SETTINGS = ("keep", "default")
 def training_batch(batch: int, points: int, device: str) -> dict:
     """``batch`` FlyingThings3D-like pairs, ``points`` points each, as the training loader gives them."""
     from data_prep.synthetic.pairs import write_synthetic_pairs
-    from egoflow.data.dataset import PairDataset, collate_pairs
-    from egoflow.data.dataset import SamplingConfig
+    from egoflow.data.dataset import PairDataset, collate_pairs, evaluation_sampling
+    from egoflow.data.config import DataConfig
 
+    data = DataConfig()
     with tempfile.TemporaryDirectory() as tmp:
         write_synthetic_pairs(Path(tmp), pairs=batch, seed=SEED, scenes="flyingthings", val_fraction=0.0)
-        dataset = PairDataset([Path(tmp) / "train.h5"], SamplingConfig(num_points=points), train=False)
+        sampling = evaluation_sampling(points, data.max_depth, data.eval_seed)  # fixed draws: the same batch per case
+        dataset = PairDataset([Path(tmp) / "train.h5"], sampling, train=False)
         samples = collate_pairs([dataset[i] for i in range(batch)])
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in samples.items()}
 
@@ -202,6 +204,7 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     from data_prep.synthetic.pairs import write_synthetic_pairs
     from egoflow.layers.lattice_ops import use_naive_ops
     from egoflow.evaluation.suite import TestOptions, run_tests
+    from egoflow.data.config import DataConfig
 
     keep_freed_memory_if_asked()
     reported = {name: [] for name in STEPS}  # the s/pair `egoflow test` itself reports
@@ -212,7 +215,8 @@ def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
         for repeat in range(max(repeats, 1) + 1):  # the first round warms up
             for name in STEPS:
                 opts = TestOptions(data=[Path(tmp) / "data" / "train.h5"], out=Path(tmp) / name, points=points,
-                                   device=device, renders=0, precision="bf16-mixed" if name == "bf16" else "32-true")
+                                   seed=DataConfig().eval_seed, device=device, renders=0,
+                                   precision="bf16-mixed" if name == "bf16" else "32-true")
                 with use_naive_ops(name == "reference"):
                     start = time.perf_counter()
                     result = run_tests(opts, EVAL_CHECKPOINT)[0]  # load_checkpoint resolves pretrained:NAME

@@ -11,21 +11,12 @@ for both clouds and p2'' = p2' + b, R' = A R Aᵀ and t' = A t + a + b − R' a.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
+from egoflow.data.config import AugmentSchema  # the run schema's section: its defaults are the only ones
 
-@dataclass(frozen=True)
-class AugmentConfig:
-    rotation_deg: float = 10.0      # |yaw| of the joint rotation (HPLFlowNet: 0.1745 rad)
-    shift: float = 1.0              # joint translation, uniform in [-shift, shift]^3 (m)
-    scale_low: float = 0.95         # per-axis joint scaling; never for decomposed models
-    scale_high: float = 1.05
-    pc2_shift: float = 0.3          # extra translation of pc2 alone
-    jitter_sigma: float = 0.01      # per-point Gaussian noise (m) before clipping
-    jitter_clip: float = 0.0        # noise clipped to [-clip, clip]: 0 (published) = no jitter
 
 
 def _yaw(angle: Tensor) -> Tensor:
@@ -34,13 +25,13 @@ def _yaw(angle: Tensor) -> Tensor:
     return torch.stack([c, zero, s, zero, one, zero, -s, zero, c]).reshape(3, 3)
 
 
-def _jitter(n: int, cfg: AugmentConfig, generator: torch.Generator | None) -> Tensor:
+def _jitter(n: int, cfg: AugmentSchema, generator: torch.Generator | None) -> Tensor:
     if cfg.jitter_clip <= 0 or cfg.jitter_sigma <= 0:  # clip(·, -0, 0) is exactly zero: skip the draw
         return torch.zeros(n, 3)
     return (torch.randn(n, 3, generator=generator) * cfg.jitter_sigma).clamp(-cfg.jitter_clip, cfg.jitter_clip)
 
 
-def augment(sample: dict, cfg: AugmentConfig, generator: torch.Generator | None, keep_rigid: bool) -> dict:
+def augment(sample: dict, cfg: AugmentSchema, generator: torch.Generator | None, keep_rigid: bool) -> dict:
     """Augment a sample in place of a copy: ``pc1``, ``pc2``, ``flow`` (N, 3) and optional ``pose`` (4, 4)."""
     pc1, pc2, flow = sample["pc1"], sample["pc2"], sample["flow"]
     uniform = lambda *shape: torch.rand(*shape, generator=generator, dtype=torch.float64)  # noqa: E731

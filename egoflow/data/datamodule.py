@@ -17,11 +17,12 @@ class PairDataModule(L.LightningDataModule):
         train: Sequence[Path | str] = (),
         val: Sequence[Path | str] = (),
         test: Sequence[Path | str] = (),
-        train_sampling: SamplingConfig = SamplingConfig(),
-        eval_sampling: SamplingConfig = SamplingConfig(),
-        batch_size: int = 1,
-        eval_batch_size: int = 1,
-        num_workers: int = 0,
+        *,
+        train_sampling: SamplingConfig,
+        eval_sampling: SamplingConfig,
+        batch_size: int,
+        eval_batch_size: int,
+        num_workers: int,
     ):
         super().__init__()
         self.paths = {"train": list(train), "val": list(val), "test": list(test)}

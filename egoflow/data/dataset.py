@@ -23,7 +23,8 @@ from torch.utils.data import Dataset
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.store.reader import PairStore
-from egoflow.data.augment import AugmentConfig, augment
+from egoflow.data.augment import augment
+from egoflow.data.config import AugmentSchema
 
 
 class UnlabelledDataError(EgoflowError, ValueError):
@@ -32,12 +33,21 @@ class UnlabelledDataError(EgoflowError, ValueError):
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    num_points: Optional[int] = 8192
-    max_depth: float = 35.0
-    stride: int = 1                 # use every stride-th pair (the paper trained on every 4th)
-    augment: Optional[AugmentConfig] = None
-    keep_rigid: bool = True         # no non-rigid augmentation (pose supervised)
-    seed: int = 0
+    """How one split is sampled; no defaults here: egoflow.training.run builds it from the run's validated
+    ``data`` section (egoflow.data.config), whose defaults are the only ones."""
+
+    num_points: Optional[int]       # per cloud; None: every point
+    max_depth: float                # the depth cut (m)
+    stride: int                     # use every stride-th pair
+    augment: Optional[AugmentSchema]
+    keep_rigid: bool                # no non-rigid augmentation (pose supervised)
+    seed: int
+
+
+def evaluation_sampling(num_points: Optional[int], max_depth: float, seed: int) -> SamplingConfig:
+    """The evaluation protocol at these settings: every pair, no augmentation."""
+    return SamplingConfig(num_points=num_points, max_depth=max_depth, stride=1, augment=None, keep_rigid=True,
+                          seed=seed)
 
 
 class PairDataset(Dataset):

@@ -10,7 +10,7 @@ from typing import Any, Optional, Sequence
 
 from data_prep.errors import DataFormatError
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint
-from egoflow.data.dataset import PairDataset, SamplingConfig
+from egoflow.data.dataset import PairDataset, evaluation_sampling
 from egoflow.models.config import load_model_config
 from egoflow.models.egoflow_net import EgoFlowNet
 
@@ -71,12 +71,13 @@ def network_state(module_state: dict) -> dict:
             for key, value in module_state.items()}
 
 
-def eval_dataset(paths: Sequence[Path], num_points: Optional[int], max_depth: float = 35.0, seed: int = 0,
+def eval_dataset(paths: Sequence[Path], num_points: Optional[int], max_depth: float, seed: int,
                  limit: Optional[int] = None) -> PairDataset:
-    """The evaluated pairs: ``num_points`` per cloud drawn independently with ``seed`` (None: every point)."""
+    """The evaluated pairs: ``num_points`` per cloud drawn independently with ``seed`` (None: every point),
+    nearer than ``max_depth`` (a checkpoint's: :func:`egoflow.data.config.evaluation_max_depth`)."""
     if limit is not None and limit < 1:
         raise DataFormatError(", ".join(map(str, paths)), f"a limit of {limit} pairs leaves nothing to evaluate")
-    ds = PairDataset(paths, SamplingConfig(num_points=num_points, max_depth=max_depth, seed=seed), train=False)
+    ds = PairDataset(paths, evaluation_sampling(num_points, max_depth, seed), train=False)
     if limit is not None:
         ds.index = ds.index[:limit]
     return ds

@@ -25,6 +25,7 @@ from egoflow.metric_labels import METRIC_LABELS
 from egoflow.evaluation.harness import Prediction, evaluate, robust_limits
 from egoflow.evaluation.loading import eval_dataset, load_network
 from egoflow.evaluation.suite import baseline_predictor, network_predictor
+from egoflow.data.config import evaluation_max_depth
 
 # matplotlib's tab colours, as in the renders
 BLUE, GREEN, RED, GREY, PURPLE = "#1f77b4", "#2ca02c", "#d62728", "#7f7f7f", "#9467bd"
@@ -34,10 +35,9 @@ BLUE, GREEN, RED, GREY, PURPLE = "#1f77b4", "#2ca02c", "#d62728", "#7f7f7f", "#9
 class ViewOptions:
     data: Path
     out: Path
+    points: Optional[int]               # per cloud, as `egoflow test` samples them; None: every point
+    seed: int                           # of the sampling; the depth cut is `egoflow test`'s
     pairs: int = 2                      # the first pairs of the file
-    points: Optional[int] = 8192        # per cloud, as `egoflow test` samples them; None: every point
-    seed: int = 0
-    max_depth: float = 35.0
     device: str = "cpu"
     iters: Optional[int] = None         # K; None: the model's own
     trust_checkpoint: bool = False
@@ -46,17 +46,19 @@ class ViewOptions:
 def write_views(opts: ViewOptions, checkpoint: Optional[str | Path] = None,
                 baseline: Optional[str] = None) -> list[Path]:
     """Evaluate the first ``opts.pairs`` pairs and write ``view_<pair_id>.html`` for each; return the pages."""
-    dataset = eval_dataset([opts.data], opts.points, opts.max_depth, seed=opts.seed, limit=opts.pairs)
     if baseline is not None:
         name, predictor, source = baseline, baseline_predictor(baseline, opts.seed), f"baseline {baseline}"
+        max_depth = evaluation_max_depth(None)
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
+        max_depth = evaluation_max_depth(loaded.stored, f"{checkpoint}: stored config")
         k = opts.iters if opts.iters is not None else loaded.iters_eval
         name = f"K={k}" if loaded.decomposed else "total"
         predictor, source = network_predictor(loaded, opts.iters), f"{checkpoint} ({name})"
+    dataset = eval_dataset([opts.data], opts.points, max_depth, seed=opts.seed, limit=opts.pairs)
     result = evaluate(name, predictor, dataset, device=opts.device, total=len(dataset), keep=None)
     sampling = "every point" if opts.points is None else f"{opts.points} points per cloud"
-    protocol = f"{opts.data}, {sampling}, seed {opts.seed}, depth below {opts.max_depth:g} m"
+    protocol = f"{opts.data}, {sampling}, seed {opts.seed}, depth below {max_depth:g} m"
     pages = []
     opts.out.mkdir(parents=True, exist_ok=True)
     for row in result.per_pair:

@@ -70,8 +70,9 @@ def markdown(rows: list[AxisError]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from egoflow.data.dataset import PairDataset, SamplingConfig
+    from egoflow.data.dataset import PairDataset, evaluation_sampling
     from egoflow.evaluation.loading import load_network
+    from egoflow.data.config import DataConfig, evaluation_max_depth
 
     parser = argparse.ArgumentParser(prog="python -m egoflow.evaluation.pose_axes", description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", help="a checkpoint path or pretrained:NAME")
@@ -80,8 +81,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--pairs", type=int, default=100, help="the first N pairs of DATA")
     args = parser.parse_args(argv)
 
-    network = load_network(args.checkpoint).network
-    pairs = PairDataset([args.data], SamplingConfig(num_points=args.points), train=False)
+    loaded = load_network(args.checkpoint)
+    network = loaded.network
+    # `egoflow test`'s depth cut (the checkpoint's) and the schema's evaluation seed
+    sampling = evaluation_sampling(args.points, evaluation_max_depth(loaded.stored), DataConfig().eval_seed)
+    pairs = PairDataset([args.data], sampling, train=False)
     count = min(args.pairs, len(pairs))
 
     def predict(pc1: np.ndarray, pc2: np.ndarray) -> np.ndarray:

@@ -25,17 +25,20 @@ from egoflow.prediction_files import write_predictions
 from egoflow.evaluation.harness import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.evaluation.loading import LoadedNetwork, eval_dataset, load_network
 from egoflow.evaluation.step_diagnostics import plot_residual_vs_step, refinement_check
+from egoflow.data.config import evaluation_max_depth
 from egoflow.test_time import AdaptationSettings, adapted_predictor
 
 
 @dataclass
 class TestOptions:
+    """The protocol's points and seed are given (the command line's defaults are the run schema's
+    ``data.eval_num_points`` and ``data.eval_seed``); its depth cut is the checkpoint's
+    (:func:`egoflow.data.config.evaluation_max_depth`)."""
+
     data: Sequence[Path]
     out: Path
-    points: Optional[int] = 8192        # per cloud, pc1 and pc2 drawn independently (the published protocol);
-                                        # None: every point (not the published protocol)
-    seed: int = 0                       # seed of the evaluation sampling: a rerun scores the same points
-    max_depth: float = 35.0
+    points: Optional[int]               # per cloud, pc1 and pc2 drawn independently; None: every point
+    seed: int                           # seed of the evaluation sampling: a rerun scores the same points
     device: str = "cpu"
     limit: Optional[int] = None         # evaluate only the first pairs
     renders: int = 2                    # qualitative pictures of the first pairs
@@ -125,8 +128,10 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     if baseline is not None:
         runs.append((baseline, lambda seed: baseline_predictor(baseline, seed), opts.out, None))
         source_of = lambda seed: _baseline_source(baseline, seed)  # noqa: E731
+        max_depth = evaluation_max_depth(None)
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
+        max_depth = evaluation_max_depth(loaded.stored, f"{checkpoint}: stored config")
         default_k = loaded.iters_eval
         if opts.refine_pose is not None and not loaded.decomposed:
             raise PoseRefinementError(f"{checkpoint}: a total-flow model predicts no ego-motion for "
@@ -145,7 +150,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     seeds = [opts.seed + i for i in range(repeats)]
     draws, first = [], None  # draws[i][j]: run j on seed i
     for seed in seeds:
-        dataset = eval_dataset(opts.data, opts.points, opts.max_depth, seed=seed, limit=opts.limit)
+        dataset = eval_dataset(opts.data, opts.points, max_depth, seed=seed, limit=opts.limit)
         first = dataset if first is None else first
         draws.append([evaluate(name, predictor(seed), dataset, device=opts.device, total=len(dataset),
                                keep=None if opts.save_predictions else opts.renders)
@@ -162,9 +167,10 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
             out_dir = stage / out_dir.relative_to(opts.out)
             for seed, draw in zip(seeds, draws):
                 _write_draw(draw[j], out_dir if repeats == 1 else out_dir / f"seed{seed}", opts,
-                            {**source_of(seed), **_protocol(opts, seed), "iters": k})
+                            {**source_of(seed), **_protocol(opts, seed, max_depth), "iters": k})
             if repeats > 1:
-                write_result(results[j], out_dir, extra={**source_of(opts.seed), **_protocol(opts, opts.seed),
+                write_result(results[j], out_dir, extra={**source_of(opts.seed),
+                                                         **_protocol(opts, opts.seed, max_depth),
                                                          "repeats": repeats, "iters": k})
         plot_error_histogram(results, stage / "epe3d_histogram.png")
         steps = {r.name: r.steps for r in results if r.steps}
@@ -172,15 +178,15 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
             plot_residual_vs_step(steps, stage / "residual_vs_step.png")
         if check is not None:
             write_atomic(stage / "refinement_check.json", json.dumps({**source_of(opts.seed),
-                                                                     **_protocol(opts, opts.seed), **check},
+                                                                     **_protocol(opts, opts.seed, max_depth), **check},
                                                                     indent=2).encode())
     return results
 
 
-def _protocol(opts: TestOptions, seed: int) -> dict:
+def _protocol(opts: TestOptions, seed: int, max_depth: float) -> dict:
     """The protocol travels with the numbers: a rerun with these settings scores the same points."""
     return {"data": [str(p) for p in opts.data], "points": "all" if opts.points is None else opts.points,
-            "seed": seed, "max_depth": opts.max_depth, "limit": opts.limit,
+            "seed": seed, "max_depth": max_depth, "limit": opts.limit,
             "sampling": "pc1 and pc2 drawn independently" if opts.points is not None else "every point"}
 
 

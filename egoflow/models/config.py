@@ -3,17 +3,19 @@
 One row per lattice scale (finest first) gives the scale factor, the DownBCL widths, the UpBCL
 widths and, where the scale has a correlation, the CorrBCL widths. The networks are built by
 iterating over these rows, and :mod:`egoflow.models.published_layout` derives from the same table
-the reference's state-dict names and shapes (for checkpoint import and its checks).
+the reference's state-dict names and shapes (for checkpoint import and its checks). The validated table
+is frozen and is itself what the networks read: one type per section, so a default exists once.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import copy
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-from pydantic import Field, PositiveFloat, PositiveInt, model_validator
+from pydantic import Field, PositiveFloat, PositiveInt, field_validator, model_validator
 
+from egoflow_base.errors import ConfigError
 from egoflow_base.presets import deep_merge, load_preset, preset_source
 from egoflow_base.schema import StrictModel, problem, validate
 
@@ -27,26 +29,44 @@ Variant = Literal["total", "decomposed"]
 # elsewhere; "hashed" (CPU only) or "sorted" everywhere. Every choice builds the same lattice.
 LatticeTables = Literal["auto", "hashed", "sorted"]
 
-
-@dataclass(frozen=True)
-class CorrWidths:
-    patch: tuple[int, ...]       # patch-correlation convs (first contracts the patch taps)
-    out: tuple[int, ...]         # displacement filtering convs (first contracts the displacement taps)
-
-
-@dataclass(frozen=True)
-class ScaleRow:
-    factor: float                         # lattice scale factor (reference scales_filter_map)
-    down: tuple[int, ...]                 # DownBCL widths
-    up: tuple[int, ...] = ()              # UpBCL widths (HPLFlowNet only)
-    corr: Optional[CorrWidths] = None     # CorrBCL at this scale, if any
+Widths = Annotated[tuple[PositiveInt, ...], Field(min_length=1)]
+# Pose refinement steps K: the paper evaluates up to 30; each step is a network pass, so a typo such as
+# 100000000 would run for days. Every K (config, `fit`/`test`/`predict --iters`, the API) is held to this.
+MAX_ITERS = 100
+Iters = Annotated[int, Field(ge=1, le=MAX_ITERS)]
 
 
-@dataclass(frozen=True)
-class FlowNetWidths:
-    point_mlp: tuple[int, ...]            # per-point 1x1 convs on the raw coordinates
-    scales: tuple[ScaleRow, ...]
-    head: tuple[int, ...]                 # per-point layers after the last UpBCL, before the 3 outputs
+class CorrWidths(StrictModel):
+    patch: Widths        # patch-correlation convs (first contracts the patch taps)
+    out: Widths          # displacement filtering convs (first contracts the displacement taps)
+
+
+class ScaleRow(StrictModel):
+    factor: PositiveFloat                     # lattice scale factor (reference scales_filter_map)
+    down: Widths                              # DownBCL widths
+    up: tuple[PositiveInt, ...] = ()          # UpBCL widths; [], null or absent where the scale has none (pose)
+    corr: Optional[CorrWidths] = None         # CorrBCL at this scale, if any
+
+    @field_validator("up", mode="before")
+    @classmethod
+    def _none_is_empty(cls, value: Any) -> Any:
+        return () if value is None else value
+
+
+class FlowNetWidths(StrictModel):
+    point_mlp: Widths                     # per-point 1x1 convs on the raw coordinates
+    scales: Annotated[tuple[ScaleRow, ...], Field(min_length=1)]
+    head: Widths                          # per-point layers after the last UpBCL, before the 3 outputs
+
+    @model_validator(mode="after")
+    def _check(self) -> "FlowNetWidths":
+        factors = [r.factor for r in self.scales]
+        if any(b >= a for a, b in zip(factors, factors[1:])):
+            raise problem("scales", f"factors must decrease from fine to coarse, got {factors}")
+        for i, row in enumerate(self.scales):
+            if not row.up:
+                raise problem(f"scales[{i}].up", "every HPLFlowNet scale needs UpBCL widths")
+        return self
 
     def down_in(self, s: int) -> int:
         prev = self.point_mlp[-1] if s == 0 else self.scales[s - 1].down[-1]
@@ -69,13 +89,21 @@ class FlowNetWidths:
         return channels
 
 
-@dataclass(frozen=True)
-class PoseNetWidths:
-    point_mlp: tuple[int, ...]
-    scales: tuple[ScaleRow, ...]          # DownBCL per scale; a CorrBCL at the last one
-    fc: tuple[int, ...]                   # hidden fully-connected widths (ReLU + dropout after each)
-    dropout: float
-    pooling: str = "mean"                 # "mean" (the paper) or "moments" (egoflow.models.posenet)
+class PoseNetWidths(StrictModel):
+    point_mlp: Widths
+    scales: Annotated[tuple[ScaleRow, ...], Field(min_length=1)]   # DownBCL per scale; a CorrBCL at the last
+    fc: Widths                            # hidden fully-connected widths (ReLU + dropout after each)
+    dropout: Annotated[float, Field(ge=0, lt=1)] = 0.5
+    pooling: Literal["mean", "moments"] = "mean"   # "mean" (the paper) or "moments" (egoflow.models.posenet)
+
+    @model_validator(mode="after")
+    def _check(self) -> "PoseNetWidths":
+        if self.scales[-1].corr is None or any(r.corr for r in self.scales[:-1]):
+            raise problem("scales", "the pose network needs a correlation at its last scale and only there")
+        for i, row in enumerate(self.scales):
+            if row.up:
+                raise problem(f"scales[{i}].up", "the pose network has no UpBCL")
+        return self
 
     def down_in(self, s: int) -> int:
         prev = self.point_mlp[-1] if s == 0 else self.scales[s - 1].down[-1]
@@ -88,21 +116,33 @@ class PoseNetWidths:
         return channels * (1 + POOLING_MOMENTS) if self.pooling == "moments" else channels
 
 
-@dataclass(frozen=True)
-class ModelConfig:
-    name: str
-    variant: Variant
-    iters_train: int
-    iters_eval: int
-    lattice_mode: str
+class ModelConfig(StrictModel):
+    """A model preset (configs/model/*.yaml), validated and frozen: variant, refinement steps, lattice mode and
+    every width. The networks are built from it as it is."""
+
+    name: str = "custom"
+    variant: Variant = "decomposed"
+    iters_train: Iters = 1
+    iters_eval: Iters = 1
+    lattice_mode: Literal["exact", "reference"] = "exact"
     flow: FlowNetWidths
     pose: Optional[PoseNetWidths] = None
     lattice_tables: LatticeTables = "auto"
 
+    @model_validator(mode="after")
+    def _check(self) -> "ModelConfig":
+        if self.pose is not None:
+            factors = [r.factor for r in self.flow.scales]
+            if [r.factor for r in self.pose.scales] != factors[:len(self.pose.scales)]:
+                raise problem("pose.scales", "factors must be the first scales of flow.scales (one lattice serves both)")
+        if self.variant == "decomposed" and self.pose is None:
+            raise problem("pose", "variant 'decomposed' needs a 'pose' section")
+        return self
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (lists, no tuples: what a checkpoint stores); :func:`load_model_config`
         turns it back into an equal config."""
-        return _plain(asdict(self))
+        return _plain(self.model_dump())
 
     @property
     def scale_factors(self) -> tuple[float, ...]:
@@ -115,103 +155,6 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     return value
-
-
-# --- the validated model table (a model preset YAML) --------------------------------------------------
-
-Widths = Annotated[list[PositiveInt], Field(min_length=1)]
-# Pose refinement steps K: the paper evaluates up to 30; each step is a network pass, so a typo such as
-# 100000000 would run for days. Every K (config, `fit`/`test`/`predict --iters`, the API) is held to this.
-MAX_ITERS = 100
-Iters = Annotated[int, Field(ge=1, le=MAX_ITERS)]
-
-
-class CorrTable(StrictModel):
-    patch: Widths        # patch-correlation convs
-    out: Widths          # displacement filtering convs
-
-    def widths(self) -> CorrWidths:
-        return CorrWidths(tuple(self.patch), tuple(self.out))
-
-
-class ScaleTableRow(StrictModel):
-    factor: PositiveFloat
-    down: Widths
-    up: Optional[list[PositiveInt]] = None     # [] or absent where the scale has none (the pose network)
-    corr: Optional[CorrTable] = None
-
-    def widths(self) -> ScaleRow:
-        return ScaleRow(float(self.factor), tuple(self.down), tuple(self.up or ()),
-                        self.corr.widths() if self.corr else None)
-
-
-class FlowTable(StrictModel):
-    point_mlp: Widths
-    scales: Annotated[list[ScaleTableRow], Field(min_length=1)]
-    head: Widths
-
-    @model_validator(mode="after")
-    def _check(self) -> "FlowTable":
-        factors = [r.factor for r in self.scales]
-        if any(b >= a for a, b in zip(factors, factors[1:])):
-            raise problem("scales", f"factors must decrease from fine to coarse, got {factors}")
-        for i, row in enumerate(self.scales):
-            if not row.up:
-                raise problem(f"scales[{i}].up", "every HPLFlowNet scale needs UpBCL widths")
-        return self
-
-    def widths(self) -> FlowNetWidths:
-        return FlowNetWidths(tuple(self.point_mlp), tuple(r.widths() for r in self.scales), tuple(self.head))
-
-
-class PoseTable(StrictModel):
-    point_mlp: Widths
-    scales: Annotated[list[ScaleTableRow], Field(min_length=1)]
-    fc: Widths
-    dropout: Annotated[float, Field(ge=0, lt=1)] = 0.5
-    pooling: Literal["mean", "moments"] = "mean"
-
-    @model_validator(mode="after")
-    def _check(self) -> "PoseTable":
-        if self.scales[-1].corr is None or any(r.corr for r in self.scales[:-1]):
-            raise problem("scales", "the pose network needs a correlation at its last scale and only there")
-        for i, row in enumerate(self.scales):
-            if row.up:
-                raise problem(f"scales[{i}].up", "the pose network has no UpBCL")
-        return self
-
-    def widths(self) -> PoseNetWidths:
-        return PoseNetWidths(tuple(self.point_mlp), tuple(r.widths() for r in self.scales), tuple(self.fc),
-                             float(self.dropout), self.pooling)
-
-
-class ModelTable(StrictModel):
-    """A model preset (configs/model/*.yaml): variant, refinement steps, lattice mode and every width."""
-
-    name: str = "custom"
-    variant: Variant = "decomposed"
-    iters_train: Iters = 1
-    iters_eval: Iters = 1
-    lattice_mode: Literal["exact", "reference"] = "exact"
-    lattice_tables: LatticeTables = "auto"
-    flow: FlowTable
-    pose: Optional[PoseTable] = None
-
-    @model_validator(mode="after")
-    def _check(self) -> "ModelTable":
-        if self.pose is not None:
-            factors = [r.factor for r in self.flow.scales]
-            if [r.factor for r in self.pose.scales] != factors[:len(self.pose.scales)]:
-                raise problem("pose.scales", "factors must be the first scales of flow.scales (one lattice serves both)")
-        if self.variant == "decomposed" and self.pose is None:
-            raise problem("pose", "variant 'decomposed' needs a 'pose' section")
-        return self
-
-    def widths(self) -> ModelConfig:
-        """The frozen tables the networks are built from."""
-        return ModelConfig(name=self.name, variant=self.variant, iters_train=self.iters_train,
-                           iters_eval=self.iters_eval, lattice_mode=self.lattice_mode, flow=self.flow.widths(),
-                           pose=self.pose.widths() if self.pose else None, lattice_tables=self.lattice_tables)
 
 
 def load_model_config(name_or_path: str | dict, *, where: str | None = None, root: str = "",
@@ -228,4 +171,34 @@ def load_model_config(name_or_path: str | dict, *, where: str | None = None, roo
         raw, label = load_preset("model", name_or_path), preset_source("model", name_or_path)
         name = Path(str(name_or_path)).stem
     raw = deep_merge({"name": name} | raw, {k: v for k, v in overrides.items() if v is not None})
-    return validate(ModelTable, raw, label if where is None else where, root).widths()
+    where = label if where is None else where
+    return validate(ModelConfig, with_scale_factors(raw, where, root), where, root)
+
+
+def with_scale_factors(raw: dict, where: str, root: str = "") -> dict:
+    """``raw`` with every scale's factor written out: a flow row without one takes the factor of its scale in
+    the lattice preset that ``lattice:`` names (configs/lattice), and a pose row the factor of its flow row
+    (one lattice serves both networks), so the presets give each factor once; a row's own factor stays. A
+    stored or resolved table (every factor given, no ``lattice:``) passes unchanged."""
+    raw = copy.deepcopy(raw)
+    lattice = raw.pop("lattice", None)
+    flow = raw.get("flow") if isinstance(raw.get("flow"), dict) else {}
+    rows = flow.get("scales") if isinstance(flow.get("scales"), list) else []
+    at = f"{root}.flow.scales" if root else "flow.scales"
+    if lattice is not None:
+        if not isinstance(lattice, str):
+            raise ConfigError(f"{where}: {root + '.' if root else ''}lattice: expected a lattice preset name or "
+                              f"a YAML path, got {lattice!r}")
+        scales = load_preset("lattice", lattice).get("scales")
+        source = preset_source("lattice", lattice)
+        if not isinstance(scales, list) or len(scales) != len(rows):
+            raise ConfigError(f"{where}: {at}: {len(rows)} scales, but {source} lists "
+                              f"{len(scales) if isinstance(scales, list) else 'no'} scales")
+        for row, scale in zip(rows, scales):
+            if isinstance(row, dict) and isinstance(scale, dict):
+                row.setdefault("factor", scale.get("scale_factor"))
+    pose = raw.get("pose") if isinstance(raw.get("pose"), dict) else {}
+    for row, flow_row in zip(pose.get("scales") or (), rows):
+        if isinstance(row, dict) and isinstance(flow_row, dict) and "factor" in flow_row:
+            row.setdefault("factor", flow_row["factor"])
+    return raw

@@ -1,11 +1,14 @@
-"""The run configuration: its typed schema (the one place of the defaults) and its resolution.
+"""The run configuration: its typed schema (with the model table of egoflow.models.config, the one place of
+the defaults) and its resolution.
 
 ``egoflow fit`` resolves, in order: the defaults below, an experiment config (a recipe's or a study
 row's name, see egoflow_base.presets, or a YAML path), then the command-line options; nested mappings merge key by
 key. The result is a plain nested dict of builtin types with every default filled (``model`` resolved
 into the full width table), so it is written to ``RUN/config.yaml``, stored in checkpoints and read back
-with ``torch.load(weights_only=True)``. ``configs/train/default.yaml`` mirrors the defaults for reading;
-a test keeps it equal to :class:`RunConfig`.
+with ``torch.load(weights_only=True)``. The code reads it back as the frozen objects below
+(:func:`run_settings`); the types it feeds (egoflow.data's sampling and augmentation) hold no defaults of
+their own, and tests/test_config.py keeps it that way. The ``data`` section's schema is
+egoflow.data.config (below training, so evaluation and the API read it without training).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Pos
 from egoflow_base.errors import ConfigError
 from egoflow_base.presets import deep_merge, load_preset, preset_source
 from egoflow_base.schema import Seed, StrictModel, problem, validate
+from egoflow.data.config import DataConfig
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
 
@@ -45,6 +49,8 @@ class LossWeightOverrides(StrictModel):
 
 
 class LrDecay(StrictModel):
+    """The paper's schedule: constant for ``start_epoch`` epochs, then x``factor`` every ``every_epochs``."""
+
     start_epoch: NonNegativeInt = 85
     every_epochs: PositiveInt = 35
     factor: Fraction = 0.7
@@ -53,10 +59,10 @@ class LrDecay(StrictModel):
 class RefineConfig(StrictModel):
     """How the K pose-refinement steps are trained."""
 
-    supervise: Literal["final", "every_step"] = "final"
-    step_weights: Literal["uniform", "increasing"] = "uniform"
+    supervise: Literal["final", "every_step"] = "final"   # the rigid loss on the last step's pose, or on each's
+    step_weights: Literal["uniform", "increasing"] = "uniform"   # every_step only
     gamma: Fraction = 0.8                    # increasing: step i of K weighs gamma**(K - i)
-    detach_between_steps: bool = False
+    detach_between_steps: bool = False       # no gradient from one step's pose into the next step
     lattice_gradient: bool = False            # the moved cloud's lattice keeps the graph of its positions
     random_iters: Optional[list[int]] = None  # [lo, hi]: K drawn per training step from lo..hi
 
@@ -73,18 +79,21 @@ class RefineConfig(StrictModel):
 
 
 class TrainConfig(StrictModel):
-    mode: Literal["full", "hybrid", "self"] = "hybrid"
-    loss_weights: LossWeightOverrides = LossWeightOverrides()
-    lr: PositiveFloat = 1.0e-4
+    """The paper's training (§4 "Implementation details", appendix A)."""
+
+    mode: Literal["full", "hybrid", "self"] = "hybrid"   # the loss weights of docs/DESIGN.md's table
+    loss_weights: LossWeightOverrides = LossWeightOverrides()   # e.g. {forward_backward: 0.5}
+    lr: PositiveFloat = 1.0e-4                # Adam
     lr_decay: LrDecay = LrDecay()
     epochs: PositiveInt = 85
-    max_steps: int = -1
-    batch_size: PositiveInt = 1
+    max_steps: int = -1                       # > 0: stop after that many optimiser steps instead
+    batch_size: PositiveInt = 1               # the paper trained at batch size 1
     seed: Seed = 0
     precision: Precision = "32-true"
-    gradient_clip: Optional[PositiveFloat] = None
-    divergence_factor: Optional[Annotated[float, Field(gt=1)]] = 10.0   # null: no divergence guard
-    pose_init: Literal["zero", "xavier"] = "zero"
+    gradient_clip: Optional[PositiveFloat] = None   # e.g. 10.0 to clip the gradient norm
+    # stop when the running mean of the loss exceeds this multiple of its lowest; null: never
+    divergence_factor: Optional[Annotated[float, Field(gt=1)]] = 10.0
+    pose_init: Literal["zero", "xavier"] = "zero"   # zero: the pose regressor's last layer starts at zero
     refine: RefineConfig = RefineConfig()
     val_every_epochs: PositiveInt = 1
     log_every_steps: PositiveInt = 10
@@ -103,40 +112,9 @@ class TrainConfig(StrictModel):
         return self
 
 
-class AugmentSchema(StrictModel):
-    """HPLFlowNet's augmentation (egoflow.data.augment.AugmentConfig)."""
-
-    rotation_deg: NonNegativeFloat = 10.0
-    shift: NonNegativeFloat = 1.0
-    scale_low: PositiveFloat = 0.95
-    scale_high: PositiveFloat = 1.05
-    pc2_shift: NonNegativeFloat = 0.3
-    jitter_sigma: NonNegativeFloat = 0.01
-    jitter_clip: NonNegativeFloat = 0.0
-
-    @model_validator(mode="after")
-    def _check(self) -> "AugmentSchema":
-        if self.scale_low > self.scale_high:
-            raise problem("scale_low", f"must not exceed scale_high ({self.scale_low} > {self.scale_high})")
-        return self
-
-
-# Training draws num_points per cloud, repeating points of a smaller cloud so that batches stack: a typo such
-# as 1000000000 would fill memory before the first step. The paper trains on 8192; a whole frame holds ~300k.
-MAX_TRAIN_POINTS = 2 ** 20
-
-
-class DataConfig(StrictModel):
-    num_points: Annotated[int, Field(gt=0, le=MAX_TRAIN_POINTS)] = 8192
-    eval_num_points: Optional[PositiveInt] = 8192
-    eval_seed: Seed = 0
-    max_depth: PositiveFloat = 35.0
-    stride: PositiveInt = 4
-    num_workers: NonNegativeInt = 2
-    augment: Optional[AugmentSchema] = AugmentSchema()   # null: no augmentation
-
-
 class RunConfig(StrictModel):
+    """The whole run; its plain form (:func:`validate_run_config`) is what run folders and checkpoints store."""
+
     train: TrainConfig = TrainConfig()
     data: DataConfig = DataConfig()
     # A model preset name or YAML path, {preset: NAME, <top-level overrides>}, or a full width table.
@@ -169,6 +147,12 @@ def validate_run_config(raw: dict, where: str = "config", model_overrides: Optio
     clean = {k: v for k, v in (model_overrides or {}).items() if v is not None}
     return {"train": run.train.model_dump(), "data": run.data.model_dump(),
             "model": _resolve_model(run.model, clean, where)}
+
+
+def run_settings(config: dict) -> RunConfig:
+    """A resolved configuration (the plain data that run folders and checkpoints store) as the frozen schema
+    objects the code reads: typed values, so no consumer re-casts or re-defaults them."""
+    return RunConfig.model_validate(config)
 
 
 def resolve_run_config(config_file: Optional[str | Path] = None, *, train: Optional[dict] = None,

@@ -17,7 +17,7 @@ from typing import Optional
 
 from data_prep.io.files import write_atomic
 from egoflow.precision import INFERENCE_PRECISIONS
-from egoflow.training.config import resolve_run_config, validate_run_config
+from egoflow.training.config import resolve_run_config, run_settings, validate_run_config
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
 from egoflow.evaluation.suite import baseline_predictor, network_predictor
@@ -85,17 +85,17 @@ def run_learning_check(config: dict, data: Path, out_dir: Path, batches: int, tr
                              num_nodes=trainer.num_nodes, extra={**trainer.extra, "overfit_batches": batches})
     checkpoint = fit(cfg, [data], [], out_dir, options, overwrite=overwrite, resumable=False)
     loaded = load_network(checkpoint)
-    pairs = batches * int(cfg["train"]["batch_size"])
-    dataset = eval_dataset([data], cfg["data"]["num_points"], float(cfg["data"]["max_depth"]),
-                           seed=int(cfg["data"]["eval_seed"]), limit=pairs)
+    run = run_settings(cfg)
+    pairs = batches * run.train.batch_size
+    dataset = eval_dataset([data], run.data.num_points, run.data.max_depth, seed=run.data.eval_seed, limit=pairs)
     # scored as trained: under the run's autocast, if any (a 64-true run's checkpoint loads as float32)
-    scoring = cfg["train"]["precision"] if cfg["train"]["precision"] in INFERENCE_PRECISIONS else "32-true"
+    scoring = run.train.precision if run.train.precision in INFERENCE_PRECISIONS else "32-true"
     trained = evaluate("trained", network_predictor(loaded, None, scoring), dataset, progress=False).means
     zero = evaluate("zero motion", baseline_predictor("zero"), dataset, progress=False).means
     rigid = tuple(m for m in ("ROE", "RLE") if m in trained and loaded.decomposed)
     result = LearningCheckResult(pairs=len(dataset), zero=zero, trained=trained, checked=rigid or ("EPE3D",),
                                  threshold=threshold, checkpoint=checkpoint)
-    summary = {"pairs": result.pairs, "steps": int(cfg["train"]["max_steps"]), "threshold": threshold,
+    summary = {"pairs": result.pairs, "steps": run.train.max_steps, "threshold": threshold,
                "checked": list(result.checked), "passed": result.passed, "zero_motion": zero, "trained": trained,
                "ratio": {m: result.ratio(m) for m in ("EPE3D", "ROE", "RLE") if m in trained}}
     write_atomic(out_dir / "learning_check.json", json.dumps(summary, indent=2).encode())

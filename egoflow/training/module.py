@@ -15,6 +15,7 @@ from egoflow_base.errors import EgoflowError
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
 from egoflow.precision import float32_region
+from egoflow.training.config import run_settings
 
 
 class NonFiniteLossError(EgoflowError, RuntimeError):
@@ -68,30 +69,31 @@ class EgoFlowModule(L.LightningModule):
 
         self.config = config
         self.model = build_model(config["model"])
-        train = config["train"]
-        self.weights = losses.LossWeights(**{**vars(losses.MODE_WEIGHTS[train["mode"]]),
-                                             **train["loss_weights"]})
+        train = run_settings(config).train
+        self.weights = losses.LossWeights(**{**vars(losses.MODE_WEIGHTS[train.mode]),
+                                             **train.loss_weights.model_dump()})
         self.decomposed = config["model"]["variant"] != "total"
-        self.refine = train["refine"]
-        self.divergence = DivergenceGuard(train["divergence_factor"])
+        self.refine = train.refine
+        self.mode, self.seed = train.mode, train.seed
+        self.divergence = DivergenceGuard(train.divergence_factor)
         if self.decomposed:
-            init_pose_net(self.model.pose_net, train["pose_init"])
+            init_pose_net(self.model.pose_net, train.pose_init)
 
     # --- forward -------------------------------------------------------------------------------
     def forward(self, pc1: Tensor, pc2: Tensor, iters: Optional[int] = None, **reuse):
         """``reuse``: ``keep_source`` / ``target`` of :meth:`EgoFlowNet.forward` (the cycle's two passes)."""
-        detach = self.training and bool(self.refine["detach_between_steps"])
-        lattice_gradient = self.training and bool(self.refine["lattice_gradient"])
+        detach = self.training and self.refine.detach_between_steps
+        lattice_gradient = self.training and self.refine.lattice_gradient
         return self.model(pc1, pc2, iters=iters, detach_between_steps=detach, lattice_gradient=lattice_gradient,
                           **reuse)
 
     def training_iterations(self) -> Optional[int]:
         """K_t of this batch: the config's ``iters_train``, or a draw from ``refine.random_iters`` so the step
         map cannot count steps. Seeded by (seed, step), so every DDP rank draws the same K."""
-        bounds = self.refine["random_iters"]
+        bounds = self.refine.random_iters
         if not bounds or not self.training:
             return None
-        return draw_iterations(bounds, int(self.config["train"]["seed"]), self.global_step)
+        return draw_iterations(bounds, self.seed, self.global_step)
 
     # --- losses --------------------------------------------------------------------------------
     def loss_terms(self, batch: dict, w: Optional[losses.LossWeights] = None) -> dict[str, Tensor]:
@@ -100,7 +102,7 @@ class EgoFlowModule(L.LightningModule):
         w = w or self.weights
         if w.supervised and not bool(batch["has_flow"].all()):
             missing = [p for p, f in zip(batch["pair_id"], batch["has_flow"]) if not f]
-            raise UnlabelledDataError(f"mode {self.config['train']['mode']!r} needs ground-truth flow, but pairs "
+            raise UnlabelledDataError(f"mode {self.mode!r} needs ground-truth flow, but pairs "
                                       f"{missing} have none: train unlabelled data with --mode self")
         iters = self.training_iterations()
         # The cycle's second pass targets pc1, unmoved: the first pass keeps its lattice and pose features.
@@ -132,9 +134,9 @@ class EgoFlowModule(L.LightningModule):
         if self.decomposed and has_pose and w.rigid > 0:
             euler_gt = geometry.matrix_to_euler(batch["pose"][:, :3, :3])
             t_gt = batch["pose"][:, :3, 3]
-            if self.refine["supervise"] == "every_step" and out.iteration_poses:
-                weights = losses.refinement_step_weights(len(out.iteration_poses), self.refine["step_weights"],
-                                                         float(self.refine["gamma"]))
+            if self.refine.supervise == "every_step" and out.iteration_poses:
+                weights = losses.refinement_step_weights(len(out.iteration_poses), self.refine.step_weights,
+                                                         self.refine.gamma)
                 terms["rigid"] = losses.every_step_rigid_loss(out.iteration_poses, euler_gt, t_gt, w.rotation,
                                                               weights)
             else:
@@ -207,18 +209,17 @@ class EgoFlowModule(L.LightningModule):
 
     # --- optimisation --------------------------------------------------------------------------
     def configure_optimizers(self):
-        train = self.config["train"]
-        optimizer = torch.optim.Adam(self.parameters(), lr=float(train["lr"]))
-        decay = train["lr_decay"]
-        start, every, factor = int(decay["start_epoch"]), int(decay["every_epochs"]), float(decay["factor"])
+        train = run_settings(self.config).train
+        optimizer = torch.optim.Adam(self.parameters(), lr=train.lr)
+        decay = train.lr_decay
         scheduler = torch.optim.lr_scheduler.LambdaLR(
-            optimizer, lambda epoch: step_decay_factor(epoch, start, every, factor))
+            optimizer, lambda epoch: step_decay_factor(epoch, decay.start_epoch, decay.every_epochs, decay.factor))
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
 
 
 def draw_iterations(bounds, seed: int, step: int) -> int:
     """K_t in [lo, hi] for optimiser step ``step``: a function of (seed, step) only."""
-    lo, hi = int(bounds[0]), int(bounds[1])
+    lo, hi = bounds
     return random.Random(seed * 1_000_003 + step).randint(lo, hi)
 
 

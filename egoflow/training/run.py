@@ -24,10 +24,9 @@ from data_prep.io.files import write_atomic
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.data.datamodule import PairDataModule
-from egoflow.data.dataset import PairDataset, SamplingConfig, UnlabelledDataError
-from egoflow.data.augment import AugmentConfig
+from egoflow.data.dataset import PairDataset, SamplingConfig, UnlabelledDataError, evaluation_sampling
 from egoflow.precision import accelerator_device_type, check_precision
-from egoflow.training.config import stored_run_config
+from egoflow.training.config import run_settings, stored_run_config
 from egoflow.training.module import EgoFlowModule
 from egoflow.training.run_folder import RunFolder
 
@@ -44,17 +43,14 @@ class TrainerOptions:
 
 
 def sampling_configs(config: dict) -> tuple[SamplingConfig, SamplingConfig]:
-    data, train = config["data"], config["train"]
+    run = run_settings(config)
+    data = run.data
     # The paper omits non-rigid augmentation (scaling) for the decomposed model in every mode: its
     # ego-motion must stay a rigid motion; total-flow models keep HPLFlowNet's scaling.
-    decomposed = config["model"]["variant"] == "decomposed"
-    augment = AugmentConfig(**data["augment"]) if data["augment"] is not None else None
-    max_depth = float(data["max_depth"])
-    train_cfg = SamplingConfig(num_points=data["num_points"], stride=int(data["stride"]), augment=augment,
-                               keep_rigid=decomposed, max_depth=max_depth, seed=int(train["seed"]))
-    eval_cfg = SamplingConfig(num_points=data["eval_num_points"], max_depth=max_depth,
-                              seed=int(data["eval_seed"]))
-    return train_cfg, eval_cfg
+    decomposed = run.model["variant"] == "decomposed"
+    train_cfg = SamplingConfig(num_points=data.num_points, max_depth=data.max_depth, stride=data.stride,
+                               augment=data.augment, keep_rigid=decomposed, seed=run.train.seed)
+    return train_cfg, evaluation_sampling(data.eval_num_points, data.max_depth, data.eval_seed)
 
 
 def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path, trainer: TrainerOptions,
@@ -71,8 +67,9 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     offers ``--resume``, so that a refusal names only the options it has."""
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
 
-    t = config["train"]
-    check_precision(t["precision"], accelerator_device_type(trainer.accelerator))
+    run = run_settings(config)  # (record_init below writes train.init into the stored form only)
+    t = run.train
+    check_precision(t.precision, accelerator_device_type(trainer.accelerator))
     # DDP starts the other ranks by running this command again: only the first process owns the folder
     folder = RunFolder(out_dir, resume=resume, overwrite=overwrite, resumable=resumable) if _launching_process() \
         else None
@@ -81,13 +78,13 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
         for stale in folder.stale if notice is not None else ():
             notice(f"{stale}: left by an earlier run that was killed while replacing its run (its old "
                    "entries); kept: delete it once you do not need it")
-    L.seed_everything(int(t["seed"]), workers=True, verbose=False)
+    L.seed_everything(t.seed, workers=True, verbose=False)
 
     train_sampling, eval_sampling = sampling_configs(config)
     eval_bs = 1  # the published protocol keeps every point of a cloud with fewer than num_points
     datamodule = PairDataModule(train=train, val=val, train_sampling=train_sampling, eval_sampling=eval_sampling,
-                                batch_size=int(t["batch_size"]), eval_batch_size=eval_bs,
-                                num_workers=int(config["data"]["num_workers"]))
+                                batch_size=t.batch_size, eval_batch_size=eval_bs,
+                                num_workers=run.data.num_workers)
     datamodule.setup("fit")  # opens every file now, so a bad one is named before anything is written
     resumed = load_checkpoint(resume, trust=trust_checkpoint) if resume is not None else None
     if resumed is not None:  # a resumed run's weights are its own; it keeps the record of where they started
@@ -97,12 +94,12 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
         init = record_init(config, init)
     module = EgoFlowModule(config)
     if module.weights.supervised:
-        refuse_unlabelled(datamodule.datasets["train"], t["mode"])
+        refuse_unlabelled(datamodule.datasets["train"], t.mode)
     start_step = 0
     if init is not None:
         load_weights(module, init, trust=trust_checkpoint)
     if resumed is not None:  # refused here, before the run folder is touched (Lightning then reads it again)
-        start_step = check_resumable(module, resumed, resume, int(t["max_steps"]))
+        start_step = check_resumable(module, resumed, resume, t.max_steps)
 
     checkpoints = out_dir / "checkpoints"
     callbacks = [LearningRateMonitor(logging_interval="epoch")]
@@ -128,12 +125,12 @@ def fit(config: dict, train: Sequence[Path], val: Sequence[Path], out_dir: Path,
     if extra.get("enable_progress_bar", True):
         callbacks.append(RichProgressBar())
     pl_trainer = _trainer(
-        trainer, precision=t["precision"], max_epochs=int(t["epochs"]),
-        max_steps=int(t["max_steps"]), gradient_clip_val=t["gradient_clip"],
-        check_val_every_n_epoch=int(t["val_every_epochs"]), log_every_n_steps=int(t["log_every_steps"]),
+        trainer, precision=t.precision, max_epochs=t.epochs, max_steps=t.max_steps,
+        gradient_clip_val=t.gradient_clip, check_val_every_n_epoch=t.val_every_epochs,
+        log_every_n_steps=t.log_every_steps,
         logger=_loggers(out_dir), callbacks=callbacks, default_root_dir=out_dir,
         plugins=[_SafeCheckpointIO(trust_checkpoint)], **extra)
-    refuse_no_batches(datamodule.datasets["train"], train, int(config["data"]["stride"]), int(t["batch_size"]),
+    refuse_no_batches(datamodule.datasets["train"], train, train_sampling.stride, t.batch_size,
                       pl_trainer.world_size)
 
     with folder if folder is not None else nullcontext():
@@ -347,4 +344,3 @@ def trained_module(ckpt: dict, path: str | Path, map_location: str = "cpu") -> E
     check_weights_fit(module, ckpt["state_dict"], path, "the model its stored config describes")
     module.load_state_dict(ckpt["state_dict"])
     return module.eval().to(map_location)
-
