@@ -784,3 +784,18 @@ def test_a_limit_that_leaves_no_pair_names_the_file(posed_pairs, limit):
     with pytest.raises(DataFormatError, match=rf"^{re.escape(str(posed_pairs))}: a limit of {limit} pairs leaves "
                                               "nothing to evaluate$"):
         eval_dataset([posed_pairs], 64, MAX_DEPTH_M, seed=0, limit=limit)
+
+
+@pytest.mark.parametrize("split", ["--data", "--val"])
+@pytest.mark.parametrize("kind", ["NaN pose", "short flow"])
+def test_a_bad_pair_read_in_a_worker_process_is_one_line(posed_pairs, pairs, tmp_path, kind, split):
+    """A DataLoader worker hands its exception on as a traceback's text: the pair's error still reaches the
+    user as its one line, for training and validation pairs."""
+    path, pair, words = _with_bad_pair(posed_pairs, tmp_path, kind, 0)
+    data = ["--data", str(path)] if split == "--data" else ["--data", str(pairs), "--val", str(path)]
+    out = tmp_path / "run"
+    result = runner.invoke(app, FIT + data + ["--workers", "1", "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output and "worker process" not in result.output
+    assert _error_line(result).startswith(f"error: {path}: {pair}{words}")
+    assert not out.exists()

@@ -8,7 +8,8 @@ from typing import Optional, Sequence
 import lightning as L
 from torch.utils.data import DataLoader
 
-from egoflow.data.dataset import PairDataset, SamplingConfig, collate_pairs
+from data_prep.errors import DataFormatError
+from egoflow.data.dataset import WORKER_ERROR, PairDataset, SamplingConfig, collate_pairs
 
 
 class PairDataModule(L.LightningDataModule):
@@ -35,6 +36,12 @@ class PairDataModule(L.LightningDataModule):
             if paths and split not in self.datasets:
                 sampling = self.train_sampling if split == "train" else self.eval_sampling
                 self.datasets[split] = PairDataset(paths, sampling, train=split == "train")
+
+    def on_before_batch_transfer(self, batch, dataloader_idx: int):
+        """A pair a worker process could not read: its one-line error, raised here in the main process."""
+        if isinstance(batch, dict) and WORKER_ERROR in batch:
+            raise DataFormatError(*batch[WORKER_ERROR])
+        return batch
 
     def _loader(self, split: str, batch_size: int, shuffle: bool) -> DataLoader:
         return DataLoader(self.datasets[split], batch_size=batch_size, shuffle=shuffle,

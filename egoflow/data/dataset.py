@@ -18,13 +18,17 @@ from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, get_worker_info
 
 from egoflow_base.errors import EgoflowError
 from data_prep.errors import DataFormatError
 from data_prep.store.reader import PairStore
 from egoflow.data.augment import augment
 from egoflow.data.config import AugmentSchema
+
+
+# The key of a "sample" that is a DataFormatError's (path, problem), read in a DataLoader worker process.
+WORKER_ERROR = "data_error"
 
 
 class UnlabelledDataError(EgoflowError, ValueError):
@@ -89,6 +93,14 @@ class PairDataset(Dataset):
         return torch.Generator().manual_seed(self.cfg.seed * 1_000_003 + i)
 
     def __getitem__(self, i: int) -> dict:
+        if get_worker_info() is None:
+            return self._sample(i)
+        try:
+            return self._sample(i)
+        except DataFormatError as err:  # from a worker, torch would pass it on as a traceback's text alone
+            return {WORKER_ERROR: (err.path, err.problem)}
+
+    def _sample(self, i: int) -> dict:
         store_i, pair_id = self.index[i]
         rec = self.stores[store_i][pair_id]
         g = self._generator(i)
@@ -148,7 +160,11 @@ def draw_indices(n: int, want: Optional[int], g: torch.Generator | None, train: 
 
 
 def collate_pairs(samples: list[dict]) -> dict:
-    """Stack tensors (equal point counts), keep pair ids as a list."""
+    """Stack tensors (equal point counts), keep pair ids as a list; a pair a worker could not read makes the
+    batch that error (raised in the main process by :meth:`PairDataModule.on_before_batch_transfer`)."""
+    failed = next((s for s in samples if WORKER_ERROR in s), None)
+    if failed is not None:
+        return failed
     out = {k: torch.stack([s[k] for s in samples]) for k in samples[0] if k != "pair_id"}
     out["pair_id"] = [s["pair_id"] for s in samples]
     return out
