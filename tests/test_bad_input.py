@@ -649,7 +649,7 @@ def test_a_checkpoint_with_non_finite_weights_is_named_by_every_reader(checkpoin
         assert result.exit_code == 1, (command, result.output)
         line = _error_line(result)
         assert line.startswith(f"error: {broken}: 2 weight tensor(s) hold NaN or infinite values"), (command, line)
-        assert names[0] in line
+        assert names[0].removeprefix("model.") in line  # the network's own name for the tensor, or the module's
     assert not (tmp_path / "t").exists() and not (tmp_path / "p.npz").exists() and not (tmp_path / "run").exists()
 
 
