@@ -1,1 +1,1 @@
-"""The `egoflow` command line: argument parsing only; the work is in data_prep and egoflow."""
+"""The `egoflow` command line: argument parsing only; the work is in egoflow.data_prep and egoflow."""

@@ -8,12 +8,12 @@ from typing import Optional
 import typer
 from typer.core import TyperGroup
 
-from egoflow_base.errors import EgoflowError
-from cli.common import fail
+from egoflow.base.errors import EgoflowError
+from egoflow.cli.common import fail
 from egoflow import __version__
 from egoflow.allocator import keep_freed_memory_if_asked
 
-from cli.commands import (
+from egoflow.cli.commands import (
     bench,
     check_learning,
     demo,

@@ -33,7 +33,7 @@ def fail(message: str, code: int = 1) -> NoReturn:
 
 def command_line() -> str:
     """The full command line, recorded in outputs (`created_by`)."""
-    from cli.outputs import shown
+    from egoflow.cli.outputs import shown
 
     return " ".join(shown(arg) for arg in sys.argv)  # UTF-8 text for any file name
 
@@ -44,7 +44,7 @@ def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:
     if value is None:
         return None
     from egoflow.pretrained import catalogue
-    from egoflow_base.files import file_problem
+    from egoflow.base.files import file_problem
 
     if value.startswith(catalogue.PREFIX):
         try:
@@ -63,7 +63,7 @@ def compression_name(text: Optional[str]) -> Optional[str]:
     """``--compression``: checked by the store's own parser (none, lzf, gzip or gzip1..9, optionally +shuffle)."""
     if text is None:
         return None
-    from data_prep.store.compression import parse_compression
+    from egoflow.data_prep.store.compression import parse_compression
 
     try:
         parse_compression(text)
@@ -101,7 +101,7 @@ def check_config_options(sections: dict[str, dict], option_of_key: dict[str, str
 
     ``sections``: ``{"train" | "data" | "model": {key: value or None}}``; ``option_of_key`` names the options
     that are not their key with dashes (``num_points``: ``--points``)."""
-    from egoflow_base.errors import ConfigError
+    from egoflow.base.errors import ConfigError
     from egoflow.training.config import validate_run_config
 
     for section, values in sections.items():
@@ -119,7 +119,7 @@ def check_config_options(sections: dict[str, dict], option_of_key: dict[str, str
 
 def seed_number(value: Optional[int]) -> Optional[int]:
     """``--seed``: within the range every seed is held to (0 to 2**32 - 1)."""
-    from egoflow_base.schema import MAX_SEED
+    from egoflow.base.schema import MAX_SEED
 
     if value is not None and not 0 <= value <= MAX_SEED:
         raise typer.BadParameter(f"{value}: expected a seed from 0 to {MAX_SEED}")
@@ -188,8 +188,8 @@ def preset(kind: str):
     def check(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
-        from egoflow_base.files import file_problem
-        from egoflow_base.presets import EXPERIMENTS, experiment_name, has_preset, preset_source, unknown_preset
+        from egoflow.base.files import file_problem
+        from egoflow.base.presets import EXPERIMENTS, experiment_name, has_preset, preset_source, unknown_preset
 
         if preset_source(kind, value) == value:  # a path
             problem = file_problem(value)

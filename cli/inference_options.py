@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from cli.choices import PoseRefinement
+from egoflow.cli.choices import PoseRefinement
 
 ADAPT_HELP = ("Test-time self-supervision: fine-tune a copy of the model for STEPS Adam steps on each pair with "
               "the self-supervised losses only (L_nn + L_fb; no ground truth), weights reset for every pair.")

@@ -16,8 +16,8 @@ from typing import Iterable, Optional, Sequence
 
 import typer
 
-from egoflow_base.errors import EgoflowError
-from data_prep.io.files import probe_writable
+from egoflow.base.errors import EgoflowError
+from egoflow.data_prep.io.files import probe_writable
 
 
 class OutputPathError(EgoflowError, OSError):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 
 class DataFormatError(EgoflowError, ValueError):

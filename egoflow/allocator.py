@@ -1,5 +1,5 @@
 """The CLI's option to keep freed CPU memory in a training or evaluation process
-(``EGOFLOW_CPU_ALLOCATOR=keep``; the glibc settings: :mod:`egoflow_base.allocator`).
+(``EGOFLOW_CPU_ALLOCATOR=keep``; the glibc settings: :mod:`egoflow.base.allocator`).
 
 PyTorch's CPU allocator asks malloc for every tensor and frees it at once, and a lattice step
 allocates and drops many tables of 1-10 MB: with glibc's defaults a tiny hybrid K = 5 training step
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 
-from egoflow_base.allocator import keep_freed_memory
+from egoflow.base.allocator import keep_freed_memory
 
 ENV_VARIABLE = "EGOFLOW_CPU_ALLOCATOR"
 # A training step's first-step peak is 0.2-0.5 GiB (docs/performance.md), all freed and reused by the

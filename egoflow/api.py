@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, Optional, Union
 import numpy as np
 import torch
 
-from egoflow_base.errors import EgoflowError
-from egoflow_base.schema import MAX_SEED
-from data_prep.camera import CV_TO_HPL, flip_matrix
-from data_prep.io.point_files import transposed_problem
-from data_prep.store.schema import coordinate_problems
+from egoflow.base.errors import EgoflowError
+from egoflow.base.schema import MAX_SEED
+from egoflow.data_prep.camera import CV_TO_HPL, flip_matrix
+from egoflow.data_prep.io.point_files import transposed_problem
+from egoflow.data_prep.store.schema import coordinate_problems
 from egoflow.models.config import MAX_ITERS
 
 if TYPE_CHECKING:

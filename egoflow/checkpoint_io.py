@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from egoflow_base.errors import EgoflowError
-from egoflow_base.files import file_problem
+from egoflow.base.errors import EgoflowError
+from egoflow.base.files import file_problem
 from egoflow.pretrained import catalogue
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 
 class DeviceError(EgoflowError, ValueError):

@@ -14,8 +14,8 @@ import roma
 import torch
 from torch import Tensor
 
-from data_prep.camera import CV_TO_HPL
-from egoflow_base.errors import EgoflowError
+from egoflow.data_prep.camera import CV_TO_HPL
+from egoflow.base.errors import EgoflowError
 
 # Thresholds of the protocol (metres, pixels and fractions).
 STRICT_EPE, STRICT_REL = 0.05, 0.05
@@ -107,7 +107,7 @@ def optical_flow_2d(pred_2d: Tensor, gt_2d: Tensor) -> dict[str, Tensor]:
 def rotation_error_deg(r_pred: Tensor, r_gt: Tensor) -> Tensor:
     """ROE: geodesic angle between rotations (..., 3, 3), in degrees; the arccos argument is clamped.
 
-    The angle of :func:`data_prep.rigid.rotation_angle_deg` (of ``r_pred.T @ r_gt``), batched on tensors."""
+    The angle of :func:`egoflow.data_prep.rigid.rotation_angle_deg` (of ``r_pred.T @ r_gt``), batched on tensors."""
     return torch.rad2deg(roma.rotmat_geodesic_distance(r_pred.double(), r_gt.double()))
 
 

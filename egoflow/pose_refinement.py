@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 from egoflow.baselines import ICPConfig, icp_pose
 
 class PoseRefinementError(EgoflowError, ValueError):

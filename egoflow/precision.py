@@ -14,7 +14,7 @@ from typing import ContextManager, Optional
 import torch
 from torch import Tensor
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 # Lightning's names of the precisions this model trains in. The ``-true`` half types are absent: they cast
 # the clouds themselves to 16 bits, too coarse for the lattice positions.

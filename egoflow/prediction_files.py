@@ -54,14 +54,14 @@ def write_prediction(out: Path, cloud: np.ndarray, result, *, name: str, pair_id
         write_prediction_pairs(name, [(pair_id, cloud, result.flow, result.pose if result.decomposed else None)],
                                out, frame=result.frame)
     elif suffix == ".ply":
-        from data_prep.io.point_files import write_ply
+        from egoflow.data_prep.io.point_files import write_ply
 
         properties = {f"{kind}_{axis}": values[:, i] for kind, values in
                       (("flow", result.flow), ("ego_flow", result.ego_flow), ("nonrigid_flow", result.nonrigid_flow))
                       for i, axis in enumerate("xyz")}
         write_ply(out, cloud, properties, colours=magnitude_colours(result.flow))
     else:
-        from data_prep.io.files import write_atomic
+        from egoflow.data_prep.io.files import write_atomic
 
         buffer = io.BytesIO()
         np.savez(buffer, flow=result.flow, ego_flow=result.ego_flow, nonrigid_flow=result.nonrigid_flow,

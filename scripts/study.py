@@ -12,7 +12,7 @@ or learning checks. A RUN is ``ROW`` or ``ROW-seedN`` (the row's config at seed 
 A fit that finished leaves ``OUT/RUN/trained``; one that did not goes on with ``--resume`` from its last
 checkpoint. An evaluation is done once its folder holds its ``done`` file (``metrics.json`` unless the plan
 says otherwise). Every egoflow command runs with one thread (``OMP_NUM_THREADS=1``), ``--jobs`` runs side by
-side, its output appended to ``OUT/RUN.log``. The egoflow commands are this checkout's (``python -m cli.app``
+side, its output appended to ``OUT/RUN.log``. The egoflow commands are this checkout's (``python -m egoflow.cli.app``
 with the checkout first on the path), or those of the command in the environment variable EGOFLOW.
 """
 
@@ -96,7 +96,7 @@ class Runner:
         self.minutes = minutes  # given: every fit's budget; else the row's, else the plan's
         self.steps = steps
         self.egoflow = shlex.split(os.environ["EGOFLOW"]) if os.environ.get("EGOFLOW") else \
-            [sys.executable, "-m", "cli.app"]
+            [sys.executable, "-m", "egoflow.cli.app"]
         self.env = {**os.environ, "OMP_NUM_THREADS": "1",
                     "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
         self.locks: dict[str, threading.Lock] = {}

@@ -2,7 +2,7 @@
 (docs/guide/evaluation.md): the shipped model on synthetic pairs whose seed no shipped model was trained or
 studied on, never on real pairs.
 
-    python -m cli.app prep synthetic /tmp/syn41 --scenes flyingthings --pairs 12 --seed 41
+    python -m egoflow.cli.app prep synthetic /tmp/syn41 --scenes flyingthings --pairs 12 --seed 41
     python scripts/test_time_sweep.py adapt /tmp/syn41/train.h5 --lrs 1e-5,3e-5,1e-4,3e-4 --steps 10,30
     python scripts/test_time_sweep.py refine /tmp/syn41/train.h5 --fractions 0.1,0.2,0.3,0.5,0.7,0.9 \
         --correspondence 0.2,0.5

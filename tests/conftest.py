@@ -61,8 +61,8 @@ def _yaw_pose(yaw_deg: float, t) -> np.ndarray:
 
 
 def _write_pairs(path, pairs=3, points=500, seed=0, with_pose=True):
-    from data_prep.store.schema import PairRecord
-    from data_prep.store.writer import PairWriter
+    from egoflow.data_prep.store.schema import PairRecord
+    from egoflow.data_prep.store.writer import PairWriter
 
     rng = np.random.default_rng(seed)
     with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:

@@ -1,4 +1,4 @@
-"""egoflow_base.allocator and its callers (the CLI's option, the converter workers): with the settings applied,
+"""egoflow.base.allocator and its callers (the CLI's option, the converter workers): with the settings applied,
 freed blocks are served again without page faults."""
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 # The CLI's option around torch tensors, and the converter workers' setting around numpy arrays.
 TRAINING = dict(imports="import torch\nfrom egoflow.allocator import keep_freed_memory_if_asked",
                 apply="keep_freed_memory_if_asked()", block="torch.ones(mib << 18)")
-CONVERTER = dict(imports="import numpy as np\nfrom data_prep.flyingthings.pool import WORKER_TRIM_THRESHOLD\n"
-                         "from egoflow_base.allocator import keep_freed_memory",
+CONVERTER = dict(imports="import numpy as np\nfrom egoflow.data_prep.flyingthings.pool import WORKER_TRIM_THRESHOLD\n"
+                         "from egoflow.base.allocator import keep_freed_memory",
                  apply="keep_freed_memory(WORKER_TRIM_THRESHOLD)", block="np.ones(mib << 17)")
 
 

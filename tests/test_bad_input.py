@@ -16,9 +16,9 @@ import torch
 import yaml
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter
+from egoflow.cli.app import app
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter
 from egoflow.checkpoint_io import load_checkpoint
 
 runner = CliRunner()
@@ -754,8 +754,8 @@ def test_a_non_finite_metric_names_the_file_the_pair_and_the_metric(posed_pairs,
     from egoflow.metrics import NonFiniteMetricError
     from egoflow.evaluation.harness import evaluate
     from egoflow.evaluation.loading import eval_dataset
-    from egoflow_base.protocol import MAX_DEPTH_M
-    from egoflow_base.errors import EgoflowError
+    from egoflow.base.protocol import MAX_DEPTH_M
+    from egoflow.base.errors import EgoflowError
 
     dataset = eval_dataset([posed_pairs], 64, MAX_DEPTH_M, seed=0)
     calls = []
@@ -777,9 +777,9 @@ def test_a_non_finite_metric_names_the_file_the_pair_and_the_metric(posed_pairs,
 
 @pytest.mark.parametrize("limit", [0, -3])
 def test_a_limit_that_leaves_no_pair_names_the_file(posed_pairs, limit):
-    from data_prep.errors import DataFormatError
+    from egoflow.data_prep.errors import DataFormatError
     from egoflow.evaluation.loading import eval_dataset
-    from egoflow_base.protocol import MAX_DEPTH_M
+    from egoflow.base.protocol import MAX_DEPTH_M
 
     with pytest.raises(DataFormatError, match=rf"^{re.escape(str(posed_pairs))}: a limit of {limit} pairs leaves "
                                               "nothing to evaluate$"):

@@ -10,7 +10,7 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.bench import machine
 from egoflow.bench.peak_memory import PeakMemory, in_fresh_process
 from egoflow.bench.rows import BenchRow, print_rows
@@ -118,7 +118,7 @@ def test_bench_all_quick_and_a_tiny_demo(tmp_path):
                                "--points", "64"])
     assert demo.exit_code == 0, demo.output
     assert "egoflow demo:" in demo.output
-    from cli.commands.demo import DEFAULT_MODEL
+    from egoflow.cli.commands.demo import DEFAULT_MODEL
     from egoflow.pretrained import catalogue
 
     shipped = DEFAULT_MODEL in catalogue.names()

@@ -7,8 +7,8 @@ import pickle
 import numpy as np
 import pytest
 
-from data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
-from data_prep.errors import DataFormatError
+from egoflow.data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
+from egoflow.data_prep.errors import DataFormatError
 
 
 def per_pixel_reference(u, v, depth, focal, cx, cy, offset):

@@ -6,7 +6,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.published_import import load_imported
 from egoflow.lattice.build import build_lattice
 from egoflow.models.egoflow_net import lattice_scales

@@ -6,7 +6,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.checkpoint_io import CheckpointError, load_checkpoint
 
 runner = CliRunner()

@@ -5,7 +5,7 @@ import sys
 
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow import __version__
 
 runner = CliRunner()
@@ -29,5 +29,5 @@ def test_version():
 
 
 def test_console_script_runs():
-    out = subprocess.run([sys.executable, "-m", "cli.app", "--version"], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "egoflow.cli.app", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and __version__ in out.stdout

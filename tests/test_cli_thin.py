@@ -12,13 +12,13 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from egoflow_base.errors import EgoflowError
-from cli.app import app
-from cli.choices import Mode, Variant
-from cli.commands.test import parse_iters
-from cli.common import parse_points
-from data_prep.synthetic.kitti_tree import render_kitti_tree
-from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
+from egoflow.base.errors import EgoflowError
+from egoflow.cli.app import app
+from egoflow.cli.choices import Mode, Variant
+from egoflow.cli.commands.test import parse_iters
+from egoflow.cli.common import parse_points
+from egoflow.data_prep.synthetic.kitti_tree import render_kitti_tree
+from egoflow.data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 
 runner = CliRunner()
 
@@ -137,7 +137,7 @@ def test_prep_commands_import_no_torch(tmp_path):
                  "--limit", "2", "--workers", "0", "--preset", "flyingthings3d_small"],
                 ["prep", "kitti", str(Path(kitti) / "data_scene_flow"), "--out", str(out), "--all-scenes"]]
     for args in commands:
-        run = subprocess.run([sys.executable, "-X", "importtime", "-m", "cli.app", *args], capture_output=True,
+        run = subprocess.run([sys.executable, "-X", "importtime", "-m", "egoflow.cli.app", *args], capture_output=True,
                              text=True)
         assert run.returncode == 0, run.stderr[-2000:]
         modules = _imported_modules(run.stderr)
@@ -147,7 +147,7 @@ def test_prep_commands_import_no_torch(tmp_path):
 
 
 def test_a_failing_demo_step_stops_the_demo(tmp_path):
-    from cli.commands.demo import _run
+    from egoflow.cli.commands.demo import _run
 
     bad = tmp_path / "pairs.h5"
     bad.write_text("not HDF5")
@@ -166,10 +166,10 @@ def test_bench_names_are_a_choice():
 
 def test_every_user_facing_error_is_an_egoflow_error():
     """cli/app.py catches EgoflowError alone: each error a user can cause must derive from it."""
-    from data_prep.errors import DataFormatError
+    from egoflow.data_prep.errors import DataFormatError
     from egoflow.published_import import CheckpointImportError
     from egoflow.checkpoint_io import CheckpointError
-    from egoflow_base.errors import ConfigError
+    from egoflow.base.errors import ConfigError
     from egoflow.data.dataset import UnlabelledDataError
     from egoflow.lattice.packing import LatticeRangeError
     from egoflow.layers.published_weights import ReferenceStateDictError

@@ -14,10 +14,10 @@ import torch
 import yaml
 from typer.testing import CliRunner
 
-from egoflow_base.errors import ConfigError, EgoflowError
-from egoflow_base.presets import configs_root, load_preset, preset_names
-from egoflow_base.protocol import MAX_DEPTH_M
-from egoflow_base.schema import closest_key
+from egoflow.base.errors import ConfigError, EgoflowError
+from egoflow.base.presets import configs_root, load_preset, preset_names
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.base.schema import closest_key
 from egoflow.lattice.build import MODES as LATTICE_MODES
 from egoflow.models.config import ModelConfig, load_model_config
 from egoflow.data.config import AugmentSchema, DataConfig
@@ -195,13 +195,13 @@ def test_the_run_defaults_exist_once_in_the_schema():
 
 
 def test_the_depth_cut_is_written_once():
-    # egoflow_base.protocol is the one place (prep, below egoflow, shares it); the schema's default is it.
+    # egoflow.base.protocol is the one place (prep, below egoflow, shares it); the schema's default is it.
     assert DataConfig().max_depth == MAX_DEPTH_M
     literals = sorted({str(path.relative_to(REPO)) for package in ("egoflow_base", "egoflow", "data_prep", "cli")
                        for path in (REPO / package).rglob("*.py")
                        for node in ast.walk(ast.parse(path.read_text(), str(path)))
                        if isinstance(node, ast.Constant) and type(node.value) is float and node.value == MAX_DEPTH_M})
-    assert literals == ["egoflow_base/protocol.py"]
+    assert literals == ["egoflow/base/protocol.py"]
     in_configs = [str(p.relative_to(REPO)) for p in sorted((REPO / "configs").rglob("*.yaml"))
                   if re.search(r"^\s*max_depth:", p.read_text(), re.M)]
     assert not in_configs, f"the depth cut repeated in {in_configs}: leave it to the schema's default"
@@ -377,7 +377,7 @@ def _walk(folder):
 
 
 def test_fit_refuses_a_misspelt_experiment_key_in_one_line(tmp_path, write_pairs):
-    from cli.app import app
+    from egoflow.cli.app import app
 
     data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)
     path = _write(tmp_path / "exp.yaml", {"data": {"num_point": 256}})
@@ -512,7 +512,7 @@ def test_extends_errors_name_the_file_that_holds_the_extends(tmp_path):
 ])
 def test_fit_prints_a_config_error_whole(tmp_path, write_pairs, document, words):
     # "[lo, hi]" is rich markup syntax: the error line must show it as it is
-    from cli.app import app
+    from egoflow.cli.app import app
 
     data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)
     path = _write(tmp_path / "exp.yaml", document)
@@ -523,7 +523,7 @@ def test_fit_prints_a_config_error_whole(tmp_path, write_pairs, document, words)
 
 
 def test_fit_config_that_is_a_folder_exits_2(tmp_path, write_pairs, monkeypatch):
-    from cli.app import app
+    from egoflow.cli.app import app
 
     monkeypatch.chdir(tmp_path)
     data = write_pairs(tmp_path / "train.h5", pairs=1, points=50)

@@ -237,7 +237,7 @@ def _commands(group, prefix=()) -> list[str]:
 
 def test_readme_command_table_has_every_command():
     typer = pytest.importorskip("typer")
-    from cli.app import app
+    from egoflow.cli.app import app
 
     names = _commands(typer.main.get_command(app))
     assert {"fit", "prep check"} <= set(names)

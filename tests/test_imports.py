@@ -1,6 +1,6 @@
-"""The package import graph: no two modules import each other, however indirectly, and data_prep needs no egoflow.
+"""The package import graph: no two modules import each other, however indirectly, and egoflow.data_prep needs no egoflow.
 
-Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of egoflow_base/, egoflow/,
+Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of egoflow/base/, egoflow/,
 cli/ and data_prep/ counts, at the top of a module or inside a function, and under ``if TYPE_CHECKING`` too
 (a circle a type checker must untangle is still a circle). ``from package import name`` is an edge to the
 submodule ``package.name`` where one exists, else to the package.
@@ -107,9 +107,9 @@ def _circle(graph: dict[str, set[str]], component: set[str]) -> list[str]:
 
 def test_the_graph_is_read():
     graph = import_graph()
-    assert "egoflow_base.errors" in graph["data_prep.errors"]
+    assert "egoflow.base.errors" in graph["egoflow.data_prep.errors"]
     assert "egoflow.checkpoint_io" in graph["egoflow.training.run"]
-    assert "cli.common" in graph["cli.commands.predict"]
+    assert "egoflow.cli.common" in graph["egoflow.cli.commands.predict"]
 
 
 def test_the_cycle_finder_finds_a_circle():

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.errors import DataFormatError
-from data_prep.store.reader import PairStore
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, file_attributes
-from data_prep.store.output_set import OutputInterrupted, OutputSet
-from data_prep.synthetic.pairs import write_synthetic_pairs
+from egoflow.cli.app import app
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, file_attributes
+from egoflow.data_prep.store.output_set import OutputInterrupted, OutputSet
+from egoflow.data_prep.synthetic.pairs import write_synthetic_pairs
 from egoflow.training.run_folder import RunFolder
 
 runner = CliRunner()

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from data_prep.errors import DataFormatError
-from data_prep.io.flo import read_flo, write_flo
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.flo import read_flo, write_flo
 
 RNG = np.random.default_rng(1)
 

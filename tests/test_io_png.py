@@ -12,10 +12,10 @@ import numpy as np
 import png
 import pytest
 
-from data_prep.errors import DataFormatError
-from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow, write_kitti_disparity, write_kitti_flow
-from data_prep.io.label_png import read_obj_map, read_occlusion, write_obj_map, write_occlusion
-from data_prep.io.rgb_png import read_rgb, write_rgb
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow, write_kitti_disparity, write_kitti_flow
+from egoflow.data_prep.io.label_png import read_obj_map, read_occlusion, write_obj_map, write_occlusion
+from egoflow.data_prep.io.rgb_png import read_rgb, write_rgb
 
 RNG = np.random.default_rng(2)
 H, W = 7, 11

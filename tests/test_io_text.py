@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from data_prep.errors import DataFormatError
-from data_prep.io.calib import read_calib_cam_to_cam, write_calib_cam_to_cam
-from data_prep.io.camera_data import CameraFrame, read_camera_data, write_camera_data
-from data_prep.io.train_mapping import kept_scene_indices, read_train_mapping
-from data_prep.io.unused_files import UnusedEntry, read_unused_files, write_unused_files
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.calib import read_calib_cam_to_cam, write_calib_cam_to_cam
+from egoflow.data_prep.io.camera_data import CameraFrame, read_camera_data, write_camera_data
+from egoflow.data_prep.io.train_mapping import kept_scene_indices, read_train_mapping
+from egoflow.data_prep.io.unused_files import UnusedEntry, read_unused_files, write_unused_files
 
 # --- calib_cam_to_cam ---------------------------------------------------------------------------
 

@@ -6,7 +6,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.training.config import resolve_run_config
 from egoflow.training.learning_check import check_run_config, learning_check_config, run_learning_check
 from egoflow.training.module import step_decay_factor

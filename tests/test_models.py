@@ -8,8 +8,8 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from egoflow_base.errors import ConfigError
-from egoflow_base.presets import configs_root, load_preset, preset_names
+from egoflow.base.errors import ConfigError
+from egoflow.base.presets import configs_root, load_preset, preset_names
 from egoflow import geometry
 from egoflow.models.egoflow_net import EgoFlowNet, build_model
 from egoflow.models.posenet import vertex_mean, vertex_moments

@@ -13,7 +13,7 @@ import torch
 from typer.testing import CliRunner
 
 import egoflow.nsfp as nsfp
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.nsfp import FAST, PAPER, NearestNeighbours, _EarlyStopping, nsfp_fit, nsfp_flow, settings_for, \
     truncated_chamfer
 

@@ -16,10 +16,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.io.point_files import write_ply
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter
+from egoflow.cli.app import app
+from egoflow.data_prep.io.point_files import write_ply
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter
 
 runner = CliRunner()
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -181,7 +181,7 @@ def test_prep_and_import_never_replace_an_input(checkpoint, tmp_path):
 # --- an output that cannot be written, or whose name is not UTF-8: refused before any work -----------------
 
 def _no_work(monkeypatch):
-    import cli.commands.bench
+    import egoflow.cli.commands.bench
     import egoflow.evaluation.pair_view
     import egoflow.training.learning_check
     import egoflow.training.run
@@ -189,7 +189,7 @@ def _no_work(monkeypatch):
     monkeypatch.setattr(egoflow.training.run, "fit", lambda *a, **k: pytest.fail("training started"))
     monkeypatch.setattr(egoflow.training.learning_check, "run_learning_check",
                         lambda *a, **k: pytest.fail("training started"))
-    monkeypatch.setattr(cli.commands.bench, "run_benchmarks", lambda *a, **k: pytest.fail("bench started"))
+    monkeypatch.setattr(egoflow.cli.commands.bench, "run_benchmarks", lambda *a, **k: pytest.fail("bench started"))
     monkeypatch.setattr(egoflow.evaluation.pair_view, "write_views", lambda *a, **k: pytest.fail("view started"))
 
 
@@ -272,8 +272,8 @@ BAD_PAIRS = [("pc2", (10, 2)), ("pc1", (300, 2)), ("pc2", (10,))]
 @pytest.mark.parametrize("name, shape", BAD_PAIRS)
 def test_iterating_a_data_set_fails_at_a_bad_pair(tmp_path, name, shape):
     from egoflow.evaluation.loading import eval_dataset
-    from egoflow_base.errors import EgoflowError
-    from egoflow_base.protocol import MAX_DEPTH_M
+    from egoflow.base.errors import EgoflowError
+    from egoflow.base.protocol import MAX_DEPTH_M
 
     dataset = eval_dataset([_with_bad_pair(tmp_path / "bad.h5", 5, name, shape)], 64, MAX_DEPTH_M, seed=0)
     seen = []

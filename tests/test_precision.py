@@ -12,8 +12,8 @@ import torch
 import yaml
 from typer.testing import CliRunner
 
-from cli.app import app
-from cli.choices import InferencePrecision, Precision
+from egoflow.cli.app import app
+from egoflow.cli.choices import InferencePrecision, Precision
 from egoflow.lattice.build import build_lattice
 from egoflow.lattice.scales import ScaleSpec, ScaleTable
 from egoflow.layers.bcl import DownBCL, UpBCL

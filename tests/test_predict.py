@@ -12,9 +12,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.errors import DataFormatError
-from data_prep.io.point_files import read_point_file
+from egoflow.cli.app import app
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.point_files import read_point_file
 from egoflow import load_model
 from egoflow.api import PredictionInputError
 from egoflow.training.module import EgoFlowModule
@@ -256,7 +256,7 @@ def test_import_egoflow_stays_light():
 
 
 def test_the_frame_choices_of_the_cli_are_the_apis():
-    from cli.choices import Frame
+    from egoflow.cli.choices import Frame
     from egoflow.api import FRAMES
 
     assert tuple(f.value for f in Frame) == tuple(FRAMES)
@@ -284,7 +284,7 @@ def test_load_model_refuses_a_device_this_machine_lacks_before_reading_the_check
     ("pretrained:nosuch", "pretrained:nosuch: no such shipped model"),
 ])
 def test_load_model_of_no_checkpoint_file_is_an_egoflow_error(tmp_path, given, words):
-    from egoflow_base.errors import EgoflowError
+    from egoflow.base.errors import EgoflowError
 
     given = given.format(tmp=tmp_path) if isinstance(given, str) else given
     with pytest.raises(EgoflowError) as info:

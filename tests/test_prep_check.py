@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, partial_path
+from egoflow.cli.app import app
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, partial_path
 
 runner = CliRunner()
 

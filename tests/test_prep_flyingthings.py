@@ -15,22 +15,22 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.camera import Intrinsics
-from data_prep.errors import DataFormatError
-from data_prep.flyingthings.check_poses import check_poses
-from data_prep.flyingthings.convert import ConvertSettings, convert_split, source_attrs
-from data_prep.store.compression import parse_compression
-from data_prep.flyingthings.index import build_subset_index, subset_future_indices
-from data_prep.flyingthings.plan import plan_split
-from data_prep.flyingthings.poses import relative_pose_bl, relative_pose_hpl
-from data_prep.io.camera_data import read_camera_data, write_camera_data
-from data_prep.io.flo import read_flo
-from data_prep.io.label_png import read_occlusion
-from data_prep.io.pfm import read_pfm, write_pfm
-from data_prep.io.unused_files import read_unused_files
-from data_prep.store.reader import PairStore
-from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
+from egoflow.cli.app import app
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.flyingthings.check_poses import check_poses
+from egoflow.data_prep.flyingthings.convert import ConvertSettings, convert_split, source_attrs
+from egoflow.data_prep.store.compression import parse_compression
+from egoflow.data_prep.flyingthings.index import build_subset_index, subset_future_indices
+from egoflow.data_prep.flyingthings.plan import plan_split
+from egoflow.data_prep.flyingthings.poses import relative_pose_bl, relative_pose_hpl
+from egoflow.data_prep.io.camera_data import read_camera_data, write_camera_data
+from egoflow.data_prep.io.flo import read_flo
+from egoflow.data_prep.io.label_png import read_occlusion
+from egoflow.data_prep.io.pfm import read_pfm, write_pfm
+from egoflow.data_prep.io.unused_files import read_unused_files
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
 
 SMALL = Intrinsics(focal=105.0, cx=47.5, cy=26.5)
 MAX_DEPTH = 35.0
@@ -487,7 +487,7 @@ def test_skip_bad_lists_the_pair_and_writes_the_rest(tree, tmp_path, workers):
 
 
 def test_interrupted_overwrite_puts_every_earlier_file_back(tree, tmp_path, monkeypatch):
-    from data_prep.store.writer import PairWriter
+    from egoflow.data_prep.store.writer import PairWriter
 
     root, _ = tree
     out = tmp_path / "out"
@@ -508,7 +508,7 @@ def test_interrupted_overwrite_puts_every_earlier_file_back(tree, tmp_path, monk
 
 
 def test_resume_from_another_copy_of_the_subset_is_refused(tree, tmp_path, monkeypatch):
-    from data_prep.store.writer import PairWriter
+    from egoflow.data_prep.store.writer import PairWriter
 
     root, _ = tree
     copy, out = tmp_path / "copy", tmp_path / "out"

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.errors import DataFormatError
-from data_prep.hplflownet.convert import HplOptions, convert_hplflownet, FT3D_CAMERA
-from data_prep.hplflownet.layout import pair_folders
-from data_prep.hplflownet.read import CloudBuffers, flyingthings_record
-from data_prep.io.calib import write_calib_cam_to_cam
-from data_prep.store.check import check_store
-from data_prep.store.reader import PairStore
+from egoflow.cli.app import app
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.hplflownet.convert import HplOptions, convert_hplflownet, FT3D_CAMERA
+from egoflow.data_prep.hplflownet.layout import pair_folders
+from egoflow.data_prep.hplflownet.read import CloudBuffers, flyingthings_record
+from egoflow.data_prep.io.calib import write_calib_cam_to_cam
+from egoflow.data_prep.store.check import check_store
+from egoflow.data_prep.store.reader import PairStore
 
 runner = CliRunner()
 
@@ -300,8 +300,8 @@ def test_prep_hplflownet_imports_no_torch(tmp_path):
     import sys
 
     _kitti_tree(tmp_path / "kitti", scenes=[2])
-    code = ("import sys; from cli.commands import prep_hplflownet; "
-            "from data_prep.hplflownet.convert import convert_hplflownet; print('torch' in sys.modules)")
+    code = ("import sys; from egoflow.cli.commands import prep_hplflownet; "
+            "from egoflow.data_prep.hplflownet.convert import convert_hplflownet; print('torch' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
 

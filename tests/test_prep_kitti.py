@@ -1,6 +1,6 @@
 """`egoflow prep kitti`: selection, back-projection, ego-motion, ground rules, bad input, resume.
 
-The end-to-end tests run on the synthetic KITTI tree (data_prep.synthetic, docs/DATA_SPEC.md §D3): 3 scenes
+The end-to-end tests run on the synthetic KITTI tree (egoflow.data_prep.synthetic, docs/DATA_SPEC.md §D3): 3 scenes
 of 320×96 with the real focal length, a known ego-motion and a car moving on its own.
 """
 
@@ -17,17 +17,17 @@ import roma
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.errors import DataFormatError
-from data_prep.kitti import ground
-from data_prep.kitti.backproject import RectifiedCamera, scene_points
-from data_prep.kitti.convert import GroundRule, KittiOptions, convert_kitti
-from data_prep.kitti.rigid_fit import kabsch, robust_rigid_fit
-from data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
-from data_prep.kitti.selection import select_scenes
-from data_prep.rigid import rotation_angle_deg
-from data_prep.store.check import check_store
-from data_prep.synthetic.kitti_tree import render_kitti_tree
+from egoflow.cli.app import app
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.kitti import ground
+from egoflow.data_prep.kitti.backproject import RectifiedCamera, scene_points
+from egoflow.data_prep.kitti.convert import GroundRule, KittiOptions, convert_kitti
+from egoflow.data_prep.kitti.rigid_fit import kabsch, robust_rigid_fit
+from egoflow.data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
+from egoflow.data_prep.kitti.selection import select_scenes
+from egoflow.data_prep.rigid import rotation_angle_deg
+from egoflow.data_prep.store.check import check_store
+from egoflow.data_prep.synthetic.kitti_tree import render_kitti_tree
 
 runner = CliRunner()
 P_RECT_02 = np.array([[721.5377, 0.0, 609.5593, 44.85728],
@@ -465,7 +465,7 @@ def test_resume_from_another_copy_of_the_tree_is_refused(tree, tmp_path):
 
 
 def test_interrupted_overwrite_puts_the_earlier_file_back(tree, tmp_path):
-    from data_prep.store.output_set import OutputInterrupted
+    from egoflow.data_prep.store.output_set import OutputInterrupted
 
     out = tmp_path / "out"
     run(tree, out)

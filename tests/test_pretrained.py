@@ -8,7 +8,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, load_checkpoint
 from egoflow.training.shipping import ship, stage_summary
@@ -75,7 +75,7 @@ def _lines_at(columns: int, *args: str) -> list[str]:
 
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "COLUMNS": str(columns), "PYTHONPATH": str(root)}
-    done = subprocess.run([sys.executable, "-m", "cli.app", "pretrained", *args], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-m", "egoflow.cli.app", "pretrained", *args], capture_output=True, text=True,
                           env=env, cwd=root, check=True)
     return done.stdout.splitlines()
 
@@ -96,7 +96,7 @@ def test_the_list_reads_in_a_narrow_terminal(columns):
 def test_wide_and_json_show_every_field(tmp_path, shelf, monkeypatch):
     from rich.console import Console
 
-    from cli.commands import pretrained as command
+    from egoflow.cli.commands import pretrained as command
 
     run, _ = _run_dir(tmp_path)
     card = ship(run, "a-model-with-a-long-name", "ft-hybrid-k5-conv", "40 toy pairs [seed 3]", "10 toy pairs").card

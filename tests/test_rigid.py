@@ -1,11 +1,11 @@
-"""data_prep.rigid: the rotation angle of known rotations, also where rounding takes the cosine past ±1."""
+"""egoflow.data_prep.rigid: the rotation angle of known rotations, also where rounding takes the cosine past ±1."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from data_prep.rigid import rotation_angle_and_translation, rotation_angle_deg
+from egoflow.data_prep.rigid import rotation_angle_and_translation, rotation_angle_deg
 
 
 def axis_angle(axis, degrees: float) -> np.ndarray:

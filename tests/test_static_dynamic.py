@@ -11,7 +11,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow import metrics
 from egoflow.evaluation.harness import evaluate
 

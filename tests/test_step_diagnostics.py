@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from egoflow_base.protocol import MAX_DEPTH_M
+from egoflow.base.protocol import MAX_DEPTH_M
 from egoflow import geometry, losses
 from egoflow.data.dataset import PairDataset
 from egoflow.training.config import resolve_run_config

@@ -9,12 +9,12 @@ import h5py
 import numpy as np
 import pytest
 
-from data_prep.errors import DataFormatError
-from data_prep.store.check import check_store
-from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION
-from data_prep.store.reader import PairStore
-from data_prep.store.schema import SCHEMA, SCHEMA_VERSION, PairRecord
-from data_prep.store.writer import PairWriter, partial_path
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.check import check_store
+from egoflow.data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.store.schema import SCHEMA, SCHEMA_VERSION, PairRecord
+from egoflow.data_prep.store.writer import PairWriter, partial_path
 
 WRITER = dict(dataset="synthetic", split="train", created_by="egoflow 0.1.0 pytest")
 

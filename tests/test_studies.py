@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import egoflow_base.presets as presets
-from egoflow_base.errors import ConfigError
+import egoflow.base.presets as presets
+from egoflow.base.errors import ConfigError
 from egoflow.training.config import load_experiment, resolve_run_config
 from egoflow.training.learning_check import check_run_config
 
@@ -111,7 +111,7 @@ def test_without_the_studies_folder_recipes_resolve_and_a_study_name_says_where_
 
 
 def test_the_command_line_takes_an_old_name_with_a_note_and_refuses_an_unknown_one(tmp_path):
-    from cli.app import app
+    from egoflow.cli.app import app
 
     missing = str(tmp_path / "missing.h5")
     result = CliRunner().invoke(app, ["check-learning", "--config", "cpu-hybrid-k5", "--data", missing,

@@ -10,34 +10,34 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.io.calib import read_calib_cam_to_cam
-from data_prep.io.camera_data import read_camera_data
-from data_prep.io.flo import read_flo
-from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
-from data_prep.io.label_png import read_obj_map, read_occlusion
-from data_prep.io.pfm import read_pfm
-from data_prep.io.rgb_png import read_rgb
-from data_prep.io.train_mapping import read_train_mapping
-from data_prep.io.unused_files import read_unused_files
-from data_prep.rigid import rotation_angle_deg
-from data_prep.store.check import check_store
-from data_prep.store.reader import PairStore
-from data_prep.synthetic.camera import FT3D_FULL, Intrinsics
-from data_prep.synthetic.flying_objects import (
+from egoflow.cli.app import app
+from egoflow.data_prep.io.calib import read_calib_cam_to_cam
+from egoflow.data_prep.io.camera_data import read_camera_data
+from egoflow.data_prep.io.flo import read_flo
+from egoflow.data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
+from egoflow.data_prep.io.label_png import read_obj_map, read_occlusion
+from egoflow.data_prep.io.pfm import read_pfm
+from egoflow.data_prep.io.rgb_png import read_rgb
+from egoflow.data_prep.io.train_mapping import read_train_mapping
+from egoflow.data_prep.io.unused_files import read_unused_files
+from egoflow.data_prep.rigid import rotation_angle_deg
+from egoflow.data_prep.store.check import check_store
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.synthetic.camera import FT3D_FULL, Intrinsics
+from egoflow.data_prep.synthetic.flying_objects import (
     CAMERA_ROTATION_DEG,
     CAMERA_TRANSLATION_M,
     MIN_MOVE_M,
     camera_motion,
     flying_objects_scene,
 )
-from data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
-from data_prep.synthetic.kitti_tree import render_kitti_tree
-from data_prep.synthetic.layouts import street_scene
-from data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
-from data_prep.synthetic.poses import relative_pose_hpl
-from data_prep.synthetic.render import scene_flow
-from data_prep.synthetic.world import Box, Cylinder, Plane, Sphere, World, cast_rays
+from egoflow.data_prep.synthetic.flyingthings_tree import render_flyingthings_tree
+from egoflow.data_prep.synthetic.kitti_tree import render_kitti_tree
+from egoflow.data_prep.synthetic.layouts import street_scene
+from egoflow.data_prep.synthetic.pairs import PAIRS_FULL, synthetic_pair, write_synthetic_pairs
+from egoflow.data_prep.synthetic.poses import relative_pose_hpl
+from egoflow.data_prep.synthetic.render import scene_flow
+from egoflow.data_prep.synthetic.world import Box, Cylinder, Plane, Sphere, World, cast_rays
 
 N = np.diag([-1.0, 1.0, -1.0])  # Blender camera axes -> HPL (docs/DATA_SPEC.md §B5), written out independently
 

@@ -12,12 +12,12 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.pose_refinement import PoseRefinementSettings, refine_pose_icp, refined_predictor, static_points
 from egoflow.test_time import AdaptationSettings, adapt, adapted_predictor, self_supervised_loss
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
-from egoflow_base.protocol import MAX_DEPTH_M
+from egoflow.base.protocol import MAX_DEPTH_M
 from egoflow.evaluation.suite import network_predictor
 
 runner = CliRunner()

@@ -11,8 +11,8 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.app import app
-from data_prep.store.reader import PairStore
+from egoflow.cli.app import app
+from egoflow.data_prep.store.reader import PairStore
 from egoflow.checkpoint_io import load_checkpoint
 from egoflow.data.dataset import PairDataset, collate_pairs, UnlabelledDataError
 from egoflow.training.config import resolve_run_config
@@ -159,7 +159,7 @@ def test_bad_inputs_give_one_line_errors(pairs, tmp_path):
 def test_ddp_with_two_cpu_processes(pairs, tmp_path):
     """Lightning DDP over gloo with two CPU processes runs the same code."""
     run = tmp_path / "ddp"
-    cmd = [sys.executable, "-m", "cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
+    cmd = [sys.executable, "-m", "egoflow.cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
            "--points", "64", "--batch-size", "1", "--workers", "0", "--stride", "1", "--iters", "1",
            "--max-steps", "2", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--out", str(run)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -210,8 +210,8 @@ def test_gradient_norms_of_both_networks_are_logged(pairs):
 
 
 def _write_unlabelled(path, pairs=2, points=600):
-    from data_prep.store.schema import PairRecord
-    from data_prep.store.writer import PairWriter
+    from egoflow.data_prep.store.schema import PairRecord
+    from egoflow.data_prep.store.writer import PairWriter
 
     rng = np.random.default_rng(5)
     with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:
@@ -263,7 +263,7 @@ def test_a_run_without_validation_checkpoints_every_epoch_and_resumes_after_a_ki
     import time
 
     run = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
+    cmd = [sys.executable, "-m", "egoflow.cli.app", "fit", "--data", str(pairs), "--model", "tiny", "--mode", "full",
            "--points", "64", "--batch-size", "2", "--workers", "0", "--stride", "1", "--iters", "1",
            "--epochs", "1000", "--accelerator", "cpu", "--devices", "1", "--out", str(run)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

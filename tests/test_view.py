@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
+from egoflow.cli.app import app
 from egoflow.evaluation.harness import Prediction
 from egoflow.evaluation.pair_view import BLUE, GREEN, RED, pair_page
 

@@ -9,8 +9,8 @@ from typing import Optional
 
 import typer
 
-from cli.common import console, output_file, torch_device
-from cli.outputs import Output, check_outputs
+from egoflow.cli.common import console, output_file, torch_device
+from egoflow.cli.outputs import Output, check_outputs
 from egoflow.bench.registry import ALIASES, BENCHMARKS, resolve, run_benchmarks
 
 BenchName = Enum("BenchName", [(n, n) for n in [*BENCHMARKS, *ALIASES, "all"]], type=str)
@@ -32,6 +32,6 @@ def main(
         print_rows(f"egoflow bench {result.name} ({device})", result.rows, console, machine=result.machine)
         results[result.name] = result.to_json()
     if json_out is not None:
-        from data_prep.io.files import write_atomic
+        from egoflow.data_prep.io.files import write_atomic
 
         write_atomic(json_out, json.dumps(results, indent=2).encode())

@@ -9,10 +9,10 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import Mode, Precision, Variant, value
-from cli.common import check_config_options, check_precision_option, check_trainer_flags, console, fail, \
+from egoflow.cli.choices import Mode, Precision, Variant, value
+from egoflow.cli.common import check_config_options, check_precision_option, check_trainer_flags, console, fail, \
     output_folder, preset
-from cli.outputs import Output, check_outputs, shown
+from egoflow.cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS
 
 

@@ -17,16 +17,16 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import InferencePrecision
-from cli.common import check_precision_option, console, fail, output_folder
-from cli.outputs import Output, check_outputs
+from egoflow.cli.choices import InferencePrecision
+from egoflow.cli.common import check_precision_option, console, fail, output_folder
+from egoflow.cli.outputs import Output, check_outputs
 from egoflow.data.config import MAX_TRAIN_POINTS
-from egoflow_base.schema import MAX_SEED
+from egoflow.base.schema import MAX_SEED
 
 def _run(ctx: typer.Context, args: list[str]) -> None:
     """Run one egoflow command in-process, echoing it first; a failed step stops the demo with its status."""
     console.print(f"\n[bold cyan]$ egoflow {shlex.join(args)}[/]")
-    # the application this command runs in, taken from its context: cli.app imports this module
+    # the application this command runs in, taken from its context: egoflow.cli.app imports this module
     command = ctx.find_root().command
     # without standalone mode click returns a failed command's exit status instead of raising it
     status = command.main(args=args, prog_name="egoflow", standalone_mode=False)

@@ -9,10 +9,10 @@ from typing import List, Optional
 import typer
 from rich.markup import escape
 
-from cli.choices import Mode, Precision, Variant, value
-from cli.common import check_config_options, check_precision_option, check_trainer_flags, checkpoint_path, console, fail, note, \
+from egoflow.cli.choices import Mode, Precision, Variant, value
+from egoflow.cli.common import check_config_options, check_precision_option, check_trainer_flags, checkpoint_path, console, fail, note, \
     output_folder, positive, preset
-from cli.outputs import Output, check_outputs, shown
+from egoflow.cli.outputs import Output, check_outputs, shown
 
 # Options whose name is not their configuration key with dashes (the others: --lr is train.lr, ...).
 _OPTION_OF_KEY = {"num_points": "--points", "num_workers": "--workers", "iters_train": "--iters"}

@@ -7,9 +7,9 @@ from typing import Optional
 
 import typer
 
-from cli.choices import Variant, value
-from cli.common import console, output_file, preset, refinement_count
-from cli.outputs import Output, check_outputs, shown
+from egoflow.cli.choices import Variant, value
+from egoflow.cli.common import console, output_file, preset, refinement_count
+from egoflow.cli.outputs import Output, check_outputs, shown
 
 
 def main(

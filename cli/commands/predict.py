@@ -8,12 +8,12 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.choices import Frame, InferencePrecision, PoseRefinement
-from cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
+from egoflow.cli.choices import Frame, InferencePrecision, PoseRefinement
+from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
     parse_points, seed_number, torch_device
-from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
+from egoflow.cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
                                    static_fraction_option)
-from cli.outputs import Output, check_outputs, shown
+from egoflow.cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
 
@@ -71,7 +71,7 @@ def main(
         raise typer.BadParameter(f"{points}: the model needs at least {MIN_POINTS} points per cloud",
                                  param_hint="'--points'")
     if data is not None:
-        from data_prep.store.reader import PairStore
+        from egoflow.data_prep.store.reader import PairStore
         from egoflow.evaluation.loading import eval_dataset
 
         PairStore(data)  # the file is read before the model is loaded; its sampling needs the model's depth cut
@@ -79,8 +79,8 @@ def main(
         _predict_pair_file(model, eval_dataset([data], None, model.max_depth, seed=seed), data, out, points,
                            options)
         return
-    from data_prep.io.point_files import read_point_file
-    from data_prep.rigid import rotation_angle_and_translation
+    from egoflow.data_prep.io.point_files import read_point_file
+    from egoflow.data_prep.rigid import rotation_angle_and_translation
     from egoflow.api import as_points
 
     clouds = [as_points(read_point_file(path), str(path)) for path in (pc1, pc2)]  # before the model loads

@@ -9,15 +9,15 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.markup import escape
 from rich.table import Table
 
-from cli.common import console, err_console, fail
-from data_prep.errors import DataFormatError
-from data_prep.store.check import CheckReport, Stats, check_store, Quantiles
-from data_prep.store.schema import ROTATION_TOL
+from egoflow.cli.common import console, err_console, fail
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.check import CheckReport, Stats, check_store, Quantiles
+from egoflow.data_prep.store.schema import ROTATION_TOL
 
 
 def _pair_file(value: Path) -> Path:
     """FILE: an existing regular file, refused before any work (exit 2) otherwise."""
-    from egoflow_base.files import file_problem
+    from egoflow.base.files import file_problem
 
     problem = file_problem(value)
     if problem:

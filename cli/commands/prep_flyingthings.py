@@ -11,11 +11,11 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from cli.choices import Pairing, SplitChoice
-from cli.common import command_line, compression_name, console, err_console, fail, note, positive
-from cli.outputs import PAIR_FILES, Output, check_outputs
-from data_prep.store.output_set import OutputInterrupted
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.cli.choices import Pairing, SplitChoice
+from egoflow.cli.common import command_line, compression_name, console, err_console, fail, note, positive
+from egoflow.cli.outputs import PAIR_FILES, Output, check_outputs
+from egoflow.data_prep.store.output_set import OutputInterrupted
 
 
 def _parse_shard(text: Optional[str]) -> Optional[tuple[int, int]]:
@@ -60,7 +60,7 @@ def main(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
 ) -> None:
     """Convert the FlyingThings3D subset into HDF5 point-cloud pairs with ground-truth relative poses."""
-    from data_prep.flyingthings.prepare import convert_flyingthings, settings_from_preset
+    from egoflow.data_prep.flyingthings.prepare import convert_flyingthings, settings_from_preset
 
     check_outputs([Output("--out", out, folder=True, entries=PAIR_FILES)],
                   [subset_root, camera_data, unused_files, preset if Path(preset).is_file() else None])

@@ -11,11 +11,11 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cli.common import command_line, compression_name, console, err_console, fail, note
-from cli.outputs import PAIR_FILES, Output, check_outputs
-from data_prep.store.output_set import OutputInterrupted
-from data_prep.hplflownet.convert import HplOptions, SplitReport, convert_hplflownet
-from data_prep.hplflownet.layout import DATASETS
+from egoflow.cli.common import command_line, compression_name, console, err_console, fail, note
+from egoflow.cli.outputs import PAIR_FILES, Output, check_outputs
+from egoflow.data_prep.store.output_set import OutputInterrupted
+from egoflow.data_prep.hplflownet.convert import HplOptions, SplitReport, convert_hplflownet
+from egoflow.data_prep.hplflownet.layout import DATASETS
 
 Dataset = Enum("Dataset", [(name, name) for name in DATASETS], type=str)
 

@@ -10,13 +10,13 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import command_line, compression_name, console, err_console, fail, note, positive
-from cli.outputs import PAIR_FILES, Output, check_outputs
-from data_prep.store.output_set import OutputInterrupted
-from data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
-from data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
-from data_prep.kitti.ground import PUBLISHED_GROUND_Y
-from data_prep.kitti.summary import KittiReport
+from egoflow.cli.common import command_line, compression_name, console, err_console, fail, note, positive
+from egoflow.cli.outputs import PAIR_FILES, Output, check_outputs
+from egoflow.data_prep.store.output_set import OutputInterrupted
+from egoflow.data_prep.kitti.backproject import MAX_DEPTH_M, PUBLISHED_BASELINE_M
+from egoflow.data_prep.kitti.convert import DEFAULT_COMPRESSION, MIN_INLIER_FRACTION, GroundRule, KittiOptions, convert_kitti
+from egoflow.data_prep.kitti.ground import PUBLISHED_GROUND_Y
+from egoflow.data_prep.kitti.summary import KittiReport
 
 
 def main(

@@ -2,7 +2,7 @@
 
 By default writes schema-v1 HDF5 pairs (OUT/train.h5, OUT/val.h5); with ``--raw`` a tree in
 the FlyingThings3D-subset or KITTI Scene Flow 2015 file formats, for the converters.
-``--scenes`` picks the scene kind (data_prep.synthetic.scenes): street or flyingthings.
+``--scenes`` picks the scene kind (egoflow.data_prep.synthetic.scenes): street or flyingthings.
 """
 
 from __future__ import annotations
@@ -16,15 +16,15 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import RawFormat, Scenes, Size
-from cli.common import command_line, console, err_console, fail, note, seed_number
-from cli.outputs import Output, check_outputs, shown
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.errors import DataFormatError
-from data_prep.rigid import rotation_angle_and_translation
-from data_prep.store.output_set import OutputInterrupted
-from data_prep.synthetic.pairs import empty_splits, too_few_pairs
-from data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
+from egoflow.cli.choices import RawFormat, Scenes, Size
+from egoflow.cli.common import command_line, console, err_console, fail, note, seed_number
+from egoflow.cli.outputs import Output, check_outputs, shown
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.rigid import rotation_angle_and_translation
+from egoflow.data_prep.store.output_set import OutputInterrupted
+from egoflow.data_prep.synthetic.pairs import empty_splits, too_few_pairs
+from egoflow.data_prep.synthetic.prepare import DEFAULT_PAIRS, prepare_pairs, prepare_tree
 
 
 def main(

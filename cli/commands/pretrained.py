@@ -9,7 +9,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from cli.common import console
+from egoflow.cli.common import console
 
 TITLE = "shipped models (use as pretrained:NAME wherever a checkpoint is asked for)"
 

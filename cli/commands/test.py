@@ -9,12 +9,12 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli.choices import Baseline, InferencePrecision, PoseRefinement, value
-from cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
+from egoflow.cli.choices import Baseline, InferencePrecision, PoseRefinement, value
+from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
     seed_number, torch_device
-from cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
+from egoflow.cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
                                    static_fraction_option)
-from cli.outputs import Output, check_outputs, shown
+from egoflow.cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS, MOTION_CLASS_LABELS
 from egoflow.data.config import DataConfig
 

@@ -7,11 +7,11 @@ from typing import Optional
 
 import typer
 
-from cli.choices import Baseline, value
-from cli.common import checkpoint_path, console, fail, output_folder, parse_points, refinement_count, \
+from egoflow.cli.choices import Baseline, value
+from egoflow.cli.common import checkpoint_path, console, fail, output_folder, parse_points, refinement_count, \
     seed_number, torch_device
-from cli.commands.test import PUBLISHED_POINTS, PUBLISHED_SEED
-from cli.outputs import Output, check_outputs
+from egoflow.cli.commands.test import PUBLISHED_POINTS, PUBLISHED_SEED
+from egoflow.cli.outputs import Output, check_outputs
 
 
 def main(

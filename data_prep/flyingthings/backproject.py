@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.camera import Intrinsics, backproject_hpl
-from data_prep.errors import DataFormatError
-from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
-from data_prep.io.flo import read_flo
-from data_prep.io.label_png import read_occlusion
-from data_prep.io.pfm import read_pfm
+from egoflow.data_prep.camera import Intrinsics, backproject_hpl
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
+from egoflow.data_prep.io.flo import read_flo
+from egoflow.data_prep.io.label_png import read_occlusion
+from egoflow.data_prep.io.pfm import read_pfm
 
 
 @dataclass

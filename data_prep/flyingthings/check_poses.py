@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.flyingthings.index import SubsetIndex
-from data_prep.flyingthings.plan import pose_frames
-from data_prep.flyingthings.poses import pose_alternatives, rig_errors
-from data_prep.store.reader import PairStore
+from egoflow.data_prep.flyingthings.index import SubsetIndex
+from egoflow.data_prep.flyingthings.plan import pose_frames
+from egoflow.data_prep.flyingthings.poses import pose_alternatives, rig_errors
+from egoflow.data_prep.store.reader import PairStore
 
 
 @dataclass

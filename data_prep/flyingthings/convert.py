@@ -2,7 +2,7 @@
 
 One output file per split (``OUT/train.h5``, ``OUT/val.h5``; with ``--shard K/N``
 ``OUT/train.shard-K-of-N.h5``). The file is written through ``<name>.partial`` by
-:class:`data_prep.store.writer.PairWriter`: an interrupted run leaves the partial file with its finished
+:class:`egoflow.data_prep.store.writer.PairWriter`: an interrupted run leaves the partial file with its finished
 pairs, and a rerun with the same settings continues where it stopped. Results are written in
 subset order whatever the number of workers, so every run produces the same content.
 """
@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.errors import DataFormatError
-from data_prep.camera import Intrinsics
-from data_prep.flyingthings.merge import open_shards
-from data_prep.flyingthings.pool import Computed, computed_pairs
-from data_prep.flyingthings.plan import PairTask, SplitPlan
-from data_prep.store.compression import parse_compression
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, partial_path
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.data_prep.flyingthings.merge import open_shards
+from egoflow.data_prep.flyingthings.pool import Computed, computed_pairs
+from egoflow.data_prep.flyingthings.plan import PairTask, SplitPlan
+from egoflow.data_prep.store.compression import parse_compression
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, partial_path
 
 DATASET = "flyingthings3d"
 # The main process compresses what the workers compute, so the codec bounds the throughput. Measured

@@ -14,9 +14,9 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from data_prep.errors import DataFormatError
-from data_prep.io.camera_data import CameraFrame, read_camera_data
-from data_prep.io.unused_files import UnusedEntry
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.camera_data import CameraFrame, read_camera_data
+from egoflow.data_prep.io.unused_files import UnusedEntry
 
 # Subset split directory name -> full-dataset split directory name.
 FULL_SPLIT = {"train": "TRAIN", "val": "TEST"}

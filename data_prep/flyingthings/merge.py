@@ -8,8 +8,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from data_prep.errors import DataFormatError
-from data_prep.store.reader import PairStore
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.reader import PairStore
 
 _SHARD_NAME = re.compile(r"^(?P<split>\w+)\.shard-(?P<k>\d+)-of-(?P<n>\d+)\.h5$")
 # File attributes that may differ between a shard and the merged file.

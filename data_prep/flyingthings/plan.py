@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.flyingthings.index import (
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.flyingthings.index import (
     FRAME_FILES,
     FUTURE_FILES,
     FrameRef,
@@ -24,8 +24,8 @@ from data_prep.flyingthings.index import (
     subset_file,
     subset_future_indices,
 )
-from data_prep.flyingthings.poses import relative_pose_hpl
-from data_prep.io.unused_files import UnusedEntry
+from egoflow.data_prep.flyingthings.poses import relative_pose_hpl
+from egoflow.data_prep.io.unused_files import UnusedEntry
 
 PAIRINGS = ("exact", "paper")
 

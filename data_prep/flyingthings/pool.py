@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.flyingthings.backproject import Cloud, backproject, read_raw_pair
-from data_prep.camera import Intrinsics
-from egoflow_base.allocator import keep_freed_memory
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.flyingthings.backproject import Cloud, backproject, read_raw_pair
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.base.allocator import keep_freed_memory
 
 
 @dataclass

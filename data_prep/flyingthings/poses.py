@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep import camera
+from egoflow.data_prep import camera
 
 # BL -> HPL (x left, y up, z forward) and BL -> CV (x right, y down, z forward), as 4x4 maps.
 BL_TO_HPL = camera.flip_matrix(camera.BL_TO_HPL, homogeneous=True)

@@ -15,15 +15,15 @@ from typing import Optional
 
 from pydantic import PositiveFloat, field_validator
 
-from egoflow_base.presets import load_preset, preset_source
-from egoflow_base.protocol import MAX_DEPTH_M
-from egoflow_base.schema import StrictModel, validate
-from data_prep.camera import Intrinsics
-from data_prep.errors import DataFormatError
-from data_prep.flyingthings.convert import (DATASET, DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path,
+from egoflow.base.presets import load_preset, preset_source
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.base.schema import StrictModel, validate
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.flyingthings.convert import (DATASET, DEFAULT_COMPRESSION, ConvertSettings, SplitReport, output_path,
                                             source_attrs)
-from data_prep.store.output_set import OutputSet
-from data_prep.store.writer import file_attributes
+from egoflow.data_prep.store.output_set import OutputSet
+from egoflow.data_prep.store.writer import file_attributes
 
 # (on_start(report, pairs_to_compute), on_pair(report)): what convert_split calls while it works
 Hooks = tuple[Callable, Callable]
@@ -46,7 +46,7 @@ class DatasetPreset(StrictModel):
     @field_validator("compression")
     @classmethod
     def _codec(cls, text: str) -> str:
-        from data_prep.store.compression import parse_compression
+        from egoflow.data_prep.store.compression import parse_compression
 
         parse_compression(text)  # its ValueError names the accepted codecs
         return text
@@ -85,11 +85,11 @@ def convert_flyingthings(subset_root: Path, camera_data: Path, unused_files: Pat
     written); Ctrl-C raises :class:`OutputInterrupted`.
     ``progress(split)``: a context around one split's conversion that gives its :data:`Hooks`.
     """
-    from data_prep.flyingthings.check_poses import check_poses
-    from data_prep.flyingthings.convert import convert_split
-    from data_prep.flyingthings.merge import shard_files
-    from data_prep.flyingthings.plan import plan_split
-    from data_prep.io.unused_files import read_unused_files
+    from egoflow.data_prep.flyingthings.check_poses import check_poses
+    from egoflow.data_prep.flyingthings.convert import convert_split
+    from egoflow.data_prep.flyingthings.merge import shard_files
+    from egoflow.data_prep.flyingthings.plan import plan_split
+    from egoflow.data_prep.io.unused_files import read_unused_files
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -19,18 +19,18 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from data_prep.camera import Intrinsics
-from data_prep.errors import DataFormatError
-from data_prep.hplflownet.layout import FULL_COUNTS, PairFolder, expected_layout, pair_folders, splits_of
-from data_prep.hplflownet.read import Camera, CloudBuffers, KittiRule, flyingthings_record, kitti_record
-from data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
-from data_prep.kitti.layout import find_calib_dir
-from data_prep.kitti.scenes import KEPT_SCENES
-from data_prep.kitti.selection import select_scenes
-from data_prep.store.compression import parse_compression
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, file_attributes
-from data_prep.store.output_set import OutputSet
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.hplflownet.layout import FULL_COUNTS, PairFolder, expected_layout, pair_folders, splits_of
+from egoflow.data_prep.hplflownet.read import Camera, CloudBuffers, KittiRule, flyingthings_record, kitti_record
+from egoflow.data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
+from egoflow.data_prep.kitti.layout import find_calib_dir
+from egoflow.data_prep.kitti.scenes import KEPT_SCENES
+from egoflow.data_prep.kitti.selection import select_scenes
+from egoflow.data_prep.store.compression import parse_compression
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, file_attributes
+from egoflow.data_prep.store.output_set import OutputSet
 
 SOURCE_FORMAT = "hplflownet"
 # FlyingThings3D's processed clouds come from the subset's 960x540 frames and camera (docs/DATA_SPEC.md §A3).

@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from data_prep.errors import DataFormatError
+from egoflow.data_prep.errors import DataFormatError
 
 DATASETS = ("flyingthings3d", "kitti")
 FT3D_SPLITS = ("train", "val")

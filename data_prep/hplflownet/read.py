@@ -16,13 +16,13 @@ import weakref
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.camera import BL_TO_HPL, flip_matrix
-from data_prep.errors import DataFormatError
-from data_prep.hplflownet.layout import PairFolder
-from data_prep.io.point_files import load_npy, require_file
-from data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
-from data_prep.store.schema import PairRecord, all_finite, pose_problems
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.camera import BL_TO_HPL, flip_matrix
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.hplflownet.layout import PairFolder
+from egoflow.data_prep.io.point_files import load_npy, require_file
+from egoflow.data_prep.kitti.ground import PUBLISHED_GROUND_Y, below_height
+from egoflow.data_prep.store.schema import PairRecord, all_finite, pose_problems
 
 # Rt_rel.npy is float32: an honest rotation is orthonormal to ~1e-7 there, a wrong matrix is off by
 # far more. Accepted matrices are projected onto the nearest rotation before they are stored, so

@@ -10,8 +10,8 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, read_text, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, read_text, write_atomic
 
 # Keys with a fixed shape; every other requested key is returned 1-D.
 SHAPES: dict[str, tuple[int, ...]] = {"P_rect_02": (3, 4), "P_rect_03": (3, 4), "S_rect_02": (2,), "S_rect_03": (2,)}

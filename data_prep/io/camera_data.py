@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, read_text, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, read_text, write_atomic
 
 FRAME_LINE = re.compile(r"^Frame (\d+)$")
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])

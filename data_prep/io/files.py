@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
+from egoflow.data_prep.errors import DataFormatError
 
 PathLike = str | os.PathLike
 

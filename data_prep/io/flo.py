@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, as_array, check_finite, check_shape, read_bytes, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, as_array, check_finite, check_shape, read_bytes, write_atomic
 
 MAGIC = b"PIEH"  # the little-endian bytes of float32 202021.25
 _HEADER = 12

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, as_array
-from data_prep.io.png_file import read_png, write_png
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, as_array
+from egoflow.data_prep.io.png_file import read_png, write_png
 
 DISPARITY_SCALE = 256.0
 FLOW_SCALE = 64.0

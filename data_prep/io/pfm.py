@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, as_array, check_finite, check_shape, read_bytes, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, as_array, check_finite, check_shape, read_bytes, write_atomic
 
 _CHANNELS = {b"Pf": 1, b"PF": 3}
 # The largest side we accept; a header beyond it is corrupt, not an image worth allocating.

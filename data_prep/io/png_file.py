@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, check_shape, read_bytes, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, check_shape, read_bytes, write_atomic
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 COLOUR_TYPES = {0: "greyscale", 2: "RGB", 3: "palette", 4: "greyscale+alpha", 6: "RGBA"}

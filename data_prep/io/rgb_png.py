@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike
-from data_prep.io.png_file import read_png, write_png
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike
+from egoflow.data_prep.io.png_file import read_png, write_png
 
 
 def read_rgb(path: PathLike, *, expected_shape: tuple[int, int] | None = None) -> np.ndarray:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import re
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, read_text
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, read_text
 
 # e.g. "2011_09_26 2011_09_26_drive_0009_sync 0000000384"
 ENTRY = re.compile(r"^\d{4}_\d{2}_\d{2} \S+ \d+$")

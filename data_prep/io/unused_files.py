@@ -9,8 +9,8 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import PathLike, read_text, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import PathLike, read_text, write_atomic
 
 LINE = re.compile(r"^(TRAIN|TEST)/([A-Z])/(\d+)/(left|right)/(\d+)\.png$")
 

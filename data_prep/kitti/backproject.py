@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.camera import backproject_hpl
-from data_prep.errors import DataFormatError
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.camera import backproject_hpl
+from egoflow.data_prep.errors import DataFormatError
 
 PUBLISHED_BASELINE_M = 0.54  # the protocol's value; the true colour baseline is ≈ 0.5327 m
 DISPARITY_EPS = 1e-5         # the protocol adds it to every disparity before dividing

@@ -20,22 +20,22 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
-from data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
-from data_prep.io.label_png import read_obj_map
-from data_prep.kitti import ground
-from data_prep.kitti.backproject import (MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points,
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.calib import read_calib_cam_to_cam, rectified_image_size
+from egoflow.data_prep.io.kitti_png import read_kitti_disparity, read_kitti_flow
+from egoflow.data_prep.io.label_png import read_obj_map
+from egoflow.data_prep.kitti import ground
+from egoflow.data_prep.kitti.backproject import (MAX_DEPTH_M, PUBLISHED_BASELINE_M, RectifiedCamera, scene_points,
                                         select_rows)
-from data_prep.kitti.layout import ScenePaths, discover_scenes, find_calib_dir, training_dir
-from data_prep.kitti.summary import KittiReport, SceneSummary
-from data_prep.kitti.rigid_fit import robust_rigid_fit
-from data_prep.kitti.scenes import scene_id
-from data_prep.kitti.selection import Selection, select_scenes
-from data_prep.store.compression import parse_compression
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, file_attributes
-from data_prep.store.output_set import OutputSet
+from egoflow.data_prep.kitti.layout import ScenePaths, discover_scenes, find_calib_dir, training_dir
+from egoflow.data_prep.kitti.summary import KittiReport, SceneSummary
+from egoflow.data_prep.kitti.rigid_fit import robust_rigid_fit
+from egoflow.data_prep.kitti.scenes import scene_id
+from egoflow.data_prep.kitti.selection import Selection, select_scenes
+from egoflow.data_prep.store.compression import parse_compression
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, file_attributes
+from egoflow.data_prep.store.output_set import OutputSet
 
 DATASET = "kitti"
 SPLIT = "training"

@@ -6,8 +6,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from data_prep.errors import DataFormatError
-from data_prep.kitti.scenes import scene_id
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.kitti.scenes import scene_id
 
 CALIB_SUBDIR = Path("data_scene_flow_calib") / "training" / "calib_cam_to_cam"
 _SCENE_FILE = re.compile(r"^(\d{6})_10\.png$")

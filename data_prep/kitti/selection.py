@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from data_prep.errors import DataFormatError
-from data_prep.io.train_mapping import kept_scene_indices, read_train_mapping
-from data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.train_mapping import kept_scene_indices, read_train_mapping
+from egoflow.data_prep.kitti.scenes import KEPT_SCENES, NUM_TRAINING_SCENES
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.kitti.selection import Selection
-from data_prep.rigid import rotation_angle_and_translation
+from egoflow.data_prep.kitti.selection import Selection
+from egoflow.data_prep.rigid import rotation_angle_and_translation
 
 
 @dataclass

@@ -10,9 +10,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.rigid import rotation_angle_and_translation
-from data_prep.store.reader import open_hdf5
-from data_prep.store.schema import (
+from egoflow.data_prep.rigid import rotation_angle_and_translation
+from egoflow.data_prep.store.reader import open_hdf5
+from egoflow.data_prep.store.schema import (
     FILE_ATTRS,
     FRAME,
     INCOMPLETE_GROUP,

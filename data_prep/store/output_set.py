@@ -28,9 +28,9 @@ from pathlib import Path
 
 import h5py
 
-from data_prep.errors import DataFormatError, hdf5_lock_problem
-from data_prep.io.files import probe_writable
-from data_prep.store.writer import mismatched_attr, partial_path
+from egoflow.data_prep.errors import DataFormatError, hdf5_lock_problem
+from egoflow.data_prep.io.files import probe_writable
+from egoflow.data_prep.store.writer import mismatched_attr, partial_path
 
 SET_ASIDE_PREFIX = ".replaced-"
 
@@ -46,7 +46,7 @@ class OutputInterrupted(KeyboardInterrupt):
 class OutputSet:
     """``with OutputSet({path: attrs}, overwrite=...): write each file`` (see the module docstring).
 
-    ``attrs`` of a path: :func:`data_prep.store.writer.file_attributes` as its writer records them.
+    ``attrs`` of a path: :func:`egoflow.data_prep.store.writer.file_attributes` as its writer records them.
     ``resume_finished``: a finished file of the same data set is continued (False: refused without
     ``overwrite``). The checks run in the constructor, before anything is touched. ``notice(line)`` is
     told of the set-aside folders of other runs (:attr:`stale`)."""

@@ -8,9 +8,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.errors import DataFormatError, hdf5_lock_problem
-from egoflow_base.files import file_problem
-from data_prep.store.schema import (
+from egoflow.data_prep.errors import DataFormatError, hdf5_lock_problem
+from egoflow.base.files import file_problem
+from egoflow.data_prep.store.schema import (
     OPTIONAL_DATASETS,
     PAIRS_GROUP,
     REQUIRED_DATASETS,

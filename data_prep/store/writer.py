@@ -29,9 +29,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from data_prep.errors import DataFormatError, hdf5_lock_problem
-from data_prep.store.compression import DEFAULT_COMPRESSION, Compression
-from data_prep.store.schema import (
+from egoflow.data_prep.errors import DataFormatError, hdf5_lock_problem
+from egoflow.data_prep.store.compression import DEFAULT_COMPRESSION, Compression
+from egoflow.data_prep.store.schema import (
     FRAME,
     INCOMPLETE_GROUP,
     MATRIX_DTYPE,

@@ -1,12 +1,12 @@
-"""The synthetic cameras (data_prep.camera.Intrinsics), pixel rays and projection for Blender-axes
+"""The synthetic cameras (egoflow.data_prep.camera.Intrinsics), pixel rays and projection for Blender-axes
 camera-to-world matrices."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from data_prep.camera import Intrinsics
-from data_prep.synthetic.poses import BL_TO_CV, rows_times
+from egoflow.data_prep.camera import Intrinsics
+from egoflow.data_prep.synthetic.poses import BL_TO_CV, rows_times
 
 
 # FlyingThings3D: the real 960x540 camera (docs/DATA_SPEC.md §A3) and the fast test size (§D2).

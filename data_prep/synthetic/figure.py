@@ -1,4 +1,4 @@
-"""The README's figure of the two scene kinds: ``python -m data_prep.synthetic.figure OUT.png [--seed S]``.
+"""The README's figure of the two scene kinds: ``python -m egoflow.data_prep.synthetic.figure OUT.png [--seed S]``.
 
 One pair of each kind at its default size: the shaded first view, pc1 in the image coloured by
 depth (moving points outlined in black), and a top view of pc1 and pc2 = pc1 + flow.
@@ -15,11 +15,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from egoflow_base.protocol import MAX_DEPTH_M  # noqa: E402
-from data_prep.io.files import save_figure  # noqa: E402
-from data_prep.rigid import rotation_angle_and_translation  # noqa: E402
-from data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
-from data_prep.synthetic.render import shade  # noqa: E402
+from egoflow.base.protocol import MAX_DEPTH_M  # noqa: E402
+from egoflow.data_prep.io.files import save_figure  # noqa: E402
+from egoflow.data_prep.rigid import rotation_angle_and_translation  # noqa: E402
+from egoflow.data_prep.synthetic.pairs import render_pair, synthetic_pair  # noqa: E402
+from egoflow.data_prep.synthetic.render import shade  # noqa: E402
 
 KINDS = ("street", "flyingthings")
 

@@ -17,9 +17,9 @@ import dataclasses
 
 import numpy as np
 
-from data_prep.synthetic.camera import FT3D_FULL, cv_to_world
-from data_prep.synthetic.layouts import CameraPath, Scene, colour
-from data_prep.synthetic.world import Box, Cylinder, Plane, Solid, Sphere, World
+from egoflow.data_prep.synthetic.camera import FT3D_FULL, cv_to_world
+from egoflow.data_prep.synthetic.layouts import CameraPath, Scene, colour
+from egoflow.data_prep.synthetic.world import Box, Cylinder, Plane, Solid, Sphere, World
 
 CAMERA_ROTATION_DEG = (2.5, 0.75, 0.2, 9.0)  # log-normal median, σ of the log, truncation low / high
 CAMERA_TRANSLATION_M = (0.2, 1.0, 0.03, 2.0)

@@ -23,18 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io.camera_data import CameraFrame, write_camera_data
-from data_prep.io.flo import write_flo
-from data_prep.io.label_png import write_occlusion
-from data_prep.io.pfm import write_pfm
-from data_prep.io.rgb_png import write_rgb
-from data_prep.io.unused_files import UnusedEntry, write_unused_files
-from data_prep.synthetic.camera import FT3D_FULL, FT3D_SMALL, Intrinsics
-from data_prep.synthetic.layouts import Scene
-from data_prep.synthetic.poses import relative_pose_hpl, right_camera
-from data_prep.synthetic.render import hidden_from, render_view, scene_flow, shade
-from data_prep.synthetic.scenes import scene_layout
-from data_prep.synthetic.world import World
+from egoflow.data_prep.io.camera_data import CameraFrame, write_camera_data
+from egoflow.data_prep.io.flo import write_flo
+from egoflow.data_prep.io.label_png import write_occlusion
+from egoflow.data_prep.io.pfm import write_pfm
+from egoflow.data_prep.io.rgb_png import write_rgb
+from egoflow.data_prep.io.unused_files import UnusedEntry, write_unused_files
+from egoflow.data_prep.synthetic.camera import FT3D_FULL, FT3D_SMALL, Intrinsics
+from egoflow.data_prep.synthetic.layouts import Scene
+from egoflow.data_prep.synthetic.poses import relative_pose_hpl, right_camera
+from egoflow.data_prep.synthetic.render import hidden_from, render_view, scene_flow, shade
+from egoflow.data_prep.synthetic.scenes import scene_layout
+from egoflow.data_prep.synthetic.world import World
 
 BASELINE = 1.0  # FlyingThings3D scene units (docs/DATA_SPEC.md §A3)
 FIRST_FRAME = 6
@@ -169,7 +169,7 @@ def render_flyingthings_tree(out: Path, *, seed: int = 0, size: str | Intrinsics
                              extra_train_scenes: int = 0, extra_val_scenes: int = 0, scenes: str = "street",
                              progress: Callable[[int, int], None] | None = None) -> FlyingThingsTruth:
     """Write ``out/subset/{train,val}/…``, ``out/camera_data/…`` and ``out/all_unused_files.txt``;
-    ``scenes`` is the scene kind (data_prep.synthetic.scenes) every scene is drawn from."""
+    ``scenes`` is the scene kind (egoflow.data_prep.synthetic.scenes) every scene is drawn from."""
     out = Path(out)
     intr = resolve_intrinsics(size, FT3D_SMALL, FT3D_FULL)
     layout = scene_layout(scenes)  # an unknown kind fails before anything is written

@@ -14,16 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io.calib import write_calib_cam_to_cam
-from data_prep.io.kitti_png import write_kitti_disparity, write_kitti_flow
-from data_prep.io.label_png import write_obj_map
-from data_prep.io.rgb_png import write_rgb
-from data_prep.io.files import write_atomic
-from data_prep.synthetic.camera import KITTI_FULL, KITTI_SMALL, Intrinsics
-from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
-from data_prep.synthetic.layouts import kitti_scene
-from data_prep.synthetic.poses import relative_pose_hpl
-from data_prep.synthetic.render import render_view, scene_flow, shade
+from egoflow.data_prep.io.calib import write_calib_cam_to_cam
+from egoflow.data_prep.io.kitti_png import write_kitti_disparity, write_kitti_flow
+from egoflow.data_prep.io.label_png import write_obj_map
+from egoflow.data_prep.io.rgb_png import write_rgb
+from egoflow.data_prep.io.files import write_atomic
+from egoflow.data_prep.synthetic.camera import KITTI_FULL, KITTI_SMALL, Intrinsics
+from egoflow.data_prep.synthetic.flyingthings_tree import resolve_intrinsics
+from egoflow.data_prep.synthetic.layouts import kitti_scene
+from egoflow.data_prep.synthetic.poses import relative_pose_hpl
+from egoflow.data_prep.synthetic.render import render_view, scene_flow, shade
 
 # The disparity baseline hpl assumes (docs/DATA_SPEC.md §C3); disparities are written with it so that
 # its Z = f·0.54/d reproduces the rendered depth up to quantisation.

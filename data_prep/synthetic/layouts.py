@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.synthetic.poses import camera_to_world, rotation_about
-from data_prep.synthetic.world import Box, World
+from egoflow.data_prep.synthetic.poses import camera_to_world, rotation_about
+from egoflow.data_prep.synthetic.world import Box, World
 
 
 @dataclass(frozen=True)

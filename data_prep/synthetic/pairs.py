@@ -17,17 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.errors import DataFormatError
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter, file_attributes
-from data_prep.store.output_set import OutputSet
-from data_prep.synthetic.camera import Intrinsics
-from data_prep.synthetic.flyingthings_tree import resolve_intrinsics
-from data_prep.synthetic.layouts import Scene
-from data_prep.synthetic.poses import CV_TO_HPL, relative_pose_hpl, rows_times
-from data_prep.synthetic.render import FlowTruth, scene_flow
-from data_prep.synthetic.scenes import scene_layout
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter, file_attributes
+from egoflow.data_prep.store.output_set import OutputSet
+from egoflow.data_prep.synthetic.camera import Intrinsics
+from egoflow.data_prep.synthetic.flyingthings_tree import resolve_intrinsics
+from egoflow.data_prep.synthetic.layouts import Scene
+from egoflow.data_prep.synthetic.poses import CV_TO_HPL, relative_pose_hpl, rows_times
+from egoflow.data_prep.synthetic.render import FlowTruth, scene_flow
+from egoflow.data_prep.synthetic.scenes import scene_layout
 
 # 160x90 keeps the FlyingThings3D field of view (f = 1050 at 960 px) with ~14k pixels per view.
 PAIRS_SMALL = Intrinsics(160, 90, 175.0, 79.5, 44.5)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_prep import camera
+from egoflow.data_prep import camera
 
-# The frame flips of data_prep.camera as (3, 3) matrices (each its own inverse): Blender camera axes ->
+# The frame flips of egoflow.data_prep.camera as (3, 3) matrices (each its own inverse): Blender camera axes ->
 # OpenCV, Blender -> HPL (N of docs/DATA_SPEC.md §B5), OpenCV -> HPL (S of docs/DESIGN.md).
 BL_TO_CV = camera.flip_matrix(camera.BL_TO_CV)
 BL_TO_HPL = camera.flip_matrix(camera.BL_TO_HPL)

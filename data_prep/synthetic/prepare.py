@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.errors import DataFormatError
-from data_prep.store.reader import open_pair_file
-from data_prep.synthetic.flyingthings_tree import FlyingThingsTruth, render_flyingthings_tree
-from data_prep.synthetic.kitti_tree import KittiTruth, render_kitti_tree
-from data_prep.synthetic.pairs import write_synthetic_pairs
-from data_prep.synthetic.scenes import scene_layout
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.reader import open_pair_file
+from egoflow.data_prep.synthetic.flyingthings_tree import FlyingThingsTruth, render_flyingthings_tree
+from egoflow.data_prep.synthetic.kitti_tree import KittiTruth, render_kitti_tree
+from egoflow.data_prep.synthetic.pairs import write_synthetic_pairs
+from egoflow.data_prep.synthetic.scenes import scene_layout
 
 DEFAULT_PAIRS = 256
 DEFAULT_KITTI_SCENES = 3

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from data_prep.synthetic.camera import Intrinsics, pixel_rays, project, world_to_cv
-from data_prep.synthetic.world import World, cast_rays
+from egoflow.data_prep.synthetic.camera import Intrinsics, pixel_rays, project, world_to_cv
+from egoflow.data_prep.synthetic.world import World, cast_rays
 
 # A point counts as occluded when something is nearer than it by more than this (metres).
 OCCLUSION_TOLERANCE = 0.01

@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from data_prep.synthetic.flying_objects import flying_objects_scene
-from data_prep.synthetic.layouts import Scene, street_scene
+from egoflow.data_prep.synthetic.flying_objects import flying_objects_scene
+from egoflow.data_prep.synthetic.layouts import Scene, street_scene
 
 SCENE_LAYOUTS: dict[str, Callable[[np.random.Generator, float], Scene]] = {
     "street": street_scene,

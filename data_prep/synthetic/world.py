@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from data_prep.synthetic.poses import apply, invert, rigid, rot_z, rotation_about
+from egoflow.data_prep.synthetic.poses import apply, invert, rigid, rot_z, rotation_about
 
 # A ray parameter below this is treated as starting on (not hitting) a surface.
 T_MIN = 1e-9

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from data_prep.store.reader import PairStore
-from data_prep.store.writer import PairWriter
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.store.writer import PairWriter
 from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.store import synthetic_record

@@ -18,17 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
-from data_prep.flyingthings.backproject import backproject, read_raw_pair
-from data_prep.flyingthings.convert import ConvertSettings, convert_split
-from data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
-from data_prep.flyingthings.pool import WORKER_TRIM_THRESHOLD
-from egoflow_base.allocator import keep_freed_memory
-from data_prep.flyingthings.plan import PairTask, SplitPlan
-from data_prep.io.flo import write_flo
-from data_prep.io.label_png import write_occlusion
-from data_prep.io.pfm import write_pfm
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.camera import CV_TO_HPL, Intrinsics, backproject_hpl
+from egoflow.data_prep.flyingthings.backproject import backproject, read_raw_pair
+from egoflow.data_prep.flyingthings.convert import ConvertSettings, convert_split
+from egoflow.data_prep.flyingthings.index import FRAME_FILES, FUTURE_FILES, subset_file
+from egoflow.data_prep.flyingthings.pool import WORKER_TRIM_THRESHOLD
+from egoflow.base.allocator import keep_freed_memory
+from egoflow.data_prep.flyingthings.plan import PairTask, SplitPlan
+from egoflow.data_prep.io.flo import write_flo
+from egoflow.data_prep.io.label_png import write_occlusion
+from egoflow.data_prep.io.pfm import write_pfm
 from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.hplflownet.convert import HplOptions, convert_hplflownet
-from data_prep.hplflownet.layout import pair_folders
+from egoflow.data_prep.hplflownet.convert import HplOptions, convert_hplflownet
+from egoflow.data_prep.hplflownet.layout import pair_folders
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 

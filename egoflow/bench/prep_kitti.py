@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, plan_scenes
-from data_prep.synthetic.kitti_tree import render_kitti_tree
+from egoflow.data_prep.kitti.convert import KittiOptions, convert_kitti, convert_scene, plan_scenes
+from egoflow.data_prep.synthetic.kitti_tree import render_kitti_tree
 from egoflow.bench.peak_memory import peak_in_fresh_process
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time

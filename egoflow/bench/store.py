@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from data_prep.camera import backproject_hpl
-from data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression
-from data_prep.store.reader import PairStore
-from data_prep.store.schema import PairRecord
-from data_prep.store.writer import PairWriter
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.data_prep.camera import backproject_hpl
+from egoflow.data_prep.store.compression import DEFAULT_COMPRESSION, NO_COMPRESSION, Compression
+from egoflow.data_prep.store.reader import PairStore
+from egoflow.data_prep.store.schema import PairRecord
+from egoflow.data_prep.store.writer import PairWriter
 from egoflow.bench.rows import BenchRow
 from egoflow.bench.timing import median_time
 

@@ -57,7 +57,7 @@ ALLOCATOR_SETTINGS = ("keep", "default")
 
 def training_batch(batch: int, points: int, device: str) -> dict:
     """``batch`` FlyingThings3D-like pairs, ``points`` points each, as the training loader gives them."""
-    from data_prep.synthetic.pairs import write_synthetic_pairs
+    from egoflow.data_prep.synthetic.pairs import write_synthetic_pairs
     from egoflow.data.dataset import PairDataset, collate_pairs, evaluation_sampling
     from egoflow.data.config import DataConfig
 
@@ -201,7 +201,7 @@ def _allocator_compare(case: tuple, device: str, rounds: int, steps: int) -> dic
 
 def _evaluation(device: str, pairs: int, points: int, repeats: int) -> dict:
     """`egoflow test` of the shipped tiny checkpoint on the same pairs, both paths alternating: s/pair."""
-    from data_prep.synthetic.pairs import write_synthetic_pairs
+    from egoflow.data_prep.synthetic.pairs import write_synthetic_pairs
     from egoflow.layers.lattice_ops import use_naive_ops
     from egoflow.evaluation.suite import TestOptions, run_tests
     from egoflow.data.config import DataConfig

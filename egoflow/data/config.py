@@ -1,7 +1,7 @@
 """The run configuration's ``data`` section: sampling, the depth cut and HPLFlowNet's augmentation (the run
 schema, egoflow.training.config, takes it whole). Below training, so that evaluation and the API read it: the
 samplers (egoflow.data.dataset, egoflow.data.augment) take these validated, frozen objects and hold no
-defaults of their own. The depth cut's value is the published protocol's (egoflow_base.protocol), which prep
+defaults of their own. The depth cut's value is the published protocol's (egoflow.base.protocol), which prep
 shares."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from typing import Annotated, Optional
 
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_validator
 
-from egoflow_base.protocol import MAX_DEPTH_M
-from egoflow_base.schema import Seed, StrictModel, problem, validate
+from egoflow.base.protocol import MAX_DEPTH_M
+from egoflow.base.schema import Seed, StrictModel, problem, validate
 
 
 class AugmentSchema(StrictModel):

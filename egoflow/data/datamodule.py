@@ -8,7 +8,7 @@ from typing import Optional, Sequence
 import lightning as L
 from torch.utils.data import DataLoader
 
-from data_prep.errors import DataFormatError
+from egoflow.data_prep.errors import DataFormatError
 from egoflow.data.dataset import WORKER_ERROR, PairDataset, SamplingConfig, collate_pairs
 
 

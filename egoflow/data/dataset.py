@@ -20,9 +20,9 @@ from typing import Iterator, Optional, Sequence
 import torch
 from torch.utils.data import Dataset, get_worker_info
 
-from egoflow_base.errors import EgoflowError
-from data_prep.errors import DataFormatError
-from data_prep.store.reader import PairStore
+from egoflow.base.errors import EgoflowError
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.store.reader import PairStore
 from egoflow.data.augment import augment
 from egoflow.data.config import AugmentSchema
 

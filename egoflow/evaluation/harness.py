@@ -20,8 +20,8 @@ import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import Tensor
 
-from data_prep.errors import DataFormatError
-from data_prep.io.files import save_figure, write_atomic
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import save_figure, write_atomic
 from egoflow import metrics
 from egoflow.metric_labels import EVALUATION_LABELS
 from egoflow.data.dataset import PairDataset, UnlabelledDataError

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-from data_prep.errors import DataFormatError
+from egoflow.data_prep.errors import DataFormatError
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint
 from egoflow.data.dataset import PairDataset, evaluation_sampling
 from egoflow.models.config import load_model_config

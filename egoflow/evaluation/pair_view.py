@@ -18,7 +18,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from data_prep.io.files import write_atomic
+from egoflow.data_prep.io.files import write_atomic
 from egoflow import metrics
 from egoflow.geometry import matrix_to_euler
 from egoflow.metric_labels import METRIC_LABELS

@@ -19,7 +19,7 @@ from typing import Iterable, Sequence
 import torch
 from torch import Tensor
 
-from data_prep.io.files import save_figure
+from egoflow.data_prep.io.files import save_figure
 from egoflow import geometry, metrics
 from egoflow.losses import partial_products
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from data_prep.io.files import save_figure, write_atomic
+from egoflow.data_prep.io.files import save_figure, write_atomic
 from egoflow.evaluation.harness import METRIC_ORDER, EvaluationResult, plot_error_histogram
 
 

@@ -16,7 +16,7 @@ from typing import Iterator, Optional, Sequence
 import numpy as np
 import torch
 
-from data_prep.io.files import write_atomic
+from egoflow.data_prep.io.files import write_atomic
 from egoflow.baselines import icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.precision import autocast, check_precision

@@ -14,7 +14,7 @@ import math
 import torch
 from torch import Tensor
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 PACKED_LIMIT = 2**62  # headroom below int64's 2^63 for the offset adds
 

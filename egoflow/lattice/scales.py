@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence, Union
 
-from egoflow_base.presets import load_preset
+from egoflow.base.presets import load_preset
 
 _FIELDS = ("scale_factor", "blur_radius", "corr_displacement_radius", "corr_patch_radius")
 

@@ -13,7 +13,7 @@ from typing import Mapping
 import torch
 from torch import Tensor, nn
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 
 class ReferenceStateDictError(EgoflowError, ValueError):

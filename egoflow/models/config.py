@@ -15,9 +15,9 @@ from typing import Annotated, Any, Literal, Optional
 
 from pydantic import Field, PositiveFloat, PositiveInt, field_validator, model_validator
 
-from egoflow_base.errors import ConfigError
-from egoflow_base.presets import deep_merge, load_preset, preset_source
-from egoflow_base.schema import StrictModel, problem, validate
+from egoflow.base.errors import ConfigError
+from egoflow.base.presets import deep_merge, load_preset, preset_source
+from egoflow.base.schema import StrictModel, problem, validate
 
 LATTICE_DIM = 3
 ELEVATED = LATTICE_DIM + 1       # el_minus_gr channels fed to every DownBCL / UpBCL

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 
 PREFIX = "pretrained:"
 

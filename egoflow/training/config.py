@@ -2,7 +2,7 @@
 the defaults) and its resolution.
 
 ``egoflow fit`` resolves, in order: the defaults below, an experiment config (a recipe's or a study
-row's name, see egoflow_base.presets, or a YAML path), then the command-line options; nested mappings merge key by
+row's name, see egoflow.base.presets, or a YAML path), then the command-line options; nested mappings merge key by
 key. The result is a plain nested dict of builtin types with every default filled (``model`` resolved
 into the full width table), so it is written to ``RUN/config.yaml``, stored in checkpoints and read back
 with ``torch.load(weights_only=True)``. The code reads it back as the frozen objects below
@@ -20,9 +20,9 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, model_serializer, \
     model_validator
 
-from egoflow_base.errors import ConfigError
-from egoflow_base.presets import deep_merge, load_preset, preset_source
-from egoflow_base.schema import Seed, StrictModel, problem, validate
+from egoflow.base.errors import ConfigError
+from egoflow.base.presets import deep_merge, load_preset, preset_source
+from egoflow.base.schema import Seed, StrictModel, problem, validate
 from egoflow.data.config import DataConfig
 
 Fraction = Annotated[float, Field(gt=0, le=1)]

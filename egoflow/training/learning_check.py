@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from data_prep.io.files import write_atomic
+from egoflow.data_prep.io.files import write_atomic
 from egoflow.precision import INFERENCE_PRECISIONS
 from egoflow.training.config import resolve_run_config, run_settings, validate_run_config
 from egoflow.evaluation.harness import evaluate

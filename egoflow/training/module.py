@@ -11,7 +11,7 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from egoflow_base.errors import EgoflowError
+from egoflow.base.errors import EgoflowError
 from egoflow import geometry, losses, metrics
 from egoflow.data.dataset import UnlabelledDataError
 from egoflow.precision import float32_region

@@ -18,9 +18,9 @@ from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.loggers.logger import rank_zero_experiment
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from egoflow_base.errors import EgoflowError
-from data_prep.errors import DataFormatError
-from data_prep.io.files import write_atomic
+from egoflow.base.errors import EgoflowError
+from egoflow.data_prep.errors import DataFormatError
+from egoflow.data_prep.io.files import write_atomic
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import CheckpointError, check_weights_fit, load_checkpoint, save_checkpoint
 from egoflow.data.datamodule import PairDataModule

@@ -28,8 +28,8 @@ import tempfile
 from pathlib import Path
 from typing import Optional
 
-from egoflow_base.errors import EgoflowError
-from data_prep.io.files import probe_writable
+from egoflow.base.errors import EgoflowError
+from egoflow.data_prep.io.files import probe_writable
 
 RUN_ENTRIES = ("config.yaml", "checkpoints", "logs", "tensorboard")
 SET_ASIDE_PREFIX = ".replaced-run-"

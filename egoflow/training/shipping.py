@@ -9,7 +9,7 @@ from typing import Mapping, Optional, Sequence
 from egoflow.pretrained import catalogue
 from egoflow.checkpoint_io import load_checkpoint, save_checkpoint
 from egoflow.models.config import load_model_config
-from egoflow_base.errors import ConfigError
+from egoflow.base.errors import ConfigError
 
 PROTOCOL_KEYS = ("points", "seed", "iters", "sampling")
 WIDTH_KEYS = ("point_mlp", "scales", "fc", "head")  # a network part's width table

@@ -1,4 +1,4 @@
-"""The published data protocol's depth cut, shared by prep (data_prep) and training and evaluation (egoflow).
+"""The published data protocol's depth cut, shared by prep (egoflow.data_prep) and training and evaluation (egoflow).
 
 HPLFlowNet (Gu et al. 2019) and the paper keep only the points nearer than this depth in both clouds. Every
 other place takes it from here: the prep converters' settings and ``data.max_depth`` of the run schema

@@ -1,4 +1,4 @@
-"""Strict typed configuration models: what a preset or a user's YAML (egoflow_base.presets) is validated as.
+"""Strict typed configuration models: what a preset or a user's YAML (egoflow.base.presets) is validated as.
 
 Every typed section derives from :class:`StrictModel`: an unknown or misspelt key is an error that names
 its full path and the closest valid key, no float may be infinite or NaN, and every validation problem becomes a one-line
@@ -14,7 +14,7 @@ from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from egoflow_base.errors import ConfigError
+from egoflow.base.errors import ConfigError
 
 
 def _takes_bool(annotation: Any) -> bool:

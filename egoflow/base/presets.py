@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import copy
 import functools
-import importlib.util
 from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from egoflow_base.errors import ConfigError
-from egoflow_base.files import file_problem
+from egoflow.base.errors import ConfigError
+from egoflow.base.files import file_problem
 
 
 def configs_root() -> Traversable:
@@ -31,12 +30,9 @@ def configs_root() -> Traversable:
     An editable install or a plain checkout has no ``egoflow/configs`` (the wheel's copy is made from the
     repository folder at build time), so it reads the folder beside the package.
     """
-    # Found, not imported: the presets are egoflow's package data, but this layer never loads egoflow.
-    spec = importlib.util.find_spec("egoflow")
-    packaged = Path(spec.submodule_search_locations[0]) / "configs" if spec is not None else None
-    if packaged is not None and packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parent.parent / "configs"
+    egoflow_package = Path(__file__).resolve().parents[1]
+    packaged = egoflow_package / "configs"
+    return packaged if packaged.is_dir() else egoflow_package.parent / "configs"
 
 
 EXPERIMENTS = "experiments"      # the kind whose names span configs/recipes/ and configs/studies/

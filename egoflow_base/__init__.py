@@ -1,4 +1,0 @@
-"""What egoflow and data_prep both build on: the one-line error type, preset loading and strict config schemas.
-
-Imports neither of them (nor torch), so `data_prep` needs nothing of the network package.
-"""
