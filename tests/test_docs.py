@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SCANNED = ("README.md", "pyproject.toml", "setup.py", ".ci", "cli", "configs", "data_prep", "docs", "egoflow",
-           "egoflow_base", "scripts", "tests")
+SCANNED = ("README.md", "pyproject.toml", "setup.py", ".ci", "cli", "configs", "data_prep", "docs", "egoflow", "scripts",
+           "tests")
 SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".sh", ".txt", ""}
 SKIPPED_DIRS = {"__pycache__", "golden"}  # golden data, not references (its README is checked by name below)
 THIS = Path(__file__).resolve()

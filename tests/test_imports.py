@@ -1,9 +1,10 @@
-"""The package import graph: no two modules import each other, however indirectly, and egoflow.data_prep needs no egoflow.
+"""The package import graph: no two modules import each other, however indirectly, imports run one way between
+packages, and egoflow.data_prep needs nothing of egoflow but egoflow.base.
 
-Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of egoflow/base/, egoflow/,
-cli/ and data_prep/ counts, at the top of a module or inside a function, and under ``if TYPE_CHECKING`` too
-(a circle a type checker must untangle is still a circle). ``from package import name`` is an edge to the
-submodule ``package.name`` where one exists, else to the package.
+Read from the source with ``ast``, nothing imported: every ``import`` and ``from ... import`` of egoflow/ and of the
+folders installed as egoflow.cli (cli/) and egoflow.data_prep (data_prep/) counts, at the top of a module or inside
+a function, and under ``if TYPE_CHECKING`` too (a circle a type checker must untangle is still a circle).
+``from package import name`` is an edge to the submodule ``package.name`` where one exists, else to the package.
 """
 
 from __future__ import annotations
@@ -12,15 +13,19 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("egoflow_base", "egoflow", "cli", "data_prep")
+FOLDERS = {"egoflow": "egoflow", "cli": "egoflow.cli", "data_prep": "egoflow.data_prep"}  # folder -> installed name
+RETIRED = {"cli", "data_prep", "egoflow_base"}  # top-level names the wheel does not install
+MAX_IMPORTED_NAMES = 25
+# Above the limit, at their count: the KITTI converter wires the most of prep together.
+IMPORT_HEAVY = {"egoflow.data_prep.kitti.convert": 26}
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:
     """Dotted module name -> (file, is a package's __init__)."""
     found = {}
-    for package in PACKAGES:
-        for path in sorted((REPO / package).rglob("*.py")):
-            parts = list(path.relative_to(REPO).with_suffix("").parts)
+    for folder, package in FOLDERS.items():
+        for path in sorted((REPO / folder).rglob("*.py")):
+            parts = [package, *path.relative_to(REPO / folder).with_suffix("").parts]
             is_package = parts[-1] == "__init__"
             found[".".join(parts[:-1] if is_package else parts)] = (path, is_package)
     return found
@@ -105,6 +110,23 @@ def _circle(graph: dict[str, set[str]], component: set[str]) -> list[str]:
     return sorted(component)
 
 
+def _imports(path: Path):
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+
+
+def imported_names(path: Path) -> set[str]:
+    """The distinct names of ours a module imports: each ``from X import a`` (X ours or relative) and ``import X``."""
+    names = set()
+    for node in _imports(path):
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] == "egoflow"):
+            names |= {f"{'.' * node.level}{node.module or ''}:{alias.name}" for alias in node.names}
+        elif isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names if alias.name.split(".")[0] == "egoflow"}
+    return names
+
+
 def test_the_graph_is_read():
     graph = import_graph()
     assert "egoflow.base.errors" in graph["egoflow.data_prep.errors"]
@@ -122,12 +144,55 @@ def test_no_import_circles():
     assert not found, "import circles:\n" + "\n".join(" -> ".join(circle) for circle in found)
 
 
-def test_data_prep_and_base_import_no_egoflow():
-    graph = import_graph()
-    for layer, forbidden in (("data_prep", ("egoflow", "cli")), ("egoflow_base", ("egoflow", "cli", "data_prep"))):
-        edges = sorted(f"{a} -> {b}" for a, targets in graph.items() if a.split(".")[0] == layer
-                       for b in targets if b.split(".")[0] in forbidden)
-        assert not edges, f"{layer} imports {', '.join(forbidden)}:\n" + "\n".join(edges)
+def test_the_layers_import_one_way():
+    """egoflow.base imports nothing of ours but itself, egoflow.data_prep only egoflow.base and itself (so prep needs no
+    torch), and nothing outside egoflow.cli imports egoflow.cli."""
+    packages = package_graph(import_graph())
+    assert packages["egoflow.base"] == set(), packages["egoflow.base"]
+    assert packages["egoflow.data_prep"] == {"egoflow.base"}, packages["egoflow.data_prep"]
+    assert not sorted(package for package, targets in packages.items() if "egoflow.cli" in targets)
+    assert {"egoflow.cli", "egoflow.layers", "egoflow.evaluation"} <= packages.keys()
+
+
+def _retired_imports(path: Path) -> list[int]:
+    lines = []
+    for node in _imports(path):
+        roots = ({alias.name.split(".")[0] for alias in node.names} if isinstance(node, ast.Import)
+                 else set() if node.level else {(node.module or "").split(".")[0]})
+        if roots & RETIRED:
+            lines.append(node.lineno)
+    return lines
+
+
+def test_nothing_imports_the_retired_top_level_names():
+    """The wheel installs egoflow alone; a leftover ``import cli`` would only work from a checkout's root."""
+    files = [path for path, _ in _modules().values()] + sorted((REPO / "tests").glob("*.py")) \
+        + sorted((REPO / "scripts").glob("*.py"))
+    found = [f"{path.relative_to(REPO)}:{line}" for path in files for line in _retired_imports(path)]
+    assert not found, "imports of cli, data_prep or egoflow_base:\n" + "\n".join(found)
+
+
+def test_the_retired_name_check_sees_old_imports(tmp_path):
+    module = tmp_path / "m.py"
+    module.write_text("import cli.app\nfrom data_prep.io import files\nfrom egoflow.base import errors\n"
+                      "from . import cli\n\ndef f():\n    from egoflow_base.errors import ConfigError\n")
+    assert _retired_imports(module) == [1, 2, 7]
+
+
+def test_no_module_imports_more_than_the_limit():
+    counts = {name: len(imported_names(path)) for name, (path, _) in _modules().items()}
+    over = {name: n for name, n in counts.items() if n > max(MAX_IMPORTED_NAMES, IMPORT_HEAVY.get(name, 0))}
+    assert not over, f"modules importing more than {MAX_IMPORTED_NAMES} names of ours: {over}"
+    assert max(counts.values()) > 20  # the count sees the CLI's and the converters' imports
+
+
+def test_the_name_count_counts_each_name_once(tmp_path):
+    module = tmp_path / "m.py"
+    module.write_text("import os\nimport egoflow.api\nfrom egoflow.base.errors import ConfigError, EgoflowError\n"
+                      "from . import sibling\nfrom numpy import array\n\ndef f():\n"
+                      "    from egoflow.base.errors import ConfigError\n")
+    assert imported_names(module) == {"egoflow.api", "egoflow.base.errors:ConfigError",
+                                      "egoflow.base.errors:EgoflowError", ".:sibling"}
 
 
 # What a package's __init__.py may hold besides its docstring: only the top package's version and its

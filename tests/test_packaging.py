@@ -73,13 +73,19 @@ def test_the_wheel_installs_the_presets_and_recipes_and_leaves_the_studies_in_th
     for name in ("setup.py", "pyproject.toml", "README.md"):
         (source / name).parent.mkdir(parents=True, exist_ok=True)
         (source / name).write_bytes((REPO / name).read_bytes())
-    for folder in ("cli", "configs", "data_prep", "egoflow", "egoflow_base"):
+    for folder in ("cli", "configs", "data_prep", "egoflow"):
         shutil.copytree(REPO / folder, source / folder, ignore=shutil.ignore_patterns("__pycache__"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "--no-build-isolation", "-q",
                     "-w", str(tmp_path / "wheel")], check=True, capture_output=True)
     wheel, = (tmp_path / "wheel").glob("egoflow-*.whl")
-    shipped = sorted(n.removeprefix("egoflow/configs/") for n in zipfile.ZipFile(wheel).namelist()
-                     if n.startswith("egoflow/configs/"))
+    names = zipfile.ZipFile(wheel).namelist()
+    # One top-level package: no other distribution's cli or data_prep collides with the CLI's or prep's modules.
+    assert {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")} == {"egoflow"}
+    assert {"egoflow/cli/app.py", "egoflow/cli/commands/fit.py", "egoflow/data_prep/store/reader.py",
+            "egoflow/base/presets.py"} <= set(names)
+    entry_points, = (n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    assert "egoflow = egoflow.cli.app:main" in zipfile.ZipFile(wheel).read(entry_points).decode()
+    shipped = sorted(n.removeprefix("egoflow/configs/") for n in names if n.startswith("egoflow/configs/"))
     presets = sorted(str(p.relative_to(REPO / "configs")) for p in (REPO / "configs").rglob("*.yaml")
                      if p.relative_to(REPO / "configs").parts[0] != "studies")
     assert shipped == presets
