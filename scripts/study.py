@@ -13,7 +13,9 @@ A fit that finished leaves ``OUT/RUN/trained``; one that did not goes on with ``
 checkpoint. An evaluation is done once its folder holds its ``done`` file (``metrics.json`` unless the plan
 says otherwise). Every egoflow command runs with one thread (``OMP_NUM_THREADS=1``), ``--jobs`` runs side by
 side, its output appended to ``OUT/RUN.log``. The egoflow commands are this checkout's (``python -m egoflow.cli.app``
-with the checkout first on the path), or those of the command in the environment variable EGOFLOW.
+with the checkout first on the path, in an environment where the checkout is installed, ``pip install -e .`` as
+./dev does, since cli/ is importable only as the installed egoflow.cli), or those of the command in the
+environment variable EGOFLOW.
 """
 
 from __future__ import annotations
@@ -102,6 +104,16 @@ class Runner:
         self.locks: dict[str, threading.Lock] = {}
         self.guard = threading.Lock()
         self.failed: list[str] = []
+
+    def check_checkout(self) -> None:
+        """Refuse to start where ``egoflow.cli`` is some other checkout's or an installed wheel's."""
+        if os.environ.get("EGOFLOW") or self.dry_run:
+            return
+        found = subprocess.run([sys.executable, "-c", "import egoflow.cli; print(egoflow.cli.__file__)"],
+                               env=self.env, capture_output=True, text=True).stdout.strip()
+        if not found or Path(found).resolve() != REPO / "cli" / "__init__.py":
+            raise StudyError(f"{REPO}: egoflow.cli here is {found or 'missing'}, not this checkout's cli/: install "
+                             f"the checkout (pip install -e {REPO}, as ./dev does) or name the command in EGOFLOW")
 
     def fields(self, **more) -> dict:
         return {"out": self.out, "steps": self.steps, **more}
@@ -271,6 +283,7 @@ def study(argv: list[str] | None = None) -> int:
             raise StudyError(f"--jobs: expected at least 1, got {jobs}")
         steps = args.steps if args.steps is not None else (plan.get("checks") or {}).get("steps")
         runner = Runner(plan, args.out or Path(plan.get("out", f"runs/{args.study}")), args.minutes, steps, args.dry_run)
+        runner.check_checkout()
         if not args.dry_run:
             runner.out.mkdir(parents=True, exist_ok=True)
         runner.prepare()

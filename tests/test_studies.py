@@ -286,3 +286,17 @@ def test_every_config_and_study_run_the_docs_name_resolves_and_every_study_confi
                 ran.add(f"{study.name}/{extra['init']}")
     rows = {f"{s.name}/{r}" for s in STUDIES.iterdir() if s.is_dir() for r in _rows(s) if r != "base"}
     assert not rows - ran, f"study configs that no page's command and no plan runs: {sorted(rows - ran)}"
+
+
+def test_the_runner_runs_this_checkouts_cli_and_refuses_another(monkeypatch, tmp_path):
+    """Without EGOFLOW, the runner's ``python -m egoflow.cli.app`` must be this checkout's cli/ (installed, as
+    ./dev installs it); one whose egoflow.cli is another folder's is refused before any work."""
+    module = _runner_module()
+    monkeypatch.delenv("EGOFLOW", raising=False)
+    runner = module.Runner({}, tmp_path / "out", None, None, dry_run=False)
+    runner.check_checkout()  # this environment's egoflow.cli is REPO/cli
+    for elsewhere in (tmp_path / "other-checkout", tmp_path / "wheel"):
+        monkeypatch.setattr(module, "REPO", elsewhere)
+        with pytest.raises(module.StudyError, match=f"{elsewhere}: egoflow.cli here is .*cli/__init__.py, not this "):
+            runner.check_checkout()
+    assert not (tmp_path / "out").exists()
