@@ -1,4 +1,4 @@
-"""DESIGN.md's figure of the packages and the direction of their imports: ``python scripts/import_graph.py OUT.png``.
+"""docs/DESIGN.md's figure of the packages and their imports: ``python scripts/import_graph.py OUT.png``.
 
 The graph is the one tests/test_imports.py reads from the source with ``ast`` (nothing imported), one box per
 node of its ``package_graph``: egoflow.cli, egoflow.data_prep, egoflow.base, each subpackage of egoflow and each of
@@ -109,7 +109,7 @@ def draw(out: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python scripts/import_graph.py", description=__doc__.splitlines()[0])
-    parser.add_argument("out", type=Path, help="the PNG to write (DESIGN.md shows docs/figures/packages.png)")
+    parser.add_argument("out", type=Path, help="the PNG to write (docs/DESIGN.md shows docs/figures/packages.png)")
     print(draw(parser.parse_args(argv).out))
 
 
