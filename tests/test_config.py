@@ -197,7 +197,7 @@ def test_the_run_defaults_exist_once_in_the_schema():
 def test_the_depth_cut_is_written_once():
     # egoflow.base.protocol is the one place (prep, below egoflow, shares it); the schema's default is it.
     assert DataConfig().max_depth == MAX_DEPTH_M
-    literals = sorted({str(path.relative_to(REPO)) for package in ("egoflow_base", "egoflow", "data_prep", "cli")
+    literals = sorted({str(path.relative_to(REPO)) for package in ("egoflow", "data_prep", "cli")
                        for path in (REPO / package).rglob("*.py")
                        for node in ast.walk(ast.parse(path.read_text(), str(path)))
                        if isinstance(node, ast.Constant) and type(node.value) is float and node.value == MAX_DEPTH_M})
