@@ -23,7 +23,7 @@ from egoflow.base.errors import EgoflowError
 from egoflow.base.schema import MAX_SEED
 from egoflow.data_prep.camera import CV_TO_HPL, flip_matrix
 from egoflow.data_prep.io.point_files import transposed_problem
-from egoflow.data_prep.store.schema import coordinate_problems
+from egoflow.data_prep.coordinates import coordinate_problems
 from egoflow.models.config import MAX_ITERS
 
 if TYPE_CHECKING:

@@ -243,10 +243,11 @@ def test_the_init_check_sees_a_reexport(tmp_path):
     assert _init_contents(init) == set()
 
 
-def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+def package_graph(graph: dict[str, set[str]], depth: int = 2) -> dict[str, set[str]]:
     """The graph with each subpackage and each top-level module of a package taken as one node
-    (``egoflow.evaluation.suite`` -> ``egoflow.evaluation``, ``egoflow.api`` stays itself)."""
-    node = lambda module: ".".join(module.split(".")[:2])  # noqa: E731
+    (``egoflow.evaluation.suite`` -> ``egoflow.evaluation``, ``egoflow.api`` stays itself); ``depth`` 3 joins
+    one level further down (``egoflow.data_prep.store.schema`` -> ``egoflow.data_prep.store``)."""
+    node = lambda module: ".".join(module.split(".")[:depth])  # noqa: E731
     packages: dict[str, set[str]] = {}
     for source, targets in graph.items():
         packages.setdefault(node(source), set()).update(node(t) for t in targets if node(t) != node(source))
@@ -273,6 +274,14 @@ def test_no_import_runs_back_up_between_egoflow_packages():
     assert "egoflow.training" in packages["egoflow.bench"] and "egoflow.evaluation" in packages["egoflow.training"]
     assert not {"egoflow.training", "egoflow.bench", "egoflow.api"} & packages["egoflow.evaluation"]
     assert "egoflow.training" not in packages["egoflow.api"]
+
+
+def test_no_import_runs_back_up_between_the_subpackages_of_data_prep_and_cli():
+    graph = package_graph(import_graph(), depth=3)
+    for root in ("egoflow.data_prep.", "egoflow.cli."):
+        inside = {name: targets for name, targets in graph.items() if name.startswith(root)}
+        found = cycles({name: targets & inside.keys() for name, targets in inside.items()})
+        assert not found, "subpackages importing each other:\n" + "\n".join(" -> ".join(c) for c in found)
 
 
 def _private(name: str) -> bool:

@@ -17,7 +17,7 @@ import numpy as np
 
 from egoflow.data_prep.errors import DataFormatError
 from egoflow.data_prep.io.files import PathLike, check_finite, require_file, write_atomic
-from egoflow.data_prep.store.schema import coordinate_problems
+from egoflow.data_prep.coordinates import coordinate_problems
 
 POINT_SUFFIXES = (".npy", ".ply", ".pcd", ".bin")
 # A KITTI Velodyne scan is a flat float32 file of (x, y, z, reflectance) rows.

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from egoflow.data_prep.coordinates import coordinate_problems
+
 SCHEMA = "egoflow.pairs"
 SCHEMA_VERSION = 1
 FRAME = "hpl"
@@ -34,10 +36,6 @@ FILE_ATTRS = ("schema", "schema_version", "dataset", "split", "frame", "created_
 # exact synthetic motion: all orthonormal to ~1e-12. 1e-6 leaves room for float64 round-off
 # of any honest pipeline and still catches a wrong rotation (a float32 round trip gives ~1e-7).
 ROTATION_TOL = 1e-6
-# No coordinate or flow component of a stored cloud lies beyond this many metres (scene units for
-# FlyingThings3D): every converter keeps points nearer than tens of metres, and a value such as 1e30 is
-# no measurement (its square overflows float32 in the lattice and the losses, and every metric is NaN).
-COORDINATE_LIMIT = 1e6
 
 
 @dataclass
@@ -78,26 +76,6 @@ def all_finite(array: np.ndarray) -> bool:
         if np.isfinite(np.dot(flat, flat)):
             return True
     return bool(np.isfinite(flat).all())
-
-
-def coordinate_problems(name: str, array: np.ndarray) -> list[str]:
-    """Rows of an (N, C) float cloud with a non-finite value or one beyond ±COORDINATE_LIMIT. The common
-    case costs one BLAS pass: a finite sum of squares within COORDINATE_LIMIT² bounds every value (see
-    all_finite); only a cloud that fails it pays for the exact row-wise test."""
-    flat = array.reshape(-1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        energy = np.dot(flat, flat)
-    if np.isfinite(energy) and energy <= COORDINATE_LIMIT ** 2:
-        return []
-    rows = array.reshape(len(array), -1)
-    finite = np.isfinite(rows).all(axis=1)
-    with np.errstate(invalid="ignore"):
-        far = finite & (np.abs(rows) > COORDINATE_LIMIT).any(axis=1)
-    problems = [f"{name} has {np.count_nonzero(~finite)} non-finite row(s)"] if not finite.all() else []
-    if far.any():
-        problems.append(f"{name} has {np.count_nonzero(far)} row(s) with a value beyond ±{COORDINATE_LIMIT:g} "
-                        f"(first: row {int(np.argmax(far))}); coordinates are metres")
-    return problems
 
 
 def cloud_problems(name: str, array: np.ndarray, *, rows: int | None = None) -> list[str]:
