@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Score checkpoints and baselines on the real FlyingThings3D pairs of the real-data samples (docs/evidence/real_data.md)
+# at the published protocol: 8192 points per cloud, three independent draws (seeds 0, 1, 2), then one table.
+#
+#   scripts/real_data.sh REAL_PAIRS OUT [ROW ...]
+#
+# REAL_PAIRS is HPLFlowNet's processed folder (its train/ holds <id>/{pc1,pc2,Rt_rel}.npy). A row is done once
+# OUT/ROW/metrics.json exists, so a rerun goes on where it stopped. Rows (default: every row below):
+#   shipped, shipped-refine, shipped-refine-recompute, icp, zero, nsfp-fast (one draw), shipped-adapt4,
+#   shipped-adapt4-refine (one draw each: 4 adaptation steps cost ~8 s per pair on one core)
+set -euo pipefail
+[ $# -ge 2 ] || { sed -n 2,12p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+real=$1 out=$2; shift 2
+rows=("$@")
+[ ${#rows[@]} -gt 0 ] || rows=(shipped shipped-refine shipped-refine-recompute icp zero nsfp-fast shipped-adapt4
+                               shipped-adapt4-refine)
+export OMP_NUM_THREADS=1
+model=pretrained:ft-hybrid-tiny
+[ -f "$out/data/train.h5" ] || egoflow prep hplflownet "$real" --dataset flyingthings3d --out "$out/data"
+for row in "${rows[@]}"; do
+    case $row in
+        shipped)                  args=("$model" --repeats 3) ;;
+        shipped-refine)           args=("$model" --refine-pose icp --repeats 3) ;;
+        shipped-refine-recompute) args=("$model" --refine-pose icp-recompute --repeats 3) ;;
+        icp|zero)                 args=(--baseline "$row" --repeats 3) ;;
+        nsfp-fast|nsfp)           args=(--baseline "$row") ;;
+        shipped-adapt4)           args=("$model" --adapt 4) ;;
+        shipped-adapt4-refine)    args=("$model" --adapt 4 --refine-pose icp) ;;
+        *) echo "error: unknown row $row" >&2; exit 2 ;;
+    esac
+    [ -f "$out/$row/metrics.json" ] && continue
+    echo "== $row"
+    egoflow test "${args[@]}" --data "$out/data/train.h5" --out "$out/$row"
+done
+python3 - "$out" "${rows[@]}" <<'PY'
+import json, sys
+from pathlib import Path
+out, rows = Path(sys.argv[1]), sys.argv[2:]
+keys = ["EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "ROE", "RLE", "EPE3D_static", "EPE3D_dynamic",
+        "Acc3D_relax_static", "Acc3D_relax_dynamic", "EPE3D_mean_sd"]
+print("| row | draws | " + " | ".join(keys) + " | s / pair |")
+print("|---|---|" + "---|" * (len(keys) + 1))
+for row in rows:
+    m = json.loads((out / row / "metrics.json").read_text())
+    spread = m.get("spread", {})
+    def cell(k):
+        if k not in m["metrics"]:
+            return ""
+        s = spread.get(k, {}).get("std")
+        return f"{m['metrics'][k]:.3f}" + (f" ± {s:.3f}" if s is not None else "")
+    print(f"| {row} | {len(m.get('seeds', [])) or 1} | " + " | ".join(cell(k) for k in keys)
+          + f" | {m['seconds_per_pair']:.2f} |")
+PY
