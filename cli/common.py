@@ -44,7 +44,7 @@ def checkpoint_path(value: Optional[str]) -> Optional[str | Path]:
     if value is None:
         return None
     from egoflow.pretrained import catalogue
-    from egoflow.base.files import file_problem
+    from egoflow.base.input_files import file_problem
 
     if value.startswith(catalogue.PREFIX):
         try:
@@ -188,7 +188,7 @@ def preset(kind: str):
     def check(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
-        from egoflow.base.files import file_problem
+        from egoflow.base.input_files import file_problem
         from egoflow.base.presets import EXPERIMENTS, experiment_name, has_preset, preset_source, unknown_preset
 
         if preset_source(kind, value) == value:  # a path

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 
 from egoflow.base.errors import EgoflowError
-from egoflow.base.files import file_problem
+from egoflow.base.input_files import file_problem
 from egoflow.pretrained import catalogue
 
 # what torch.load raises for a file that is not a readable checkpoint (empty, truncated, text, a

@@ -17,7 +17,7 @@ from egoflow.data_prep.store.schema import ROTATION_TOL
 
 def _pair_file(value: Path) -> Path:
     """FILE: an existing regular file, refused before any work (exit 2) otherwise."""
-    from egoflow.base.files import file_problem
+    from egoflow.base.input_files import file_problem
 
     problem = file_problem(value)
     if problem:

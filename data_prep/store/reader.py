@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 
 from egoflow.data_prep.errors import DataFormatError, hdf5_lock_problem
-from egoflow.base.files import file_problem
+from egoflow.base.input_files import file_problem
 from egoflow.data_prep.store.schema import (
     OPTIONAL_DATASETS,
     PAIRS_GROUP,

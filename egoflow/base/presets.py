@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 
 from egoflow.base.errors import ConfigError
-from egoflow.base.files import file_problem
+from egoflow.base.input_files import file_problem
 
 
 def configs_root() -> Traversable:
