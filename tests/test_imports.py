@@ -41,6 +41,14 @@ def _known(name: str, modules: dict) -> str | None:
     return None
 
 
+def _import_source(node: ast.ImportFrom, package: str) -> str | None:
+    """The absolute module a ``from ... import`` reads from, relative imports resolved against ``package``."""
+    if not node.level:
+        return node.module
+    base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def import_graph() -> dict[str, set[str]]:
     """Module -> the modules of ours it imports."""
     modules = _modules()
@@ -52,11 +60,7 @@ def import_graph() -> dict[str, set[str]]:
             if isinstance(node, ast.Import):
                 targets |= {_known(alias.name, modules) for alias in node.names}
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
-                    source = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    source = node.module
+                source = _import_source(node, package)
                 targets |= {_known(f"{source}.{alias.name}", modules) for alias in node.names}
         graph[name] = targets - {None, name}
     return graph
@@ -310,11 +314,7 @@ def private_uses(modules: dict[str, tuple[Path, bool]] | None = None) -> list[st
                         top = alias.name.split(".")[0]  # `import a.b` binds a
                         bound[alias.asname or top] = alias.name if alias.asname else top
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
-                    source = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    source = node.module
+                source = _import_source(node, package)
                 if not source or not _known(source, modules):
                     continue
                 for alias in node.names:
