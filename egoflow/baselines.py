@@ -12,10 +12,19 @@ from torch import Tensor
 
 @dataclass(frozen=True)
 class ICPConfig:
+    """The ICP baseline's settings. The defaults had the lowest EPE3D of a 36-setting sweep on 100 synthetic
+    FlyingThings3D-like pairs at 8192 points (`scripts/test_time_sweep.py icp`, docs/guide/evaluation.md):
+    coarser voxels than the points' spacing keep ICP out of the local minima of dense, partly moving clouds."""
+
     max_correspondence_distance: float = 1.0   # m
-    max_iterations: int = 50
-    downsampling_resolution: float = 0.05      # voxel grid (m) before matching; small_gicp needs one > 0
+    max_iterations: int = 100
+    downsampling_resolution: float = 0.2       # voxel grid (m) before matching; small_gicp needs one > 0
     num_threads: int = 1
+
+    def __post_init__(self) -> None:
+        if not (self.max_correspondence_distance > 0 and self.downsampling_resolution > 0
+                and self.max_iterations >= 1 and self.num_threads >= 1):
+            raise ValueError(f"{self}: expected distances > 0 and at least one iteration and thread")
 
 
 @dataclass

@@ -1,11 +1,13 @@
-"""The synthetic measurements that chose the settings of `--adapt` and `--refine-pose icp`
-(docs/guide/evaluation.md): the shipped model on synthetic pairs whose seed no shipped model was trained or
-studied on, never on real pairs.
+"""The synthetic measurements that chose the settings of `--adapt`, `--refine-pose icp` and the ICP baseline
+(docs/guide/evaluation.md): the shipped model, or ICP alone, on synthetic pairs whose seed no shipped model was
+trained or studied on, never on real pairs.
 
     python -m egoflow.cli.app prep synthetic /tmp/syn41 --scenes flyingthings --pairs 12 --seed 41
     python scripts/test_time_sweep.py adapt /tmp/syn41/train.h5 --lrs 1e-5,3e-5,1e-4,3e-4 --steps 10,30
     python scripts/test_time_sweep.py refine /tmp/syn41/train.h5 --fractions 0.1,0.2,0.3,0.5,0.7,0.9 \
         --correspondence 0.2,0.5
+    python scripts/test_time_sweep.py icp /tmp/syn43/train.h5 --limit 100 --correspondence 0.2,0.5,1.0,2.0 \
+        --voxels 0.05,0.1 --iterations 30,50,100
 
 Each prints one Markdown row per setting: the harness's mean metrics over the pairs and the seconds per pair.
 """
@@ -21,6 +23,7 @@ import torch
 
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
+from egoflow.baselines import ICPConfig, icp_flow
 from egoflow.pose_refinement import REFINEMENT_ICP, PoseRefinementSettings, refined_predictor
 from egoflow.test_time import adaptation_steps
 from egoflow.evaluation.harness import evaluate
@@ -64,24 +67,46 @@ def sweep_adaptation(args, loaded, dataset) -> None:
 
 
 def sweep_refinement(args, loaded, dataset) -> None:
-    print("| static fraction, residual, ICP max. correspondence | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS) + " | s / pair |")
+    print("| static fraction, residual, ICP max. correspondence, voxel | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS)
+          + " | s / pair |")
     print("|" + "---|" * (len(COLUMNS) + 2), flush=True)
     base = network_predictor(loaded, None)
     result = evaluate("none", base, dataset, progress=False)
     print(_row("no refinement", result.means, result.seconds_per_pair), flush=True)
     for distance in (float(x) for x in args.correspondence.split(",")):
-        icp = dataclasses.replace(REFINEMENT_ICP, max_correspondence_distance=distance)
-        for fraction in (float(x) for x in args.fractions.split(",")):
-            for residual in ("keep", "recompute"):
-                settings = PoseRefinementSettings(static_fraction=fraction, residual=residual, icp=icp)
-                result = evaluate("icp", refined_predictor(base, settings), dataset, progress=False)
-                print(_row(f"{fraction:g}, {residual}, {distance:g} m", result.means, result.seconds_per_pair),
-                      flush=True)
+        for voxel in (float(x) for x in (args.voxels or str(REFINEMENT_ICP.downsampling_resolution)).split(",")):
+            icp = dataclasses.replace(REFINEMENT_ICP, max_correspondence_distance=distance,
+                                      downsampling_resolution=voxel)
+            for fraction in (float(x) for x in args.fractions.split(",")):
+                for residual in ("keep", "recompute"):
+                    settings = PoseRefinementSettings(static_fraction=fraction, residual=residual, icp=icp)
+                    result = evaluate("icp", refined_predictor(base, settings), dataset, progress=False)
+                    print(_row(f"{fraction:g}, {residual}, {distance:g} m, {voxel:g} m", result.means,
+                               result.seconds_per_pair), flush=True)
+
+
+def sweep_icp(args, dataset) -> None:
+    """The ICP baseline (identity start, all points) at every setting; the default settings row first."""
+    print("| max. correspondence, voxel, iterations | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS) + " | s / pair |")
+    print("|" + "---|" * (len(COLUMNS) + 2), flush=True)
+    for distance in (float(x) for x in args.correspondence.split(",")):
+        for voxel in (float(x) for x in (args.voxels or str(ICPConfig().downsampling_resolution)).split(",")):
+            for iterations in (int(x) for x in args.iterations.split(",")):
+                cfg = ICPConfig(max_correspondence_distance=distance, downsampling_resolution=voxel,
+                                max_iterations=iterations)
+
+                def predict(pc1, pc2, cfg=cfg):
+                    out = icp_flow(pc1, pc2, cfg)
+                    return out.flow, out.pose
+                result = evaluate("icp", predict, dataset, progress=False)
+                default = " (default)" if cfg == ICPConfig() else ""
+                print(_row(f"{distance:g} m, {voxel:g} m, {iterations}{default}", result.means,
+                           result.seconds_per_pair), flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=("adapt", "refine"))
+    parser.add_argument("what", choices=("adapt", "refine", "icp"))
     parser.add_argument("data", type=Path)
     parser.add_argument("--checkpoint", default="pretrained:ft-hybrid-tiny")
     parser.add_argument("--points", type=int, default=8192)
@@ -90,10 +115,16 @@ def main() -> None:
     parser.add_argument("--steps", default="10,30")
     parser.add_argument("--fractions", default="0.5,0.7,0.9")
     parser.add_argument("--correspondence", default="0.5", help="ICP's maximum correspondence distances (m)")
+    parser.add_argument("--voxels", default=None,
+                        help="ICP's downsampling voxel sizes (m; default: the baseline's, or the refinement's)")
+    parser.add_argument("--iterations", default="50", help="icp: ICP's iteration caps")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    loaded = load_network(args.checkpoint)
     dataset = eval_dataset([args.data], args.points, evaluation_max_depth(None), seed=0, limit=args.limit)
+    if args.what == "icp":
+        sweep_icp(args, dataset)
+        return
+    loaded = load_network(args.checkpoint)
     (sweep_adaptation if args.what == "adapt" else sweep_refinement)(args, loaded, dataset)
 
 

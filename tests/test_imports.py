@@ -16,9 +16,9 @@ REPO = Path(__file__).resolve().parents[1]
 FOLDERS = {"egoflow": "egoflow", "cli": "egoflow.cli", "data_prep": "egoflow.data_prep"}  # folder -> installed name
 RETIRED = {"cli", "data_prep", "egoflow_base"}  # top-level names the wheel does not install
 MAX_IMPORTED_NAMES = 25
-# Above the limit, at their counts: the commands with the most options to pass on, the converter that wires the
+# Above the limit, at their counts: the command with the most options to pass on, the converter that wires the
 # most of prep together.
-IMPORT_HEAVY = {"egoflow.cli.commands.predict": 30, "egoflow.cli.commands.test": 27, "egoflow.data_prep.kitti.convert": 27}
+IMPORT_HEAVY = {"egoflow.cli.commands.predict": 26, "egoflow.data_prep.kitti.convert": 27}
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:

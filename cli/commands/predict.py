@@ -11,8 +11,7 @@ import typer
 from egoflow.cli.choices import Frame, InferencePrecision, PoseRefinement
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
     parse_points, seed_number, torch_device
-from egoflow.cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
-                                   static_fraction_option)
+from egoflow.cli import inference_options
 from egoflow.cli.outputs import Output, check_outputs, shown
 from egoflow.prediction_files import SUFFIXES, write_prediction, write_prediction_pairs
 
@@ -44,10 +43,10 @@ def main(
                                                       "(CPU, bfloat16 GPUs), 16-mixed (CUDA)."),
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
-    adapt: Optional[int] = adapt_option(),
-    adapt_lr: Optional[float] = adapt_lr_option(),
-    refine_pose: Optional[PoseRefinement] = refine_option(),
-    static_fraction: Optional[float] = static_fraction_option(),
+    adapt: Optional[int] = inference_options.adapt_option(),
+    adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
+    refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
+    static_fraction: Optional[float] = inference_options.static_fraction_option(),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
@@ -58,7 +57,7 @@ def main(
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
-    adaptation, refinement = inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
     check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
     options = {"iters": iters, "seed": seed, "adapt": adaptation, "refine_pose": refinement}
 

@@ -12,8 +12,7 @@ from rich.table import Table
 from egoflow.cli.choices import Baseline, InferencePrecision, PoseRefinement, value
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
     seed_number, torch_device
-from egoflow.cli.inference_options import (adapt_lr_option, adapt_option, inference_settings, refine_option,
-                                   static_fraction_option)
+from egoflow.cli import inference_options
 from egoflow.cli.outputs import Output, check_outputs, shown
 from egoflow.metric_labels import METRIC_LABELS, MOTION_CLASS_LABELS
 from egoflow.data.config import DataConfig
@@ -70,10 +69,18 @@ def main(
     trust_checkpoint: bool = typer.Option(False, "--trust-checkpoint",
                                           help="Allow arbitrary pickled objects in CHECKPOINT (only for files "
                                                "you trust: unpickling can run code)."),
-    adapt: Optional[int] = adapt_option(),
-    adapt_lr: Optional[float] = adapt_lr_option(),
-    refine_pose: Optional[PoseRefinement] = refine_option(),
-    static_fraction: Optional[float] = static_fraction_option(),
+    adapt: Optional[int] = inference_options.adapt_option(),
+    adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
+    refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
+    static_fraction: Optional[float] = inference_options.static_fraction_option(),
+    icp_voxel: Optional[float] = typer.Option(None, "--icp-voxel", min=1e-4, metavar="M",
+                                              help="--baseline icp: voxel size (m) the clouds are downsampled to "
+                                                   "(default: chosen on synthetic pairs, 0.2)."),
+    icp_max_distance: Optional[float] = typer.Option(None, "--icp-max-distance", min=1e-4, metavar="M",
+                                                     help="--baseline icp: largest distance (m) of a "
+                                                          "correspondence (default 1.0)."),
+    icp_iterations: Optional[int] = typer.Option(None, "--icp-iterations", min=1, max=10_000, metavar="N",
+                                                 help="--baseline icp: iteration cap (default 100)."),
 ) -> None:
     from egoflow.evaluation.suite import OUTPUT_ENTRIES, TestOptions, run_tests
 
@@ -82,7 +89,8 @@ def main(
     for given, flag in ((adapt, "--adapt"), (refine_pose, "--refine-pose")):
         if given is not None and baseline is not None:
             raise typer.BadParameter("applies to a CHECKPOINT's model, not to --baseline", param_hint=f"'{flag}'")
-    adaptation, refinement = inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    icp = _icp_settings(baseline, icp_voxel, icp_max_distance, icp_iterations)
     if repeats > 1 and points is None:
         raise typer.BadParameter(f"{repeats}: with --points all every draw scores the same points",
                                  param_hint="'--repeats'")
@@ -93,7 +101,7 @@ def main(
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check, precision=precision.value, adapt=adaptation,
-                       refine_pose=refinement)
+                       refine_pose=refinement, icp=icp)
     results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline), repeats=repeats)
     pairs = [row for row in results[0].per_pair if row.get("seed", seed) == seed]  # one draw's rows
     draws = f", mean over {repeats} draws of the points (seeds {seed}..{seed + repeats - 1})" if repeats > 1 else ""
@@ -114,6 +122,23 @@ def main(
     console.print(f"written: {escape(shown(out))}/metrics.json, per_pair.csv, epe3d_histogram.png, "
                   + ("seed*/ (each draw's files and renders)" if repeats > 1 else "render_*.png"),
                   soft_wrap=True, highlight=False)
+
+
+def _icp_settings(baseline: Optional[Baseline], voxel: Optional[float], distance: Optional[float],
+                  iterations: Optional[int]):
+    """The ICP baseline's settings: its defaults (egoflow.baselines.ICPConfig) with what was given; an ICP
+    option without --baseline icp is refused (exit 2)."""
+    import dataclasses
+
+    from egoflow.baselines import ICPConfig
+
+    given = {"--icp-voxel": voxel, "--icp-max-distance": distance, "--icp-iterations": iterations}
+    for flag, v in given.items():
+        if v is not None and baseline is not Baseline.icp:
+            raise typer.BadParameter("needs --baseline icp", param_hint=f"'{flag}'")
+    changes = {field: v for field, v in (("downsampling_resolution", voxel), ("max_correspondence_distance", distance),
+                                         ("max_iterations", iterations)) if v is not None}
+    return dataclasses.replace(ICPConfig(), **changes)
 
 
 def _print_table(title: str, results, labels: dict[str, str]) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from egoflow.data_prep.io.files import write_atomic
-from egoflow.baselines import icp_flow, zero_flow
+from egoflow.baselines import ICPConfig, icp_flow, zero_flow
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.precision import autocast, check_precision
 from egoflow.pose_refinement import PoseRefinementError, PoseRefinementSettings, refined_predictor
@@ -49,6 +49,7 @@ class TestOptions:
     precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
     adapt: Optional[AdaptationSettings] = None            # test-time self-supervision (egoflow.test_time)
     refine_pose: Optional[PoseRefinementSettings] = None  # ICP from the predicted pose (egoflow.pose_refinement)
+    icp: ICPConfig = ICPConfig()        # the settings of ``--baseline icp``
 
 
 def network_predictor(loaded: LoadedNetwork, iters: Optional[int], precision: str = "32-true"):
@@ -95,12 +96,13 @@ def inference_label(opts: TestOptions) -> str:
 NSFP_BASELINES = ("nsfp", "nsfp-fast")
 
 
-def baseline_predictor(name: str, seed: int = 0):
-    """``seed``: NSFP's initial weights (the same for every pair, so a pair's flow does not depend on its place)."""
+def baseline_predictor(name: str, seed: int = 0, icp: ICPConfig = ICPConfig()):
+    """``seed``: NSFP's initial weights (the same for every pair, so a pair's flow does not depend on its place);
+    ``icp``: the ICP baseline's settings."""
     if name in NSFP_BASELINES:
         settings = settings_for(name, seed)
         return lambda pc1, pc2: (nsfp_flow(pc1, pc2, settings), None)
-    fn = {"icp": icp_flow, "zero": zero_flow}[name]
+    fn = {"icp": lambda pc1, pc2: icp_flow(pc1, pc2, icp), "zero": zero_flow}[name]
 
     def predict(pc1, pc2):
         out = fn(pc1, pc2)
@@ -108,9 +110,11 @@ def baseline_predictor(name: str, seed: int = 0):
     return predict
 
 
-def _baseline_source(name: str, seed: int) -> dict:
+def _baseline_source(name: str, seed: int, icp: ICPConfig) -> dict:
     if name in NSFP_BASELINES:
         return {"baseline": name, "baseline_settings": dataclasses.asdict(settings_for(name, seed))}
+    if name == "icp":
+        return {"baseline": name, "baseline_settings": dataclasses.asdict(icp)}
     return {"baseline": name}
 
 
@@ -126,8 +130,8 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     check_precision(opts.precision, torch.device(opts.device).type)
     runs = []  # (name, predictor of a seed, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, lambda seed: baseline_predictor(baseline, seed), opts.out, None))
-        source_of = lambda seed: _baseline_source(baseline, seed)  # noqa: E731
+        runs.append((baseline, lambda seed: baseline_predictor(baseline, seed, opts.icp), opts.out, None))
+        source_of = lambda seed: _baseline_source(baseline, seed, opts.icp)  # noqa: E731
         max_depth = evaluation_max_depth(None)
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)

@@ -19,9 +19,11 @@ evaluations:
     options: [--data, "{out}/data/val.h5", --points, "512", --iters, "1,5,10,20,30"]
     done: residual_vs_step.png
     unless: [total]   # total flow: no refinement steps
+# ICP at the settings this study's page reports (5 cm voxels, 50 iterations), not the baseline's defaults
+# (docs/guide/evaluation.md), so that a rerun gives the page's rows.
 baselines:
-  icp-8192: [--data, "{out}/data/val.h5"]
-  icp: [--data, "{out}/data/val.h5", --points, "512"]
+  icp-8192: [--data, "{out}/data/val.h5", --icp-voxel, "0.05", --icp-iterations, "50"]
+  icp: [--data, "{out}/data/val.h5", --points, "512", --icp-voxel, "0.05", --icp-iterations, "50"]
   zero-8192: [--data, "{out}/data/val.h5"]
   zero: [--data, "{out}/data/val.h5", --points, "512"]
 default: [hybrid-k5, self-k5]

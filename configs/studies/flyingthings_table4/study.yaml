@@ -16,8 +16,10 @@ evaluations:
     options: [--data, "{out}/data/val.h5", --points, "512", --iters, "1,5,10,20,30"]
     done: residual_vs_step.png
     runs: [hybrid-k5-conv, hybrid-k5, self-k5-conv, self-k5]
+# ICP at the settings this study's page reports (5 cm voxels, 50 iterations), not the baseline's defaults
+# (docs/guide/evaluation.md), so that a rerun gives the page's rows.
 baselines:
-  icp: [--data, "{out}/data/val.h5", --points, "512"]
+  icp: [--data, "{out}/data/val.h5", --points, "512", --icp-voxel, "0.05", --icp-iterations, "50"]
   zero: [--data, "{out}/data/val.h5", --points, "512"]
 report: [egoflow.evaluation.study_report, "{out}"]
 rows:   # a budget check, not an equal-budget row: does twice the budget learn the ego-motion?

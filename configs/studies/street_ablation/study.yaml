@@ -14,8 +14,10 @@ prepare:
 fit: [--data, "{out}/data/train.h5", --accelerator, cpu, --devices, "1"]
 evaluations:
   test: {options: [--data, "{out}/data/val.h5", --points, "2048"]}
+# ICP at the settings this study's page reports (5 cm voxels, 50 iterations), not the baseline's defaults
+# (docs/guide/evaluation.md), so that a rerun gives the page's rows.
 baselines:
-  icp: [--data, "{out}/data/val.h5", --points, "2048"]
+  icp: [--data, "{out}/data/val.h5", --points, "2048", --icp-voxel, "0.05", --icp-iterations, "50"]
   zero: [--data, "{out}/data/val.h5", --points, "2048"]
 report: [egoflow.evaluation.study_report, "{out}"]
 default: [full-k1, full-k5, full-total, hybrid-k1, hybrid-k5, hybrid-total, self-k1, self-k5, self-total]
