@@ -88,14 +88,16 @@ def test_every_old_experiment_name_resolves_through_its_alias_to_the_same_config
 def test_the_recipes_equal_their_study_rows_and_the_shipped_card_names_them():
     pairs = {"ft-hybrid-k5-conv": "studies/flyingthings_table4/hybrid-k5-conv",
              "cpu-hybrid-k5-moments-pose16": "studies/cpu_recipe/hybrid-k5-moments-pose16",
-             "cpu-hybrid-k5-moments-pose16-ft8192": "studies/cpu_recipe/hybrid-k5-moments-pose16-ft8192"}
+             "cpu-hybrid-k5-moments-pose16-ft8192": "studies/cpu_recipe/hybrid-k5-moments-pose16-ft8192",
+             "cpu-small-k5-moments-pose16-2048": "studies/cpu_recipe/small-k5-moments-pose16-2048"}
     for recipe, row in pairs.items():
         assert load_experiment(recipe)[1] == [f"configs/recipes/{recipe}.yaml"]  # whole: no study file needed
         assert load_experiment(recipe)[0] == load_experiment(row)[0]
         assert resolve_run_config(recipe) == resolve_run_config(row)
-    card = json.loads((REPO / "egoflow" / "pretrained" / "ft-hybrid-tiny.json").read_text())
-    names = [card["config_name"]] + [s["config_name"] for s in card["training"].get("earlier_stages", [])]
-    assert names and all(presets.preset_source("experiments", n).startswith("configs/recipes/") for n in names)
+    for card_file in sorted((REPO / "egoflow" / "pretrained").glob("*.json")):
+        card = json.loads(card_file.read_text())
+        names = [card["config_name"]] + [s["config_name"] for s in card["training"].get("earlier_stages", [])]
+        assert names and all(presets.preset_source("experiments", n).startswith("configs/recipes/") for n in names)
 
 
 def test_without_the_studies_folder_recipes_resolve_and_a_study_name_says_where_it_lives(tmp_path, monkeypatch):

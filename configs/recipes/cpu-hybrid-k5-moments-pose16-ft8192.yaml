@@ -1,7 +1,7 @@
 # The shipped model's second stage (pretrained:ft-hybrid-tiny): the first stage (cpu-hybrid-k5-moments-pose16)
 # trained on at the published 8192 points per cloud, initialised from its last checkpoint (--init), for at most
 # 60 minutes at the rate the first stage ends at, kept constant. The whole of the study row
-# studies/cpu_recipe/hybrid-k5-moments-pose16-ft8192 (tests/test_config.py keeps the two equal).
+# studies/cpu_recipe/hybrid-k5-moments-pose16-ft8192 (tests/test_studies.py keeps the two equal).
 train:
   batch_size: 4
   epochs: 1000

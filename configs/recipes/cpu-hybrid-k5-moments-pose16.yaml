@@ -2,7 +2,7 @@
 # K = 5, the pose descriptor pooled with first moments, 16 channels per pose lattice layer and 128 fully
 # connected pose units, the flow network at tiny's widths; 3600 steps at 512 points per cloud on one CPU core,
 # lr 1e-3 halved at epochs 20, 26 and 32. The whole of the study row studies/cpu_recipe/hybrid-k5-moments-pose16,
-# written out so that an installed egoflow has it (tests/test_config.py keeps the two equal).
+# written out so that an installed egoflow has it (tests/test_studies.py keeps the two equal).
 train:
   batch_size: 4
   epochs: 1000

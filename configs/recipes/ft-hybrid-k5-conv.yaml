@@ -1,6 +1,6 @@
 # The recipe `egoflow demo` trains from scratch where no shipped model is installed: hybrid, decomposed K = 5,
 # tiny model, 512 points, batch 4, lr 1e-3, the refinement trained in the converging setting. The whole of the
-# study row studies/flyingthings_table4/hybrid-k5-conv (tests/test_config.py keeps the two equal).
+# study row studies/flyingthings_table4/hybrid-k5-conv (tests/test_studies.py keeps the two equal).
 train:
   batch_size: 4
   epochs: 1000

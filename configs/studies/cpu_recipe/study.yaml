@@ -34,6 +34,7 @@ rows:
   hybrid-k5-moments-ft8192-rigid3: {init: hybrid-k5-moments, minutes: 60}
   hybrid-k5-moments-fc128-ft8192: {init: hybrid-k5-moments-fc128, minutes: 60}
   hybrid-k5-moments-pose16-ft8192: {init: hybrid-k5-moments-pose16, minutes: 60}
+  small-k5-moments-pose16-2048-ft8192: {init: small-k5-moments-pose16-2048, minutes: 60}
   # pilots: 22 minutes, not scored
   pilot-tiny: {minutes: 22, evaluations: []}
   pilot-small: {minutes: 22, evaluations: []}
