@@ -42,6 +42,8 @@ def save_checkpoint(checkpoint: dict, path: str | os.PathLike) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp's 0600 would hide the checkpoint from the other users a plain torch.save lets read it
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as file:
             torch.save(checkpoint, file)
             file.flush()
@@ -50,6 +52,12 @@ def save_checkpoint(checkpoint: dict, path: str | os.PathLike) -> None:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # reading the mask means setting it; set it straight back
+    os.umask(mask)
+    return mask
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu", trust: bool = False) -> dict:

@@ -343,6 +343,20 @@ def test_a_failed_checkpoint_write_leaves_the_old_one_whole(tmp_path, monkeypatc
     assert path.read_bytes() == before and sorted(os.listdir(tmp_path)) == ["last.ckpt"]
 
 
+@pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
+def test_an_atomic_checkpoint_has_the_mode_a_plain_save_gives(tmp_path, mask):
+    from egoflow.checkpoint_io import save_checkpoint
+
+    old = os.umask(mask)
+    try:
+        save_checkpoint({"global_step": 1}, tmp_path / "atomic.ckpt")
+        torch.save({"global_step": 1}, tmp_path / "plain.ckpt")
+    finally:
+        os.umask(old)
+    mode = lambda name: (tmp_path / name).stat().st_mode & 0o777  # noqa: E731
+    assert mode("atomic.ckpt") == mode("plain.ckpt") == 0o666 & ~mask
+
+
 def test_fit_saves_every_checkpoint_through_the_atomic_writer_without_a_doubled_word(pairs, tmp_path,
                                                                                       monkeypatch):
     import egoflow.training.run
