@@ -7,8 +7,8 @@
 # REAL_PAIRS is HPLFlowNet's processed folder (its train/ holds <id>/{pc1,pc2,Rt_rel}.npy). A row is done once
 # OUT/ROW/metrics.json exists, so a rerun goes on where it stopped. Rows (default: every row below):
 #   shipped, shipped-refine, shipped-refine-recompute, icp, icp-5cm-50 (the study pages' ICP settings), zero,
-#   nsfp-fast (one draw), shipped-adapt4, shipped-adapt4-refine (one draw each: 4 adaptation steps cost ~8 s per
-#   pair on one core); nsfp (one draw, ~40 CPU-minutes) only when named. The shipped* rows score
+#   nsfp-fast (one draw), shipped-adapt4, shipped-adapt4-refine (4 adaptation steps cost ~5 s per pair on one
+#   core: ~10 minutes a row); nsfp (one draw, ~40 CPU-minutes) only when named. The shipped* rows score
 #   pretrained:ft-hybrid-tiny, or the checkpoint in the environment variable MODEL (give it an OUT of its own).
 set -euo pipefail
 [ $# -ge 2 ] || { sed -n 2,12p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
@@ -27,8 +27,8 @@ for row in "${rows[@]}"; do
         icp|zero)                 args=(--baseline "$row" --repeats 3) ;;
         icp-5cm-50)               args=(--baseline icp --icp-voxel 0.05 --icp-iterations 50 --repeats 3) ;;
         nsfp-fast|nsfp)           args=(--baseline "$row") ;;
-        shipped-adapt4)           args=("$model" --adapt 4) ;;
-        shipped-adapt4-refine)    args=("$model" --adapt 4 --refine-pose icp) ;;
+        shipped-adapt4)           args=("$model" --adapt 4 --repeats 3) ;;
+        shipped-adapt4-refine)    args=("$model" --adapt 4 --refine-pose icp --repeats 3) ;;
         *) echo "error: unknown row $row" >&2; exit 2 ;;
     esac
     [ -f "$out/$row/metrics.json" ] && continue

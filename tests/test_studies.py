@@ -72,9 +72,10 @@ def test_every_old_experiment_name_resolves_through_its_alias_to_the_same_config
     assert aliases["cpu-hybrid-k5"] == "studies/cpu_recipe/hybrid-k5"
     assert aliases["ablation-hybrid-decomposed-k5"] == "studies/street_ablation/hybrid-k5"
     assert aliases["ft-self-k5-lr1e-4"] == "studies/flyingthings_table4/self-k5-lr1e-4"
-    # the 49 flat experiment names: 46 aliases and the 3 recipes, whose names are flat
-    recipes = presets.preset_names("experiments")[:3]
-    assert recipes == ["cpu-hybrid-k5-moments-pose16", "cpu-hybrid-k5-moments-pose16-ft8192", "ft-hybrid-k5-conv"]
+    # the 49 old flat experiment names: 46 aliases and 3 of the recipes, whose names are flat
+    recipes = sorted(p.stem for p in (REPO / "configs" / "recipes").glob("*.yaml"))
+    assert presets.preset_names("experiments")[:len(recipes)] == recipes
+    assert {"cpu-hybrid-k5-moments-pose16", "cpu-hybrid-k5-moments-pose16-ft8192", "ft-hybrid-k5-conv"} <= set(recipes)
     assert len(aliases) == 46 and not set(aliases) & set(recipes)
     for old, new in aliases.items():
         assert new in presets.preset_names("experiments"), old
