@@ -8,12 +8,13 @@ EGOFLOW_ALLOW_MISSING_GOLDEN=1 (e.g. a held-out set that covers some files) do s
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from poses import yaw_pose
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -52,14 +53,6 @@ def load_golden():
 PROJ = np.array([[100.0, 0, 50, 0], [0, 100.0, 30, 0], [0, 0, 1, 0]])
 
 
-def _yaw_pose(yaw_deg: float, t) -> np.ndarray:
-    a = math.radians(yaw_deg)
-    pose = np.eye(4)
-    pose[:3, :3] = [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
-    pose[:3, 3] = t
-    return pose
-
-
 def _write_pairs(path, pairs=3, points=500, seed=0, with_pose=True):
     from egoflow.data_prep.store.schema import PairRecord
     from egoflow.data_prep.store.writer import PairWriter
@@ -68,7 +61,7 @@ def _write_pairs(path, pairs=3, points=500, seed=0, with_pose=True):
     with PairWriter(path, dataset="synthetic", split="train", created_by="test") as writer:
         for i in range(pairs):
             pc1 = rng.uniform([-5, -2, 1], [5, 2, 40], size=(points, 3)).astype(np.float32)
-            pose = _yaw_pose(2.0 + i, [0.1, 0.0, -0.5])
+            pose = yaw_pose(2.0 + i, [0.1, 0.0, -0.5])
             flow = (pc1 @ pose[:3, :3].T + pose[:3, 3] - pc1).astype(np.float32)
             flow[:10] += 0.5  # a few non-rigid points
             writer.write(PairRecord(pair_id=f"{i:07d}", pc1=pc1, flow=flow, source=f"pair {i}", proj=PROJ,

@@ -1,7 +1,6 @@
 """Zero-flow and ICP baselines; `test --baseline icp` and its settings."""
 
 import json
-import math
 from dataclasses import asdict, replace
 
 import pytest
@@ -10,17 +9,21 @@ from typer.testing import CliRunner
 
 from egoflow.baselines import ICPConfig, icp_flow, zero_flow
 from egoflow.cli.app import app
+from poses import yaw_pose
 
 runner = CliRunner()
 
 
-def test_icp_recovers_a_rigid_motion():
-    g = torch.Generator().manual_seed(0)
+def _rigid_pair(seed: int = 0):
+    """(pc1, pc2, R): 2000 random points and the same points moved by a 3° yaw and a 0.54 m shift."""
+    g = torch.Generator().manual_seed(seed)
     pc1 = torch.rand(1, 2000, 3, generator=g) * torch.tensor([10.0, 3.0, 20.0])
-    a = math.radians(3)
-    R = torch.tensor([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-    t = torch.tensor([0.2, 0.0, -0.5])
-    pc2 = pc1 @ R.T + t
+    pose = torch.from_numpy(yaw_pose(3.0, [0.2, 0.0, -0.5])).float()
+    return pc1, pc1 @ pose[:3, :3].T + pose[:3, 3], pose[:3, :3]
+
+
+def test_icp_recovers_a_rigid_motion():
+    pc1, pc2, R = _rigid_pair()
     out = icp_flow(pc1, pc2)
     assert (out.flow - (pc2 - pc1)).norm(dim=-1).max().item() < 1e-3
     torch.testing.assert_close(out.pose[0, :3, :3], R, atol=1e-4, rtol=0)
@@ -32,16 +35,8 @@ def test_zero_flow():
     assert out.flow.abs().sum() == 0 and out.pose.shape == (2, 4, 4)
 
 
-def _rigid_pair(seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    pc1 = torch.rand(1, 2000, 3, generator=g) * torch.tensor([10.0, 3.0, 20.0])
-    a = math.radians(3)
-    R = torch.tensor([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
-    return pc1, pc1 @ R.T + torch.tensor([0.2, 0.0, -0.5])
-
-
 def test_the_iteration_cap_reaches_the_solver():
-    pc1, pc2 = _rigid_pair()
+    pc1, pc2, _ = _rigid_pair()
     one = icp_flow(pc1, pc2, ICPConfig(max_iterations=1))
     full = icp_flow(pc1, pc2)
     error = lambda out: (out.flow - (pc2 - pc1)).norm(dim=-1).mean().item()  # noqa: E731

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 
 import numpy as np
 import pytest
@@ -14,16 +13,9 @@ from typer.testing import CliRunner
 from egoflow.cli.app import app
 from egoflow import metrics
 from egoflow.evaluation.harness import evaluate
+from poses import yaw_pose
 
 runner = CliRunner()
-
-
-def _pose(yaw_deg: float, t) -> np.ndarray:
-    a = math.radians(yaw_deg)
-    pose = np.eye(4)
-    pose[:3, :3] = [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
-    pose[:3, 3] = t
-    return pose
 
 
 def _pair(seed: int, offsets: np.ndarray, yaw: float, t) -> dict:
@@ -31,7 +23,7 @@ def _pair(seed: int, offsets: np.ndarray, yaw: float, t) -> dict:
     rng = np.random.default_rng(seed)
     n = len(offsets)
     pc1 = rng.uniform([-4, -1, 2], [4, 1, 20], (n, 3))
-    pose = _pose(yaw, t)
+    pose = yaw_pose(yaw, t)
     flow_gt = pc1 @ pose[:3, :3].T + pose[:3, 3] - pc1 + offsets
     # in turn well within, near and beyond Acc3D relax's 0.1 m (the true flows are shorter than 6 m)
     errors = np.resize([0.02, 0.08, 0.15, 0.6], n)[:, None] * _unit(rng.normal(size=(n, 3)))
