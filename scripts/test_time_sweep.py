@@ -23,13 +23,13 @@ import torch
 
 from egoflow import metrics
 from egoflow.metric_labels import METRIC_LABELS
-from egoflow.baselines import ICPConfig, icp_flow
+from egoflow.baselines import ICPConfig
 from egoflow.pose_refinement import REFINEMENT_ICP, PoseRefinementSettings, refined_predictor
 from egoflow.test_time import adaptation_steps
 from egoflow.evaluation.harness import evaluate
 from egoflow.data.config import evaluation_max_depth
 from egoflow.evaluation.loading import eval_dataset, load_network
-from egoflow.evaluation.suite import network_predictor
+from egoflow.evaluation.suite import baseline_predictor, network_predictor
 
 COLUMNS = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "ROE", "RLE")
 
@@ -94,11 +94,7 @@ def sweep_icp(args, dataset) -> None:
             for iterations in (int(x) for x in args.iterations.split(",")):
                 cfg = ICPConfig(max_correspondence_distance=distance, downsampling_resolution=voxel,
                                 max_iterations=iterations)
-
-                def predict(pc1, pc2, cfg=cfg):
-                    out = icp_flow(pc1, pc2, cfg)
-                    return out.flow, out.pose
-                result = evaluate("icp", predict, dataset, progress=False)
+                result = evaluate("icp", baseline_predictor("icp", icp=cfg), dataset, progress=False)
                 default = " (default)" if cfg == ICPConfig() else ""
                 print(_row(f"{distance:g} m, {voxel:g} m, {iterations}{default}", result.means,
                            result.seconds_per_pair), flush=True)

@@ -132,13 +132,13 @@ def _icp_settings(baseline: Optional[Baseline], voxel: Optional[float], distance
 
     from egoflow.baselines import ICPConfig
 
-    given = {"--icp-voxel": voxel, "--icp-max-distance": distance, "--icp-iterations": iterations}
-    for flag, v in given.items():
-        if v is not None and baseline is not Baseline.icp:
-            raise typer.BadParameter("needs --baseline icp", param_hint=f"'{flag}'")
-    changes = {field: v for field, v in (("downsampling_resolution", voxel), ("max_correspondence_distance", distance),
-                                         ("max_iterations", iterations)) if v is not None}
-    return dataclasses.replace(ICPConfig(), **changes)
+    given = [(flag, field, v) for flag, field, v in (("--icp-voxel", "downsampling_resolution", voxel),
+                                                     ("--icp-max-distance", "max_correspondence_distance", distance),
+                                                     ("--icp-iterations", "max_iterations", iterations))
+             if v is not None]
+    if given and baseline is not Baseline.icp:
+        raise typer.BadParameter("needs --baseline icp", param_hint=f"'{given[0][0]}'")
+    return dataclasses.replace(ICPConfig(), **{field: v for _, field, v in given})
 
 
 def _print_table(title: str, results, labels: dict[str, str]) -> None:
