@@ -90,7 +90,8 @@ def test_the_recipes_equal_their_study_rows_and_the_shipped_card_names_them():
     pairs = {"ft-hybrid-k5-conv": "studies/flyingthings_table4/hybrid-k5-conv",
              "cpu-hybrid-k5-moments-pose16": "studies/cpu_recipe/hybrid-k5-moments-pose16",
              "cpu-hybrid-k5-moments-pose16-ft8192": "studies/cpu_recipe/hybrid-k5-moments-pose16-ft8192",
-             "cpu-small-k5-moments-pose16-2048": "studies/cpu_recipe/small-k5-moments-pose16-2048"}
+             "cpu-small-k5-moments-pose16-2048": "studies/cpu_recipe/small-k5-moments-pose16-2048",
+             "cpu-small-k5-moments-pose16-2048-ft8192": "studies/cpu_recipe/small-k5-moments-pose16-2048-ft8192"}
     for recipe, row in pairs.items():
         assert load_experiment(recipe)[1] == [f"configs/recipes/{recipe}.yaml"]  # whole: no study file needed
         assert load_experiment(recipe)[0] == load_experiment(row)[0]
