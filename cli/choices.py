@@ -90,3 +90,10 @@ class PoseRefinement(str, Enum):
     plus the model's non-rigid flow."""
     icp = "icp"
     icp_recompute = "icp-recompute"
+
+
+class StaticRule(str, Enum):
+    """Which points --refine-pose judges static (docs/guide/evaluation.md): ``residual`` the share with the
+    smallest predicted non-rigid flow; ``nearer`` also every point the refined rigid flow carries nearer pc2."""
+    residual = "residual"
+    nearer = "nearer"

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from egoflow.cli.choices import PoseRefinement
+from egoflow.cli.choices import PoseRefinement, StaticRule
 
 ADAPT_HELP = ("Test-time self-supervision: fine-tune a copy of the model for STEPS Adam steps on each pair with "
               "the self-supervised losses only (L_nn + L_fb; no ground truth), weights reset for every pair.")
@@ -17,6 +17,9 @@ REFINE_HELP = ("Refine the predicted ego-motion with ICP started from it, on the
                "flow. icp: the other points keep the model's flow; icp-recompute: they get the refined rigid "
                "flow plus the model's non-rigid flow.")
 STATIC_HELP = "Share of points --refine-pose judges static (default: chosen on synthetic pairs, 0.3)."
+STATIC_RULE_HELP = ("Which points --refine-pose judges static: residual, the --static-fraction with the smallest "
+                    "predicted non-rigid flow; nearer, also every other point the refined rigid flow carries "
+                    "nearer to pc2 than its own flow does.")
 
 
 def _positive(value: Optional[float]) -> Optional[float]:
@@ -47,14 +50,20 @@ def static_fraction_option():
     return typer.Option(None, "--static-fraction", callback=_share, help=STATIC_HELP)
 
 
+def static_rule_option():
+    return typer.Option(None, "--static-rule", help=STATIC_RULE_HELP)
+
+
 def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: Optional[PoseRefinement],
-                       static_fraction: Optional[float]):
+                       static_fraction: Optional[float], static_rule: Optional[StaticRule] = None):
     """(AdaptationSettings or None, PoseRefinementSettings or None); a tuning option without its option is
     refused (exit 2)."""
     if adapt is None and adapt_lr is not None:
         raise typer.BadParameter("needs --adapt STEPS", param_hint="'--adapt-lr'")
     if refine is None and static_fraction is not None:
         raise typer.BadParameter("needs --refine-pose", param_hint="'--static-fraction'")
+    if refine is None and static_rule is not None:
+        raise typer.BadParameter("needs --refine-pose", param_hint="'--static-rule'")
     adaptation = refinement = None
     if adapt is not None:
         from egoflow.test_time import DEFAULT_LR, AdaptationSettings
@@ -66,5 +75,6 @@ def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: 
         defaults = PoseRefinementSettings()
         refinement = PoseRefinementSettings(
             static_fraction=defaults.static_fraction if static_fraction is None else static_fraction,
-            residual="recompute" if refine is PoseRefinement.icp_recompute else "keep")
+            residual="recompute" if refine is PoseRefinement.icp_recompute else "keep",
+            static_rule=defaults.static_rule if static_rule is None else static_rule.value)
     return adaptation, refinement

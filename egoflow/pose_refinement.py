@@ -5,6 +5,10 @@ converges), on the points the model judges static: the fraction ``static_fractio
 smallest predicted non-rigid flow ‖d_nr‖. Those points take the refined rigid flow (R'−I)·p + t'. The
 others keep a residual flow: ``residual="keep"``, the model's total flow unchanged; ``"recompute"``, the
 refined rigid flow plus the model's non-rigid flow.
+
+``static_rule="nearer"`` (an option) also judges static, after ICP, every other point that the refined rigid
+flow carries nearer to pc2 (its nearest pc2 point) than the flow it would otherwise take: a static point lands
+on pc2's surface under the ego-motion, a moving one does not.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import small_gicp
 import torch
 from torch import Tensor
 
@@ -24,6 +29,7 @@ class PoseRefinementError(EgoflowError, ValueError):
 
 
 RESIDUAL_MODES = ("keep", "recompute")
+STATIC_RULES = ("residual", "nearer")  # residual: the ICP set only; nearer: also where the rigid flow lands nearer
 # ICP from the network's pose starts near the answer: a closer correspondence cut than the baseline's. This,
 # the static share and the residual rule were chosen on synthetic pairs (docs/guide/evaluation.md).
 REFINEMENT_ICP = ICPConfig(max_correspondence_distance=0.2, max_iterations=30, downsampling_resolution=0.05)
@@ -33,6 +39,7 @@ REFINEMENT_ICP = ICPConfig(max_correspondence_distance=0.2, max_iterations=30, d
 class PoseRefinementSettings:
     static_fraction: float = 0.3     # share of pc1's points judged static (smallest ‖non-rigid flow‖)
     residual: str = "keep"           # the other points' flow: keep | recompute (module docstring)
+    static_rule: str = "residual"    # residual | nearer (module docstring)
     icp: ICPConfig = field(default_factory=lambda: REFINEMENT_ICP)
 
     def __post_init__(self):
@@ -40,9 +47,14 @@ class PoseRefinementSettings:
             raise ValueError(f"static_fraction must lie in (0, 1], not {self.static_fraction}")
         if self.residual not in RESIDUAL_MODES:
             raise ValueError(f"residual must be one of {', '.join(RESIDUAL_MODES)}, not {self.residual!r}")
+        if self.static_rule not in STATIC_RULES:
+            raise ValueError(f"static_rule must be one of {', '.join(STATIC_RULES)}, not {self.static_rule!r}")
 
     def as_dict(self) -> dict:
-        return {"method": "icp", "static_rule": "smallest ||non-rigid flow||",
+        rule = "smallest ||non-rigid flow||"
+        if self.static_rule == "nearer":
+            rule += ", then every point the refined rigid flow carries nearer pc2"
+        return {"method": "icp", "static_rule": rule,
                 "static_fraction": self.static_fraction, "residual": self.residual,
                 "icp": {"type": "point-to-point (small_gicp)", **vars(self.icp)}}
 
@@ -54,6 +66,14 @@ def static_points(nonrigid: np.ndarray, fraction: float) -> np.ndarray:
     mask = np.zeros(len(speed), dtype=bool)
     mask[np.argsort(speed, kind="stable")[:count]] = True
     return mask
+
+
+def lands_nearer(pc2: np.ndarray, ends: np.ndarray, other_ends: np.ndarray) -> np.ndarray:
+    """(N,) bool: whether ``ends[i]`` lies at most as near its nearest pc2 point as ``other_ends[i]`` does."""
+    tree = small_gicp.KdTree(pc2, 1)
+    _, near = tree.batch_nearest_neighbor_search(ends, 1)
+    _, other = tree.batch_nearest_neighbor_search(other_ends, 1)
+    return np.asarray(near) <= np.asarray(other)
 
 
 def rigid_flow(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -72,6 +92,8 @@ def refine_pose_icp(pc1: np.ndarray, pc2: np.ndarray, flow: np.ndarray, nonrigid
     refined = icp_pose(pc1[static], pc2, settings.icp, init=np.asarray(pose, dtype=np.float64))
     ego = rigid_flow(pc1, refined)
     others = np.asarray(flow, dtype=np.float64) if settings.residual == "keep" else ego + nonrigid
+    if settings.static_rule == "nearer":
+        static = static | lands_nearer(pc2, pc1 + ego, pc1 + others)
     return np.where(static[:, None], ego, others), refined, static
 
 

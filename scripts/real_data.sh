@@ -8,10 +8,11 @@
 # OUT/ROW/metrics.json exists, so a rerun goes on where it stopped. Rows (default: every row below):
 #   shipped, shipped-refine, shipped-refine-recompute, icp, icp-5cm-50 (the study pages' ICP settings), zero,
 #   nsfp-fast (one draw), shipped-adapt4, shipped-adapt4-refine (4 adaptation steps cost ~5 s per pair on one
-#   core: ~10 minutes a row); nsfp (one draw, ~40 CPU-minutes) only when named. The shipped* rows score
+#   core: ~10 minutes a row); shipped-refine-nearer, shipped-adapt4-refine-nearer (--static-rule nearer) and nsfp
+#   (one draw, ~40 CPU-minutes) only when named. The shipped* rows score
 #   pretrained:ft-hybrid-tiny, or the checkpoint in the environment variable MODEL (give it an OUT of its own).
 set -euo pipefail
-[ $# -ge 2 ] || { sed -n 2,12p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 2 ] || { sed -n 2,13p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 real=$1 out=$2; shift 2
 rows=("$@")
 [ ${#rows[@]} -gt 0 ] || rows=(shipped shipped-refine shipped-refine-recompute icp icp-5cm-50 zero nsfp-fast
@@ -29,6 +30,8 @@ for row in "${rows[@]}"; do
         nsfp-fast|nsfp)           args=(--baseline "$row") ;;
         shipped-adapt4)           args=("$model" --adapt 4 --repeats 3) ;;
         shipped-adapt4-refine)    args=("$model" --adapt 4 --refine-pose icp --repeats 3) ;;
+        shipped-refine-nearer)    args=("$model" --refine-pose icp --static-rule nearer --repeats 3) ;;
+        shipped-adapt4-refine-nearer) args=("$model" --adapt 4 --refine-pose icp --static-rule nearer --repeats 3) ;;
         *) echo "error: unknown row $row" >&2; exit 2 ;;
     esac
     [ -f "$out/$row/metrics.json" ] && continue

@@ -6,6 +6,8 @@ trained or studied on, never on real pairs.
     python scripts/test_time_sweep.py adapt /tmp/syn41/train.h5 --lrs 1e-5,3e-5,1e-4,3e-4 --steps 10,30
     python scripts/test_time_sweep.py refine /tmp/syn41/train.h5 --fractions 0.1,0.2,0.3,0.5,0.7,0.9 \
         --correspondence 0.2,0.5
+    python scripts/test_time_sweep.py refine /tmp/syn41/train.h5 --fractions 0.3 --correspondence 0.2 \
+        --rules residual,nearer
     python scripts/test_time_sweep.py icp /tmp/syn43/train.h5 --limit 100 --correspondence 0.2,0.5,1.0,2.0 \
         --voxels 0.05,0.1 --iterations 30,50,100
 
@@ -67,7 +69,9 @@ def sweep_adaptation(args, loaded, dataset) -> None:
 
 
 def sweep_refinement(args, loaded, dataset) -> None:
-    print("| static fraction, residual, ICP max. correspondence, voxel | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS)
+    rules = args.rules.split(",")
+    print("| static fraction, residual, ICP max. correspondence, voxel" + (", static rule" if len(rules) > 1 else "")
+          + " | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS)
           + " | s / pair |")
     print("|" + "---|" * (len(COLUMNS) + 2), flush=True)
     base = network_predictor(loaded, None)
@@ -79,10 +83,12 @@ def sweep_refinement(args, loaded, dataset) -> None:
                                       downsampling_resolution=voxel)
             for fraction in (float(x) for x in args.fractions.split(",")):
                 for residual in ("keep", "recompute"):
-                    settings = PoseRefinementSettings(static_fraction=fraction, residual=residual, icp=icp)
-                    result = evaluate("icp", refined_predictor(base, settings), dataset, progress=False)
-                    print(_row(f"{fraction:g}, {residual}, {distance:g} m, {voxel:g} m", result.means,
-                               result.seconds_per_pair), flush=True)
+                    for rule in rules:
+                        settings = PoseRefinementSettings(static_fraction=fraction, residual=residual, icp=icp,
+                                                          static_rule=rule)
+                        result = evaluate("icp", refined_predictor(base, settings), dataset, progress=False)
+                        name = f"{fraction:g}, {residual}, {distance:g} m, {voxel:g} m" + (f", {rule}" if len(rules) > 1 else "")
+                        print(_row(name, result.means, result.seconds_per_pair), flush=True)
 
 
 def sweep_icp(args, dataset) -> None:
@@ -114,6 +120,7 @@ def main() -> None:
     parser.add_argument("--voxels", default=None,
                         help="ICP's downsampling voxel sizes (m; default: the baseline's, or the refinement's)")
     parser.add_argument("--iterations", default="50", help="icp: ICP's iteration caps")
+    parser.add_argument("--rules", default="residual", help="refine: static rules (residual, nearer)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset = eval_dataset([args.data], args.points, evaluation_max_depth(None), seed=0, limit=args.limit)

@@ -13,7 +13,8 @@ import torch
 from typer.testing import CliRunner
 
 from egoflow.cli.app import app
-from egoflow.pose_refinement import PoseRefinementSettings, refine_pose_icp, refined_predictor, static_points
+from egoflow.pose_refinement import PoseRefinementSettings, lands_nearer, refine_pose_icp, refined_predictor, \
+    static_points
 from egoflow.test_time import AdaptationSettings, adapt, adapted_predictor, self_supervised_loss
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
@@ -177,6 +178,40 @@ def test_the_points_judged_dynamic_keep_or_recompute_their_residual(residual):
     assert _errors(pose, truth)[1] < 0.2 * _errors(guess, truth)[1]
 
 
+def test_lands_nearer_compares_each_end_with_the_other_ones_nearest_pc2_point():
+    pc2 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    ends = np.array([[0.1, 0.0, 0.0], [0.5, 0.2, 0.0], [3.0, 0.0, 0.0]])
+    other_ends = np.array([[0.3, 0.0, 0.0], [0.9, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    assert lands_nearer(pc2, ends, other_ends).tolist() == [True, False, True]  # a tie counts as nearer
+
+
+@pytest.mark.parametrize("residual", ["keep", "recompute"])
+def test_the_nearer_rule_judges_the_rest_of_the_scene_static_and_not_a_moving_object(residual):
+    truth = _pose(2.0, [0.1, 0.0, -0.4])
+    room = _room(seed=4)
+    rng = np.random.default_rng(4)
+    thing = rng.uniform([-1.0, 0.0, 7.0], [-0.5, 0.5, 7.5], size=(200, 3))  # in the air, away from every surface
+    pc1 = np.concatenate([room, thing])
+    moving = np.arange(len(pc1)) >= len(room)
+    nonrigid = np.where(moving[:, None], [0.0, 0.0, 1.5], 0.0)
+    pc2 = _move(pc1, truth) + nonrigid
+    guess = _pose(0.5, [0.06, 0.0, -0.05]) @ truth
+    flow = np.where(moving[:, None], pc2 - pc1, _move(pc1, guess) - pc1)  # the object's flow right, the pose off
+    rules = {}
+    for rule in ("residual", "nearer"):
+        settings = PoseRefinementSettings(static_fraction=0.1, residual=residual, static_rule=rule)
+        rules[rule] = refine_pose_icp(pc1, pc2, flow, nonrigid, guess, settings)
+    assert rules["residual"][2].sum() == math.ceil(0.1 * len(pc1))
+    new_flow, pose, static = rules["nearer"]
+    assert np.array_equal(pose, rules["residual"][1])  # the rule acts after ICP: the same refined pose
+    assert static[~moving].mean() > 0.95 and not static[moving].any()
+    refined_rigid = _move(pc1, pose) - pc1
+    assert np.allclose(new_flow[static], refined_rigid[static])
+    expected = flow if residual == "keep" else refined_rigid + nonrigid
+    assert np.allclose(new_flow[~static], expected[~static])
+    assert _errors(pose, truth)[1] < 0.2 * _errors(guess, truth)[1]
+
+
 @pytest.mark.parametrize("settings", [PoseRefinementSettings(residual="recompute"),
                                       PoseRefinementSettings(static_fraction=1.0, residual="keep")])
 def test_refined_predictor_in_the_harness_lowers_a_perturbed_pose_error(settings):
@@ -213,11 +248,23 @@ def test_test_with_both_options_records_them_and_the_cost(checkpoint, pairs, tmp
     assert "adapt 2" in result.output and "icp" in result.output
 
 
+def test_test_records_the_nearer_static_rule(checkpoint, pairs, tmp_path):
+    out = tmp_path / "t"
+    result = runner.invoke(app, ["test", str(checkpoint), "--data", str(pairs), "--points", "200", "--limit", "1",
+                                 "--refine-pose", "icp", "--static-rule", "nearer", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["pose_refinement"]["static_rule"].endswith("then every point the refined rigid flow carries nearer pc2")
+    assert saved["name"].endswith("icp keep q=0.3, nearer")
+
+
 @pytest.mark.parametrize("extra, words", [
     (["--baseline", "icp", "--adapt", "2"], "--adapt"),
     (["--baseline", "zero", "--refine-pose", "icp"], "--refine-pose"),
     (["--refine-pose", "nope"], "--refine-pose"),
     (["--adapt", "-1"], "--adapt"),
+    (["--static-rule", "nearer"], "--static-rule"),
+    (["--refine-pose", "icp", "--static-rule", "nope"], "--static-rule"),
 ])
 def test_test_refuses_options_it_cannot_apply(checkpoint, pairs, tmp_path, extra, words):
     args = ["test", *([] if "--baseline" in extra else [str(checkpoint)]), "--data", str(pairs), *extra,

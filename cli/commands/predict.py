@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from egoflow.cli.choices import Frame, InferencePrecision, PoseRefinement
+from egoflow.cli.choices import Frame, InferencePrecision, PoseRefinement, StaticRule
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
     parse_points, seed_number, torch_device
 from egoflow.cli import inference_options
@@ -47,6 +47,7 @@ def main(
     adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
     refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
+    static_rule: Optional[StaticRule] = inference_options.static_rule_option(),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
@@ -57,7 +58,8 @@ def main(
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
-    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction,
+                                                                     static_rule)
     check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
     options = {"iters": iters, "seed": seed, "adapt": adaptation, "refine_pose": refinement}
 

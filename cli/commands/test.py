@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from egoflow.cli.choices import Baseline, InferencePrecision, PoseRefinement, value
+from egoflow.cli.choices import Baseline, InferencePrecision, PoseRefinement, StaticRule, value
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
     seed_number, torch_device
 from egoflow.cli import inference_options
@@ -73,6 +73,7 @@ def main(
     adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
     refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
+    static_rule: Optional[StaticRule] = inference_options.static_rule_option(),
     icp_voxel: Optional[float] = typer.Option(None, "--icp-voxel", min=1e-4, metavar="M",
                                               help="--baseline icp: voxel size (m) the clouds are downsampled to "
                                                    "(default: chosen on synthetic pairs, 0.2)."),
@@ -89,7 +90,8 @@ def main(
     for given, flag in ((adapt, "--adapt"), (refine_pose, "--refine-pose")):
         if given is not None and baseline is not None:
             raise typer.BadParameter("applies to a CHECKPOINT's model, not to --baseline", param_hint=f"'{flag}'")
-    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction)
+    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction,
+                                                                     static_rule)
     icp = _icp_settings(baseline, icp_voxel, icp_max_distance, icp_iterations)
     if repeats > 1 and points is None:
         raise typer.BadParameter(f"{repeats}: with --points all every draw scores the same points",

@@ -89,7 +89,8 @@ def inference_label(opts: TestOptions) -> str:
     if opts.adapt is not None:
         parts.append(f"adapt {opts.adapt.steps} (lr {opts.adapt.lr:g}, per pair)")
     if opts.refine_pose is not None:
-        parts.append(f"icp {opts.refine_pose.residual} q={opts.refine_pose.static_fraction:g}")
+        rule = ", nearer" if opts.refine_pose.static_rule == "nearer" else ""
+        parts.append(f"icp {opts.refine_pose.residual} q={opts.refine_pose.static_fraction:g}{rule}")
     return "".join(", " + p for p in parts)
 
 
