@@ -1,5 +1,6 @@
 """The inference options `egoflow test` and `egoflow predict` share: test-time self-supervision (--adapt) and
-the ICP-refined ego-motion (--refine-pose); their defaults live in egoflow (docs/guide/evaluation.md)."""
+the ICP-refined ego-motion (--refine-pose); their defaults live in egoflow (docs/guide/evaluation.md). The
+commands annotate the options with this module's ``PoseRefinement`` and ``StaticRule``."""
 
 from __future__ import annotations
 

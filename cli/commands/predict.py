@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 import typer
 
-from egoflow.cli.choices import Frame, InferencePrecision, PoseRefinement, StaticRule
+from egoflow.cli.choices import Frame, InferencePrecision
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, iteration_count, output_file, \
     parse_points, seed_number, torch_device
 from egoflow.cli import inference_options
@@ -45,9 +45,9 @@ def main(
                                           help="Allow arbitrary pickled objects in CKPT (only for files you trust)."),
     adapt: Optional[int] = inference_options.adapt_option(),
     adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
-    refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
+    refine_pose: Optional[inference_options.PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
-    static_rule: Optional[StaticRule] = inference_options.static_rule_option(),
+    static_rule: Optional[inference_options.StaticRule] = inference_options.static_rule_option(),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from egoflow.cli.choices import Baseline, InferencePrecision, PoseRefinement, StaticRule, value
+from egoflow.cli.choices import Baseline, InferencePrecision, value
 from egoflow.cli.common import check_precision_option, checkpoint_path, console, fail, output_folder, parse_points, \
     seed_number, torch_device
 from egoflow.cli import inference_options
@@ -71,9 +71,9 @@ def main(
                                                "you trust: unpickling can run code)."),
     adapt: Optional[int] = inference_options.adapt_option(),
     adapt_lr: Optional[float] = inference_options.adapt_lr_option(),
-    refine_pose: Optional[PoseRefinement] = inference_options.refine_option(),
+    refine_pose: Optional[inference_options.PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
-    static_rule: Optional[StaticRule] = inference_options.static_rule_option(),
+    static_rule: Optional[inference_options.StaticRule] = inference_options.static_rule_option(),
     icp_voxel: Optional[float] = typer.Option(None, "--icp-voxel", min=1e-4, metavar="M",
                                               help="--baseline icp: voxel size (m) the clouds are downsampled to "
                                                    "(default: chosen on synthetic pairs, 0.2)."),
