@@ -8,8 +8,9 @@ Cases as in `egoflow bench train`, fast ops, float32. ``--target step`` compiles
 convolution (``TapStack.finish``) and the per-point MLPs (``PointMLP.forward``). Both with
 ``dynamic=True``, since the lattices' sizes change every step. One process: the first compiled steps (where
 compilation and recompilation happen), then eager and compiled steps alternating, each step's clouds shifted
-anew (new lattice sizes, as new samples give), the two paths of a pair on the same clouds and dropout masks, so their losses must agree. Prints the compile cost, the steady step times, the ratio,
-the recompilations and the number of steps after which the compiled path has paid for its compilation.
+anew (new lattice sizes, as new samples give), the two paths of a pair on the same clouds and dropout masks,
+so their losses must agree. Prints the compile cost, the steady step times, the ratio, the recompilations
+and the number of steps after which the compiled path has paid for its compilation.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import torch
 import torch._dynamo
 from torch._dynamo.utils import counters
 
-from egoflow.bench.train import CASES, training_batch
+from egoflow.bench.train import CASES, training_batch, training_module
 
 
 def _keep_fast_ops_eager() -> None:
@@ -39,19 +40,12 @@ def step_function(case, batch_data, target: str):
     the same weights)."""
     from egoflow.layers.bcl import TapStack
     from egoflow.models.mlp import PointMLP
-    from egoflow.training.config import resolve_run_config
-    from egoflow.training.module import EgoFlowModule
 
-    preset, batch, _, mode, k = case
-    torch.manual_seed(0)
-    config = resolve_run_config(model=preset, train={"mode": mode, "batch_size": batch, "seed": 0},
-                                model_overrides={"iters_train": k, "iters_eval": k})
-    module = EgoFlowModule(config)
-    module.train()
+    module = training_module(case, "cpu")
     eager_methods = (TapStack.finish, PointMLP.forward)
-    compiled_methods = tuple(torch.compile(m, dynamic=True) for m in eager_methods)
-    compiled_loss = None
-    if target == "step":
+    if target == "dense":
+        compiled_methods = tuple(torch.compile(m, dynamic=True) for m in eager_methods)
+    else:
         _keep_fast_ops_eager()
         compiled_loss = torch.compile(module.loss_terms, dynamic=True)
 
@@ -64,7 +58,7 @@ def step_function(case, batch_data, target: str):
         if target == "dense" and use_compiled:
             TapStack.finish, PointMLP.forward = compiled_methods
         try:
-            loss = compiled_loss if use_compiled and compiled_loss is not None else module.loss_terms
+            loss = compiled_loss if use_compiled and target == "step" else module.loss_terms
             total = loss(batch)["total"]
             total.backward()
         finally:

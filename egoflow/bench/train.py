@@ -70,9 +70,8 @@ def training_batch(batch: int, points: int, device: str) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in samples.items()}
 
 
-def training_step(case: tuple, device: str, batch_data: dict, lattice_tables: str = "auto"):
-    """A training module of the case and its step (seeded per call, so dropout draws the same masks);
-    ``lattice_tables``: the model config's."""
+def training_module(case: tuple, device: str, lattice_tables: str = "auto"):
+    """The case's training module (seed 0), in training mode; ``lattice_tables``: the model config's."""
     from egoflow.training.config import resolve_run_config
     from egoflow.training.module import EgoFlowModule
 
@@ -82,6 +81,13 @@ def training_step(case: tuple, device: str, batch_data: dict, lattice_tables: st
                                 model_overrides={"iters_train": k, "iters_eval": k, "lattice_tables": lattice_tables})
     module = EgoFlowModule(config).to(device)
     module.train()
+    return module
+
+
+def training_step(case: tuple, device: str, batch_data: dict, lattice_tables: str = "auto"):
+    """A training module of the case and its step (seeded per call, so dropout draws the same masks);
+    ``lattice_tables``: the model config's."""
+    module = training_module(case, device, lattice_tables)
     optimizer = torch.optim.Adam(module.parameters(), lr=1e-4)
     calls = [0]
 
