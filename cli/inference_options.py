@@ -1,6 +1,7 @@
-"""The inference options `egoflow test` and `egoflow predict` share: test-time self-supervision (--adapt) and
-the ICP-refined ego-motion (--refine-pose); their defaults live in egoflow (docs/guide/evaluation.md). The
-commands annotate the options with this module's ``PoseRefinement`` and ``StaticRule``."""
+"""The inference options `egoflow test` and `egoflow predict` share: test-time self-supervision (--adapt), the
+ICP-refined ego-motion (--refine-pose) and the per-pair flow refinement (--refine-flow); their defaults live in
+egoflow (docs/guide/evaluation.md). The commands annotate the options with this module's ``PoseRefinement``
+and ``StaticRule``."""
 
 from __future__ import annotations
 
@@ -21,6 +22,10 @@ STATIC_HELP = "Share of points --refine-pose judges static (default: chosen on s
 STATIC_RULE_HELP = ("Which points --refine-pose judges static: residual, the --static-fraction with the smallest "
                     "predicted non-rigid flow; nearer, also every other point the refined rigid flow carries "
                     "nearer to pc2 than its own flow does.")
+
+REFINE_FLOW_HELP = ("Last, optimise every point's flow (a model's or a --baseline's) for STEPS Adam steps on the "
+                    "pair alone: moved points onto pc2's nearest points, neighbours moving together (SCOOP's "
+                    "refinement; no ground truth; settings chosen on synthetic pairs).")
 
 
 def _positive(value: Optional[float]) -> Optional[float]:
@@ -55,17 +60,22 @@ def static_rule_option():
     return typer.Option(None, "--static-rule", help=STATIC_RULE_HELP)
 
 
+def refine_flow_option():
+    return typer.Option(None, "--refine-flow", min=1, max=100_000, metavar="STEPS", help=REFINE_FLOW_HELP)
+
+
 def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: Optional[PoseRefinement],
-                       static_fraction: Optional[float], static_rule: Optional[StaticRule] = None):
-    """(AdaptationSettings or None, PoseRefinementSettings or None); a tuning option without its option is
-    refused (exit 2)."""
+                       static_fraction: Optional[float], static_rule: Optional[StaticRule] = None,
+                       refine_flow: Optional[int] = None):
+    """(AdaptationSettings or None, PoseRefinementSettings or None, FlowRefinementSettings or None); a tuning
+    option without its option is refused (exit 2)."""
     if adapt is None and adapt_lr is not None:
         raise typer.BadParameter("needs --adapt STEPS", param_hint="'--adapt-lr'")
     if refine is None and static_fraction is not None:
         raise typer.BadParameter("needs --refine-pose", param_hint="'--static-fraction'")
     if refine is None and static_rule is not None:
         raise typer.BadParameter("needs --refine-pose", param_hint="'--static-rule'")
-    adaptation = refinement = None
+    adaptation = refinement = flow_refinement = None
     if adapt is not None:
         from egoflow.test_time import DEFAULT_LR, AdaptationSettings
 
@@ -78,4 +88,8 @@ def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: 
             static_fraction=defaults.static_fraction if static_fraction is None else static_fraction,
             residual="recompute" if refine is PoseRefinement.icp_recompute else "keep",
             static_rule=defaults.static_rule if static_rule is None else static_rule.value)
-    return adaptation, refinement
+    if refine_flow is not None:
+        from egoflow.flow_refinement import FlowRefinementSettings
+
+        flow_refinement = FlowRefinementSettings(steps=refine_flow)
+    return adaptation, refinement, flow_refinement

@@ -27,6 +27,7 @@ from egoflow.data_prep.coordinates import coordinate_problems
 from egoflow.models.config import MAX_ITERS
 
 if TYPE_CHECKING:
+    from egoflow.flow_refinement import FlowRefinementSettings
     from egoflow.pose_refinement import PoseRefinementSettings
     from egoflow.test_time import AdaptationSettings
 
@@ -149,12 +150,14 @@ class EgoFlowModel:
 
     def predict(self, pc1: Cloud, pc2: Cloud, *, iters: Optional[int] = None, frame: str = "hpl",
                 points: Union[int, str, None] = None, seed: int = 0, adapt: Optional["AdaptationSettings"] = None,
-                refine_pose: Optional["PoseRefinementSettings"] = None) -> FlowPrediction:
+                refine_pose: Optional["PoseRefinementSettings"] = None,
+                refine_flow: Optional["FlowRefinementSettings"] = None) -> FlowPrediction:
         """Scene flow of pc1's points towards pc2. ``points`` None or "all": every point of both clouds;
         N: N points of each cloud drawn independently (all of a cloud that has fewer), as
         ``egoflow test`` samples; ``seed`` fixes the draw. ``adapt``: fine-tune a copy of the network on
         this pair first (egoflow.test_time); ``refine_pose``: ICP from the predicted pose on the points
-        judged static (egoflow.pose_refinement). The loaded network itself is never changed."""
+        judged static (egoflow.pose_refinement); ``refine_flow``: then optimise every point's flow on the pair
+        (egoflow.flow_refinement). The loaded network itself is never changed."""
         from egoflow.data.dataset import draw_indices
 
         if points is not None and points != "all":  # "all" as `egoflow predict --points all`
@@ -191,6 +194,12 @@ class EgoFlowModel:
             refined, pose, _ = refine_pose_icp(hpl1, hpl2, flow, nonrigid, pose, refine_pose)
             flow = refined.astype(np.float32)
             nonrigid = (refined - rigid_flow(hpl1.astype(np.float64), pose)).astype(np.float32)
+        if refine_flow is not None:
+            from egoflow.flow_refinement import refine_flow as refined_flow
+
+            ego = flow - nonrigid  # the pose's rigid flow stays; the refinement changes the non-rigid part
+            flow = refined_flow(hpl1, hpl2, flow, refine_flow).astype(np.float32)
+            nonrigid = flow - ego
         return FlowPrediction(flow=from_hpl(flow, frame), ego_flow=from_hpl(flow - nonrigid, frame),
                               nonrigid_flow=from_hpl(nonrigid, frame), pose=pose_from_hpl(pose, frame),
                               iters=k if self.decomposed else 0, frame=frame, indices=rows1.astype(np.int64),

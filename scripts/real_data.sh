@@ -9,10 +9,12 @@
 #   shipped, shipped-refine, shipped-refine-recompute, icp, icp-5cm-50 (the study pages' ICP settings), zero,
 #   nsfp-fast (one draw), shipped-adapt4, shipped-adapt4-refine (4 adaptation steps cost ~5 s per pair on one
 #   core: ~10 minutes a row); shipped-refine-nearer, shipped-adapt4-refine-nearer (--static-rule nearer) and nsfp
-#   (one draw, ~40 CPU-minutes) only when named. The shipped* rows score
-#   pretrained:ft-hybrid-tiny, or the checkpoint in the environment variable MODEL (give it an OUT of its own).
+#   (one draw, ~40 CPU-minutes) only when named. A shipped*, icp or zero row with -flowN appended (e.g.
+#   shipped-adapt4-refine-nearer-flow150, icp-flow150) adds --refine-flow N; shipped-flowN is --refine-flow N
+#   alone. The shipped* rows score pretrained:ft-hybrid-tiny, or the checkpoint in the environment variable MODEL
+#   (give it an OUT of its own).
 set -euo pipefail
-[ $# -ge 2 ] || { sed -n 2,13p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 2 ] || { sed -n 2,15p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 real=$1 out=$2; shift 2
 rows=("$@")
 [ ${#rows[@]} -gt 0 ] || rows=(shipped shipped-refine shipped-refine-recompute icp icp-5cm-50 zero nsfp-fast
@@ -21,11 +23,16 @@ export OMP_NUM_THREADS=1
 model=${MODEL:-pretrained:ft-hybrid-tiny}
 [ -f "$out/data/train.h5" ] || egoflow prep hplflownet "$real" --dataset flyingthings3d --out "$out/data"
 for row in "${rows[@]}"; do
-    case $row in
+    flow=()
+    base=$row
+    if [[ $row =~ ^(shipped.*|icp|zero)-flow([0-9]+)$ ]]; then
+        base=${BASH_REMATCH[1]} flow=(--refine-flow "${BASH_REMATCH[2]}")
+    fi
+    case $base in
         shipped)                  args=("$model" --repeats 3) ;;
         shipped-refine)           args=("$model" --refine-pose icp --repeats 3) ;;
         shipped-refine-recompute) args=("$model" --refine-pose icp-recompute --repeats 3) ;;
-        icp|zero)                 args=(--baseline "$row" --repeats 3) ;;
+        icp|zero)                 args=(--baseline "$base" --repeats 3) ;;
         icp-5cm-50)               args=(--baseline icp --icp-voxel 0.05 --icp-iterations 50 --repeats 3) ;;
         nsfp-fast|nsfp)           args=(--baseline "$row") ;;
         shipped-adapt4)           args=("$model" --adapt 4 --repeats 3) ;;
@@ -36,7 +43,7 @@ for row in "${rows[@]}"; do
     esac
     [ -f "$out/$row/metrics.json" ] && continue
     echo "== $row"
-    egoflow test "${args[@]}" --data "$out/data/train.h5" --out "$out/$row"
+    egoflow test "${args[@]}" "${flow[@]}" --data "$out/data/train.h5" --out "$out/$row"
 done
 python3 - "$out" "${rows[@]}" <<'PY'
 import json, sys

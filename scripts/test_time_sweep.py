@@ -1,4 +1,4 @@
-"""The synthetic measurements that chose the settings of `--adapt`, `--refine-pose icp` and the ICP baseline
+"""The synthetic measurements that chose the settings of `--adapt`, `--refine-pose icp`, `--refine-flow` and the ICP baseline
 (docs/guide/evaluation.md): the shipped model, or ICP alone, on synthetic pairs whose seed no shipped model was
 trained or studied on, never on real pairs.
 
@@ -10,6 +10,9 @@ trained or studied on, never on real pairs.
         --rules residual,nearer
     python scripts/test_time_sweep.py icp /tmp/syn43/train.h5 --limit 100 --correspondence 0.2,0.5,1.0,2.0 \
         --voxels 0.05,0.1 --iterations 30,50,100
+    python scripts/test_time_sweep.py refine-flow /tmp/syn41/train.h5 --limit 12 \
+        --checkpoint pretrained:ft-kittilike-hybrid-small --rules nearer --flow-steps 50,100,150 \
+        --flow-lrs 0.01,0.03,0.1 --smoothness 1,3,5,10
 
 Each prints one Markdown row per setting: the harness's mean metrics over the pairs and the seconds per pair.
 """
@@ -18,26 +21,31 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import time
 from pathlib import Path
 
 import torch
 
 from egoflow import metrics
-from egoflow.metric_labels import METRIC_LABELS
+from egoflow.metric_labels import EVALUATION_LABELS, METRIC_LABELS
 from egoflow.baselines import ICPConfig
+from egoflow.flow_refinement import FlowRefinementSettings, flow_refined_predictor
 from egoflow.pose_refinement import REFINEMENT_ICP, PoseRefinementSettings, refined_predictor
 from egoflow.test_time import adaptation_steps
 from egoflow.evaluation.harness import evaluate
 from egoflow.data.config import evaluation_max_depth
 from egoflow.evaluation.loading import eval_dataset, load_network
-from egoflow.evaluation.suite import baseline_predictor, network_predictor
+from egoflow.evaluation.predictors import baseline_predictor, network_predictor
 
 COLUMNS = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "Outliers3D", "ROE", "RLE")
 
 
-def _row(name: str, means: dict, seconds: float) -> str:
-    return f"| {name} | " + " | ".join(f"{means[k]:.4f}" for k in COLUMNS) + f" | {seconds:.2f} |"
+FLOW_COLUMNS = ("EPE3D", "Acc3D_strict", "Acc3D_relax", "EPE3D_static", "EPE3D_dynamic")
+
+
+def _row(name: str, means: dict, seconds: float, columns=COLUMNS) -> str:
+    return f"| {name} | " + " | ".join(f"{means[k]:.4f}" for k in columns) + f" | {seconds:.2f} |"
 
 
 def sweep_adaptation(args, loaded, dataset) -> None:
@@ -91,6 +99,53 @@ def sweep_refinement(args, loaded, dataset) -> None:
                         print(_row(name, result.means, result.seconds_per_pair), flush=True)
 
 
+class _Replay:
+    """A predictor that returns, pair by pair, what another predictor returned: the costly start (the network,
+    its adaptation, ICP) runs once for every setting of the flow refinement."""
+
+    def __init__(self, predictor, dataset):
+        self.outputs, self.seconds = [], 0.0
+        for sample in dataset:
+            start = time.perf_counter()
+            with torch.no_grad():
+                self.outputs.append(predictor(sample["pc1"][None], sample["pc2"][None]))
+            self.seconds += time.perf_counter() - start
+        self.seconds /= len(self.outputs)
+        self.index = 0
+
+    def __call__(self, pc1, pc2):
+        out = self.outputs[self.index % len(self.outputs)]
+        self.index += 1
+        return out
+
+
+def sweep_flow_refinement(args, loaded, dataset) -> None:
+    """`--refine-flow` after the start ``--adapt-steps`` (0: none) and `--refine-pose icp` with the first of
+    ``--rules`` (or no ICP with ``--rules none``). The seconds are the refinement's alone."""
+    rule = args.rules.split(",")[0]
+    start = network_predictor(loaded, None)
+    if args.adapt_steps:
+        from egoflow.test_time import AdaptationSettings, adapted_predictor
+
+        start = adapted_predictor(loaded.network, AdaptationSettings(steps=args.adapt_steps))
+    if rule != "none":
+        start = refined_predictor(start, PoseRefinementSettings(static_rule=rule))
+    replay = _Replay(start, dataset)
+    header = "| steps, lr, smoothness, neighbours | " + " | ".join(EVALUATION_LABELS[k] for k in FLOW_COLUMNS)
+    print(header + " | s / pair |")
+    print("|" + "---|" * (len(FLOW_COLUMNS) + 2), flush=True)
+    result = evaluate("start", replay, dataset, progress=False)
+    print(_row("start" + (f" (adapt {args.adapt_steps})" if args.adapt_steps else "") + f", icp {rule}",
+               result.means, replay.seconds, FLOW_COLUMNS), flush=True)
+    grid = itertools.product((int(x) for x in args.flow_steps.split(",")), (float(x) for x in args.flow_lrs.split(",")),
+                             (float(x) for x in args.smoothness.split(",")), (int(x) for x in args.neighbours.split(",")))
+    for steps, lr, smoothness, neighbours in grid:
+        settings = FlowRefinementSettings(steps=steps, lr=lr, smoothness=smoothness, neighbours=neighbours)
+        result = evaluate("flow", flow_refined_predictor(replay, settings), dataset, progress=False)
+        print(_row(f"{steps}, {lr:g}, {smoothness:g}, {neighbours}", result.means, result.seconds_per_pair,
+                   FLOW_COLUMNS), flush=True)
+
+
 def sweep_icp(args, dataset) -> None:
     """The ICP baseline (identity start, all points) at every setting; the default settings row first."""
     print("| max. correspondence, voxel, iterations | " + " | ".join(METRIC_LABELS[k] for k in COLUMNS) + " | s / pair |")
@@ -108,7 +163,7 @@ def sweep_icp(args, dataset) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=("adapt", "refine", "icp"))
+    parser.add_argument("what", choices=("adapt", "refine", "icp", "refine-flow"))
     parser.add_argument("data", type=Path)
     parser.add_argument("--checkpoint", default="pretrained:ft-hybrid-tiny")
     parser.add_argument("--points", type=int, default=8192)
@@ -120,7 +175,13 @@ def main() -> None:
     parser.add_argument("--voxels", default=None,
                         help="ICP's downsampling voxel sizes (m; default: the baseline's, or the refinement's)")
     parser.add_argument("--iterations", default="50", help="icp: ICP's iteration caps")
-    parser.add_argument("--rules", default="residual", help="refine: static rules (residual, nearer)")
+    parser.add_argument("--rules", default="residual",
+                        help="refine: static rules (residual, nearer); refine-flow: the start's (or none: no ICP)")
+    parser.add_argument("--adapt-steps", type=int, default=0, help="refine-flow: --adapt steps of the start")
+    parser.add_argument("--flow-steps", default="100", help="refine-flow: Adam steps")
+    parser.add_argument("--flow-lrs", default="0.1", help="refine-flow: Adam step sizes (m)")
+    parser.add_argument("--smoothness", default="5", help="refine-flow: weights λ of the neighbour term")
+    parser.add_argument("--neighbours", default="8", help="refine-flow: neighbours per point")
     args = parser.parse_args()
     torch.set_num_threads(1)
     dataset = eval_dataset([args.data], args.points, evaluation_max_depth(None), seed=0, limit=args.limit)
@@ -128,7 +189,8 @@ def main() -> None:
         sweep_icp(args, dataset)
         return
     loaded = load_network(args.checkpoint)
-    (sweep_adaptation if args.what == "adapt" else sweep_refinement)(args, loaded, dataset)
+    {"adapt": sweep_adaptation, "refine": sweep_refinement,
+     "refine-flow": sweep_flow_refinement}[args.what](args, loaded, dataset)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from egoflow.cli.app import app
-from egoflow.evaluation import suite
+from egoflow.evaluation import predictors, suite
 from egoflow.nsfp import settings_for
 
 runner = CliRunner()
@@ -36,7 +36,7 @@ def test_the_mean_of_three_draws_is_the_mean_of_three_separate_runs(source, data
     # NSFP at its own settings takes minutes a pair on a CPU: a small network, a few steps, the run's seed
     small = lambda name, seed=0: replace(settings_for(name, seed), hidden_layers=2, width=16,  # noqa: E731
                                          max_iterations=5)
-    monkeypatch.setattr(suite, "settings_for", small)
+    monkeypatch.setattr(predictors, "settings_for", small)
     checkpoint = tiny_checkpoint(tmp_path / "tiny.ckpt") if source == "checkpoint" else None
     baseline = None if source == "checkpoint" else source
     suite.run_tests(_options(data, tmp_path / "three", 4), checkpoint, baseline=baseline, repeats=3)

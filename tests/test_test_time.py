@@ -19,7 +19,7 @@ from egoflow.test_time import AdaptationSettings, adapt, adapted_predictor, self
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
 from egoflow.base.protocol import MAX_DEPTH_M
-from egoflow.evaluation.suite import network_predictor
+from egoflow.evaluation.predictors import network_predictor
 
 runner = CliRunner()
 pytestmark = pytest.mark.usefixtures("one_thread")

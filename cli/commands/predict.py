@@ -48,6 +48,7 @@ def main(
     refine_pose: Optional[inference_options.PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
     static_rule: Optional[inference_options.StaticRule] = inference_options.static_rule_option(),
+    refine_flow: Optional[int] = inference_options.refine_flow_option(),
 ) -> None:
     """Predict the flow of every point of PC1 (total, ego-motion and non-rigid parts) and the relative pose."""
     frame = frame.value
@@ -58,10 +59,11 @@ def main(
     if data is not None and (pc1 is not None or out.suffix.lower() != ".h5" or frame != "hpl"):
         fail("--data predicts every pair of a pair file (HPL frame): give no PC1/PC2, no --frame, and an .h5 --out",
              code=2)
-    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction,
-                                                                     static_rule)
+    adaptation, refinement, flow_refinement = inference_options.inference_settings(
+        adapt, adapt_lr, refine_pose, static_fraction, static_rule, refine_flow)
     check_outputs([Output("--out", out)], [checkpoint, pc1, pc2, data])
-    options = {"iters": iters, "seed": seed, "adapt": adaptation, "refine_pose": refinement}
+    options = {"iters": iters, "seed": seed, "adapt": adaptation, "refine_pose": refinement,
+               "refine_flow": flow_refinement}
 
     import torch
 

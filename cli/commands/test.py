@@ -74,6 +74,7 @@ def main(
     refine_pose: Optional[inference_options.PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
     static_rule: Optional[inference_options.StaticRule] = inference_options.static_rule_option(),
+    refine_flow: Optional[int] = inference_options.refine_flow_option(),
     icp_voxel: Optional[float] = typer.Option(None, "--icp-voxel", min=1e-4, metavar="M",
                                               help="--baseline icp: voxel size (m) the clouds are downsampled to "
                                                    "(default: chosen on synthetic pairs, 0.2)."),
@@ -90,8 +91,8 @@ def main(
     for given, flag in ((adapt, "--adapt"), (refine_pose, "--refine-pose")):
         if given is not None and baseline is not None:
             raise typer.BadParameter("applies to a CHECKPOINT's model, not to --baseline", param_hint=f"'{flag}'")
-    adaptation, refinement = inference_options.inference_settings(adapt, adapt_lr, refine_pose, static_fraction,
-                                                                     static_rule)
+    adaptation, refinement, flow_refinement = inference_options.inference_settings(
+        adapt, adapt_lr, refine_pose, static_fraction, static_rule, refine_flow)
     icp = _icp_settings(baseline, icp_voxel, icp_max_distance, icp_iterations)
     if repeats > 1 and points is None:
         raise typer.BadParameter(f"{repeats}: with --points all every draw scores the same points",
@@ -103,7 +104,7 @@ def main(
     opts = TestOptions(data=data, out=out, points=points, seed=seed, device=device, limit=limit,
                        save_predictions=save_predictions, trust_checkpoint=trust_checkpoint,
                        refinement_check=refinement_check, precision=precision.value, adapt=adaptation,
-                       refine_pose=refinement, icp=icp)
+                       refine_pose=refinement, refine_flow=flow_refinement, icp=icp)
     results = run_tests(opts, checkpoint, iters=iters or [None], baseline=value(baseline), repeats=repeats)
     pairs = [row for row in results[0].per_pair if row.get("seed", seed) == seed]  # one draw's rows
     draws = f", mean over {repeats} draws of the points (seeds {seed}..{seed + repeats - 1})" if repeats > 1 else ""

@@ -24,7 +24,7 @@ from egoflow.geometry import matrix_to_euler
 from egoflow.metric_labels import METRIC_LABELS
 from egoflow.evaluation.harness import Prediction, evaluate, robust_limits
 from egoflow.evaluation.loading import eval_dataset, load_network
-from egoflow.evaluation.suite import baseline_predictor, network_predictor
+from egoflow.evaluation.predictors import baseline_predictor, network_predictor
 from egoflow.data.config import evaluation_max_depth
 
 # matplotlib's tab colours, as in the renders

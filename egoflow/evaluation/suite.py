@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import json
 import os
@@ -17,16 +16,17 @@ import numpy as np
 import torch
 
 from egoflow.data_prep.io.files import write_atomic
-from egoflow.baselines import ICPConfig, icp_flow, zero_flow
-from egoflow.nsfp import nsfp_flow, settings_for
+from egoflow.baselines import ICPConfig
 from egoflow.precision import autocast, check_precision
-from egoflow.pose_refinement import PoseRefinementError, PoseRefinementSettings, refined_predictor
+from egoflow.flow_refinement import FlowRefinementSettings, flow_refined_predictor
+from egoflow.pose_refinement import PoseRefinementError, PoseRefinementSettings
 from egoflow.prediction_files import write_predictions
 from egoflow.evaluation.harness import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
 from egoflow.evaluation.loading import LoadedNetwork, eval_dataset, load_network
+from egoflow.evaluation.predictors import baseline_predictor, baseline_source, inference_label, inference_predictor
 from egoflow.evaluation.step_diagnostics import plot_residual_vs_step, refinement_check
 from egoflow.data.config import evaluation_max_depth
-from egoflow.test_time import AdaptationSettings, adapted_predictor
+from egoflow.test_time import AdaptationSettings
 
 
 @dataclass
@@ -49,22 +49,8 @@ class TestOptions:
     precision: str = "32-true"          # the model's float32 weights, with autocast for the -mixed ones
     adapt: Optional[AdaptationSettings] = None            # test-time self-supervision (egoflow.test_time)
     refine_pose: Optional[PoseRefinementSettings] = None  # ICP from the predicted pose (egoflow.pose_refinement)
+    refine_flow: Optional[FlowRefinementSettings] = None  # per-point flow optimisation (egoflow.flow_refinement)
     icp: ICPConfig = ICPConfig()        # the settings of ``--baseline icp``
-
-
-def network_predictor(loaded: LoadedNetwork, iters: Optional[int], precision: str = "32-true"):
-    """A harness predictor of a checkpoint's network at K = ``iters`` (None: the model's own K).
-    ``precision``: one of egoflow.precision.INFERENCE_PRECISIONS (a ``-mixed`` one runs the model under
-    autocast; its outputs are float32 either way)."""
-    network, decomposed = loaded.network, loaded.decomposed
-
-    def predict(pc1, pc2):
-        with autocast(precision, pc1.device.type):
-            out = network(pc1, pc2, iters=iters)
-        if not decomposed:
-            return out.flow, None
-        return out.flow, out.pose, out.iteration_poses
-    return predict
 
 
 def _one_step_of(loaded: LoadedNetwork, precision: str):
@@ -72,51 +58,6 @@ def _one_step_of(loaded: LoadedNetwork, precision: str):
         with autocast(precision, pc1.device.type):
             return loaded.network(pc1, pc2, iters=1).iteration_poses[0]
     return step
-
-
-def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts: TestOptions):
-    """The network's predictor with the inference options of ``opts``: adaptation on each pair, then ICP on
-    the (adapted) prediction. Both run inside the predictor, so the harness's time per pair includes them."""
-    predictor = network_predictor(loaded, iters, opts.precision) if opts.adapt is None else \
-        adapted_predictor(loaded.network, dataclasses.replace(opts.adapt, iters=iters), loaded.decomposed,
-                          opts.precision)
-    return predictor if opts.refine_pose is None else refined_predictor(predictor, opts.refine_pose)
-
-
-def inference_label(opts: TestOptions) -> str:
-    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0003, per pair), icp keep q=0.3"."""
-    parts = []
-    if opts.adapt is not None:
-        parts.append(f"adapt {opts.adapt.steps} (lr {opts.adapt.lr:g}, per pair)")
-    if opts.refine_pose is not None:
-        rule = ", nearer" if opts.refine_pose.static_rule == "nearer" else ""
-        parts.append(f"icp {opts.refine_pose.residual} q={opts.refine_pose.static_fraction:g}{rule}")
-    return "".join(", " + p for p in parts)
-
-
-NSFP_BASELINES = ("nsfp", "nsfp-fast")
-
-
-def baseline_predictor(name: str, seed: int = 0, icp: ICPConfig = ICPConfig()):
-    """``seed``: NSFP's initial weights (the same for every pair, so a pair's flow does not depend on its place);
-    ``icp``: the ICP baseline's settings."""
-    if name in NSFP_BASELINES:
-        settings = settings_for(name, seed)
-        return lambda pc1, pc2: (nsfp_flow(pc1, pc2, settings), None)
-    fn = {"icp": lambda pc1, pc2: icp_flow(pc1, pc2, icp), "zero": zero_flow}[name]
-
-    def predict(pc1, pc2):
-        out = fn(pc1, pc2)
-        return out.flow, out.pose
-    return predict
-
-
-def _baseline_source(name: str, seed: int, icp: ICPConfig) -> dict:
-    if name in NSFP_BASELINES:
-        return {"baseline": name, "baseline_settings": dataclasses.asdict(settings_for(name, seed))}
-    if name == "icp":
-        return {"baseline": name, "baseline_settings": dataclasses.asdict(icp)}
-    return {"baseline": name}
 
 
 def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Sequence[Optional[int]] = (None,),
@@ -131,8 +72,13 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     check_precision(opts.precision, torch.device(opts.device).type)
     runs = []  # (name, predictor of a seed, output folder, K or None)
     if baseline is not None:
-        runs.append((baseline, lambda seed: baseline_predictor(baseline, seed, opts.icp), opts.out, None))
-        source_of = lambda seed: _baseline_source(baseline, seed, opts.icp)  # noqa: E731
+        def predictor_of(seed):
+            predictor = baseline_predictor(baseline, seed, opts.icp)
+            return predictor if opts.refine_flow is None else flow_refined_predictor(predictor, opts.refine_flow)
+        label = "" if opts.refine_flow is None else f", refine flow {opts.refine_flow.steps}"
+        runs.append((baseline + label, predictor_of, opts.out, None))
+        refined = {} if opts.refine_flow is None else {"flow_refinement": opts.refine_flow.as_dict()}
+        source_of = lambda seed: baseline_source(baseline, seed, opts.icp) | refined  # noqa: E731
         max_depth = evaluation_max_depth(None)
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
@@ -150,7 +96,8 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         source = {"checkpoint": str(checkpoint), "model": loaded.model["name"], "variant": loaded.model["variant"],
                   "precision": opts.precision,
                   "adaptation": None if opts.adapt is None else opts.adapt.as_dict(),
-                  "pose_refinement": None if opts.refine_pose is None else opts.refine_pose.as_dict()}
+                  "pose_refinement": None if opts.refine_pose is None else opts.refine_pose.as_dict(),
+                  "flow_refinement": None if opts.refine_flow is None else opts.refine_flow.as_dict()}
         source_of = lambda seed: source  # noqa: E731
     seeds = [opts.seed + i for i in range(repeats)]
     draws, first = [], None  # draws[i][j]: run j on seed i

@@ -20,7 +20,7 @@ from egoflow.precision import INFERENCE_PRECISIONS
 from egoflow.training.config import resolve_run_config, run_settings, validate_run_config
 from egoflow.evaluation.harness import evaluate
 from egoflow.evaluation.loading import eval_dataset, load_network
-from egoflow.evaluation.suite import baseline_predictor, network_predictor
+from egoflow.evaluation.predictors import baseline_predictor, network_predictor
 from egoflow.training.run import TrainerOptions, fit
 
 # The rigid errors must fall below this share of zero motion's (EPE3D too for a total-flow model).
