@@ -31,9 +31,9 @@ def network_predictor(loaded: LoadedNetwork, iters: Optional[int], precision: st
 
 
 def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts):
-    """The network's predictor with the inference options of ``opts`` (egoflow.evaluation.suite.TestOptions): adaptation on each pair, then ICP on
-    the (adapted) prediction, then the flow refinement. All run inside the predictor, so the harness's time
-    per pair includes them."""
+    """The network's predictor with the inference options of ``opts`` (egoflow.evaluation.suite.TestOptions):
+    adaptation on each pair, then ICP on the (adapted) prediction, then the flow refinement. All run inside
+    the predictor, so the harness's time per pair includes them."""
     predictor = network_predictor(loaded, iters, opts.precision) if opts.adapt is None else \
         adapted_predictor(loaded.network, dataclasses.replace(opts.adapt, iters=iters), loaded.decomposed,
                           opts.precision)
@@ -43,7 +43,8 @@ def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts):
 
 
 def inference_label(opts) -> str:
-    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0003, per pair), icp keep q=0.3"."""
+    """What the run's name adds for its inference options, e.g. ", adapt 10 (lr 0.0003, per pair), icp keep
+    q=0.3, refine flow 150" (a baseline's run has only the flow refinement)."""
     parts = []
     if opts.adapt is not None:
         parts.append(f"adapt {opts.adapt.steps} (lr {opts.adapt.lr:g}, per pair)")

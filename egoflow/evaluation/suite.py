@@ -75,8 +75,7 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
         def predictor_of(seed):
             predictor = baseline_predictor(baseline, seed, opts.icp)
             return predictor if opts.refine_flow is None else flow_refined_predictor(predictor, opts.refine_flow)
-        label = "" if opts.refine_flow is None else f", refine flow {opts.refine_flow.steps}"
-        runs.append((baseline + label, predictor_of, opts.out, None))
+        runs.append((baseline + inference_label(opts), predictor_of, opts.out, None))
         refined = {} if opts.refine_flow is None else {"flow_refinement": opts.refine_flow.as_dict()}
         source_of = lambda seed: baseline_source(baseline, seed, opts.icp) | refined  # noqa: E731
         max_depth = evaluation_max_depth(None)
