@@ -23,9 +23,9 @@ STATIC_RULE_HELP = ("Which points --refine-pose judges static: residual, the --s
                     "predicted non-rigid flow; nearer, also every other point the refined rigid flow carries "
                     "nearer to pc2 than its own flow does.")
 
-REFINE_FLOW_HELP = ("Last, optimise every point's flow (a model's or a --baseline's) for STEPS Adam steps on the "
-                    "pair alone: moved points onto pc2's nearest points, neighbours moving together (SCOOP's "
-                    "refinement; no ground truth; settings chosen on synthetic pairs).")
+REFINE_FLOW_HELP = ("Last, optimise every point's flow{whose} for STEPS Adam steps on the pair alone: moved points "
+                    "onto pc2's nearest points, neighbours moving together (SCOOP's refinement; no ground truth; "
+                    "settings chosen on synthetic pairs).")
 
 
 def _positive(value: Optional[float]) -> Optional[float]:
@@ -60,8 +60,11 @@ def static_rule_option():
     return typer.Option(None, "--static-rule", help=STATIC_RULE_HELP)
 
 
-def refine_flow_option():
-    return typer.Option(None, "--refine-flow", min=1, max=100_000, metavar="STEPS", help=REFINE_FLOW_HELP)
+def refine_flow_option(baselines: bool = False):
+    """``baselines``: the command also refines a --baseline's flow."""
+    whose = " (a model's or a --baseline's)" if baselines else ""
+    return typer.Option(None, "--refine-flow", min=1, max=100_000, metavar="STEPS",
+                        help=REFINE_FLOW_HELP.format(whose=whose))
 
 
 def inference_settings(adapt: Optional[int], adapt_lr: Optional[float], refine: Optional[PoseRefinement],

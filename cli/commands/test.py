@@ -74,7 +74,7 @@ def main(
     refine_pose: Optional[inference_options.PoseRefinement] = inference_options.refine_option(),
     static_fraction: Optional[float] = inference_options.static_fraction_option(),
     static_rule: Optional[inference_options.StaticRule] = inference_options.static_rule_option(),
-    refine_flow: Optional[int] = inference_options.refine_flow_option(),
+    refine_flow: Optional[int] = inference_options.refine_flow_option(baselines=True),
     icp_voxel: Optional[float] = typer.Option(None, "--icp-voxel", min=1e-4, metavar="M",
                                               help="--baseline icp: voxel size (m) the clouds are downsampled to "
                                                    "(default: chosen on synthetic pairs, 0.2)."),
