@@ -24,8 +24,8 @@ STATIC_RULE_HELP = ("Which points --refine-pose judges static: residual, the --s
                     "nearer to pc2 than its own flow does.")
 
 REFINE_FLOW_HELP = ("Last, optimise every point's flow{whose} for STEPS Adam steps on the pair alone: moved points "
-                    "onto pc2's nearest points, neighbours moving together (SCOOP's refinement; no ground truth; "
-                    "settings chosen on synthetic pairs).")
+                    "onto pc2's nearest points, neighbours moving together (after SCOOP's refinement; no ground "
+                    "truth; settings chosen on synthetic pairs).")
 
 
 def _positive(value: Optional[float]) -> Optional[float]:
