@@ -10,9 +10,9 @@ matrix) and (i, j) runs over each point's ``neighbours`` nearest pc1 points. The
 point onto pc2's surface; the second keeps neighbouring points moving together, so that a point whose
 counterpart is hidden moves with its object. It follows SCOOP's test-time flow refinement (Lang et al., CVPR
 2023: a per-point refinement under a Chamfer term and a neighbour smoothness term), with a one-directional
-data term (pc1 → pc2), started from the decomposed model's flow. It takes the two clouds and the flow, never the ground
-truth. The pose is not changed: the flow it returns is no longer the pose's rigid flow plus a residual.
-Every setting was chosen on synthetic pairs (docs/guide/evaluation.md, "Flow refinement").
+data term (pc1 → pc2), started from the decomposed model's flow. It takes the two clouds and the flow, never
+the ground truth. The pose is not changed: the refined flow less the pose's rigid flow is the new residual.
+Every setting was chosen on synthetic pairs (docs/guide/evaluation.md, "Inference options").
 """
 
 from __future__ import annotations
