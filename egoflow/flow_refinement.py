@@ -25,6 +25,8 @@ import small_gicp
 import torch
 from torch import Tensor
 
+from egoflow.nsfp import NearestNeighbours
+
 DEFAULT_LR = 0.1          # metres: Adam's step size on the flow
 DEFAULT_SMOOTHNESS = 5.0  # λ
 DEFAULT_NEIGHBOURS = 8
@@ -77,8 +79,8 @@ def refinement_loss(ends: Tensor, targets: Tensor, flow: Tensor, pairs: Tensor, 
 def refine_flow(pc1: np.ndarray, pc2: np.ndarray, flow: np.ndarray, settings: FlowRefinementSettings) -> np.ndarray:
     """(N, 3) float64: ``flow`` of pc1 (N, 3) after ``settings.steps`` Adam steps towards pc2 (M, 3)."""
     pc1, pc2 = np.asarray(pc1, dtype=np.float64), np.asarray(pc2, dtype=np.float64)
-    tree = small_gicp.KdTree(pc2, 1)
     targets = torch.from_numpy(pc2)
+    nearest_target = NearestNeighbours(targets)
     pairs = torch.from_numpy(neighbour_pairs(pc1, settings.neighbours))
     points = torch.from_numpy(pc1)
     refined = torch.tensor(np.asarray(flow, dtype=np.float64), requires_grad=True)
@@ -86,9 +88,7 @@ def refine_flow(pc1: np.ndarray, pc2: np.ndarray, flow: np.ndarray, settings: Fl
     with torch.enable_grad():
         for _ in range(settings.steps):
             ends = points + refined
-            nearest, _ = tree.batch_nearest_neighbor_search(ends.detach().numpy(), 1)
-            loss = refinement_loss(ends, targets[torch.from_numpy(np.asarray(nearest, dtype=np.int64))], refined,
-                                   pairs, settings.smoothness)
+            loss = refinement_loss(ends, targets[nearest_target(ends)], refined, pairs, settings.smoothness)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -7,7 +7,7 @@ import dataclasses
 from typing import Optional
 
 from egoflow.baselines import ICPConfig, icp_flow, zero_flow
-from egoflow.flow_refinement import flow_refined_predictor
+from egoflow.flow_refinement import FlowRefinementSettings, flow_refined_predictor
 from egoflow.nsfp import nsfp_flow, settings_for
 from egoflow.pose_refinement import refined_predictor
 from egoflow.precision import autocast
@@ -39,7 +39,11 @@ def inference_predictor(loaded: LoadedNetwork, iters: Optional[int], opts):
                           opts.precision)
     if opts.refine_pose is not None:
         predictor = refined_predictor(predictor, opts.refine_pose)
-    return predictor if opts.refine_flow is None else flow_refined_predictor(predictor, opts.refine_flow)
+    return _with_flow_refinement(predictor, opts.refine_flow)
+
+
+def _with_flow_refinement(predictor, settings: Optional[FlowRefinementSettings]):
+    return predictor if settings is None else flow_refined_predictor(predictor, settings)
 
 
 def inference_label(opts) -> str:
@@ -59,23 +63,29 @@ def inference_label(opts) -> str:
 NSFP_BASELINES = ("nsfp", "nsfp-fast")
 
 
-def baseline_predictor(name: str, seed: int = 0, icp: ICPConfig = ICPConfig()):
+def baseline_predictor(name: str, seed: int = 0, icp: ICPConfig = ICPConfig(),
+                       refine_flow: Optional[FlowRefinementSettings] = None):
     """``seed``: NSFP's initial weights (the same for every pair, so a pair's flow does not depend on its place);
-    ``icp``: the ICP baseline's settings."""
+    ``icp``: the ICP baseline's settings; ``refine_flow``: the flow refinement after the baseline, if any."""
     if name in NSFP_BASELINES:
         settings = settings_for(name, seed)
-        return lambda pc1, pc2: (nsfp_flow(pc1, pc2, settings), None)
+        return _with_flow_refinement(lambda pc1, pc2: (nsfp_flow(pc1, pc2, settings), None), refine_flow)
     fn = {"icp": lambda pc1, pc2: icp_flow(pc1, pc2, icp), "zero": zero_flow}[name]
 
     def predict(pc1, pc2):
         out = fn(pc1, pc2)
         return out.flow, out.pose
-    return predict
+    return _with_flow_refinement(predict, refine_flow)
 
 
-def baseline_source(name: str, seed: int, icp: ICPConfig) -> dict:
+def baseline_source(name: str, seed: int, icp: ICPConfig,
+                    refine_flow: Optional[FlowRefinementSettings] = None) -> dict:
+    """What ``metrics.json`` records of a baseline run: the baseline, its settings, and any flow refinement."""
+    source = {"baseline": name}
     if name in NSFP_BASELINES:
-        return {"baseline": name, "baseline_settings": dataclasses.asdict(settings_for(name, seed))}
-    if name == "icp":
-        return {"baseline": name, "baseline_settings": dataclasses.asdict(icp)}
-    return {"baseline": name}
+        source["baseline_settings"] = dataclasses.asdict(settings_for(name, seed))
+    elif name == "icp":
+        source["baseline_settings"] = dataclasses.asdict(icp)
+    if refine_flow is not None:
+        source["flow_refinement"] = refine_flow.as_dict()
+    return source

@@ -18,7 +18,7 @@ import torch
 from egoflow.data_prep.io.files import write_atomic
 from egoflow.baselines import ICPConfig
 from egoflow.precision import autocast, check_precision
-from egoflow.flow_refinement import FlowRefinementSettings, flow_refined_predictor
+from egoflow.flow_refinement import FlowRefinementSettings
 from egoflow.pose_refinement import PoseRefinementError, PoseRefinementSettings
 from egoflow.prediction_files import write_predictions
 from egoflow.evaluation.harness import EvaluationResult, evaluate, plot_error_histogram, plot_qualitative, write_result
@@ -72,12 +72,9 @@ def run_tests(opts: TestOptions, checkpoint: Optional[Path] = None, iters: Seque
     check_precision(opts.precision, torch.device(opts.device).type)
     runs = []  # (name, predictor of a seed, output folder, K or None)
     if baseline is not None:
-        def predictor_of(seed):
-            predictor = baseline_predictor(baseline, seed, opts.icp)
-            return predictor if opts.refine_flow is None else flow_refined_predictor(predictor, opts.refine_flow)
-        runs.append((baseline + inference_label(opts), predictor_of, opts.out, None))
-        refined = {} if opts.refine_flow is None else {"flow_refinement": opts.refine_flow.as_dict()}
-        source_of = lambda seed: baseline_source(baseline, seed, opts.icp) | refined  # noqa: E731
+        runs.append((baseline + inference_label(opts),
+                     lambda seed: baseline_predictor(baseline, seed, opts.icp, opts.refine_flow), opts.out, None))
+        source_of = lambda seed: baseline_source(baseline, seed, opts.icp, opts.refine_flow)  # noqa: E731
         max_depth = evaluation_max_depth(None)
     else:
         loaded = load_network(checkpoint, map_location=opts.device, trust=opts.trust_checkpoint)
