@@ -13,6 +13,7 @@ import torch
 from typer.testing import CliRunner
 
 from egoflow.cli.app import app
+from poisoned import poisoned
 from egoflow.flow_refinement import FlowRefinementSettings, flow_refined_predictor, neighbour_pairs, \
     refine_flow, refinement_loss
 from egoflow.evaluation.harness import evaluate
@@ -128,12 +129,9 @@ def test_settings_refuse_values_that_cannot_work(field, value):
 def test_ground_truth_never_reaches_the_refinement(checkpoint, pairs):
     loaded = load_network(checkpoint)
     samples = list(eval_dataset([pairs], 200, MAX_DEPTH_M, seed=0))
-    rng = np.random.default_rng(3)
-    poisoned = [{**s, "flow": torch.from_numpy(rng.normal(0, 50, tuple(s["flow"].shape)).astype(np.float32)),
-                 "flow_nonrigid": torch.full_like(s["flow_nonrigid"], math.nan)} for s in samples]
     predict = flow_refined_predictor(network_predictor(loaded, None), FlowRefinementSettings(steps=5))
     true = evaluate("a", predict, samples, progress=False, keep=None)
-    bad = evaluate("b", predict, poisoned, progress=False, keep=None)
+    bad = evaluate("b", predict, poisoned(samples), progress=False, keep=None)
     plain = evaluate("c", network_predictor(loaded, None), samples, progress=False, keep=None)
     for pair_id, p in true.predictions.items():
         assert np.array_equal(p.flow, bad.predictions[pair_id].flow)

@@ -13,6 +13,7 @@ import torch
 from typer.testing import CliRunner
 
 from egoflow.cli.app import app
+from poisoned import poisoned
 from egoflow.pose_refinement import PoseRefinementSettings, lands_nearer, refine_pose_icp, refined_predictor, \
     static_points
 from egoflow.test_time import AdaptationSettings, adapt, adapted_predictor, self_supervised_loss
@@ -83,13 +84,9 @@ def test_ground_truth_never_reaches_the_adaptation(checkpoint, pairs):
     and again on the same clouds with both poisoned: the predictions are identical."""
     loaded = load_network(checkpoint)
     samples = list(eval_dataset([pairs], 200, MAX_DEPTH_M, seed=0))
-    rng = np.random.default_rng(3)
-    poisoned = [{**s, "flow": torch.from_numpy(rng.normal(0, 50, tuple(s["flow"].shape)).astype(np.float32)),
-                 "flow_nonrigid": torch.full_like(s["flow_nonrigid"], math.nan),
-                 "pose": torch.diag(torch.tensor([-1.0, -1.0, 1.0, 1.0], dtype=s["pose"].dtype))} for s in samples]
     predict = adapted_predictor(loaded.network, AdaptationSettings(steps=2, lr=1e-3))
     true = evaluate("a", predict, samples, progress=False, keep=None)
-    bad = evaluate("b", predict, poisoned, progress=False, keep=None)
+    bad = evaluate("b", predict, poisoned(samples), progress=False, keep=None)
     plain = evaluate("c", network_predictor(loaded, None), samples, progress=False, keep=None)
     for pair_id, p in true.predictions.items():
         assert np.array_equal(p.flow, bad.predictions[pair_id].flow)
